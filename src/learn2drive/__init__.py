@@ -1,0 +1,8 @@
+"""learn2drive: a vehicle teaches its own perception from its own sensors.
+
+Shared ground: :mod:`learn2drive.io` (the Drive model, readers, writers). The four parts of the
+thesis live in their own subpackages as they land (``shock``/``speed``, ``terrain``, ``features``,
+``camera``); :mod:`learn2drive.sim` is the embedded default world.
+"""
+
+__version__ = "0.1.0"

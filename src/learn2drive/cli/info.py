@@ -1,0 +1,52 @@
+"""``learn2drive info PATH``: open any supported log and print a table of its streams."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from learn2drive.cli.topics import add_topic_options, topic_map_from_args
+from learn2drive.io import TIME_POLICIES, open_drive
+
+
+def register(sub) -> None:
+    p = sub.add_parser("info", help="print the streams of a log: type, samples, measured rate, gaps, units")
+    p.add_argument("path", help="a log file or folder (KITTI, comma2k19, nuScenes, phone CSV, ROS 1/2 bag, MCAP)")
+    p.add_argument("--format", help="skip format detection")
+    p.add_argument("--time-policy", choices=TIME_POLICIES, default="keep",
+                   help="what to do with timestamps that are not strictly increasing (default: keep and report)")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    add_topic_options(p)
+    p.set_defaults(func=run)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "-"
+        return f"{value:.3f}" if abs(value) < 1000 else f"{value:.1f}"
+    return str(value)
+
+
+def format_table(rows: list[dict]) -> str:
+    """Rows of dicts as an aligned text table (columns from the first row)."""
+    if not rows:
+        return "(no streams)"
+    cols = list(rows[0])
+    cells = [[_fmt(r[c]) for c in cols] for r in rows]
+    width = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
+    line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, width)).rstrip()  # noqa: E731
+    return "\n".join([line(cols), line(["-" * w for w in width])] + [line(r) for r in cells])
+
+
+def run(args) -> int:
+    drive = open_drive(args.path, format=args.format, time_policy=args.time_policy,
+                       **topic_map_from_args(args))
+    rows = drive.summary()
+    if args.json:
+        print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str))
+    else:
+        t0, t1 = drive.span
+        print(f"{drive.name}: {len(rows)} stream(s), {t1 - t0:.3f} s")
+        print(format_table(rows))
+    return 0

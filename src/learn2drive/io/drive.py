@@ -1,0 +1,413 @@
+"""The Drive model: named, time-stamped streams on one clock, in SI units.
+
+Every reader returns a :class:`Drive`; every part of learn2drive consumes one. Two kinds of stream:
+
+* :class:`TimeSeries` -- samples held in memory (IMU, odometry / pose, GNSS, speed): a float64 time
+  vector and named field arrays of the same length.
+* :class:`FrameStream` -- one item per timestamp, loaded on demand (laser scans, camera images,
+  boxes), so that long drives never have to fit in memory.
+
+Conventions (see :data:`STANDARD_FIELDS`): time is float64 seconds on the drive's single clock;
+body axes are x forward, y left, z up (ROS REP-103); IMU acceleration is specific force as an
+accelerometer reports it, so a level car at rest reads +9.81 m/s^2 on z; angles are radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError, TimestampError
+
+G = 9.80665  # standard gravity, m/s^2
+MPH = 0.44704  # one mile per hour, in m/s
+MILE = 1609.344  # one mile, in m
+
+#: What a reader does with timestamps that are not strictly increasing.
+#: ``raise`` (default): refuse, naming the file and the first bad sample.
+#: ``keep``: keep them as recorded and note the problem on the stream (for inspection: ``info``).
+#: ``sort``: stable sort by time (duplicates stay). ``drop``: sort, then keep the first of each
+#: repeated stamp. ``spread``: for coarse clocks (a phone logging whole seconds), spread each run of
+#: equal stamps evenly over the gap to the next distinct stamp; requires the stamps to be sorted.
+TIME_POLICIES = ("raise", "keep", "sort", "drop", "spread")
+
+#: The fields each standard kind of time series carries: name -> (trailing shape, unit).
+STANDARD_FIELDS: dict[str, dict[str, tuple[tuple[int, ...], str]]] = {
+    "imu": {"accel": ((3,), "m/s^2"), "gyro": ((3,), "rad/s")},
+    "odometry": {
+        "position": ((3,), "m"),
+        "rpy": ((3,), "rad"),
+        "velocity": ((3,), "m/s"),
+        "speed": ((), "m/s"),
+    },
+    "gnss": {"latlonalt": ((3,), "deg,deg,m")},
+    "speed": {"speed": ((), "m/s")},
+    "events": {},
+}
+
+#: Fields that are angles: interpolated on the unwrapped angle.
+ANGULAR_FIELDS = frozenset({"rpy", "yaw", "roll", "pitch", "heading"})
+
+
+def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, np.ndarray | None, list[str]]:
+    """Validate a time vector under ``policy`` (one of :data:`TIME_POLICIES`).
+
+    Returns ``(t, index, notes)``: the (possibly repaired) times, the index to apply to every field
+    (``None`` when the order is unchanged) and human-readable notes on what was found.
+    """
+    if policy not in TIME_POLICIES:
+        raise ParameterError(f"time policy must be one of {TIME_POLICIES}, not {policy!r}")
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1:
+        raise DataFormatError(source, f"timestamps must be one-dimensional, got shape {t.shape}")
+    bad = ~np.isfinite(t)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise TimestampError(source, f"{int(bad.sum())} non-finite timestamp(s)", where=f"sample {i}")
+    notes: list[str] = []
+    if len(t) < 2:
+        return t, None, notes
+    dt = np.diff(t)
+    back = np.flatnonzero(dt < 0)
+    same = np.flatnonzero(dt == 0)
+    if len(back):
+        i = int(back[0]) + 1
+        notes.append(f"{len(back)} backward step(s), first at sample {i} (t={t[i]:.6f} after {t[i - 1]:.6f})")
+    if len(same):
+        i = int(same[0]) + 1
+        notes.append(f"{len(same)} repeated timestamp(s), first at sample {i} (t={t[i]:.6f})")
+    if not notes or policy == "keep":
+        return t, None, notes
+    if policy == "raise":
+        first = int(min(np.r_[back, same])) + 1
+        raise TimestampError(
+            source,
+            "timestamps are not strictly increasing: " + "; ".join(notes)
+            + " (repair with time_policy='sort', 'drop' or 'spread', CLI --time-policy)",
+            where=f"sample {first}",
+        )
+    if policy == "spread":
+        if len(back):
+            raise TimestampError(source, "cannot spread timestamps that go backwards: " + notes[0],
+                                 where=f"sample {int(back[0]) + 1}")
+        return _spread_repeats(t), None, [n + " -> spread evenly" for n in notes]
+    order = np.argsort(t, kind="stable")
+    ts = t[order]
+    if policy == "drop":
+        keep = np.r_[True, np.diff(ts) > 0]
+        order, ts = order[keep], ts[keep]
+        return ts, order, [n + " -> sorted, repeats dropped" for n in notes]
+    return ts, order, [n + " -> sorted" for n in notes]
+
+
+def _spread_repeats(t: np.ndarray) -> np.ndarray:
+    """Spread each run of equal stamps over the interval to the next distinct stamp."""
+    starts = np.flatnonzero(np.r_[True, np.diff(t) > 0])
+    counts = np.diff(np.r_[starts, len(t)])
+    nxt = np.r_[t[starts[1:]], np.nan]
+    if len(starts) > 1:  # the last run has no next stamp: use the median step between runs
+        nxt[-1] = t[starts[-1]] + np.median(np.diff(t[starts]))
+    else:
+        nxt[-1] = t[0] + 1.0
+    step = (nxt - t[starts]) / counts
+    pos = np.arange(len(t)) - np.repeat(starts, counts)
+    return t + pos * np.repeat(step, counts)
+
+
+class Stream:
+    """Common face of every stream: times on the drive clock and where they came from."""
+
+    kind: str
+    t: np.ndarray
+    source: str
+    frame_id: str
+    notes: list[str]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    @property
+    def rate(self) -> float:
+        """Mean rate measured from the timestamps, in Hz (samples - 1 over the duration)."""
+        d = self.duration
+        return (len(self.t) - 1) / d if d > 0 else float("nan")
+
+    @property
+    def largest_gap(self) -> float:
+        return float(np.max(np.diff(self.t))) if len(self.t) > 1 else 0.0
+
+    def _window(self, t0: float | None, t1: float | None) -> np.ndarray:
+        lo = -np.inf if t0 is None else t0
+        hi = np.inf if t1 is None else t1
+        return np.flatnonzero((self.t >= lo) & (self.t < hi))
+
+
+@dataclasses.dataclass
+class TimeSeries(Stream):
+    """Samples held in memory: ``t`` (N,) and ``fields[name]`` (N, ...), with units per field."""
+
+    kind: str
+    t: np.ndarray
+    fields: dict[str, np.ndarray]
+    units: dict[str, str] = dataclasses.field(default_factory=dict)
+    source: str = ""
+    frame_id: str = "base_link"
+    notes: list[str] = dataclasses.field(default_factory=list)
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=np.float64)
+        n = len(self.t)
+        standard = STANDARD_FIELDS.get(self.kind, {})
+        for name, (shape, unit) in standard.items():
+            if name not in self.fields and self.kind != "odometry":
+                raise DataFormatError(self.source or self.kind, f"a {self.kind} stream needs field {name!r}")
+            self.units.setdefault(name, unit)
+        for name, arr in list(self.fields.items()):
+            arr = np.asarray(arr)
+            if arr.dtype.kind in "iub" and name in standard:
+                arr = arr.astype(np.float64)
+            if len(arr) != n:
+                raise DataFormatError(self.source or self.kind,
+                                      f"field {name!r} has {len(arr)} samples but there are {n} timestamps")
+            if name in standard and arr.shape[1:] != standard[name][0]:
+                raise DataFormatError(self.source or self.kind,
+                                      f"field {name!r} must have shape (N, {standard[name][0]}), got {arr.shape}")
+            self.fields[name] = arr
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.fields[name]
+        except KeyError:
+            raise MissingStreamError(f"stream {self.source or self.kind!r} has no field {name!r}; "
+                                     f"it has {sorted(self.fields)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.fields
+
+    def check_finite(self) -> None:
+        """Raise :class:`DataFormatError` naming the first NaN / inf sample of any float field."""
+        for name, arr in self.fields.items():
+            if arr.dtype.kind != "f":
+                continue
+            bad = ~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise DataFormatError(self.source or self.kind,
+                                      f"{int(bad.sum())} non-finite value(s) in field {name!r}",
+                                      where=f"sample {i}, t={self.t[i]:.6f}")
+
+    def slice(self, t0: float | None = None, t1: float | None = None) -> TimeSeries:
+        """Samples with t0 <= t < t1."""
+        idx = self._window(t0, t1)
+        return self.take(idx)
+
+    def take(self, idx) -> TimeSeries:
+        return dataclasses.replace(self, t=self.t[idx], fields={k: v[idx] for k, v in self.fields.items()},
+                                   units=dict(self.units), notes=list(self.notes))
+
+    def at(self, times, fields: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """Linearly interpolate float fields at ``times`` (angles on their unwrapped value).
+
+        Times outside the stream's span take the end values (no extrapolation); use
+        :meth:`covers` to check.
+        """
+        times = np.asarray(times, dtype=np.float64)
+        out = {}
+        for name in fields if fields is not None else self.fields:
+            arr = self[name]
+            if arr.dtype.kind not in "fiu":
+                continue
+            flat = arr.reshape(len(arr), -1).astype(np.float64)
+            if name in ANGULAR_FIELDS:
+                flat = np.unwrap(flat, axis=0)
+            res = np.column_stack([np.interp(times, self.t, col) for col in flat.T]) if flat.shape[1] else flat
+            if name in ANGULAR_FIELDS:
+                res = (res + np.pi) % (2 * np.pi) - np.pi
+            out[name] = res.reshape((len(times),) + arr.shape[1:])
+        return out
+
+    def covers(self, times) -> np.ndarray:
+        times = np.asarray(times, dtype=np.float64)
+        return (times >= self.t[0]) & (times <= self.t[-1])
+
+
+@dataclasses.dataclass
+class PointCloud:
+    """One laser scan: ``xyz`` (M, 3) in the stream's frame, per-point time ``t`` (M,) on the drive
+    clock, and any further per-point fields (intensity, ring, ...)."""
+
+    xyz: np.ndarray
+    t: np.ndarray
+    fields: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+
+@dataclasses.dataclass
+class Box:
+    """A labelled object. ``center`` (3,), ``size`` (length, width, height) and ``yaw`` in the stream's
+    frame when 3-D; ``box2d`` (x0, y0, x1, y1) pixels when 2-D; either may be None."""
+
+    label: str
+    center: np.ndarray | None = None
+    size: np.ndarray | None = None
+    yaw: float = 0.0
+    box2d: np.ndarray | None = None
+    track_id: int | None = None
+    attributes: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass
+class FrameStream(Stream):
+    """Items loaded on demand: ``stream[i]`` calls ``loader(i)``.
+
+    ``kind`` is ``points`` (items are :class:`PointCloud`), ``images`` (H x W or H x W x 3 uint8
+    arrays, RGB) or ``boxes`` (lists of :class:`Box`). ``meta`` carries per-stream facts such as
+    camera intrinsics ``K`` (3 x 3) and image size.
+    """
+
+    kind: str
+    t: np.ndarray
+    loader: Callable[[int], Any]
+    source: str = ""
+    frame_id: str = ""
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+    notes: list[str] = dataclasses.field(default_factory=list)
+    index: np.ndarray | None = None  # maps this view's positions to the loader's item numbers
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=np.float64)
+        if self.index is None:
+            self.index = np.arange(len(self.t))
+
+    @classmethod
+    def from_items(cls, kind: str, t, items: Sequence[Any], **kw) -> FrameStream:
+        """A stream over items already in memory (the simulator's scans, test data)."""
+        items = list(items)
+        if len(items) != len(t):
+            raise DataFormatError(kw.get("source", kind), f"{len(items)} items for {len(t)} timestamps")
+        return cls(kind=kind, t=t, loader=items.__getitem__, **kw)
+
+    def __getitem__(self, i: int):
+        n = len(self.t)
+        if not -n <= i < n:
+            raise IndexError(f"frame {i} out of range for {n} frames of {self.source or self.kind}")
+        return self.loader(int(self.index[i]))
+
+    def __iter__(self) -> Iterator[Any]:
+        for i in range(len(self.t)):
+            yield self[i]
+
+    def slice(self, t0: float | None = None, t1: float | None = None) -> FrameStream:
+        idx = self._window(t0, t1)
+        return dataclasses.replace(self, t=self.t[idx], index=self.index[idx], meta=dict(self.meta),
+                                   notes=list(self.notes))
+
+    @property
+    def units(self) -> dict[str, str]:
+        return {"points": {"xyz": "m", "t": "s"}, "images": {"pixel": "uint8"}}.get(self.kind, {})
+
+
+@dataclasses.dataclass
+class Transform:
+    """A rigid transform: ``matrix`` (4 x 4) maps points in ``child`` coordinates to ``parent``."""
+
+    parent: str
+    child: str
+    matrix: np.ndarray
+
+    def apply(self, xyz: np.ndarray) -> np.ndarray:
+        xyz = np.asarray(xyz, dtype=np.float64)
+        return xyz @ self.matrix[:3, :3].T + self.matrix[:3, 3]
+
+    def inverse(self) -> Transform:
+        return Transform(self.child, self.parent, np.linalg.inv(self.matrix))
+
+
+@dataclasses.dataclass
+class Drive:
+    """Named streams on one clock, with sensor frames and their extrinsics where the log has them.
+
+    ``transforms`` maps a child frame name to its :class:`Transform`; ``meta`` carries the source
+    and anything a reader or the simulator knows beyond the streams (for the simulator: ground truth).
+    """
+
+    name: str
+    streams: dict[str, Stream] = dataclasses.field(default_factory=dict)
+    transforms: dict[str, Transform] = dataclasses.field(default_factory=dict)
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> Stream:
+        try:
+            return self.streams[name]
+        except KeyError:
+            raise MissingStreamError(f"drive {self.name!r} has no stream {name!r}; "
+                                     f"it has {sorted(self.streams) or 'none'}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.streams
+
+    def add(self, name: str, stream: Stream) -> Drive:
+        self.streams[name] = stream
+        return self
+
+    def of_kind(self, kind: str) -> dict[str, Stream]:
+        return {n: s for n, s in self.streams.items() if s.kind == kind}
+
+    def first(self, kind: str) -> Stream:
+        """The first stream of a kind (``imu``, ``odometry``, ``points`` ...), or a clear error."""
+        found = self.of_kind(kind)
+        if not found:
+            have = ", ".join(f"{n} ({s.kind})" for n, s in self.streams.items()) or "none"
+            raise MissingStreamError(f"drive {self.name!r} has no {kind} stream; it has {have}")
+        return next(iter(found.values()))
+
+    @property
+    def span(self) -> tuple[float, float]:
+        starts = [s.t[0] for s in self.streams.values() if len(s.t)]
+        ends = [s.t[-1] for s in self.streams.values() if len(s.t)]
+        if not starts:
+            return (0.0, 0.0)
+        return float(min(starts)), float(max(ends))
+
+    def slice(self, t0: float | None = None, t1: float | None = None) -> Drive:
+        """Every stream restricted to t0 <= t < t1 (lazy streams stay lazy)."""
+        return Drive(self.name, {n: s.slice(t0, t1) for n, s in self.streams.items()},
+                     dict(self.transforms), dict(self.meta))
+
+    def interpolate(self, name: str, at: str | np.ndarray, fields: Sequence[str] | None = None
+                    ) -> dict[str, np.ndarray]:
+        """Stream ``name`` (a time series) linearly interpolated at the timestamps of stream ``at``
+        (or at an array of times)."""
+        src = self[name]
+        if not isinstance(src, TimeSeries):
+            raise ParameterError(f"stream {name!r} is a {src.kind} frame stream; only time series interpolate")
+        times = self[at].t if isinstance(at, str) else np.asarray(at, dtype=np.float64)
+        return src.at(times, fields)
+
+    def summary(self) -> list[dict[str, Any]]:
+        """One row per stream: what ``learn2drive info`` prints."""
+        rows = []
+        for name, s in self.streams.items():
+            units = getattr(s, "units", {})
+            rows.append({
+                "stream": name,
+                "type": getattr(s, "meta", {}).get("msgtype", s.kind) if isinstance(s, FrameStream)
+                else s.kind,
+                "samples": len(s),
+                "rate_hz": s.rate,
+                "duration_s": s.duration,
+                "largest_gap_s": s.largest_gap,
+                "units": ", ".join(f"{k} {v}" for k, v in units.items()),
+                "notes": "; ".join(s.notes),
+            })
+        return rows
+
