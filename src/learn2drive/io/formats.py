@@ -22,6 +22,7 @@ READERS: dict[str, str] = {
     "comma2k19": "learn2drive.io.comma2k19",
     "nuscenes_sweep": "learn2drive.io.nuscenes",
     "phone_csv": "learn2drive.io.phone_csv",
+    "gonzalez2017": "learn2drive.io.gonzalez",
 }
 
 
