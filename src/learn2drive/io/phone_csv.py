@@ -1,0 +1,103 @@
+"""Phone sensor logs as CSV: ``tripN_sensors.csv`` (+ ``tripN_potholes.csv``, event times, beside it).
+
+Sensor columns, found by header name: ``timestamp`` (unix s), ``latitude``, ``longitude`` (deg),
+``speed`` (GPS, m/s; -1 = no fix), ``accelerometerX/Y/Z`` (g), ``gyroX/Y/Z`` (rad/s).
+
+Axes and signs. The phone stands upright in a mount with its screen towards the driver, so its
++Y axis points up, +X right and +Z backwards. Its accelerometer reports gravity along -Y (about
+-0.97 g at rest): the negative of specific force (the iOS convention). We store ``accel`` as
+specific force in phone axes, ``-reading * G``, so that the stream follows the Drive convention
+(at rest the reading points up, +9.8 m/s^2). Checked on the Pittsburgh trips: then +Y carries
++9.3 m/s^2 and -Z (forward) correlates with d(GPS speed)/dt at r = 0.7-0.85.
+
+The mount leans back by 12-15 degrees, so phone +Y is not quite vertical. ``accel_up`` is the
+specific force along the trip's mean specific-force direction (gravity, as vehicle acceleration
+averages out over a trip): the vehicle-vertical signal a shock filter wants. The direction found
+is given in the stream's notes and in ``drive.meta["up_axis"]``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.io._text import header_line, read_table
+from learn2drive.io.drive import G, Drive, TimeSeries, check_times
+
+ACCEL = ("accelerometerX", "accelerometerY", "accelerometerZ")
+GYRO = ("gyroX", "gyroY", "gyroZ")
+COLUMNS = ("timestamp", "latitude", "longitude", "speed", *ACCEL, *GYRO)
+EVENTS_SUFFIX, SENSORS_SUFFIX = "_potholes", "_sensors"
+
+
+def _sensors_file(path: Path) -> Path:
+    """The sensors file for a path that may name the potholes file instead."""
+    if path.stem.endswith(EVENTS_SUFFIX):
+        return path.with_name(path.stem[: -len(EVENTS_SUFFIX)] + SENSORS_SUFFIX + path.suffix)
+    return path
+
+
+def _events_file(sensors: Path) -> Path:
+    stem = sensors.stem[: -len(SENSORS_SUFFIX)] if sensors.stem.endswith(SENSORS_SUFFIX) else sensors.stem
+    return sensors.with_name(stem + EVENTS_SUFFIX + sensors.suffix)
+
+
+def detect(path: Path, fmt: str) -> bool:
+    """A .csv file whose header has the phone sensor columns, or a potholes file beside one."""
+    path = Path(path)
+    if not path.is_file() or path.suffix.lower() != ".csv":
+        return False
+    if set(COLUMNS) <= set(header_line(path)):
+        return True
+    sensors = _sensors_file(path)
+    return sensors != path and header_line(path) == ["timestamp"] and sensors.is_file() \
+        and set(COLUMNS) <= set(header_line(sensors))
+
+
+def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **options) -> Drive:
+    """Read a phone trip into streams ``imu``, ``speed``, ``gnss`` and, when the potholes file is
+    there, ``potholes`` (events). ``path`` is the sensors or the potholes CSV."""
+    if options:
+        raise ParameterError(f"the phone_csv reader takes no options, got {sorted(options)}")
+    path = Path(path)
+    sensors = _sensors_file(path)
+    if not sensors.is_file():
+        raise DataFormatError(path, f"no sensors file {sensors.name} beside this potholes file")
+    cols = read_table(sensors, COLUMNS)
+    t, index, notes = check_times(cols["timestamp"], source=str(sensors), policy=time_policy)
+    if index is not None:
+        cols = {k: v[index] for k, v in cols.items()}
+    src = str(sensors)
+
+    accel = -np.column_stack([cols[c] for c in ACCEL]) * G
+    gyro = np.column_stack([cols[c] for c in GYRO])
+    mean = accel.mean(axis=0)
+    up = mean / np.linalg.norm(mean)
+    tilt = np.degrees(np.arccos(np.clip(up[1], -1.0, 1.0)))
+    imu = TimeSeries("imu", t, {"accel": accel, "gyro": gyro, "accel_up": accel @ up},
+                     units={"accel_up": "m/s^2"}, source=src, frame_id="phone",
+                     notes=notes + [f"accel is specific force, phone axes; accel_up along "
+                                    f"[{up[0]:.3f}, {up[1]:.3f}, {up[2]:.3f}] (mean specific force, "
+                                    f"{tilt:.1f} deg from phone +Y)"])
+
+    valid = cols["speed"] >= 0
+    speed_notes = list(notes)
+    if not valid.all():
+        speed_notes.append(f"{int((~valid).sum())} sample(s) without GPS speed (-1) left out")
+    speed = TimeSeries("speed", t[valid], {"speed": cols["speed"][valid]}, source=src, frame_id="phone",
+                       notes=speed_notes)
+    latlonalt = np.column_stack([cols["latitude"], cols["longitude"], np.full(len(t), np.nan)])
+    gnss = TimeSeries("gnss", t, {"latlonalt": latlonalt}, source=src, frame_id="phone",
+                      notes=notes + ["altitude not recorded (NaN)"])
+
+    drive = Drive(sensors.stem.removesuffix(SENSORS_SUFFIX),
+                  {"imu": imu, "speed": speed, "gnss": gnss},
+                  meta={"format": "phone_csv", "source": src, "clock": "unix time, s", "up_axis": up})
+    events = _events_file(sensors)
+    if events.is_file():
+        te, _, enotes = check_times(read_table(events, ["timestamp"])["timestamp"], source=str(events),
+                                        policy=time_policy)
+        drive.add("potholes", TimeSeries("events", te, {}, source=str(events), frame_id="phone", notes=enotes))
+    return drive
