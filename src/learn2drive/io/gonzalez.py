@@ -36,7 +36,7 @@ def detect(path: Path, fmt: str) -> bool:
 
 
 def _check_rate(rate) -> float:
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+    if isinstance(rate, bool) or not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
         raise ParameterError(f"rate must be a positive number of Hz, not {rate!r}")
     return float(rate)
 
