@@ -127,6 +127,15 @@ def test_a_non_rigid_transform_is_refused(tmp_path, folder):
         nuscenes.read(tmp_path / SWEEP)
 
 
+def test_a_missing_key_names_the_json(tmp_path, folder):
+    info = json.loads((folder / f"{LOG}.json").read_text())
+    del info["data_list"][0]["ego2global"]
+    (tmp_path / f"{LOG}.json").write_text(json.dumps(info))
+    (tmp_path / SWEEP).write_bytes((folder / SWEEP).read_bytes())
+    with pytest.raises(DataFormatError, match=r"\.json: unexpected info layout.*'ego2global'"):
+        nuscenes.read(tmp_path)
+
+
 def test_cli_info_lists_the_sweep(folder, capsys):
     assert main(["info", str(folder / SWEEP)]) == 0
     out = capsys.readouterr().out

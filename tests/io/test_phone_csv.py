@@ -127,6 +127,12 @@ def test_a_missing_column_lists_the_header(tmp_path):
         phone_csv.read(f)
 
 
+def test_an_accelerometer_without_gravity_is_refused(tmp_path):
+    f = write(tmp_path / "flat_sensors.csv", f"{HEADER}\n" + ROW.replace("-1.0", "0.0") + "\n")
+    with pytest.raises(DataFormatError, match=r"flat_sensors\.csv: mean specific force is 0\.00"):
+        phone_csv.read(f)
+
+
 def test_a_potholes_file_without_its_sensors_file(tmp_path):
     f = write(tmp_path / "trip9_potholes.csv", "timestamp\n1.0\n")
     assert not phone_csv.detect(f, "phone_csv")

@@ -59,7 +59,8 @@ def _info_for(sweep: Path) -> tuple[dict | None, dict, Path | None]:
         if not isinstance(info, dict) or not isinstance(info.get("data_list"), list):
             continue
         for entry in info["data_list"]:
-            if Path(entry.get("lidar_points", {}).get("lidar_path", "")).name == sweep.name:
+            lidar = entry.get("lidar_points") if isinstance(entry, dict) else None
+            if isinstance(lidar, dict) and Path(str(lidar.get("lidar_path", ""))).name == sweep.name:
                 return entry, info.get("metainfo", {}), candidate
     return None, {}, None
 
@@ -127,6 +128,33 @@ def _boxes_2d(instances: list, names: dict[int, str], source: Path, key: str) ->
     return boxes
 
 
+def _add_labelled(drive: Drive, entry: dict, metainfo: dict, info_file: Path, sweep: Path, t: np.ndarray,
+                  policy: str) -> None:
+    """Transforms, 3-D boxes, and each camera on disk with its 2-D boxes, from the info entry."""
+    names = {int(v): k for k, v in metainfo.get("categories", {}).items()}
+    drive.transforms["lidar_top"] = Transform("ego", "lidar_top",
+                                              _rigid(entry["lidar_points"]["lidar2ego"], info_file, "lidar2ego"))
+    drive.transforms["ego"] = Transform("global", "ego", _rigid(entry["ego2global"], info_file, "ego2global"))
+    boxes = _boxes(entry.get("instances", []), names, info_file, "instances")
+    drive.add("boxes", FrameStream.from_items("boxes", t, [boxes], source=str(info_file), frame_id="lidar_top",
+                                              notes=["centre = geometric box centre; size = l, w, h"]))
+    for cam, cinfo in entry.get("images", {}).items():
+        image = sweep.parent / Path(cinfo.get("img_path", "")).name
+        if not image.is_file():
+            continue
+        name = cam.lower()
+        tc, _, notes = check_times([cinfo["timestamp"]], source=str(info_file), policy=policy)
+        drive.transforms[name] = Transform("ego", name, _rigid(cinfo["cam2ego"], info_file, f"{cam} cam2ego"))
+        drive.add(name, FrameStream("images", tc, _image_loader(image), source=str(image), frame_id=name,
+                                    meta={"K": np.asarray(cinfo["cam2img"], dtype=np.float64)[:3, :3],
+                                          "optical_frame": "x right, y down, z forward"},
+                                    notes=notes))
+        boxes_2d = _boxes_2d(entry.get("cam_instances", {}).get(cam, []), names, info_file, f"cam_instances.{cam}")
+        drive.add(f"{name}_boxes", FrameStream.from_items("boxes", tc, [boxes_2d], source=str(info_file),
+                                                          frame_id=name,
+                                                          notes=["2-D boxes in pixels (x0, y0, x1, y1)"]))
+
+
 def read(path: Path, fmt: str = "nuscenes_sweep", *, time_policy: str = "raise", **options) -> Drive:
     """Read one sweep (the ``.pcd.bin``, or the folder holding it) with what its info JSON knows."""
     if options:
@@ -138,50 +166,28 @@ def read(path: Path, fmt: str = "nuscenes_sweep", *, time_policy: str = "raise",
     entry, metainfo, info_file = _info_for(sweep)
     drive = Drive(sweep.name.split("__")[0], meta={"format": "nuscenes_sweep", "source": str(sweep),
                                                    "clock": "unix time, s"})
-
-    def checked(stamp, source):
-        return check_times([stamp], source=str(source), policy=time_policy)
-
     if entry is None:
         m = NAME_TIME.search(sweep.name)
         if m is None:
             raise DataFormatError(sweep, "no info JSON beside the sweep, and no timestamp (us) in its name")
-        t, _, notes = checked(int(m["us"]) * 1e-6, sweep)
+        t, _, notes = check_times([int(m["us"]) * 1e-6], source=str(sweep), policy=time_policy)
         notes.append("no info JSON: time from the file name; no boxes, images or transforms")
         features = POINT_FEATURES
     else:
         drive.meta.update(info=str(info_file), token=entry.get("token"))
-        t, _, notes = checked(entry["timestamp"], info_file)
-        features = int(entry["lidar_points"].get("num_pts_feats", POINT_FEATURES))
+        try:
+            t, _, notes = check_times([entry["timestamp"]], source=str(info_file), policy=time_policy)
+            features = int(entry["lidar_points"].get("num_pts_feats", POINT_FEATURES))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise DataFormatError(info_file, f"unexpected info layout for {sweep.name}: {exc!r}") from None
     read_points(sweep, features)  # size check now, not at first access
     drive.add("lidar_top", FrameStream("points", t, _point_loader(sweep, features, float(t[0])), source=str(sweep),
                                        frame_id="lidar_top",
                                        notes=notes + ["per-point times not recorded: every point has the "
                                                       "sweep time (one sweep spans 50 ms)"]))
-    if entry is None:
-        return drive
-
-    names = {int(v): k for k, v in metainfo.get("categories", {}).items()}
-    drive.transforms["lidar_top"] = Transform("ego", "lidar_top",
-                                              _rigid(entry["lidar_points"]["lidar2ego"], info_file, "lidar2ego"))
-    drive.transforms["ego"] = Transform("global", "ego", _rigid(entry["ego2global"], info_file, "ego2global"))
-    drive.add("boxes", FrameStream.from_items("boxes", t, [_boxes(entry.get("instances", []), names, info_file,
-                                                                   "instances")],
-                                              source=str(info_file), frame_id="lidar_top",
-                                              notes=["centre = geometric box centre; size = l, w, h"]))
-    for cam, cinfo in entry.get("images", {}).items():
-        image = sweep.parent / Path(cinfo.get("img_path", "")).name
-        if not image.is_file():
-            continue
-        name = cam.lower()
-        tc, _, cnotes = checked(cinfo["timestamp"], info_file)
-        drive.transforms[name] = Transform("ego", name, _rigid(cinfo["cam2ego"], info_file, f"{cam} cam2ego"))
-        drive.add(name, FrameStream("images", tc, _image_loader(image), source=str(image), frame_id=name,
-                                    meta={"K": np.asarray(cinfo["cam2img"], dtype=np.float64),
-                                          "optical_frame": "x right, y down, z forward"},
-                                    notes=cnotes))
-        drive.add(f"{name}_boxes", FrameStream.from_items(
-            "boxes", tc, [_boxes_2d(entry.get("cam_instances", {}).get(cam, []), names, info_file,
-                                    f"cam_instances.{cam}")],
-            source=str(info_file), frame_id=name, notes=["2-D boxes in pixels (x0, y0, x1, y1)"]))
+    if entry is not None:
+        try:
+            _add_labelled(drive, entry, metainfo, info_file, sweep, t, time_policy)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+            raise DataFormatError(info_file, f"unexpected info layout for {sweep.name}: {exc!r}") from None
     return drive

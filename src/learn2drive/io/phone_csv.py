@@ -74,6 +74,9 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
     accel = -np.column_stack([cols[c] for c in ACCEL]) * G
     gyro = np.column_stack([cols[c] for c in GYRO])
     mean = accel.mean(axis=0)
+    if np.linalg.norm(mean) < 0.5 * G:
+        raise DataFormatError(sensors, f"mean specific force is {np.linalg.norm(mean):.2f} m/s^2, far from "
+                                       "gravity: accelerometer columns not in g, or broken")
     up = mean / np.linalg.norm(mean)
     tilt = np.degrees(np.arccos(np.clip(up[1], -1.0, 1.0)))
     imu = TimeSeries("imu", t, {"accel": accel, "gyro": gyro, "accel_up": accel @ up},
