@@ -1,0 +1,234 @@
+"""Learning alpha and beta from a human driver (thesis 2.4.3).
+
+The planner runs over the human's own recording (shock and speed as the human felt them, all data up
+to and including each position) and its plan is scored against the human's speed along the route::
+
+    loss = mean_p( psi * |v_h - v_r| ) + alpha / beta           (eq. 2.4)
+
+with psi = 3 where the planner is faster than the human and 1 otherwise, speeds in mph, alpha in G,
+beta in mph/s. The mean is the integral over position divided by the route length, so that halves of
+different lengths compare. Coordinate descent (on log alpha, log beta) starts from the best point of a
+coarse grid, tries one step up and down along each coordinate in turn, keeps improvements and halves
+the step when a sweep finds none. Train and test are split by route position, as in fig. 2.3.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.io import MPH
+from learn2drive.shock import ShockSeries
+from learn2drive.speed.model import VelocityPlanner
+
+#: Weight on |v_h - v_r| where the planner is faster than the human (thesis: 3).
+PSI_FAST = 3.0
+
+ALPHA_RANGE_G = (0.01, 3.0)
+BETA_RANGE_MPH_S = (0.02, 20.0)
+
+
+@dataclasses.dataclass
+class HumanTrace:
+    """A human's drive, sample by sample: times (s), position along the route (m), the human's speed
+    (m/s), shock felt (m/s^2, NaN where unknown) and the speed limit (m/s)."""
+
+    t: np.ndarray
+    position: np.ndarray
+    speed: np.ndarray
+    shock: np.ndarray
+    limit: np.ndarray
+    source: str = ""
+
+    def __post_init__(self):
+        n = len(self.t)
+        for name in ("position", "speed", "shock", "limit"):
+            if len(getattr(self, name)) != n:
+                raise DataFormatError(self.source or "human trace", f"{name} has {len(getattr(self, name))} "
+                                                                     f"values for {n} samples")
+        if n < 2:
+            raise DataFormatError(self.source or "human trace", f"{n} sample(s): a trace needs two")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def length(self) -> float:
+        return float(np.nanmax(self.position) - np.nanmin(self.position))
+
+    @classmethod
+    def from_shock(cls, series: ShockSeries, *, limit=None) -> HumanTrace:
+        """The human's trace from extracted shock. ``limit`` (m/s) overrides the drive's limits; with
+        neither, the human's own top speed stands in (no limit is known)."""
+        if limit is None:
+            limit = series.limit
+        if limit is None:
+            limit = float(np.nanmax(series.speed))
+        limit = np.broadcast_to(np.asarray(limit, dtype=np.float64), (len(series),)).copy()
+        limit[~np.isfinite(limit)] = np.nanmax(limit) if np.isfinite(limit).any() else np.nanmax(series.speed)
+        return cls(series.t, series.distance, series.speed, series.shock, limit, series.source)
+
+    def take(self, idx) -> HumanTrace:
+        return HumanTrace(self.t[idx], self.position[idx], self.speed[idx], self.shock[idx], self.limit[idx],
+                          self.source)
+
+    def split(self, fraction: float) -> tuple[HumanTrace, HumanTrace]:
+        """Train (the first ``fraction`` of the route length) and test (the rest)."""
+        if not 0 < fraction < 1:
+            raise ParameterError(f"train fraction must be in (0, 1), not {fraction}")
+        p0 = np.nanmin(self.position)
+        cut = p0 + fraction * self.length
+        first = np.flatnonzero(self.position < cut)
+        rest = np.flatnonzero(self.position >= cut)
+        if len(first) < 2 or len(rest) < 2:
+            raise DataFormatError(self.source or "human trace", "too short to split into train and test")
+        return self.take(first), self.take(rest)
+
+
+def _weights(trace: HumanTrace) -> np.ndarray:
+    """Route length each sample stands for (m), zero where the human's speed is unknown."""
+    w = np.maximum(np.diff(trace.position, append=trace.position[-1]), 0.0)
+    w[~np.isfinite(w) | ~np.isfinite(trace.speed)] = 0.0
+    return w
+
+
+def plan_on(trace: HumanTrace, planner: VelocityPlanner) -> np.ndarray:
+    """The planner's recommendation at each of the human's samples (holding through unknown shock)."""
+    p = VelocityPlanner(**{**planner.get_params(), "nan_policy": "hold"})
+    speed = np.where(np.isfinite(trace.speed), trace.speed, 0.0)  # unknown speed: no reading
+    return p.plan(trace.shock, speed, t=trace.t, limit=trace.limit, source=trace.source)
+
+
+def tracking_loss(traces: list[HumanTrace], plans: list[np.ndarray]) -> float:
+    """Mean over route length of psi * |v_h - v_r|, in mph."""
+    total = weight = 0.0
+    for tr, plan in zip(traces, plans):
+        w = _weights(tr)
+        vh = np.nan_to_num(tr.speed)
+        psi = np.where(plan > vh, PSI_FAST, 1.0)
+        total += float(np.sum(psi * np.abs(vh - plan) * w))
+        weight += float(w.sum())
+    if weight <= 0:
+        raise DataFormatError(traces[0].source if traces else "human trace", "no route length with known speed")
+    return total / weight / MPH
+
+
+def loss(traces: list[HumanTrace], planner: VelocityPlanner) -> tuple[float, float]:
+    """(tracking loss in mph, alpha / beta penalty in G per mph/s) of ``planner`` on ``traces``."""
+    return tracking_loss(traces, [plan_on(tr, planner) for tr in traces]), planner.alpha_g / planner.beta_mph_s
+
+
+def best_constant_speed(traces: list[HumanTrace]) -> float:
+    """The constant speed (m/s) minimising the tracking loss: the length-weighted quantile
+    1 / (1 + psi) of the human's speed (faster costs psi times more)."""
+    vh = np.concatenate([np.nan_to_num(tr.speed) for tr in traces])
+    w = np.concatenate([_weights(tr) for tr in traces])
+    order = np.argsort(vh)
+    cum = np.cumsum(w[order])
+    return float(vh[order][np.searchsorted(cum, cum[-1] / (1 + PSI_FAST))])
+
+
+@dataclasses.dataclass
+class FitResult:
+    """The learned pair and its losses on both halves, with the baselines and the descent's path."""
+
+    alpha_g: float
+    beta_mph_s: float
+    train_loss: float  # tracking + penalty
+    test_loss: float
+    train_tracking: float  # mph
+    test_tracking: float
+    penalty: float
+    constant_speed_mph: float  # fitted on train
+    constant_train: float  # tracking loss of that constant speed
+    constant_test: float
+    limits_train: float  # tracking loss of driving the limits alone
+    limits_test: float
+    race_train: float  # loss (tracking + penalty) of the thesis's race pair (0.25 G, 1 mph/s)
+    race_test: float
+    start: tuple[float, float]
+    path: list[tuple[float, float, float]]  # (alpha_g, beta_mph_s, loss) after each accepted step
+    evaluations: int
+    train: list[HumanTrace]
+    test: list[HumanTrace]
+
+    @property
+    def planner(self) -> VelocityPlanner:
+        return VelocityPlanner.from_thesis_units(self.alpha_g, self.beta_mph_s)
+
+    def summary(self) -> dict:
+        skip = {"train", "test", "path"}
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip}
+        out["path"] = [list(p) for p in self.path]
+        out["train_length_m"] = float(sum(tr.length for tr in self.train))
+        out["test_length_m"] = float(sum(tr.length for tr in self.test))
+        return out
+
+
+def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float = 0.5, grid: int = 9,
+                 step: float = math.log(2.0), tol: float = 1e-3, max_sweeps: int = 60,
+                 floor: float = 5.0 * MPH) -> FitResult:
+    """Learn (alpha, beta) by coordinate descent on eq. 2.4 over the first ``train_fraction`` of each
+    trace's route; report the loss on the rest. ``grid`` x ``grid`` log-spaced pairs pick the start
+    (``grid=1``: start at the race pair 0.25 G, 1 mph/s)."""
+    traces = [traces] if isinstance(traces, HumanTrace) else list(traces)
+    if not traces:
+        raise ParameterError("no human trace to learn from")
+    if grid < 1 or not step > 0 or not tol > 0 or max_sweeps < 1:
+        raise ParameterError("grid >= 1, step > 0, tol > 0 and max_sweeps >= 1 are required")
+    halves = [tr.split(train_fraction) for tr in traces]
+    train, test = [h[0] for h in halves], [h[1] for h in halves]
+    lo = np.log([ALPHA_RANGE_G[0], BETA_RANGE_MPH_S[0]])
+    hi = np.log([ALPHA_RANGE_G[1], BETA_RANGE_MPH_S[1]])
+    evaluations = 0
+
+    def objective(theta) -> float:
+        nonlocal evaluations
+        evaluations += 1
+        a, b = np.exp(theta)
+        track, pen = loss(train, VelocityPlanner.from_thesis_units(a, b, floor=floor))
+        return track + pen
+
+    if grid == 1:
+        theta = np.log([0.25, 1.0])
+    else:
+        candidates = [np.array([a, b]) for a in np.linspace(lo[0], hi[0], grid) for b in np.linspace(lo[1], hi[1], grid)]
+        theta = min(candidates, key=objective)
+    best = objective(theta)
+    start = tuple(float(x) for x in np.exp(theta))
+    path = [(*start, best)]
+    for _ in range(max_sweeps):
+        improved = False
+        for k in range(2):
+            for sign in (1.0, -1.0):
+                trial = theta.copy()
+                trial[k] = np.clip(trial[k] + sign * step, lo[k], hi[k])
+                val = objective(trial)
+                if val < best:
+                    theta, best, improved = trial, val, True
+                    path.append((*(float(x) for x in np.exp(theta)), best))
+                    break
+        if not improved:
+            step /= 2
+            if step < tol:
+                break
+    a, b = (float(x) for x in np.exp(theta))
+    planner = VelocityPlanner.from_thesis_units(a, b, floor=floor)
+    tr_track, pen = loss(train, planner)
+    te_track, _ = loss(test, planner)
+    race = VelocityPlanner.preset("race", floor=floor)
+    race_tr, race_pen = loss(train, race)
+    race_te, _ = loss(test, race)
+    const = best_constant_speed(train)
+    return FitResult(
+        alpha_g=a, beta_mph_s=b, train_loss=tr_track + pen, test_loss=te_track + pen, train_tracking=tr_track,
+        test_tracking=te_track, penalty=pen, constant_speed_mph=const / MPH,
+        constant_train=tracking_loss(train, [np.full(len(t), const) for t in train]),
+        constant_test=tracking_loss(test, [np.full(len(t), const) for t in test]),
+        limits_train=tracking_loss(train, [t.limit for t in train]),
+        limits_test=tracking_loss(test, [t.limit for t in test]),
+        race_train=race_tr + race_pen, race_test=race_te + race_pen, start=start, path=path,
+        evaluations=evaluations, train=train, test=test)
