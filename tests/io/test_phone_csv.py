@@ -109,8 +109,8 @@ def test_columns_are_found_by_name(tmp_path):
 
 
 def test_a_row_with_a_missing_field_names_file_and_line(tmp_path):
-    f = write(tmp_path / "bad_sensors.csv", f"{HEADER}\n{ROW}\n2.0,40.0,-79.0,3.0,0.0,-1.0,0.0,0.1,0.2\n")
-    with pytest.raises(DataFormatError, match=r"bad_sensors\.csv \(line 3\): expected 10 fields.*got 9"):
+    f = write(tmp_path / "bad_sensors.csv", f"{HEADER}\n{ROW}\n\n2.0,40.0,-79.0,3.0,0.0,-1.0,0.0,0.1,0.2\n")
+    with pytest.raises(DataFormatError, match=r"bad_sensors\.csv \(line 4\): expected 10 fields.*got 9"):
         phone_csv.read(f)
 
 

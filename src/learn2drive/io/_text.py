@@ -36,7 +36,7 @@ def read_table(path: Path, required: Sequence[str]) -> dict[str, np.ndarray]:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         raise DataFormatError(path, f"not a text file ({exc.reason} at byte {exc.start})") from None
-    lines = text.splitlines()
+    lines = [line.removesuffix("\r") for line in text.split("\n")]  # only \n counts as a line break
     if not lines or not lines[0].strip():
         raise DataFormatError(path, "empty file: expected a header line", where="line 1")
     header = [name.strip() for name in lines[0].split(",")]

@@ -123,7 +123,8 @@ def _imu(folder: Path, policy: str) -> TimeSeries:
     notes = notes + [f"gyro: {n}" for n in gyro_notes]
     if len(ta) != len(tg) or not np.array_equal(ta, tg):
         gyro = np.column_stack([np.interp(ta, tg, col) for col in gyro.T])
-        notes.append(f"gyro ({len(tg)} samples) interpolated onto the accelerometer's {len(ta)} timestamps")
+        notes.append(f"gyro ({len(tg)} samples) interpolated onto the accelerometer's {len(ta)} timestamps "
+                     "(end values held outside the gyro's span)")
     return TimeSeries("imu", ta, {"accel": accel @ FRD_TO_FLU, "gyro": gyro @ FRD_TO_FLU}, source=src,
                       frame_id="device", notes=notes + ["comma [fwd, right, down] -> x fwd, y left, z up"])
 
