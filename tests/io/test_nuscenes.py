@@ -127,6 +127,15 @@ def test_a_non_rigid_transform_is_refused(tmp_path, folder):
         nuscenes.read(tmp_path / SWEEP)
 
 
+def test_a_broken_info_json_is_named_and_other_json_files_are_passed_over(tmp_path, folder):
+    (tmp_path / SWEEP).write_bytes((folder / SWEEP).read_bytes())
+    (tmp_path / "notes.json").write_text("{not json")
+    assert "boxes" not in nuscenes.read(tmp_path)
+    (tmp_path / f"{LOG}.json").write_text('{"data_list": [')
+    with pytest.raises(DataFormatError, match=r"\+0800\.json: not valid JSON"):
+        nuscenes.read(tmp_path)
+
+
 def test_a_missing_key_names_the_json(tmp_path, folder):
     info = json.loads((folder / f"{LOG}.json").read_text())
     del info["data_list"][0]["ego2global"]

@@ -50,12 +50,19 @@ def _sweep_file(path: Path) -> Path:
 
 
 def _info_for(sweep: Path) -> tuple[dict | None, dict, Path | None]:
-    """The ``data_list`` entry describing ``sweep``, the JSON's metainfo, and the JSON file."""
-    for candidate in sorted(sweep.parent.glob("*.json")):
+    """The ``data_list`` entry describing ``sweep``, the JSON's metainfo, and the JSON file.
+
+    ``<log>.json`` is tried first and must parse; other JSON files beside it that do not parse are
+    not info files and are passed over."""
+    own = sweep.with_name(sweep.name.split("__")[0] + ".json")
+    others = sorted(p for p in sweep.parent.glob("*.json") if p != own)
+    for candidate in ([own] if own.is_file() else []) + others:
         try:
             info = json.loads(candidate.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise DataFormatError(candidate, f"not valid JSON: {exc}") from None
+            if candidate == own:
+                raise DataFormatError(candidate, f"not valid JSON: {exc}") from None
+            continue
         if not isinstance(info, dict) or not isinstance(info.get("data_list"), list):
             continue
         for entry in info["data_list"]:
