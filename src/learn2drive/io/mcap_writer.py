@@ -1,0 +1,503 @@
+"""Write a :class:`Drive` as a ROS 2 MCAP file (CDR messages) that ROS tools and Foxglove open.
+
+``write_mcap(drive, "drive.mcap")`` gives one ``.mcap`` file: rosbags' writer makes a rosbag2
+directory, whose single ``.mcap`` (it carries its own ``rosbag2`` metadata record) is moved into
+place. Any other path gives the rosbag2 directory itself (``metadata.yaml`` + ``<name>.mcap``).
+:func:`learn2drive.io.open_drive` reads either.
+
+Streams become standard messages (a topic ``/<stream>`` unless ``topics`` says otherwise):
+
+==============================  ============================================================
+stream                          message
+==============================  ============================================================
+``imu``                         ``sensor_msgs/msg/Imu`` (accel, gyro; rpy as orientation)
+``odometry``                    ``nav_msgs/msg/Odometry`` (position, rpy, velocity as twist.linear
+                                -- or speed as linear.x when there is no velocity --,
+                                angular_velocity as twist.angular)
+``gnss``                        ``sensor_msgs/msg/NavSatFix`` (latlonalt, status)
+``speed``                       ``geometry_msgs/msg/TwistStamped`` (speed as linear.x)
+``events``                      ``std_msgs/msg/Header`` (stamp, the stream's frame id)
+any other time series           ``std_msgs/msg/Float64MultiArray``: one layout dimension per field,
+                                ``label`` = field name, ``size`` = ``stride`` = elements a sample
+``points``                      ``sensor_msgs/msg/PointCloud2``: x, y, z and per-point time ``t``
+                                (absolute seconds) as FLOAT64, other fields in their own type
+``images``                      ``sensor_msgs/msg/Image``: rgb8, mono8, mono16 or 32FC1
+``boxes``                       ``visualization_msgs/msg/MarkerArray`` (a DELETEALL, then one CUBE a box)
+transforms                      ``/tf_static`` (``tf2_msgs/msg/TFMessage``)
+==============================  ============================================================
+
+Exact round trip. Stamps are integer nanoseconds: a time ``t`` is written as
+``floor(t)`` s + ``round((t - floor(t)) * 1e9)`` ns, so a float64 time that is a whole number of
+nanoseconds comes back bit for bit and any other is rounded to the nearest nanosecond. Field values
+that a message slot holds verbatim (a float64 slot for a float64 field, int8 for a GNSS status that
+fits) go there; every other field (rpy, which a quaternion cannot hold bit for bit; odometry speed;
+integer, string or extra fields) also goes, one JSON object a sample, to the ``std_msgs/msg/String``
+topic ``/learn2drive/exact/<topic>``. Topic ``/learn2drive/drive`` holds one JSON description:
+drive name and meta (NumPy arrays as base64 with their dtype), transforms as exact matrices, and
+per stream its name, kind, fields with dtype and shape, units, frame id and notes. Meta entries that
+JSON cannot hold are left out with a warning.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import os
+import re
+import shutil
+import tempfile
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.errors import MissingStreamError, ParameterError
+from learn2drive.io.drive import Drive, PointCloud, TimeSeries
+from learn2drive.io.ros import (
+    DESCRIPTOR_TOPIC,
+    EXACT_PREFIX,
+    TF_STATIC,
+    rpy_to_quat,
+    seconds_stamp,
+    to_json,
+)
+
+#: Time-series kind -> message type; kinds not listed use Float64MultiArray.
+SERIES_TYPES = {
+    "imu": "sensor_msgs/msg/Imu",
+    "odometry": "nav_msgs/msg/Odometry",
+    "gnss": "sensor_msgs/msg/NavSatFix",
+    "speed": "geometry_msgs/msg/TwistStamped",
+    "events": "std_msgs/msg/Header",
+}
+FRAME_TYPES = {
+    "points": "sensor_msgs/msg/PointCloud2",
+    "images": "sensor_msgs/msg/Image",
+    "boxes": "visualization_msgs/msg/MarkerArray",
+}
+MULTIARRAY = "std_msgs/msg/Float64MultiArray"
+_POINT_TYPES = {"i1": 1, "u1": 2, "i2": 3, "u2": 4, "i4": 5, "u4": 6, "f4": 7, "f8": 8}
+_MAX_SEC = 2**31 - 1  # builtin_interfaces/Time.sec is int32
+
+
+def _fits(arr: np.ndarray, dtype, shape: tuple[int, ...]) -> bool:
+    """True when ``arr`` (N, *shape) survives a cast to ``dtype`` and back bit for bit."""
+    if arr.shape[1:] != shape or arr.dtype.kind not in "biuf":
+        return False
+    back = arr.astype(dtype).astype(arr.dtype)
+    return bool(np.array_equal(back, arr, equal_nan=arr.dtype.kind == "f"))
+
+
+def _verbatim(stream: TimeSeries) -> set[str]:
+    """The fields the stream's message holds exactly (the rest go to the JSON companion)."""
+    f = stream.fields
+    f8 = np.float64
+    if stream.kind == "imu":
+        return {n for n in ("accel", "gyro") if _fits(f[n], f8, (3,))}
+    if stream.kind == "odometry":
+        return {n for n in ("position", "velocity", "angular_velocity") if n in f and _fits(f[n], f8, (3,))}
+    if stream.kind == "gnss":
+        return ({"latlonalt"} if _fits(f["latlonalt"], f8, (3,)) else set()) | (
+            {"status"} if "status" in f and _fits(f["status"], np.int8, ()) else set())
+    if stream.kind == "speed":
+        if "velocity" in f and _fits(f["velocity"], f8, (3,)):
+            return {"velocity"} | ({"angular_velocity"} if "angular_velocity" in f
+                                   and _fits(f["angular_velocity"], f8, (3,)) else set())
+        return {"speed"} if _fits(f["speed"], f8, ()) else set()
+    if stream.kind == "events":
+        return set()
+    return {n for n, a in f.items() if _fits(a, f8, a.shape[1:])}
+
+
+def _json_meta(meta: dict, where: str) -> dict:
+    """``meta`` without the entries JSON cannot hold (warned about), encoded by :func:`to_json`."""
+    out = {}
+    for key, value in meta.items():
+        try:
+            if not isinstance(key, str):
+                raise TypeError("the key is not a string")
+            out[key] = to_json(value)
+        except TypeError as exc:
+            warnings.warn(f"{where}: meta entry {key!r} not written to MCAP ({exc})", stacklevel=3)
+    return out
+
+
+class _Messages:
+    """Builds the ROS 2 messages of one drive with a typestore (rosbags' ROS 2 Humble set)."""
+
+    def __init__(self):
+        from rosbags.typesys import Stores, get_typestore
+
+        self.store = get_typestore(Stores.ROS2_HUMBLE)
+        self.T = self.store.types
+
+    def serialize(self, msg, msgtype: str):
+        return self.store.serialize_cdr(msg, msgtype)
+
+    def header(self, sec: int, nsec: int, frame_id: str):
+        T = self.T
+        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=int(sec), nanosec=int(nsec)),
+                                        frame_id=frame_id)
+
+    def v3(self, v, name="geometry_msgs/msg/Vector3"):
+        return self.T[name](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+    def quat(self, q):
+        return self.T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+    def series(self, s: TimeSeries, verbatim: set[str]):
+        """A function from sample i and its header to the message of a time-series stream."""
+        T, f, z3 = self.T, s.fields, np.zeros(3)
+        if s.kind == "imu":
+            q = rpy_to_quat(f["rpy"]) if "rpy" in f else None
+            has = np.isfinite(f["rpy"]).all(axis=1) if "rpy" in f else None
+            unknown = np.r_[-1.0, np.zeros(8)]
+
+            def imu(i, h):
+                return T["sensor_msgs/msg/Imu"](
+                    header=h, orientation=self.quat(q[i] if q is not None else (0, 0, 0, 1)),
+                    orientation_covariance=np.zeros(9) if has is not None and has[i] else unknown,
+                    angular_velocity=self.v3(f["gyro"][i]), angular_velocity_covariance=np.zeros(9),
+                    linear_acceleration=self.v3(f["accel"][i]), linear_acceleration_covariance=np.zeros(9))
+            return imu
+        if s.kind == "odometry":
+            q = rpy_to_quat(f["rpy"]) if "rpy" in f else np.tile([0.0, 0, 0, 1], (len(s), 1))
+            pos = f.get("position")
+            lin = f.get("velocity")
+            if lin is None or lin.shape[1:] != (3,):
+                speed = f.get("speed")
+                lin = np.zeros((len(s), 3)) if speed is None or speed.ndim != 1 else np.c_[speed, np.zeros((len(s), 2))]
+            ang = f.get("angular_velocity")
+
+            def odometry(i, h):
+                return T["nav_msgs/msg/Odometry"](
+                    header=h, child_frame_id="",
+                    pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                        pose=T["geometry_msgs/msg/Pose"](
+                            position=self.v3(pos[i] if pos is not None and pos.shape[1:] == (3,) else z3,
+                                             "geometry_msgs/msg/Point"),
+                            orientation=self.quat(q[i])),
+                        covariance=np.zeros(36)),
+                    twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                        twist=T["geometry_msgs/msg/Twist"](
+                            linear=self.v3(lin[i]),
+                            angular=self.v3(ang[i] if ang is not None and ang.shape[1:] == (3,) else z3)),
+                        covariance=np.zeros(36)))
+            return odometry
+        if s.kind == "gnss":
+            status = f["status"].astype(np.int8) if "status" in verbatim else np.zeros(len(s), np.int8)
+
+            def gnss(i, h):
+                lla = f["latlonalt"][i]
+                return T["sensor_msgs/msg/NavSatFix"](
+                    header=h, status=T["sensor_msgs/msg/NavSatStatus"](status=int(status[i]), service=1),
+                    latitude=float(lla[0]), longitude=float(lla[1]), altitude=float(lla[2]),
+                    position_covariance=np.zeros(9), position_covariance_type=0)
+            return gnss
+        if s.kind == "speed":
+            lin = f["velocity"] if "velocity" in verbatim else np.c_[f["speed"], np.zeros((len(s), 2))]
+            ang = f["angular_velocity"] if "angular_velocity" in verbatim else np.zeros((len(s), 3))
+
+            def speed(i, h):
+                return T["geometry_msgs/msg/TwistStamped"](
+                    header=h, twist=T["geometry_msgs/msg/Twist"](linear=self.v3(lin[i]), angular=self.v3(ang[i])))
+            return speed
+        if s.kind == "events":
+            return lambda i, h: h
+        names = [n for n in f if n in verbatim]
+        sizes = [int(np.prod(f[n].shape[1:], dtype=np.int64)) for n in names]
+        flat = np.column_stack([f[n].reshape(len(s), -1).astype(np.float64) for n in names]) if names \
+            else np.empty((len(s), 0))
+        dims = [T["std_msgs/msg/MultiArrayDimension"](label=n, size=k, stride=k) for n, k in zip(names, sizes)]
+        layout = T["std_msgs/msg/MultiArrayLayout"](dim=dims, data_offset=0)
+        return lambda i, h: T[MULTIARRAY](layout=layout, data=np.ascontiguousarray(flat[i]))
+
+    def cloud(self, pc: PointCloud, h, dtypes: dict[str, str], where: str):
+        """A PointCloud2 with x, y, z, t FLOAT64 and the other fields in ``dtypes``' point types."""
+        T = self.T
+        names = ["x", "y", "z", "t", *dtypes]
+        if sorted(pc.fields) != sorted(dtypes):
+            raise ParameterError(f"{where}: point fields {sorted(pc.fields)} differ from the first frame's "
+                                 f"{sorted(dtypes)}")
+        formats, kinds = ["<f8"] * 4, []
+        for n in dtypes:
+            arr = np.asarray(pc.fields[n])
+            base = np.dtype(_point_dtype(arr, n, where))
+            formats.append((base, arr.shape[1:]) if arr.ndim > 1 else base)
+            kinds.append((n, base, int(np.prod(arr.shape[1:], dtype=np.int64))))
+        rec = np.zeros(len(pc), dtype=np.dtype({"names": names, "formats": formats}))
+        rec["x"], rec["y"], rec["z"] = (np.asarray(pc.xyz, dtype=np.float64)[:, k] for k in range(3))
+        rec["t"] = np.asarray(pc.t, dtype=np.float64)
+        for n, base, _ in kinds:
+            rec[n] = np.asarray(pc.fields[n]).astype(base)
+        fields = [T["sensor_msgs/msg/PointField"](name=n, offset=rec.dtype.fields[n][1], datatype=8, count=1)
+                  for n in names[:4]]
+        fields += [T["sensor_msgs/msg/PointField"](name=n, offset=rec.dtype.fields[n][1],
+                                                   datatype=_POINT_TYPES[base.str.lstrip("<>|=")], count=count)
+                   for n, base, count in kinds]
+        step = rec.dtype.itemsize
+        return T["sensor_msgs/msg/PointCloud2"](
+            header=h, height=1, width=len(pc), fields=fields, is_bigendian=False, point_step=step,
+            row_step=step * len(pc), data=rec.view(np.uint8).reshape(-1),
+            is_dense=bool(np.isfinite(pc.xyz).all()))
+
+    def image(self, img, h, where: str):
+        img = np.asarray(img)
+        enc = {("u1", 3): "rgb8", ("u1", 2): "mono8", ("u2", 2): "mono16", ("f4", 2): "32FC1"}.get(
+            (img.dtype.str.lstrip("<>|="), img.ndim))
+        if enc is None or (img.ndim == 3 and img.shape[2] != 3):
+            raise ParameterError(f"{where}: cannot write an image of shape {img.shape} and dtype {img.dtype}; "
+                                 "images must be H x W x 3 uint8 (RGB), or H x W uint8, uint16 or float32")
+        data = np.ascontiguousarray(img, dtype=img.dtype.newbyteorder("<"))
+        return self.T["sensor_msgs/msg/Image"](
+            header=h, height=img.shape[0], width=img.shape[1], encoding=enc, is_bigendian=0,
+            step=img.shape[1] * (3 if img.ndim == 3 else 1) * img.dtype.itemsize,
+            data=data.view(np.uint8).reshape(-1))
+
+    def markers(self, boxes, h):
+        T = self.T
+        out = [T["visualization_msgs/msg/Marker"](**self._marker_defaults(h), ns="", id=0, type=1, action=3,
+                                                  pose=self._pose((0, 0, 0), 0.0), scale=self.v3((1, 1, 1)), text="")]
+        for k, b in enumerate(boxes):
+            if b.center is None or b.size is None:
+                continue  # a 2-D box has no marker; it lives in the exact companion
+            out.append(T["visualization_msgs/msg/Marker"](
+                **self._marker_defaults(h), ns=b.label, id=int(b.track_id if b.track_id is not None else k),
+                type=1, action=0, pose=self._pose(b.center, b.yaw), scale=self.v3(b.size), text=b.label))
+        return T["visualization_msgs/msg/MarkerArray"](markers=out)
+
+    def _pose(self, center, yaw):
+        return self.T["geometry_msgs/msg/Pose"](position=self.v3(center, "geometry_msgs/msg/Point"),
+                                                orientation=self.quat(rpy_to_quat([0.0, 0.0, yaw])[0]))
+
+    def _marker_defaults(self, h) -> dict:
+        T = self.T
+        return dict(header=h, color=T["std_msgs/msg/ColorRGBA"](r=0.1, g=0.8, b=0.2, a=0.5),
+                    lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False,
+                    points=[], colors=[], texture_resource="",
+                    texture=T["sensor_msgs/msg/CompressedImage"](header=h, format="", data=np.zeros(0, np.uint8)),
+                    uv_coordinates=[], mesh_resource="",
+                    mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
+                    mesh_use_embedded_materials=False)
+
+    def string(self, text: str):
+        return self.T["std_msgs/msg/String"](data=text)
+
+    def tf_static(self, drive: Drive, h):
+        T = self.T
+        out = []
+        for child, tf in drive.transforms.items():
+            m = np.asarray(tf.matrix, dtype=np.float64)
+            from scipy.spatial.transform import Rotation
+
+            q = Rotation.from_matrix(m[:3, :3]).as_quat()
+            out.append(T["geometry_msgs/msg/TransformStamped"](
+                header=self.header(h.stamp.sec, h.stamp.nanosec, tf.parent), child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](translation=self.v3(m[:3, 3]), rotation=self.quat(q))))
+        return T["tf2_msgs/msg/TFMessage"](transforms=out)
+
+
+def _point_dtype(arr: np.ndarray, name: str, where: str) -> str:
+    """The PointField type of a per-point field: its own, bool as uint8, 64-bit ints as float64 when exact."""
+    code = arr.dtype.str.lstrip("<>|=")
+    if code in _POINT_TYPES:
+        return "<" + code if arr.dtype.itemsize > 1 else code
+    if arr.dtype.kind == "b":
+        return "u1"
+    if arr.dtype.kind in "iu" and _fits(arr.reshape(len(arr), -1), np.float64, arr.reshape(len(arr), -1).shape[1:]):
+        return "<f8"
+    raise ParameterError(f"{where}: point field {name!r} of dtype {arr.dtype} has no exact PointField type")
+
+
+def _topics_of(drive: Drive, topics: dict[str, str] | None) -> dict[str, str]:
+    """Stream name -> topic, from ``{topic: stream}`` (the reader's mapping) and ``/<stream>`` defaults."""
+    if topics is not None and (not isinstance(topics, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in topics.items())):
+        raise ParameterError(f"topics must map topic names to stream names, got {topics!r}")
+    by_stream = {}
+    for topic, name in (topics or {}).items():
+        if name not in drive.streams:
+            raise MissingStreamError(f"topics names stream {name!r}, which drive {drive.name!r} does not have; "
+                                     f"it has {sorted(drive.streams)}")
+        by_stream[name] = topic if topic.startswith("/") else "/" + topic
+    for name in drive.streams:
+        by_stream.setdefault(name, "/" + re.sub(r"[^A-Za-z0-9_/]", "_", name).strip("/"))
+    for name, topic in by_stream.items():
+        if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", topic) or topic.startswith("/learn2drive") \
+                or topic == TF_STATIC:
+            raise ParameterError(f"stream {name!r}: {topic!r} is not a ROS 2 topic name learn2drive can write "
+                                 "(/word/word..., not /tf_static or /learn2drive/...)")
+    values = list(by_stream.values())
+    if dup := sorted({t for t in values if values.count(t) > 1}):
+        raise ParameterError(f"several streams would share topic(s) {dup}; give them topics")
+    return by_stream
+
+
+def _check_times(name: str, t: np.ndarray) -> None:
+    bad = ~np.isfinite(t) | (t < 0) | (t >= _MAX_SEC)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ParameterError(f"stream {name!r}, sample {i}: time {t[i]!r} cannot be an MCAP stamp "
+                             f"(needs 0 <= t < {_MAX_SEC} s)")
+
+
+def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, overwrite: bool = False,
+               compress: bool = False, progress: Callable[[int, int], None] | bool | None = None) -> Path:
+    """Write ``drive`` to ``path`` (a ``.mcap`` file, else a rosbag2 directory); returns the path.
+
+    ``topics`` maps topic names to stream names as for the reader (streams not in it go to
+    ``/<stream>``); ``compress`` zstd-compresses the MCAP chunks; ``progress`` is called as
+    ``progress(written, total)`` after each message, or ``True`` for a tqdm bar. Frames are loaded
+    one at a time, in time order across streams, so a long drive never has to fit in memory.
+    """
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    if not isinstance(drive, Drive):
+        raise ParameterError(f"write_mcap takes a Drive, not {type(drive).__name__}")
+    path = Path(path)
+    topic_of = _topics_of(drive, topics)
+    for name, s in drive.streams.items():
+        if isinstance(s, TimeSeries) or s.kind in FRAME_TYPES:
+            _check_times(name, s.t)
+        else:
+            raise ParameterError(f"stream {name!r}: no MCAP message for a {s.kind} frame stream")
+    if path.exists() and not overwrite:
+        raise ParameterError(f"{path} exists; pass overwrite=True to replace it")
+
+    msgs = _Messages()
+    plans = [_plan_stream(msgs, name, s, topic_of[name]) for name, s in drive.streams.items()]
+    start = min((float(s.t.min()) for s in drive.streams.values() if len(s.t)), default=0.0)
+    sec0, nsec0 = (int(x[0]) for x in seconds_stamp([start]))
+    desc = {"learn2drive": 1, "name": drive.name, "meta": _json_meta(drive.meta, f"drive {drive.name!r}"),
+            "transforms": {c: {"parent": tf.parent, "matrix": to_json(np.asarray(tf.matrix, dtype=np.float64))}
+                           for c, tf in drive.transforms.items()},
+            "streams": {p["name"]: p["desc"] for p in plans}}
+    total = 1 + bool(drive.transforms) + sum(len(p["stream"]) * (1 + bool(p["desc"]["exact_topic"])) for p in plans)
+    report = _progress(progress, total)
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    bag = tmp / (path.stem or "drive")
+    try:
+        writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        with writer:
+            conn = {}
+            for topic, msgtype in [(DESCRIPTOR_TOPIC, "std_msgs/msg/String"),
+                                   *([(TF_STATIC, "tf2_msgs/msg/TFMessage")] if drive.transforms else []),
+                                   *[(p["desc"]["topic"], p["desc"]["msgtype"]) for p in plans],
+                                   *[(p["desc"]["exact_topic"], "std_msgs/msg/String") for p in plans
+                                     if p["desc"]["exact_topic"]]]:
+                conn[topic] = writer.add_connection(topic, msgtype, typestore=msgs.store)
+            ns0 = sec0 * 1_000_000_000 + nsec0
+            done = 0
+            writer.write(conn[DESCRIPTOR_TOPIC], ns0, msgs.serialize(msgs.string(json.dumps(desc)),
+                                                                     "std_msgs/msg/String"))
+            if drive.transforms:
+                writer.write(conn[TF_STATIC], ns0, msgs.serialize(msgs.tf_static(drive, msgs.header(sec0, nsec0, "")),
+                                                                  "tf2_msgs/msg/TFMessage"))
+            done = 1 + bool(drive.transforms)
+            report(done)
+            gens = [_stream_messages(k, p) for k, p in enumerate(plans)]
+            for ns, _, topic, msgtype, msg in heapq.merge(*gens, key=lambda x: (x[0], x[1])):
+                writer.write(conn[topic], ns, msgs.serialize(msg, msgtype))
+                done += 1
+                report(done)
+        produced = bag / f"{bag.name}.mcap"
+        if path.exists():
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        if path.suffix == ".mcap":
+            os.replace(produced, path)
+        else:
+            os.replace(bag, path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        report(None)
+    return path
+
+
+def _progress(progress, total: int) -> Callable[[int | None], None]:
+    """``report(done)`` for a callable or a tqdm bar; ``report(None)`` closes the bar."""
+    if progress is True:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="msg", desc="write mcap")
+
+        def report(done):
+            if done is None:
+                bar.close()
+            else:
+                bar.update(done - bar.n)
+        return report
+    if progress is None or progress is False:
+        return lambda done: None
+    if not callable(progress):
+        raise ParameterError(f"progress must be a callable, True or None, not {progress!r}")
+    return lambda done: None if done is None else progress(done, total)
+
+
+def _plan_stream(msgs: _Messages, name: str, s, topic: str) -> dict:
+    """How one stream is written: its message type, the fields the companion keeps, its description."""
+    desc = {"topic": topic, "kind": s.kind, "frame_id": s.frame_id, "notes": list(s.notes), "exact_topic": None,
+            "exact_fields": []}
+    plan = {"name": name, "stream": s, "desc": desc, "msgs": msgs}
+    if isinstance(s, TimeSeries):
+        verbatim = _verbatim(s)
+        exact = [n for n in s.fields if n not in verbatim]
+        for n in exact:
+            if s.fields[n].dtype.kind not in "biufU":
+                raise ParameterError(f"stream {name!r}: field {n!r} of dtype {s.fields[n].dtype} cannot be "
+                                     "written exactly (numbers, booleans and strings can)")
+        desc.update(msgtype=SERIES_TYPES.get(s.kind, MULTIARRAY), units=dict(s.units),
+                    fields={n: {"dtype": a.dtype.str, "shape": list(a.shape[1:])} for n, a in s.fields.items()},
+                    exact_fields=exact, exact_topic=EXACT_PREFIX + topic if exact else None)
+        plan["build"] = msgs.series(s, verbatim)
+        return plan
+    desc.update(msgtype=FRAME_TYPES[s.kind], meta=_json_meta(s.meta, f"stream {name!r}"))
+    if s.kind == "points":
+        first = s[0] if len(s) else PointCloud(np.empty((0, 3)), np.empty(0))
+        if bad := {"x", "y", "z", "t"} & set(first.fields):
+            raise ParameterError(f"stream {name!r}: point fields may not be named {sorted(bad)}")
+        desc.update(point_time="absolute",
+                    point_dtypes={n: np.asarray(a).dtype.str for n, a in first.fields.items()})
+        for n, a in first.fields.items():
+            _point_dtype(np.asarray(a), n, f"stream {name!r}")
+    if s.kind == "boxes":
+        desc["exact_topic"] = EXACT_PREFIX + topic
+    return plan
+
+
+def _box_json(b) -> dict:
+    arr = {k: None if getattr(b, k) is None else np.asarray(getattr(b, k), dtype=np.float64).tolist()
+           for k in ("center", "size", "box2d")}
+    return {"label": b.label, "yaw": float(b.yaw), "track_id": None if b.track_id is None else int(b.track_id),
+            "attributes": to_json(b.attributes), **arr}
+
+
+def _stream_messages(k: int, plan: dict):
+    """(log ns, stream number, topic, type, message) of one stream in time order, built one at a time."""
+    s, desc, msgs = plan["stream"], plan["desc"], plan["msgs"]
+    sec, nsec = seconds_stamp(s.t)
+    log = sec * 1_000_000_000 + nsec
+    order = np.argsort(log, kind="stable")
+    topic, msgtype, exact_topic = desc["topic"], desc["msgtype"], desc["exact_topic"]
+    where = f"stream {plan['name']!r}"
+    for i in order:
+        h = msgs.header(sec[i], nsec[i], s.frame_id)
+        ns = int(log[i])
+        if isinstance(s, TimeSeries):
+            yield ns, k, topic, msgtype, plan["build"](i, h)
+            if exact_topic:
+                row = {n: s.fields[n][i].tolist() for n in desc["exact_fields"]}
+                yield ns, k, exact_topic, "std_msgs/msg/String", msgs.string(json.dumps(row))
+            continue
+        item = s[int(i)]
+        if s.kind == "points":
+            yield ns, k, topic, msgtype, msgs.cloud(item, h, desc["point_dtypes"], f"{where}, frame {i}")
+        elif s.kind == "images":
+            yield ns, k, topic, msgtype, msgs.image(item, h, f"{where}, frame {i}")
+        else:
+            yield ns, k, topic, msgtype, msgs.markers(item, h)
+            yield ns, k, exact_topic, "std_msgs/msg/String", msgs.string(json.dumps([_box_json(b) for b in item]))

@@ -1,0 +1,756 @@
+"""Read ROS 1 bags, ROS 2 bags (sqlite3 or MCAP storage) and bare MCAP files into a :class:`Drive`.
+
+Everything goes through ``rosbags.highlevel.AnyReader``: a ``.bag`` file is ROS 1; a rosbag2
+directory (``metadata.yaml`` beside ``.db3`` or ``.mcap`` files) is ROS 2; a bare ``.mcap`` or ``.db3``
+file is opened directly by ``rosbags.rosbag2.Reader``, which accepts storage files without a
+``metadata.yaml`` (rosbags >= 0.10), so no metadata needs to be generated. MCAP files must use
+the ``ros2`` profile with CDR messages (what ros2 bag and our writer produce).
+
+Message types and the streams they become (``SUPPORTED_TYPES``):
+
+* ``sensor_msgs/msg/Imu`` -> ``imu``: ``accel`` = linear_acceleration, ``gyro`` = angular_velocity,
+  and ``rpy`` (roll, pitch, yaw from the orientation quaternion) when some message has an
+  orientation (``orientation_covariance[0] != -1``); samples without one get NaN.
+* ``sensor_msgs/msg/NavSatFix`` -> ``gnss``: ``latlonalt`` (deg, deg, m), ``status`` (int8).
+* ``nav_msgs/msg/Odometry`` -> ``odometry``: ``position``, ``rpy``, ``velocity`` = twist.linear (in
+  the child frame, as ROS defines it), ``speed`` = its norm, ``angular_velocity`` = twist.angular.
+* ``geometry_msgs/msg/TwistStamped`` -> ``speed``: ``speed`` = linear.x, ``velocity``, ``angular_velocity``.
+* ``std_msgs/msg/Float64MultiArray`` -> ``series``: one field per layout dimension whose label names
+  it and whose size is its element count (the layout learn2drive writes); otherwise one field ``data``.
+* ``std_msgs/msg/Header`` -> ``events`` (times only).
+* ``sensor_msgs/msg/PointCloud2`` -> ``points`` frames of :class:`PointCloud` (xyz float64; every other
+  field kept with its own dtype).
+* ``sensor_msgs/msg/Image`` and ``sensor_msgs/msg/CompressedImage`` -> ``images`` frames, RGB (or
+  single-channel) arrays decoded with NumPy / OpenCV.
+* ``visualization_msgs/msg/MarkerArray`` -> ``boxes`` (CUBE markers as :class:`Box`).
+* ``/tf_static`` (``tf2_msgs/msg/TFMessage``) -> ``drive.transforms``.
+
+Time of a message is ``header.stamp`` as float64 seconds, ``sec + nanosec / 1e9``; messages without a
+header (MultiArray, MarkerArray) take the log time. Per-point time of a cloud comes from the first
+field named ``t``, ``time`` or ``timestamp``; drivers disagree on its meaning, so it is decided once per
+stream from the first cloud and recorded in ``stream.meta["point_time"]``:
+
+* an integer field holds nanoseconds after the header stamp (Ouster ``t``, uint32) -> ``relative_ns``;
+* a float field whose values exceed 1e15 holds absolute nanoseconds (Livox) -> ``absolute_ns``;
+* a float field closer to the header stamp than to zero holds absolute seconds (Hesai, learn2drive)
+  -> ``absolute``; otherwise it holds seconds relative to the stamp, possibly negative (Velodyne
+  ``time``) -> ``relative``;
+* without such a field every point takes the header stamp -> ``stamp``.
+
+Points and images are indexed, not loaded: reading a bag parses only each frame's header stamp from
+the serialized bytes, and ``stream[i]`` asks the bag for that one message (by topic and log time,
+reopening the bag lazily in the loader) and decodes it. Files written by
+:func:`learn2drive.io.mcap_writer.write_mcap` also carry a description of the drive on topic
+``/learn2drive/drive`` and, where a standard message cannot hold a field bit for bit, a JSON
+companion topic under ``/learn2drive/exact``; this reader uses both to give back the same drive.
+"""
+
+from __future__ import annotations
+
+import base64
+import functools
+import json
+import re
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError, UnknownMessageTypeError
+from learn2drive.io.drive import TIME_POLICIES, Box, Drive, FrameStream, PointCloud, TimeSeries, Transform, check_times
+
+#: ROS message type -> the kind of stream it becomes.
+SUPPORTED_TYPES: dict[str, str] = {
+    "sensor_msgs/msg/Imu": "imu",
+    "sensor_msgs/msg/NavSatFix": "gnss",
+    "nav_msgs/msg/Odometry": "odometry",
+    "geometry_msgs/msg/TwistStamped": "speed",
+    "std_msgs/msg/Float64MultiArray": "series",
+    "std_msgs/msg/Header": "events",
+    "sensor_msgs/msg/PointCloud2": "points",
+    "sensor_msgs/msg/Image": "images",
+    "sensor_msgs/msg/CompressedImage": "images",
+    "visualization_msgs/msg/MarkerArray": "boxes",
+}
+#: Topic with the JSON description of a drive written by learn2drive (std_msgs/msg/String).
+DESCRIPTOR_TOPIC = "/learn2drive/drive"
+#: Prefix of the JSON companion topics that keep fields a standard message cannot hold exactly.
+EXACT_PREFIX = "/learn2drive/exact"
+TF_STATIC = "/tf_static"
+#: Names of a per-point time field in PointCloud2, in order of preference.
+POINT_TIME_FIELDS = ("t", "time", "timestamp")
+#: Message types whose first field is a std_msgs/Header: their stamp is read from the raw bytes.
+_HEADER_FIRST = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+_FRAME_KINDS = ("points", "images")
+
+# PointField datatype -> numpy dtype (little-endian; swapped for big-endian clouds).
+POINTFIELD_DTYPES = {1: "i1", 2: "u1", 3: "<i2", 4: "<u2", 5: "<i4", 6: "<u4", 7: "<f4", 8: "<f8"}
+
+
+# --- shared with the writer -------------------------------------------------------------------
+
+def stamp_seconds(sec, nanosec) -> np.ndarray:
+    """float64 seconds of ROS stamps: ``sec + nanosec / 1e9`` (the inverse of :func:`seconds_stamp`)."""
+    return np.asarray(sec, dtype=np.float64) + np.asarray(nanosec, dtype=np.float64) / 1e9
+
+
+def seconds_stamp(t) -> tuple[np.ndarray, np.ndarray]:
+    """Integer ``(sec, nanosec)`` of float64 seconds, to the nearest nanosecond.
+
+    ``floor(t)`` and ``t - floor(t)`` are exact in float64, so a time that is a whole number of
+    nanoseconds (``t == stamp_seconds(s, n)``) comes back bit for bit; any other is rounded.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    sec = np.floor(t)
+    nsec = np.rint((t - sec) * 1e9).astype(np.int64)
+    sec = sec.astype(np.int64) + nsec // 1_000_000_000
+    return sec, nsec % 1_000_000_000
+
+
+def quat_to_rpy(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad; R = Rz(yaw) Ry(pitch) Rx(roll)) of (N, 4) x, y, z, w quaternions;
+    NaN where a quaternion has no length."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    out = np.full((len(q), 3), np.nan)
+    ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0)
+    if ok.any():
+        out[ok] = Rotation.from_quat(q[ok]).as_euler("xyz")
+    return out
+
+
+def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
+    """(N, 4) x, y, z, w quaternions of roll, pitch, yaw; identity where an angle is not finite."""
+    from scipy.spatial.transform import Rotation
+
+    rpy = np.asarray(rpy, dtype=np.float64).reshape(-1, 3)
+    out = np.tile([0.0, 0.0, 0.0, 1.0], (len(rpy), 1))
+    ok = np.isfinite(rpy).all(axis=1)
+    if ok.any():
+        out[ok] = Rotation.from_euler("xyz", rpy[ok]).as_quat()
+    return out
+
+
+def to_json(value):
+    """JSON-ready copy of ``value``: NumPy arrays become ``{"__ndarray__": dtype, "shape", "data"
+    (base64)}`` so they come back bit for bit; NumPy scalars become Python numbers.
+
+    Raises ``TypeError`` for anything else JSON cannot hold.
+    """
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biufcUS":
+            raise TypeError(f"cannot store an array of dtype {value.dtype}")
+        data = np.ascontiguousarray(value)
+        return {"__ndarray__": data.dtype.str, "shape": list(data.shape),
+                "data": base64.b64encode(data.tobytes()).decode("ascii")}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        if not all(isinstance(k, str) for k in value):
+            raise TypeError("dict keys must be strings")
+        return {k: to_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_json(v) for v in value]
+    if value is None or isinstance(value, (str, bool, int, float)):
+        return value
+    raise TypeError(f"cannot store a {type(value).__name__}")
+
+
+def from_json(value):
+    """Inverse of :func:`to_json`."""
+    if isinstance(value, dict):
+        if "__ndarray__" in value:
+            raw = base64.b64decode(value["data"])
+            return np.frombuffer(raw, dtype=np.dtype(value["__ndarray__"])).reshape(value["shape"]).copy()
+        return {k: from_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [from_json(v) for v in value]
+    return value
+
+
+def stream_name_for(topic: str) -> str:
+    """Default stream name of a topic: no leading '/', other '/' as '_'."""
+    return topic.strip("/").replace("/", "_") or "root"
+
+
+# --- detection ---------------------------------------------------------------------------------
+
+def _storage_of_dir(path: Path) -> str | None:
+    """The ``storage_identifier`` of a rosbag2 directory (sqlite3 when the metadata predates it)."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+
+    try:
+        info = YAML(typ="safe").load(meta.read_text())["rosbag2_bagfile_information"]
+    except (YAMLError, KeyError, TypeError, OSError, UnicodeDecodeError):
+        return None
+    return str(info.get("storage_identifier", "sqlite3"))
+
+
+def detect(path: Path, fmt: str) -> bool:
+    """``mcap``: a ``.mcap`` file or a rosbag2 directory with MCAP storage; ``rosbag``: a ROS 1 ``.bag``
+    file, a ``.db3`` file or a rosbag2 directory with sqlite3 storage."""
+    path = Path(path)
+    if path.is_dir():
+        storage = _storage_of_dir(path)
+        return storage == {"mcap": "mcap", "rosbag": "sqlite3"}.get(fmt)
+    if not path.is_file():
+        return False
+    try:
+        with path.open("rb") as f:
+            head = f.read(16)
+    except OSError:
+        return False
+    if fmt == "mcap":
+        return path.suffix == ".mcap" and head.startswith(b"\x89MCAP0\r\n")
+    if fmt == "rosbag":
+        return ((path.suffix == ".bag" and head.startswith(b"#ROSBAG V2.0"))
+                or (path.suffix == ".db3" and head.startswith(b"SQLite format 3")))
+    return False
+
+
+# --- opening -----------------------------------------------------------------------------------
+
+def _open(path: Path):
+    """An open ``AnyReader`` for ``path``; rosbags' errors become :class:`DataFormatError`."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import Stores, get_typestore
+
+    store = Stores.ROS1_NOETIC if path.suffix == ".bag" else Stores.ROS2_HUMBLE
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(store))
+        reader.open()
+    except (AnyReaderError, Reader1Error, Reader2Error) as exc:
+        raise DataFormatError(path, f"not a readable ROS bag / MCAP file: {exc}") from None
+    return reader
+
+
+def _stamp_from_raw(raw, is2: bool) -> tuple[int, int]:
+    """(sec, nanosec) of the std_msgs/Header that starts a serialized message."""
+    if is2:  # CDR: 4-byte encapsulation header (byte 1: little-endian flag), then int32 sec, uint32 nanosec
+        return struct.unpack_from("<iI" if raw[1] else ">iI", raw, 4)
+    return struct.unpack_from("<II", raw, 4)  # ROS 1: uint32 seq, then uint32 sec, uint32 nsec
+
+
+class _Rows:
+    """Numeric rows gathered in chunks, so that long topics do not pile up Python floats."""
+
+    def __init__(self, width: int):
+        self.width, self.chunks, self.rows = width, [], []
+
+    def append(self, row) -> None:
+        self.rows.append(row)
+        if len(self.rows) >= 8192:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self.rows:
+            self.chunks.append(np.asarray(self.rows, dtype=np.float64).reshape(-1, self.width))
+            self.rows = []
+
+    def array(self) -> np.ndarray:
+        self._flush()
+        return np.concatenate(self.chunks) if self.chunks else np.empty((0, self.width))
+
+
+def _v3(v) -> tuple[float, float, float]:
+    return (v.x, v.y, v.z)
+
+
+def _q4(q) -> tuple[float, float, float, float]:
+    return (q.x, q.y, q.z, q.w)
+
+
+# Per series kind: (row width, row of a message). Every row starts with the stamp (sec, nanosec).
+_ROW = {
+    "imu": (13, lambda m: (m.header.stamp.sec, m.header.stamp.nanosec, *_v3(m.linear_acceleration),
+                           *_v3(m.angular_velocity), *_q4(m.orientation), m.orientation_covariance[0])),
+    "gnss": (6, lambda m: (m.header.stamp.sec, m.header.stamp.nanosec, m.latitude, m.longitude, m.altitude,
+                           m.status.status)),
+    "odometry": (15, lambda m: (m.header.stamp.sec, m.header.stamp.nanosec, *_v3(m.pose.pose.position),
+                                *_q4(m.pose.pose.orientation), *_v3(m.twist.twist.linear),
+                                *_v3(m.twist.twist.angular))),
+    "speed": (8, lambda m: (m.header.stamp.sec, m.header.stamp.nanosec, *_v3(m.twist.linear),
+                            *_v3(m.twist.angular))),
+    "events": (2, lambda m: (m.stamp.sec, m.stamp.nanosec)),
+}
+
+
+def _fields_of(kind: str, a: np.ndarray) -> dict[str, np.ndarray]:
+    """The stream fields of the rows of one topic (see :data:`_ROW`)."""
+    if kind == "imu":
+        out = {"accel": a[:, 2:5], "gyro": a[:, 5:8]}
+        has = a[:, 12] != -1
+        if has.any():
+            rpy = quat_to_rpy(a[:, 8:12])
+            rpy[~has] = np.nan
+            out["rpy"] = rpy
+        return out
+    if kind == "gnss":
+        return {"latlonalt": a[:, 2:5], "status": a[:, 5].astype(np.int8)}
+    if kind == "odometry":
+        return {"position": a[:, 2:5], "rpy": quat_to_rpy(a[:, 5:9]), "velocity": a[:, 9:12],
+                "speed": np.linalg.norm(a[:, 9:12], axis=1), "angular_velocity": a[:, 12:15]}
+    if kind == "speed":
+        return {"speed": a[:, 2].copy(), "velocity": a[:, 2:5], "angular_velocity": a[:, 5:8]}
+    return {}
+
+
+def _multiarray_fields(source: str, arrays: list[np.ndarray], layouts: list[tuple]) -> dict[str, np.ndarray]:
+    """Fields of Float64MultiArray messages: one per labelled dimension (label, size), else ``data``."""
+    if not arrays:
+        return {}
+    first = layouts[0]
+    labelled = (first and all(lab and re.fullmatch(r"[^\s]+", lab) for lab, _ in first)
+                and all(lay == first for lay in layouts) and sum(n for _, n in first) == len(arrays[0]))
+    lengths = {len(a) for a in arrays}
+    if len(lengths) != 1:
+        raise DataFormatError(source, f"Float64MultiArray messages change length ({sorted(lengths)[:5]})")
+    data = np.stack(arrays) if arrays[0].size else np.empty((len(arrays), 0))
+    if not labelled:
+        return {"data": data}
+    out, pos = {}, 0
+    for label, n in first:
+        out[label] = data[:, pos:pos + n]
+        pos += n
+    return out
+
+
+def _check_mapping(topics) -> dict[str, str] | None:
+    if topics is None:
+        return None
+    if not isinstance(topics, dict) or not all(isinstance(k, str) and isinstance(v, str) and k and v
+                                               for k, v in topics.items()):
+        raise ParameterError(f"topics must map topic names to stream names (strings), got {topics!r}")
+    names = list(topics.values())
+    if dup := sorted({n for n in names if names.count(n) > 1}):
+        raise ParameterError(f"topics maps several topics to the same stream: {dup}")
+    return dict(topics)
+
+
+def _listing(available: dict[str, str | None]) -> str:
+    return ", ".join(f"{t} ({ty})" for t, ty in sorted(available.items())) or "none"
+
+
+def _plan(path: Path, available: dict[str, str | None], mapping: dict[str, str] | None,
+          desc: dict | None) -> tuple[dict[str, tuple[str, str]], dict[str, str | None]]:
+    """Which topics become which streams: ``{topic: (stream name, kind)}``, and the skipped topics."""
+    by_topic = {s["topic"]: (name, s["kind"]) for name, s in (desc or {}).get("streams", {}).items()}
+    internal = {TF_STATIC} | ({DESCRIPTOR_TOPIC} if desc else set())
+    internal |= {t for t in available if desc and t.startswith(EXACT_PREFIX + "/")}
+    plan: dict[str, tuple[str, str]] = {}
+    if mapping is not None:
+        for topic, name in mapping.items():
+            if topic not in available:
+                raise MissingStreamError(f"{path}: topic {topic!r} is not in the log; it has: {_listing(available)}")
+            msgtype = available[topic]
+            if msgtype not in SUPPORTED_TYPES:
+                raise UnknownMessageTypeError(
+                    f"{path}: topic {topic!r} has type {msgtype}, which learn2drive does not read; "
+                    f"supported: {', '.join(SUPPORTED_TYPES)}")
+            plan[topic] = (name, by_topic.get(topic, (name, SUPPORTED_TYPES[msgtype]))[1])
+    else:
+        taken: set[str] = set()
+        for topic, msgtype in sorted(available.items(), key=lambda kv: kv[0]):
+            if topic in internal or msgtype not in SUPPORTED_TYPES:
+                continue
+            name, kind = by_topic.get(topic, (stream_name_for(topic), SUPPORTED_TYPES[msgtype]))
+            base, n = name, 2
+            while name in taken:
+                name, n = f"{base}_{n}", n + 1
+            taken.add(name)
+            plan[topic] = (name, kind)
+        if desc:  # the drive's own order
+            order = {s["topic"]: i for i, s in enumerate(desc["streams"].values())}
+            plan = dict(sorted(plan.items(), key=lambda kv: order.get(kv[0], len(order))))
+    skipped = {t: ty for t, ty in available.items() if t not in plan and t not in internal}
+    return plan, skipped
+
+
+# --- decoding frames ---------------------------------------------------------------------------
+
+def _cloud_array(msg, source: str, where: str) -> np.ndarray:
+    """The points of a PointCloud2 as a NumPy structured array (one record a point)."""
+    order = ">" if msg.is_bigendian else "<"
+    names, formats, offsets = [], [], []
+    for f in msg.fields:
+        base = POINTFIELD_DTYPES.get(f.datatype)
+        if base is None or f.name in names or not f.name:
+            continue
+        dt = np.dtype(base).newbyteorder(order) if np.dtype(base).itemsize > 1 else np.dtype(base)
+        names.append(f.name)
+        formats.append((dt, (f.count,)) if f.count > 1 else dt)
+        offsets.append(f.offset)
+    n = msg.height * msg.width
+    try:
+        dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": msg.point_step})
+        data = np.asarray(msg.data, dtype=np.uint8)
+        rows = data[: msg.height * msg.row_step].reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
+        return np.ascontiguousarray(rows).view(dtype).reshape(n)
+    except (ValueError, TypeError) as exc:
+        raise DataFormatError(source, f"bad PointCloud2 layout: {exc}", where=where) from None
+
+
+def _time_field(names) -> str | None:
+    return next((n for n in POINT_TIME_FIELDS if n in names), None)
+
+
+def point_time_mode(msg, source: str = "") -> str:
+    """How a cloud's per-point time field is meant (see the module docstring)."""
+    arr = _cloud_array(msg, source, "first cloud")
+    name = _time_field(arr.dtype.names or ())
+    if name is None:
+        return "stamp"
+    v = np.asarray(arr[name], dtype=np.float64).ravel()
+    if arr.dtype[name].kind in "iu":
+        return "relative_ns"
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return "stamp"
+    med = float(np.median(v))
+    if abs(med) > 1e15:
+        return "absolute_ns"
+    stamp = float(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec))
+    return "absolute" if abs(med - stamp) < abs(med) else "relative"
+
+
+def decode_cloud(msg, *, source: str, where: str, time_mode: str, dtypes: dict[str, str] | None = None
+                 ) -> PointCloud:
+    """A :class:`PointCloud` from a PointCloud2: xyz float64, per-point time by ``time_mode``, other
+    fields kept (cast to ``dtypes`` where the writer recorded the original dtype)."""
+    arr = _cloud_array(msg, source, where)
+    names = arr.dtype.names or ()
+    if missing := [c for c in "xyz" if c not in names]:
+        raise DataFormatError(source, f"PointCloud2 without field(s) {missing}; it has {list(names)}", where=where)
+    xyz = np.column_stack([arr[c].astype(np.float64) for c in "xyz"]) if len(arr) else np.empty((0, 3))
+    stamp = float(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec))
+    tname = _time_field(names) if time_mode != "stamp" else None
+    if tname is None:
+        t = np.full(len(arr), stamp)
+    else:
+        v = arr[tname].astype(np.float64)
+        t = {"absolute": v, "relative": stamp + v, "relative_ns": stamp + v * 1e-9,
+             "absolute_ns": v * 1e-9}[time_mode]
+    dtypes = dtypes or {}
+    fields = {n: np.ascontiguousarray(arr[n]).astype(np.dtype(dtypes.get(n, arr.dtype[n].base.newbyteorder("="))))
+              for n in names if n not in ("x", "y", "z", tname)}
+    return PointCloud(xyz=xyz, t=t, fields=fields)
+
+
+_RAW_ENCODINGS = {  # encoding -> (numpy dtype, channels)
+    "rgb8": ("u1", 3), "bgr8": ("u1", 3), "rgba8": ("u1", 4), "bgra8": ("u1", 4), "mono8": ("u1", 1),
+    "8UC1": ("u1", 1), "8UC3": ("u1", 3), "mono16": ("u2", 1), "16UC1": ("u2", 1), "32FC1": ("f4", 1),
+    "yuv422": ("u1", 2), "uyvy": ("u1", 2), "yuv422_yuy2": ("u1", 2), "yuyv": ("u1", 2),
+    "bayer_rggb8": ("u1", 1), "bayer_bggr8": ("u1", 1), "bayer_gbrg8": ("u1", 1), "bayer_grbg8": ("u1", 1),
+}
+
+
+def decode_image(msg, *, source: str, where: str) -> np.ndarray:
+    """An RGB (H x W x 3) or single-channel (H x W) array from an Image or CompressedImage.
+
+    8-bit colour becomes RGB (alpha dropped, Bayer demosaiced, YUV converted); mono16 / 16UC1 stay
+    uint16 and 32FC1 stays float32 (depth), so that nothing is lost.
+    """
+    import cv2
+
+    if hasattr(msg, "format"):  # CompressedImage
+        img = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise DataFormatError(source, f"cannot decode {msg.format!r} compressed image", where=where)
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+        return img
+    enc = msg.encoding
+    if enc not in _RAW_ENCODINGS:
+        raise DataFormatError(source, f"image encoding {enc!r} not supported; supported: "
+                              + ", ".join(_RAW_ENCODINGS), where=where)
+    base, ch = _RAW_ENCODINGS[enc]
+    dt = np.dtype(base).newbyteorder(">" if msg.is_bigendian else "<")
+    row = msg.width * ch * dt.itemsize
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if msg.step < row or len(data) < msg.step * msg.height:
+        raise DataFormatError(source, f"{enc} image of {msg.width}x{msg.height} with step {msg.step} "
+                              f"and {len(data)} bytes", where=where)
+    rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
+    img = np.ascontiguousarray(rows).view(dt).astype(dt.newbyteorder("="))
+    img = img.reshape((msg.height, msg.width, ch)) if ch > 1 else img.reshape(msg.height, msg.width)
+    conv = {"bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, "bgra8": cv2.COLOR_BGRA2RGB,
+            "yuv422": cv2.COLOR_YUV2RGB_UYVY, "uyvy": cv2.COLOR_YUV2RGB_UYVY,
+            "yuv422_yuy2": cv2.COLOR_YUV2RGB_YUY2, "yuyv": cv2.COLOR_YUV2RGB_YUY2,
+            "bayer_rggb8": cv2.COLOR_BayerRG2RGB, "bayer_bggr8": cv2.COLOR_BayerBG2RGB,
+            "bayer_gbrg8": cv2.COLOR_BayerGB2RGB, "bayer_grbg8": cv2.COLOR_BayerGR2RGB}.get(enc)
+    return cv2.cvtColor(img, conv) if conv is not None else img
+
+
+def _boxes_of_markers(msg) -> list[Box]:
+    """CUBE markers of a MarkerArray as boxes (label from ns, else text; yaw from the orientation)."""
+    boxes = []
+    for m in msg.markers:
+        if m.action not in (0, 1) or m.type != 1:  # ADD / MODIFY of a CUBE
+            continue
+        yaw = float(quat_to_rpy(np.array([_q4(m.pose.orientation)]))[0, 2])
+        boxes.append(Box(label=m.ns or m.text, center=np.array(_v3(m.pose.position)),
+                         size=np.array(_v3(m.scale)), yaw=yaw, track_id=int(m.id)))
+    return boxes
+
+
+def _boxes_of_json(items: list[dict]) -> list[Box]:
+    out = []
+    for b in items:
+        arr = {k: None if b.get(k) is None else np.asarray(b[k], dtype=np.float64) for k in ("center", "size", "box2d")}
+        out.append(Box(label=b["label"], yaw=b["yaw"], track_id=b["track_id"],
+                       attributes=from_json(b["attributes"]), **arr))
+    return out
+
+
+class MessageLoader:
+    """Loads frame ``i`` of one topic on demand: asks the bag for the message at its log time and
+    decodes it. The bag is opened on first use and kept open; pickling drops the open reader, so
+    a stream can be sent to worker processes."""
+
+    def __init__(self, path: Path, topic: str, log_ns: np.ndarray, ordinal: np.ndarray, decode):
+        self.path, self.topic, self.decode = Path(path), topic, decode
+        self.log_ns, self.ordinal = log_ns, ordinal
+        self._reader = None
+        self._conns = None
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_reader"] = state["_conns"] = None
+        return state
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = self._conns = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 -- interpreter shutdown: nothing to report to
+            pass
+
+    def __call__(self, i: int):
+        if self._reader is None:
+            self._reader = _open(self.path)
+            self._conns = [c for c in self._reader.connections if c.topic == self.topic]
+        ns, k = int(self.log_ns[i]), int(self.ordinal[i])
+        where = f"topic {self.topic}, message {i}, log time {ns} ns"
+        for j, (conn, _, raw) in enumerate(self._reader.messages(self._conns, start=ns, stop=ns + 1)):
+            if j == k:
+                return self.decode(self._reader.deserialize(raw, conn.msgtype), where=where)
+        raise DataFormatError(self.path, "message indexed when the log was read is no longer there", where=where)
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+def read(path: Path, fmt: str, *, time_policy: str = "raise", topics: dict[str, str] | None = None,
+         **options) -> Drive:
+    """Read a ROS 1 / ROS 2 bag or MCAP file into a :class:`Drive`.
+
+    ``topics`` maps topic names to stream names and reads only those (a missing topic raises
+    :class:`MissingStreamError` listing what the log has; an unsupported type raises
+    :class:`UnknownMessageTypeError`). Without it every topic of a supported type becomes a stream
+    named after the topic; the others are listed in ``drive.meta["skipped_topics"]``.
+    """
+    if options:
+        raise ParameterError(f"unknown option(s) for ROS logs: {sorted(options)}; the reader takes "
+                             "time_policy and topics")
+    if time_policy not in TIME_POLICIES:
+        raise ParameterError(f"time policy must be one of {TIME_POLICIES}, not {time_policy!r}")
+    mapping = _check_mapping(topics)
+    path = Path(path)
+    reader = _open(path)
+    try:
+        return _read_open(reader, path, fmt, time_policy, mapping)
+    finally:
+        reader.close()
+
+
+def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive:
+    from rosbags.highlevel import AnyReaderError
+
+    available = {t: info.msgtype for t, info in reader.topics.items()}
+    conns_of = {}
+    for c in reader.connections:
+        conns_of.setdefault(c.topic, []).append(c)
+    desc = None
+    if available.get(DESCRIPTOR_TOPIC) == "std_msgs/msg/String":
+        for conn, _, raw in reader.messages(conns_of[DESCRIPTOR_TOPIC]):
+            try:
+                desc = json.loads(reader.deserialize(raw, conn.msgtype).data)
+            except (json.JSONDecodeError, AnyReaderError) as exc:
+                raise DataFormatError(path, f"bad drive description: {exc}", where=DESCRIPTOR_TOPIC) from None
+            break
+    plan, skipped = _plan(path, available, mapping, desc)
+    desc_of = {s["topic"]: s for s in (desc or {}).get("streams", {}).values()}
+    exact_topics = {s["exact_topic"]: s["topic"] for s in desc_of.values()
+                    if s.get("exact_topic") and s["topic"] in plan and s["exact_topic"] in available}
+
+    type_kind = {t: SUPPORTED_TYPES[available[t]] for t in plan}  # what the message holds
+    rows = {t: _Rows(_ROW[k][0]) for t, k in type_kind.items() if k in _ROW}
+    multi = {t: ([], [], []) for t, k in type_kind.items() if k == "series"}  # log ns, data, layout
+    frames = {t: ([], [], []) for t, k in type_kind.items() if k in _FRAME_KINDS}  # log ns, sec, nsec
+    boxes = {t: ([], []) for t, k in type_kind.items() if k == "boxes"}  # log ns, messages
+    exact = {t: [] for t in exact_topics.values()}
+    first_msg: dict[str, Any] = {}
+    frame_ids: dict[str, str] = {}
+    tf_msgs = []
+
+    wanted = [c for t in [*plan, *exact_topics, TF_STATIC] for c in conns_of.get(t, [])]
+    for conn, log_ns, raw in reader.messages(wanted) if wanted else ():
+        topic = conn.topic
+        where = f"topic {topic}, log time {log_ns} ns"
+        try:
+            if topic in frames:
+                sec, nsec = _stamp_from_raw(raw, reader.is2)
+                lst = frames[topic]
+                lst[0].append(log_ns), lst[1].append(sec), lst[2].append(nsec)
+                if topic not in first_msg:
+                    first_msg[topic] = reader.deserialize(raw, conn.msgtype)
+                continue
+            msg = reader.deserialize(raw, conn.msgtype)
+            if topic in exact_topics:
+                exact[exact_topics[topic]].append(json.loads(msg.data))
+            elif topic == TF_STATIC:
+                tf_msgs.append(msg)
+            elif topic in rows:
+                rows[topic].append(_ROW[type_kind[topic]][1](msg))
+                if topic not in frame_ids:
+                    frame_ids[topic] = (msg.header if hasattr(msg, "header") else msg).frame_id
+            elif topic in multi:
+                multi[topic][0].append(log_ns)
+                multi[topic][1].append(np.asarray(msg.data, dtype=np.float64))
+                multi[topic][2].append(tuple((d.label, d.size) for d in msg.layout.dim))
+            elif topic in boxes:
+                boxes[topic][0].append(log_ns)
+                boxes[topic][1].append(msg)
+        except (AnyReaderError, struct.error, json.JSONDecodeError, AttributeError, IndexError) as exc:
+            raise DataFormatError(path, f"cannot decode {conn.msgtype}: {exc}", where=where) from None
+
+    drive = Drive(name=(desc or {}).get("name") or (path.stem if path.is_file() else path.name))
+    for topic, (name, kind) in plan.items():
+        source = f"{path}:{topic}"
+        d = desc_of.get(topic)
+        if topic in frames:
+            drive.add(name, _frame_stream(path, topic, kind, available[topic], frames[topic], first_msg.get(topic),
+                                          d, time_policy, source))
+            continue
+        if topic in boxes:
+            log_ns, msgs = boxes[topic]
+            t = stamp_seconds(*np.divmod(np.asarray(log_ns, dtype=np.int64), 1_000_000_000))
+            items = ([_boxes_of_json(x) for x in exact[topic]] if d and d.get("exact_topic") in exact_topics
+                     else [_boxes_of_markers(m) for m in msgs])
+            if len(items) != len(t):
+                raise DataFormatError(path, f"{len(items)} exact box lists for {len(t)} MarkerArray messages",
+                                      where=f"topic {topic}")
+            t, idx, notes = check_times(t, source=source, policy=time_policy)
+            if idx is not None:
+                items = [items[i] for i in idx]
+            frame_id = (d or {}).get("frame_id") or next((m.markers[0].header.frame_id for m in msgs if m.markers), "")
+            drive.add(name, FrameStream.from_items("boxes", t, items, source=source, frame_id=frame_id,
+                                                   meta=from_json(d["meta"]) if d else {"msgtype": available[topic],
+                                                                                        "topic": topic},
+                                                   notes=(d or {}).get("notes", []) + notes))
+            continue
+        if topic in multi:
+            log_ns, arrays, layouts = multi[topic]
+            t = stamp_seconds(*np.divmod(np.asarray(log_ns, dtype=np.int64), 1_000_000_000))
+            fields = _multiarray_fields(source, arrays, layouts)
+            frame_id = "base_link"
+        else:
+            a = rows[topic].array()
+            t = stamp_seconds(a[:, 0], a[:, 1])
+            fields = _fields_of(SUPPORTED_TYPES[available[topic]], a)
+            frame_id = frame_ids.get(topic, "base_link")
+        units: dict[str, str] = {}
+        notes: list[str] = []
+        if d:
+            fields = _restore_fields(path, topic, d, fields, exact.get(topic), len(t))
+            units, notes, frame_id = dict(d.get("units", {})), list(d.get("notes", [])), d.get("frame_id", frame_id)
+        t, idx, new_notes = check_times(t, source=source, policy=time_policy)
+        if idx is not None:
+            fields = {k: v[idx] for k, v in fields.items()}
+        drive.add(name, TimeSeries(kind=kind, t=t, fields=fields, units=units, source=source, frame_id=frame_id,
+                                   notes=notes + new_notes))
+
+    drive.transforms = _transforms(desc, tf_msgs)
+    if desc:
+        drive.meta = from_json(desc.get("meta", {}))
+    else:
+        drive.meta = {"source": str(path), "format": fmt}
+    if skipped:
+        drive.meta["skipped_topics"] = skipped
+    return drive
+
+
+def _restore_fields(path: Path, topic: str, d: dict, decoded: dict, exact: list | None, n: int) -> dict:
+    """The fields a learn2drive file recorded for a stream: from the message where it holds them
+    verbatim, else from the JSON companion; each with its original dtype and shape."""
+    exact_names = d.get("exact_fields", [])
+    if exact_names and (exact is None or len(exact) != n):
+        raise DataFormatError(path, f"the exact companion of {topic} has {0 if exact is None else len(exact)} "
+                              f"messages for {n} samples", where=d.get("exact_topic"))
+    out = {}
+    for name, spec in d["fields"].items():
+        dtype, shape = np.dtype(spec["dtype"]), tuple(spec["shape"])
+        if n == 0:
+            values = np.empty((0, *shape), dtype)
+        elif name in exact_names:
+            values = np.asarray([row[name] for row in exact], dtype=dtype) if n else np.empty(0, dtype)
+        elif name in decoded:
+            values = decoded[name].astype(dtype)
+        else:
+            raise DataFormatError(path, f"field {name!r} is neither in the messages nor in the companion",
+                                  where=f"topic {topic}")
+        out[name] = values.reshape((n, *shape))
+    return out
+
+
+def _frame_stream(path, topic, kind, msgtype, index, first, d, time_policy, source) -> FrameStream:
+    log_ns, sec, nsec = (np.asarray(x, dtype=np.int64) for x in index)
+    t = stamp_seconds(sec, nsec)
+    ordinal = np.zeros(len(log_ns), dtype=np.int64)  # position among messages of the topic at one log time
+    for i in range(1, len(log_ns)):
+        if log_ns[i] == log_ns[i - 1]:
+            ordinal[i] = ordinal[i - 1] + 1
+    meta = from_json(d["meta"]) if d else {"msgtype": msgtype, "topic": topic}
+    if kind == "points":
+        time_mode = d.get("point_time", "absolute") if d else (point_time_mode(first, source) if first else "stamp")
+        if not d:
+            meta["point_time"] = time_mode
+        decode = functools.partial(decode_cloud, source=source, time_mode=time_mode,
+                                   dtypes=(d or {}).get("point_dtypes"))
+    else:
+        decode = functools.partial(decode_image, source=source)
+    frame_id = d.get("frame_id", "") if d else (first.header.frame_id if first is not None else "")
+    t, idx, notes = check_times(t, source=source, policy=time_policy)
+    loader = MessageLoader(path, topic, log_ns, ordinal, decode)
+    return FrameStream(kind=kind, t=t, loader=loader, source=source, frame_id=frame_id, meta=meta,
+                       notes=(d or {}).get("notes", []) + notes,
+                       index=idx if idx is not None else None)
+
+
+def _transforms(desc: dict | None, tf_msgs: list) -> dict[str, Transform]:
+    """Static transforms: exact matrices from a learn2drive description, else from /tf_static."""
+    if desc and "transforms" in desc:
+        return {child: Transform(x["parent"], child, from_json(x["matrix"]))
+                for child, x in desc["transforms"].items()}
+    from scipy.spatial.transform import Rotation
+
+    out = {}
+    for msg in tf_msgs:
+        for ts in msg.transforms:
+            m = np.eye(4)
+            q = _q4(ts.transform.rotation)
+            m[:3, :3] = Rotation.from_quat(q).as_matrix() if np.linalg.norm(q) > 0 else np.eye(3)
+            m[:3, 3] = _v3(ts.transform.translation)
+            out[ts.child_frame_id] = Transform(ts.header.frame_id, ts.child_frame_id, m)
+    return out
