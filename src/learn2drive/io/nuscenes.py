@@ -84,21 +84,29 @@ def _rigid(matrix, source: Path, key: str) -> np.ndarray:
     return m
 
 
-def read_points(sweep: Path, features: int = POINT_FEATURES) -> np.ndarray:
-    """The raw float32 (N, features) array of a sweep file."""
-    size = sweep.stat().st_size
-    row = 4 * features
+def _check_size(sweep: Path, features: int) -> None:
+    """Refuse a file that does not hold whole points (from its size alone)."""
+    if features < 3:
+        raise DataFormatError(sweep, f"a point needs at least x, y, z; the info says {features} values")
+    size, row = sweep.stat().st_size, 4 * features
     if size % row:
         raise DataFormatError(sweep, f"size {size} bytes is not a multiple of {row} "
                                      f"({features} float32 values a point)")
+
+
+def read_points(sweep: Path, features: int = POINT_FEATURES) -> np.ndarray:
+    """The raw float32 (N, features) array of a sweep file."""
+    _check_size(sweep, features)
     return np.fromfile(sweep, dtype=np.float32).reshape(-1, features)
 
 
 def _point_loader(sweep: Path, features: int, t: float):
     def load(_: int) -> PointCloud:
         p = read_points(sweep, features)
-        return PointCloud(xyz=p[:, :3].astype(np.float64), t=np.full(len(p), t),
-                          fields={"intensity": p[:, 3], "ring": p[:, 4].astype(np.uint8)})
+        fields = {"intensity": p[:, 3]} if features > 3 else {}
+        if features > 4:
+            fields["ring"] = p[:, 4].astype(np.uint8)
+        return PointCloud(xyz=p[:, :3].astype(np.float64), t=np.full(len(p), t), fields=fields)
     return load
 
 
@@ -187,7 +195,7 @@ def read(path: Path, fmt: str = "nuscenes_sweep", *, time_policy: str = "raise",
             features = int(entry["lidar_points"].get("num_pts_feats", POINT_FEATURES))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise DataFormatError(info_file, f"unexpected info layout for {sweep.name}: {exc!r}") from None
-    read_points(sweep, features)  # size check now, not at first access
+    _check_size(sweep, features)  # now, not at first access
     drive.add("lidar_top", FrameStream("points", t, _point_loader(sweep, features, float(t[0])), source=str(sweep),
                                        frame_id="lidar_top",
                                        notes=notes + ["per-point times not recorded: every point has the "
