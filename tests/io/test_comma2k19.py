@@ -151,6 +151,23 @@ def test_t_and_value_of_different_lengths_name_the_folder(tmp_path):
         comma2k19.read(tmp_path)
 
 
+def test_pose_arrays_must_match_frame_times(tmp_path):
+    save(tmp_path / "global_pose/frame_times", np.arange(3.0))
+    save(tmp_path / "global_pose/frame_positions", np.zeros((3, 3)))
+    save(tmp_path / "global_pose/frame_orientations", np.zeros((2, 4)))
+    with pytest.raises(DataFormatError, match=r"frame_orientations: expected shape \(3, 4\)"):
+        comma2k19.read(tmp_path)
+
+
+def test_a_truncated_file_is_named(tmp_path):
+    save(tmp_path / "processed_log/CAN/speed/t", np.arange(100.0))
+    save(tmp_path / "processed_log/CAN/speed/value", np.ones((100, 1)))
+    raw = (tmp_path / "processed_log/CAN/speed/value").read_bytes()
+    (tmp_path / "processed_log/CAN/speed/value").write_bytes(raw[:300])
+    with pytest.raises(DataFormatError, match="speed/value: not a plain .npy"):
+        comma2k19.read(tmp_path)
+
+
 def test_repeated_timestamp_raises_naming_file_and_sample(tmp_path):
     save(tmp_path / "processed_log/CAN/speed/t", np.array([0.0, 0.1, 0.1, 0.2]))
     save(tmp_path / "processed_log/CAN/speed/value", np.ones((4, 1)))

@@ -46,28 +46,31 @@ def _npy(path: Path) -> np.ndarray:
         return np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise DataFormatError(path, "missing file") from None
-    except ValueError as exc:
+    except (ValueError, EOFError) as exc:
         raise DataFormatError(path, f"not a plain .npy array: {exc}") from None
 
 
-def _signal(folder: Path, policy: str, name: str = "value") -> tuple[np.ndarray, np.ndarray, list[str], str]:
+def _signal(folder: Path, policy: str) -> tuple[np.ndarray, np.ndarray, list[str], str]:
     """``(t, value, notes, source)`` of one signal folder, times checked under ``policy``."""
-    t_raw, value = _npy(folder / "t"), _npy(folder / name)
+    t_raw, value = _npy(folder / "t"), _npy(folder / "value")
+    if t_raw.ndim != 1 or value.ndim == 0:
+        raise DataFormatError(folder, f"expected t (N,) and value (N, ...), got {t_raw.shape} and {value.shape}")
     if len(t_raw) != len(value):
-        raise DataFormatError(folder, f"{len(t_raw)} timestamps in 't' but {len(value)} rows in {name!r}")
+        raise DataFormatError(folder, f"{len(t_raw)} timestamps in 't' but {len(value)} rows in 'value'")
     t, index, notes = check_times(t_raw, source=str(folder / "t"), policy=policy)
     return t, value if index is None else value[index], notes, str(folder)
 
 
 def _pose_arrays(folder: Path, policy: str) -> tuple[np.ndarray, dict[str, np.ndarray], list[str]]:
-    names = ("frame_positions", "frame_orientations", "frame_velocities")
+    widths = {"frame_positions": 3, "frame_orientations": 4, "frame_velocities": 3}
     t_raw = _npy(folder / "frame_times")
+    if t_raw.ndim != 1:
+        raise DataFormatError(folder / "frame_times", f"expected shape (N,), got {t_raw.shape}")
     arrays = {}
-    for name in names:
+    for name, width in widths.items():
         arrays[name] = _npy(folder / name)
-        if arrays[name].shape != (len(t_raw), 4 if name == "frame_orientations" else 3):
-            raise DataFormatError(folder / name, f"expected shape ({len(t_raw)}, "
-                                  f"{4 if name == 'frame_orientations' else 3}) to match frame_times, "
+        if arrays[name].shape != (len(t_raw), width):
+            raise DataFormatError(folder / name, f"expected shape ({len(t_raw)}, {width}) to match frame_times, "
                                   f"got {arrays[name].shape}")
     t, index, notes = check_times(t_raw, source=str(folder / "frame_times"), policy=policy)
     if index is not None:
