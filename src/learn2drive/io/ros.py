@@ -78,6 +78,7 @@ DESCRIPTOR_TOPIC = "/learn2drive/drive"
 #: Prefix of the JSON companion topics that keep fields a standard message cannot hold exactly.
 EXACT_PREFIX = "/learn2drive/exact"
 TF_STATIC = "/tf_static"
+_TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 #: Names of a per-point time field in PointCloud2, in order of preference.
 POINT_TIME_FIELDS = ("t", "time", "timestamp")
 #: Message types whose first field is a std_msgs/Header: their stamp is read from the raw bytes.
@@ -343,7 +344,8 @@ def _plan(path: Path, available: dict[str, str | None], mapping: dict[str, str] 
           desc: dict | None) -> tuple[dict[str, tuple[str, str]], dict[str, str | None]]:
     """Which topics become which streams: ``{topic: (stream name, kind)}``, and the skipped topics."""
     by_topic = {s["topic"]: (name, s["kind"]) for name, s in (desc or {}).get("streams", {}).items()}
-    internal = {TF_STATIC} | ({DESCRIPTOR_TOPIC} if desc else set())
+    internal = ({TF_STATIC} if available.get(TF_STATIC) in _TF_TYPES else set()) | (
+        {DESCRIPTOR_TOPIC} if desc else set())
     internal |= {t for t in available if desc and t.startswith(EXACT_PREFIX + "/")}
     plan: dict[str, tuple[str, str]] = {}
     if mapping is not None:
@@ -604,7 +606,8 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
     frame_ids: dict[str, str] = {}
     tf_msgs = []
 
-    wanted = [c for t in [*plan, *exact_topics, TF_STATIC] for c in conns_of.get(t, [])]
+    tf_topics = [TF_STATIC] if available.get(TF_STATIC) in _TF_TYPES else []
+    wanted = [c for t in [*plan, *exact_topics, *tf_topics] for c in conns_of.get(t, [])]
     for conn, log_ns, raw in reader.messages(wanted) if wanted else ():
         topic = conn.topic
         where = f"topic {topic}, log time {log_ns} ns"
