@@ -1,0 +1,147 @@
+"""Reader throughput on the real sample data: learn2drive's readers vs a plain per-file numpy loop.
+
+* KITTI OXTS: every drive under ``$LEARN2DRIVE_DATA/imu/kitti_oxts`` through :func:`open_drive`
+  vs ``np.loadtxt`` on each packet file plus ``datetime.strptime`` on each timestamp line (the
+  pykitti way). Samples = OXTS packets.
+* comma2k19: the segment under ``imu/comma2k19`` through :func:`open_drive` vs ``np.load`` of each
+  file the reader uses. Samples = rows of every stream (``t`` files for the baseline).
+
+Both sides run in the same process on a warm page cache (one untimed pass first), alternating,
+``--repeat`` times; the table shows the best run and the median. Writes ``benchmarks/results/io.json``.
+Run: ``.venv/bin/python benchmarks/io.py [--repeat N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.util
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.io import open_drive, shared_data_root
+
+RESULTS = Path(__file__).resolve().parent / "results" / "io.json"
+
+COMMA_FILES = [
+    "processed_log/IMU/accelerometer", "processed_log/IMU/gyro", "processed_log/CAN/speed",
+    "processed_log/CAN/wheel_speed", "processed_log/CAN/steering_angle", "processed_log/GNSS/live_gnss_ublox",
+]
+COMMA_POSE = ["frame_times", "frame_positions", "frame_orientations", "frame_velocities"]
+
+
+def kitti_ours(drives: list[Path]) -> int:
+    return sum(len(open_drive(d, format="kitti_raw")["imu"]) for d in drives)
+
+
+def kitti_baseline(drives: list[Path]) -> int:
+    """Per-file ``np.loadtxt`` of each packet and ``strptime`` of each timestamp (microseconds)."""
+    n = 0
+    for d in drives:
+        files = sorted((d / "data").glob("*.txt"))
+        values = np.array([np.loadtxt(f) for f in files])
+        with open(d / "timestamps.txt") as f:
+            stamps = [datetime.datetime.strptime(line.strip()[:26], "%Y-%m-%d %H:%M:%S.%f")
+                      for line in f if line.strip()]
+        t = np.array([s.replace(tzinfo=datetime.timezone.utc).timestamp() for s in stamps])
+        assert values.shape == (len(t), 30)
+        n += len(values)
+    return n
+
+
+def comma_ours(segment: Path) -> int:
+    drive = open_drive(segment, format="comma2k19")
+    return sum(len(s) for s in drive.streams.values())
+
+
+def comma_baseline(segment: Path) -> int:
+    """``np.load`` of every file the reader uses; samples counted as the reader's streams are (the gyro
+    shares the accelerometer's timestamps: one imu sample)."""
+    n = 0
+    for sub in COMMA_FILES:
+        t = np.load(segment / sub / "t")
+        np.load(segment / sub / "value")
+        n += 0 if sub.endswith("gyro") else len(t)
+    pose = [np.load(segment / "global_pose" / name) for name in COMMA_POSE]
+    return n + len(pose[0])
+
+
+def find_comma_segment(root: Path) -> Path | None:
+    base = root / "imu" / "comma2k19"
+    if not base.is_dir():
+        return None
+    for dirpath, dirnames, _ in os.walk(base):
+        if "processed_log" in dirnames:
+            return Path(dirpath)
+    return None
+
+
+def measure(ours, baseline, arg, repeat: int) -> dict:
+    """Time both sides alternately; samples must agree."""
+    n_ours, n_base = ours(arg), baseline(arg)  # warm the page cache, check the counts
+    if n_ours != n_base:
+        raise SystemExit(f"sample counts differ: ours {n_ours}, baseline {n_base}")
+    times = {"ours": [], "baseline": []}
+    for _ in range(repeat):
+        for name, fn in (("ours", ours), ("baseline", baseline)):
+            t0 = time.perf_counter()
+            fn(arg)
+            times[name].append(time.perf_counter() - t0)
+    row = {"samples_ours": n_ours, "samples_baseline": n_base, "repeat": repeat}
+    for name, n in (("ours", n_ours), ("baseline", n_base)):
+        row[f"{name}_best_s"] = min(times[name])
+        row[f"{name}_median_s"] = statistics.median(times[name])
+        row[f"{name}_samples_per_s"] = n / min(times[name])
+    row["speedup"] = row["baseline_best_s"] / row["ours_best_s"]
+    return row
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args(argv)
+    root = shared_data_root()
+    results: dict = {"data": str(root), "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                                                     "numpy": np.__version__, "platform": platform.platform()},
+                     "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                     "benchmarks": {}}
+    oxts_root = root / "imu" / "kitti_oxts"
+    drives = sorted(p for p in oxts_root.iterdir() if p.is_dir()) if oxts_root.is_dir() else []
+    if drives:
+        row = measure(kitti_ours, kitti_baseline, drives, args.repeat)
+        row.update(what=f"{len(drives)} KITTI OXTS drives", baseline="np.loadtxt per packet file + strptime")
+        results["benchmarks"]["kitti_oxts"] = row
+    else:
+        print(f"kitti_oxts: not available (no drives under {oxts_root})")
+    segment = find_comma_segment(root)
+    if segment is None:
+        print(f"comma2k19: not available (no segment under {root / 'imu' / 'comma2k19'})")
+    elif importlib.util.find_spec("learn2drive.io.comma2k19") is None:
+        print("comma2k19: not available (learn2drive.io.comma2k19 is not there yet)")
+    else:
+        row = measure(comma_ours, comma_baseline, segment, args.repeat)
+        row.update(what="comma2k19 segment (all streams)", baseline="np.load per file")
+        results["benchmarks"]["comma2k19"] = row
+
+    header = f"{'data':<12} {'samples':>8} {'ours s':>8} {'base s':>8} {'ours samples/s':>15} " \
+             f"{'base samples/s':>15} {'speedup':>8}"
+    print(header)
+    print("-" * len(header))
+    for name, r in results["benchmarks"].items():
+        print(f"{name:<12} {r['samples_ours']:>8} {r['ours_best_s']:>8.3f} {r['baseline_best_s']:>8.3f} "
+              f"{r['ours_samples_per_s']:>15.0f} {r['baseline_samples_per_s']:>15.0f} {r['speedup']:>7.1f}x")
+    print(f"best of {args.repeat} warm runs each; {os.cpu_count()} CPUs")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
