@@ -1,0 +1,247 @@
+"""The O(N^2) pairwise roughness kernel (eqs. 3.2-3.4), compiled with numba.
+
+For every patch: Delta over the strict lower triangle only (each unordered pair once), the largest
+omega values kept in a min-heap of size omega (partial selection, no full sort), then
+``R = sum_i W_i * upsilon^i`` over W sorted ascending (eq. 3.3).
+
+Pruning keeps results exact: with the coefficients non-negative (the signs of eq. 3.4 are written out),
+``Delta(r, c) <= a1 |dz|^a2 - (P_r + P_min)`` where ``P = a7 |roll|^a8 + a9 |pitch|^a10`` per point.
+Once the heap is full, pairs whose bound cannot beat the heap's minimum are skipped: the scoring kernel
+visits each row's partners in order of falling |dz| (points sorted by z) and stops at the first that
+cannot enter; the fitting kernel walks pairs pre-sorted by falling |dz| and stops the whole patch.
+
+``max_dxy`` drops pairs farther apart in x-y (``inf`` for the self-supervised score; the Stanley
+baseline uses a finite radius). A patch without pairs scores ``empty`` (0 for the baseline, NaN
+otherwise; callers refuse such patches before scoring).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+#: Relative margin on the pruning bound so rounding can never skip a pair that would enter.
+_MARGIN = 1e-12
+
+
+@njit(cache=True, inline="always")
+def _push(heap, count, omega, value):
+    """Keep the ``omega`` largest values seen in the min-heap ``heap[:count]``; return the new count."""
+    if count < omega:
+        i = count
+        heap[i] = value
+        while i > 0:
+            parent = (i - 1) >> 1
+            if heap[parent] <= heap[i]:
+                break
+            heap[parent], heap[i] = heap[i], heap[parent]
+            i = parent
+        return count + 1
+    if value <= heap[0]:
+        return count
+    heap[0] = value
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= count:
+            break
+        child = left
+        if left + 1 < count and heap[left + 1] < heap[left]:
+            child = left + 1
+        if heap[i] <= heap[child]:
+            break
+        heap[child], heap[i] = heap[i], heap[child]
+        i = child
+    return count
+
+
+@njit(cache=True, inline="always")
+def _weighted_sum(heap, count, upsilon, empty):
+    """Eq. 3.3: the kept values sorted ascending, weighted by upsilon^i."""
+    if count == 0:
+        return empty
+    w = np.sort(heap[:count])
+    total = 0.0
+    weight = 1.0
+    for i in range(count):
+        total += w[i] * weight
+        weight *= upsilon
+    return total
+
+
+@njit(cache=True, parallel=True)
+def point_penalty(points, a):
+    """Per point ``a7 |roll_rate|^a8 + a9 |pitch_rate|^a10`` (the last two terms of eq. 3.4)."""
+    n = points.shape[0]
+    out = np.empty(n)
+    for i in prange(n):
+        out[i] = a[6] * abs(points[i, 4]) ** a[7] + a[8] * abs(points[i, 5]) ** a[9]
+    return out
+
+
+@njit(cache=True, parallel=True)
+def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
+    """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points."""
+    n_patches = len(offsets) - 1
+    penalty = point_penalty(points, a)
+    out = np.empty(n_patches)
+    prune = a[0] > 0.0 and a[1] > 0.0
+    inv_a2 = 1.0 / a[1] if a[1] > 0.0 else 0.0
+    for k in prange(n_patches):
+        start, stop = offsets[k], offsets[k + 1]
+        n = stop - start
+        heap = np.empty(max(omega, 1))
+        count = 0
+        if n >= 2:
+            z = points[start:stop, 2]
+            order = np.argsort(z, kind="mergesort")
+            p_min = penalty[start:stop].min()
+            for ii in range(n - 1, 0, -1):  # highest points first: the heap fills with large values early
+                r = start + order[ii]
+                zr, xr, yr, tr, pr = points[r, 2], points[r, 0], points[r, 1], points[r, 3], penalty[r]
+                limit = -1.0  # |dz| at or below which no partner of r can enter the heap
+                if prune and count == omega:
+                    q = heap[0] + (pr + p_min)
+                    if q > 0.0:
+                        limit = (q / a[0]) ** inv_a2 * (1.0 - _MARGIN)
+                for jj in range(ii):  # partners in order of falling |dz|
+                    c = start + order[jj]
+                    dz = abs(zr - points[c, 2])
+                    if dz <= limit:
+                        break
+                    dx = xr - points[c, 0]
+                    dy = yr - points[c, 1]
+                    dxy = np.sqrt(dx * dx + dy * dy)
+                    if dxy > max_dxy:
+                        continue
+                    gain = a[0] * dz ** a[1]
+                    pen = pr + penalty[c]
+                    if count == omega and gain - pen <= heap[0]:
+                        continue  # an exact upper bound: rounding is monotone and the rest is >= 0
+                    dt = abs(tr - points[c, 3])
+                    delta = gain - a[2] * dt ** a[3] - a[4] * dxy ** a[5] - pen
+                    if count < omega or delta > heap[0]:
+                        count = _push(heap, count, omega, delta)
+                        if prune and count == omega:  # the heap's minimum rose: tighten the limit
+                            q = heap[0] + (pr + p_min)
+                            limit = (q / a[0]) ** inv_a2 * (1.0 - _MARGIN) if q > 0.0 else -1.0
+        out[k] = _weighted_sum(heap, count, upsilon, empty)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _count_pairs(points, offsets, max_dxy):
+    n_patches = len(offsets) - 1
+    counts = np.zeros(n_patches, np.int64)
+    for k in prange(n_patches):
+        start, stop = offsets[k], offsets[k + 1]
+        if max_dxy == np.inf:
+            n = stop - start
+            counts[k] = n * (n - 1) // 2
+            continue
+        m = 0
+        for r in range(start + 1, stop):
+            for c in range(start, r):
+                dx = points[r, 0] - points[c, 0]
+                dy = points[r, 1] - points[c, 1]
+                if np.sqrt(dx * dx + dy * dy) <= max_dxy:
+                    m += 1
+        counts[k] = m
+    return counts
+
+
+@njit(cache=True, parallel=True)
+def _fill_pairs(points, offsets, max_dxy, pair_offsets, dz, dt, dxy, rows, cols):
+    n_patches = len(offsets) - 1
+    for k in prange(n_patches):
+        start, stop = offsets[k], offsets[k + 1]
+        p0, p1 = pair_offsets[k], pair_offsets[k + 1]
+        m = p1 - p0
+        if m == 0:
+            continue
+        pdz = np.empty(m)
+        pdt = np.empty(m)
+        pdxy = np.empty(m)
+        pr = np.empty(m, np.int64)
+        pc = np.empty(m, np.int64)
+        i = 0
+        for r in range(start + 1, stop):
+            for c in range(start, r):
+                dx = points[r, 0] - points[c, 0]
+                dy = points[r, 1] - points[c, 1]
+                d = np.sqrt(dx * dx + dy * dy)
+                if d > max_dxy:
+                    continue
+                pdz[i] = abs(points[r, 2] - points[c, 2])
+                pdt[i] = abs(points[r, 3] - points[c, 3])
+                pdxy[i] = d
+                pr[i] = r
+                pc[i] = c
+                i += 1
+        order = np.argsort(-pdz, kind="mergesort")
+        for j in range(m):
+            o = order[j]
+            dz[p0 + j] = pdz[o]
+            dt[p0 + j] = pdt[o]
+            dxy[p0 + j] = pdxy[o]
+            rows[p0 + j] = pr[o]
+            cols[p0 + j] = pc[o]
+
+
+def build_pairs(points, offsets, max_dxy=np.inf):
+    """Per-patch pair arrays for fitting, computed once: |dz| (sorted falling within each patch),
+    |dtau|, |dxy| and the two point indices; returns ``(pair_offsets, dz, dt, dxy, rows, cols)``."""
+    counts = _count_pairs(points, offsets, float(max_dxy))
+    pair_offsets = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=pair_offsets[1:])
+    m = int(pair_offsets[-1])
+    dz, dt, dxy = np.empty(m), np.empty(m), np.empty(m)
+    rows, cols = np.empty(m, np.int32), np.empty(m, np.int32)
+    _fill_pairs(points, offsets, float(max_dxy), pair_offsets, dz, dt, dxy, rows, cols)
+    return pair_offsets, dz, dt, dxy, rows, cols
+
+
+@njit(cache=True, parallel=True)
+def pair_scores(pair_offsets, dz, dt, dxy, rows, cols, offsets, penalty, a, upsilon, omega, empty):
+    """R (eq. 3.3) for every patch from the pre-computed pairs of :func:`build_pairs`."""
+    n_patches = len(pair_offsets) - 1
+    out = np.empty(n_patches)
+    prune = a[0] > 0.0 and a[1] > 0.0
+    for k in prange(n_patches):
+        heap = np.empty(max(omega, 1))
+        count = 0
+        start, stop = offsets[k], offsets[k + 1]
+        p_min2 = 2.0 * penalty[start:stop].min() if stop > start else 0.0
+        for j in range(pair_offsets[k], pair_offsets[k + 1]):
+            gain = a[0] * dz[j] ** a[1]
+            if prune and count == omega and gain - p_min2 <= heap[0] - _MARGIN * abs(heap[0]):
+                break  # |dz| only falls from here: no later pair can enter the heap
+            pen = penalty[rows[j]] + penalty[cols[j]]
+            if count == omega and gain - pen <= heap[0]:
+                continue
+            delta = gain - a[2] * dt[j] ** a[3] - a[4] * dxy[j] ** a[5] - pen
+            count = _push(heap, count, omega, delta)
+        out[k] = _weighted_sum(heap, count, upsilon, empty)
+    return out
+
+
+def patch_scores_numpy(points, offsets, a, upsilon, omega, max_dxy=np.inf, empty=np.nan):
+    """The plain numpy version of :func:`patch_scores` (full N x N matrices, full sort): the
+    reference the numba kernel is tested and benchmarked against."""
+    a = np.asarray(a, dtype=np.float64)
+    out = np.empty(len(offsets) - 1)
+    for k in range(len(offsets) - 1):
+        p = points[offsets[k]:offsets[k + 1]]
+        dz = np.abs(p[:, None, 2] - p[None, :, 2])
+        dt = np.abs(p[:, None, 3] - p[None, :, 3])
+        dxy = np.sqrt((p[:, None, 0] - p[None, :, 0]) ** 2 + (p[:, None, 1] - p[None, :, 1]) ** 2)
+        pen = a[6] * np.abs(p[:, 4]) ** a[7] + a[8] * np.abs(p[:, 5]) ** a[9]
+        s = a[0] * dz ** a[1] - a[2] * dt ** a[3] - a[4] * dxy ** a[5] - (pen[:, None] + pen[None, :])
+        r, c = np.tril_indices(len(p), k=-1)
+        w = s[r, c][dxy[r, c] <= max_dxy]
+        if len(w) == 0:
+            out[k] = empty
+            continue
+        w = np.sort(w)[-omega:]
+        out[k] = float(np.sum(w * upsilon ** np.arange(len(w))))
+    return out
