@@ -11,8 +11,7 @@ import pytest
 
 from learn2drive.cli import main
 from learn2drive.errors import DataFormatError, ParameterError, TimestampError
-from learn2drive.io import Box, detect_format, open_drive
-from learn2drive.io import kitti
+from learn2drive.io import Box, detect_format, kitti, open_drive
 from learn2drive.io.kitti_calib import ObjectCalib
 
 OXTS_ROOT = "imu/kitti_oxts"
@@ -269,6 +268,15 @@ def test_extract_layout_reads_100_hz_oxts(tmp_path):
     assert not meta["rectified"] and meta["K"][0, 0] == 90.0 and meta["D"][0] == -0.37
 
 
+def test_text_scans_read_like_binary_ones(sync_drive):
+    for path in sorted((sync_drive / "velodyne_points" / "data").glob("*.bin")):
+        np.savetxt(path.with_suffix(".txt"), np.fromfile(path, "<f4").reshape(-1, 4))
+        path.unlink()
+    scan = kitti.read(sync_drive, "kitti_raw")["velodyne"][3]
+    np.testing.assert_allclose(scan.xyz, SCAN[:, :3] + [0, 0, 3], rtol=1e-6)
+    np.testing.assert_allclose(scan.fields["intensity"], SCAN[:, 3], rtol=1e-6)
+
+
 def test_bare_oxts_folder_and_detection(sync_drive, tmp_path):
     oxts = sync_drive / "oxts"
     assert kitti.detect(oxts, "kitti_raw") and kitti.detect(sync_drive, "kitti_raw")
@@ -347,10 +355,11 @@ def test_nan_in_a_packet_names_the_file(sync_drive):
         kitti.read(sync_drive, "kitti_raw")
 
 
-def test_bad_timestamp_line_is_named(sync_drive):
+@pytest.mark.parametrize("bad", ["2011-09-26 13:02", "2011-13-26 13:02:44.000000001"])
+def test_bad_timestamp_line_is_named(sync_drive, bad):
     stamps = sync_drive / "image_00" / "timestamps.txt"
     lines = stamps.read_text().splitlines()
-    lines[2] = "2011-09-26 13:02"
+    lines[2] = bad
     stamps.write_text("\n".join(lines))
     with pytest.raises(DataFormatError, match=r"image_00/timestamps\.txt \(line 3\)"):
         kitti.read(sync_drive, "kitti_raw")

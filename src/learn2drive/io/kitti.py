@@ -110,7 +110,7 @@ def _valid_datetime(text: str) -> bool:
 
 
 def _seconds(ns: np.ndarray) -> np.ndarray:
-    """Integer nanoseconds -> float64 seconds, rounding once."""
+    """Integer nanoseconds -> float64 seconds (whole seconds exact; ~0.2 us resolution at 2011 epochs)."""
     whole, rest = np.divmod(ns, 1_000_000_000)
     return whole.astype(np.float64) + rest.astype(np.float64) * 1e-9
 
@@ -325,7 +325,8 @@ def _velodyne_stream(folder: Path, time_policy: str) -> FrameStream:
     if t_start is None:
         notes.append("no timestamps_start/end: every point carries its frame's timestamp")
     else:
-        notes.append("per-point time spread by azimuth between timestamps_start and timestamps_end")
+        notes.append("per-point time spread by azimuth between timestamps_start and timestamps_end "
+                     "(clockwise from the rear, forward at mid-scan)")
     loader = partial(_load_points, files=files, t_frame=t_frame, t_start=t_start, t_end=t_end)
     return FrameStream("points", t, loader, source=str(folder), frame_id="velodyne",
                        meta={"sensor": "Velodyne HDL-64E", "spin_rate_hz": VELODYNE_RATE, "files": files},
@@ -356,8 +357,8 @@ def _image_stream(folder: Path, cam: int, calib: RawCalib | None, rectified: boo
         meta.update(calib.camera_meta(cam, rectified=rectified))
     if "K" not in meta:
         notes.append("no calib_cam_to_cam.txt found: no intrinsics")
-    return FrameStream("images", t, partial(_load_nth, files, load_image), source=str(folder), frame_id=f"cam_{cam:02d}",
-                       meta=meta, notes=notes, index=index)
+    return FrameStream("images", t, partial(_load_nth, files, load_image), source=str(folder),
+                       frame_id=f"cam_{cam:02d}", meta=meta, notes=notes, index=index)
 
 
 # ------------------------------------------------------------------------------------- tracklets
@@ -591,7 +592,8 @@ def read_object(path, *, time_policy: str = "raise") -> Drive:
         streams[name] = FrameStream(kind, t, loader, source=str(folder),
                                     frame_id="camera_rect" if kind == "boxes" else name,
                                     meta={"frames": frames}, index=index,
-                                    notes=notes + ["no clock in the KITTI object layout: t = frame number"])
+                                    notes=notes + ["no clock in the KITTI object layout: t = frame number"]
+                                    + (["intrinsics per frame: stream 'calib'"] if kind == "images" else []))
     return Drive(f"{root.parent.name}/{root.name}", streams, meta={"format": "kitti_object", "source": str(root)})
 
 
@@ -653,7 +655,8 @@ def read(path: Path, fmt: str, *, time_policy: str = "raise", **options) -> Driv
         raise ParameterError(f"learn2drive.io.kitti reads kitti_raw and kitti_object, not {fmt!r}")
     unknown = set(options) - allowed[fmt]
     if unknown:
-        raise ParameterError(f"{fmt} reader has no option(s) {sorted(unknown)}; it takes {sorted(allowed[fmt]) or 'none'}")
+        raise ParameterError(f"{fmt} reader has no option(s) {sorted(unknown)}; "
+                             f"it takes {sorted(allowed[fmt]) or 'none'}")
     if fmt == "kitti_raw":
         return read_raw(path, time_policy=time_policy, **options)
     return read_object(path, time_policy=time_policy)
