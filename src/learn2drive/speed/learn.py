@@ -9,7 +9,9 @@ with psi = 3 where the planner is faster than the human and 1 otherwise, speeds 
 beta in mph/s. The mean is the integral over position divided by the route length, so that halves of
 different lengths compare. Coordinate descent (on log alpha, log beta) starts from the best point of a
 coarse grid, tries one step up and down along each coordinate in turn, keeps improvements and halves
-the step when a sweep finds none. Train and test are split by route position, as in fig. 2.3.
+the step when a sweep finds none. Train and test are split by route position, as in fig. 2.3: the
+loss is learned on the first part of the route and reported on the rest, where the planner runs on
+from the training part (it uses only shock and speed, never the human's labels, to get there).
 """
 
 from __future__ import annotations
@@ -75,17 +77,15 @@ class HumanTrace:
         return HumanTrace(self.t[idx], self.position[idx], self.speed[idx], self.shock[idx], self.limit[idx],
                           self.source)
 
-    def split(self, fraction: float) -> tuple[HumanTrace, HumanTrace]:
-        """Train (the first ``fraction`` of the route length) and test (the rest)."""
+    def cut(self, fraction: float) -> int:
+        """The first sample of the test part: train is the first ``fraction`` of the route length."""
         if not 0 < fraction < 1:
             raise ParameterError(f"train fraction must be in (0, 1), not {fraction}")
-        p0 = np.nanmin(self.position)
-        cut = p0 + fraction * self.length
-        first = np.flatnonzero(self.position < cut)
-        rest = np.flatnonzero(self.position >= cut)
-        if len(first) < 2 or len(rest) < 2:
+        cut = np.nanmin(self.position) + fraction * self.length
+        i = int(np.searchsorted(np.maximum.accumulate(np.nan_to_num(self.position, nan=-np.inf)), cut))
+        if i < 2 or len(self) - i < 2:
             raise DataFormatError(self.source or "human trace", "too short to split into train and test")
-        return self.take(first), self.take(rest)
+        return i
 
 
 def _weights(trace: HumanTrace) -> np.ndarray:
@@ -152,20 +152,37 @@ class FitResult:
     start: tuple[float, float]
     path: list[tuple[float, float, float]]  # (alpha_g, beta_mph_s, loss) after each accepted step
     evaluations: int
-    train: list[HumanTrace]
-    test: list[HumanTrace]
+    traces: list[HumanTrace]
+    cuts: list[int]  # first test sample of each trace
 
     @property
     def planner(self) -> VelocityPlanner:
         return VelocityPlanner.from_thesis_units(self.alpha_g, self.beta_mph_s)
 
+    @property
+    def train(self) -> list[HumanTrace]:
+        return [tr.take(slice(0, c)) for tr, c in zip(self.traces, self.cuts)]
+
+    @property
+    def test(self) -> list[HumanTrace]:
+        return [tr.take(slice(c, None)) for tr, c in zip(self.traces, self.cuts)]
+
     def summary(self) -> dict:
-        skip = {"train", "test", "path"}
+        skip = {"traces", "cuts", "path"}
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip}
         out["path"] = [list(p) for p in self.path]
         out["train_length_m"] = float(sum(tr.length for tr in self.train))
         out["test_length_m"] = float(sum(tr.length for tr in self.test))
+        out["traces"] = len(self.traces)
         return out
+
+
+def _split_losses(traces, cuts, planner) -> tuple[float, float]:
+    """Tracking loss on the train and the test part, the planner running over each whole trace."""
+    plans = [plan_on(tr, planner) for tr in traces]
+    train = tracking_loss([tr.take(slice(0, c)) for tr, c in zip(traces, cuts)], [p[:c] for p, c in zip(plans, cuts)])
+    test = tracking_loss([tr.take(slice(c, None)) for tr, c in zip(traces, cuts)], [p[c:] for p, c in zip(plans, cuts)])
+    return train, test
 
 
 def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float = 0.5, grid: int = 9,
@@ -179,8 +196,9 @@ def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float
         raise ParameterError("no human trace to learn from")
     if grid < 1 or not step > 0 or not tol > 0 or max_sweeps < 1:
         raise ParameterError("grid >= 1, step > 0, tol > 0 and max_sweeps >= 1 are required")
-    halves = [tr.split(train_fraction) for tr in traces]
-    train, test = [h[0] for h in halves], [h[1] for h in halves]
+    cuts = [tr.cut(train_fraction) for tr in traces]
+    train = [tr.take(slice(0, c)) for tr, c in zip(traces, cuts)]
+    test = [tr.take(slice(c, None)) for tr, c in zip(traces, cuts)]
     lo = np.log([ALPHA_RANGE_G[0], BETA_RANGE_MPH_S[0]])
     hi = np.log([ALPHA_RANGE_G[1], BETA_RANGE_MPH_S[1]])
     evaluations = 0
@@ -195,8 +213,8 @@ def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float
     if grid == 1:
         theta = np.log([0.25, 1.0])
     else:
-        candidates = [np.array([a, b]) for a in np.linspace(lo[0], hi[0], grid) for b in np.linspace(lo[1], hi[1], grid)]
-        theta = min(candidates, key=objective)
+        axes = [np.linspace(lo[k], hi[k], grid) for k in range(2)]
+        theta = min((np.array([a, b]) for a in axes[0] for b in axes[1]), key=objective)
     best = objective(theta)
     start = tuple(float(x) for x in np.exp(theta))
     path = [(*start, best)]
@@ -217,11 +235,11 @@ def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float
                 break
     a, b = (float(x) for x in np.exp(theta))
     planner = VelocityPlanner.from_thesis_units(a, b, floor=floor)
-    tr_track, pen = loss(train, planner)
-    te_track, _ = loss(test, planner)
+    pen = planner.alpha_g / planner.beta_mph_s
+    tr_track, te_track = _split_losses(traces, cuts, planner)
     race = VelocityPlanner.preset("race", floor=floor)
-    race_tr, race_pen = loss(train, race)
-    race_te, _ = loss(test, race)
+    race_tr, race_te = _split_losses(traces, cuts, race)
+    race_pen = race.alpha_g / race.beta_mph_s
     const = best_constant_speed(train)
     return FitResult(
         alpha_g=a, beta_mph_s=b, train_loss=tr_track + pen, test_loss=te_track + pen, train_tracking=tr_track,
@@ -231,4 +249,4 @@ def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float
         limits_train=tracking_loss(train, [t.limit for t in train]),
         limits_test=tracking_loss(test, [t.limit for t in test]),
         race_train=race_tr + race_pen, race_test=race_te + race_pen, start=start, path=path,
-        evaluations=evaluations, train=train, test=test)
+        evaluations=evaluations, traces=traces, cuts=cuts)
