@@ -169,6 +169,8 @@ class TimeSeries(Stream):
             if name not in self.fields and self.kind != "odometry":
                 raise DataFormatError(self.source or self.kind, f"a {self.kind} stream needs field {name!r}")
             self.units.setdefault(name, unit)
+        # standard fields first in the units table, then the extras in the reader's order
+        self.units = {k: self.units[k] for k in sorted(self.units, key=lambda k: k not in standard)}
         for name, arr in list(self.fields.items()):
             arr = np.asarray(arr)
             if arr.dtype.kind in "iub" and name in standard:
