@@ -54,6 +54,10 @@ def every_kind_drive(seed=0) -> Drive:
                                  "ring": rng.integers(0, 64, m).astype(np.uint16),
                                  "id": rng.integers(-2**40, 2**40, m), "ground": rng.random(m) > 0.5}))
     d.add("lidar", FrameStream.from_items("points", tf, scans, frame_id="velodyne"))
+    sim_like = [PointCloud(rng.normal(size=(9, 3)).astype(np.float32), np.full(9, tf[k]),
+                           {"beam": np.arange(9, dtype=np.int16), "range": rng.random(9).astype(np.float32)})
+                for k in range(2)]
+    d.add("laser", FrameStream.from_items("points", tf[:2], sim_like, frame_id="laser"))
     d.add("cam", FrameStream.from_items("images", tf[:3], [rng.integers(0, 256, (6, 8, 3), dtype=np.uint8)
                                                            for _ in range(3)],
                                         frame_id="camera", meta={"K": np.array([[500.0, 0, 4], [0, 500, 3], [0, 0, 1]]),
@@ -198,6 +202,8 @@ def test_standard_messages_alone_carry_the_data(tmp_path):
     np.testing.assert_array_equal(steer["matrix"], drive["steering"]["matrix"].reshape(25, 4))
     assert back["lidar"].meta["point_time"] == "absolute"
     np.testing.assert_array_equal(back["lidar"][1].t, drive["lidar"][1].t)
+    assert back["laser"][1].xyz.dtype == np.float64  # a foreign cloud reads as float64
+    np.testing.assert_array_equal(back["laser"][1].xyz, drive["laser"][1].xyz)
     np.testing.assert_array_equal(back["cam"][2], drive["cam"][2])
     car = back["labels"][0][0]
     assert car.label == "car" and car.track_id == 7 and np.isclose(car.yaw, drive["labels"][0][0].yaw)

@@ -19,8 +19,9 @@ stream                          message
 ``events``                      ``std_msgs/msg/Header`` (stamp, the stream's frame id)
 any other time series           ``std_msgs/msg/Float64MultiArray``: one layout dimension per field,
                                 ``label`` = field name, ``size`` = ``stride`` = elements a sample
-``points``                      ``sensor_msgs/msg/PointCloud2``: x, y, z and per-point time ``t``
-                                (absolute seconds) as FLOAT64, other fields in their own type
+``points``                      ``sensor_msgs/msg/PointCloud2``: x, y, z (FLOAT32 when the
+                                drive's xyz is float32, else FLOAT64), per-point time ``t``
+                                (absolute seconds, FLOAT64), other fields in their own type
 ``images``                      ``sensor_msgs/msg/Image``: rgb8, mono8, mono16 or 32FC1
 ``boxes``                       ``visualization_msgs/msg/MarkerArray`` (a DELETEALL, then one CUBE a box)
 transforms                      ``/tf_static`` (``tf2_msgs/msg/TFMessage``)
@@ -213,25 +214,30 @@ class _Messages:
         layout = T["std_msgs/msg/MultiArrayLayout"](dim=dims, data_offset=0)
         return lambda i, h: T[MULTIARRAY](layout=layout, data=np.ascontiguousarray(flat[i]))
 
-    def cloud(self, pc: PointCloud, h, dtypes: dict[str, str], where: str):
-        """A PointCloud2 with x, y, z, t FLOAT64 and the other fields in ``dtypes``' point types."""
+    def cloud(self, pc: PointCloud, h, dtypes: dict[str, str], where: str, xyz_dtype: str = "<f8"):
+        """A PointCloud2 with x, y, z in ``xyz_dtype`` (FLOAT32 or FLOAT64), t FLOAT64 and the other
+        fields in ``dtypes``' point types."""
         T = self.T
         names = ["x", "y", "z", "t", *dtypes]
         if sorted(pc.fields) != sorted(dtypes):
             raise ParameterError(f"{where}: point fields {sorted(pc.fields)} differ from the first frame's "
                                  f"{sorted(dtypes)}")
-        formats, kinds = ["<f8"] * 4, []
+        formats, kinds = [xyz_dtype] * 3 + ["<f8"], []
         for n in dtypes:
             arr = np.asarray(pc.fields[n])
             base = np.dtype(_point_dtype(arr, n, where))
             formats.append((base, arr.shape[1:]) if arr.ndim > 1 else base)
             kinds.append((n, base, int(np.prod(arr.shape[1:], dtype=np.int64))))
         rec = np.zeros(len(pc), dtype=np.dtype({"names": names, "formats": formats}))
-        rec["x"], rec["y"], rec["z"] = (np.asarray(pc.xyz, dtype=np.float64)[:, k] for k in range(3))
+        xyz = np.asarray(pc.xyz)
+        if xyz.dtype != np.dtype(xyz_dtype):
+            raise ParameterError(f"{where}: xyz is {xyz.dtype}, the first frame's is {np.dtype(xyz_dtype)}")
+        rec["x"], rec["y"], rec["z"] = (xyz[:, k] for k in range(3))
         rec["t"] = np.asarray(pc.t, dtype=np.float64)
         for n, base, _ in kinds:
             rec[n] = np.asarray(pc.fields[n]).astype(base)
-        fields = [T["sensor_msgs/msg/PointField"](name=n, offset=rec.dtype.fields[n][1], datatype=8, count=1)
+        fields = [T["sensor_msgs/msg/PointField"](name=n, offset=rec.dtype.fields[n][1],
+                                                  datatype=_POINT_TYPES[rec.dtype[n].str[1:]], count=1)
                   for n in names[:4]]
         fields += [T["sensor_msgs/msg/PointField"](name=n, offset=rec.dtype.fields[n][1],
                                                    datatype=_POINT_TYPES[base.str.lstrip("<>|=")], count=count)
@@ -460,7 +466,8 @@ def _plan_stream(msgs: _Messages, name: str, s, topic: str) -> dict:
         first = s[0] if len(s) else PointCloud(np.empty((0, 3)), np.empty(0))
         if bad := {"x", "y", "z", "t"} & set(first.fields):
             raise ParameterError(f"stream {name!r}: point fields may not be named {sorted(bad)}")
-        desc.update(point_time="absolute",
+        xyz_dtype = np.asarray(first.xyz).dtype
+        desc.update(point_time="absolute", xyz_dtype="<f4" if xyz_dtype == np.float32 else "<f8",
                     point_dtypes={n: np.asarray(a).dtype.str for n, a in first.fields.items()})
         for n, a in first.fields.items():
             _point_dtype(np.asarray(a), n, f"stream {name!r}")
@@ -495,7 +502,8 @@ def _stream_messages(k: int, plan: dict):
             continue
         item = s[int(i)]
         if s.kind == "points":
-            yield ns, k, topic, msgtype, msgs.cloud(item, h, desc["point_dtypes"], f"{where}, frame {i}")
+            yield ns, k, topic, msgtype, msgs.cloud(item, h, desc["point_dtypes"], f"{where}, frame {i}",
+                                                    desc["xyz_dtype"])
         elif s.kind == "images":
             yield ns, k, topic, msgtype, msgs.image(item, h, f"{where}, frame {i}")
         else:

@@ -423,15 +423,18 @@ def point_time_mode(msg, source: str = "") -> str:
     return "absolute" if abs(med - stamp) < abs(med) else "relative"
 
 
-def decode_cloud(msg, *, source: str, where: str, time_mode: str, dtypes: dict[str, str] | None = None
-                 ) -> PointCloud:
-    """A :class:`PointCloud` from a PointCloud2: xyz float64, per-point time by ``time_mode``, other
-    fields kept (cast to ``dtypes`` where the writer recorded the original dtype)."""
+def decode_cloud(msg, *, source: str, where: str, time_mode: str, dtypes: dict[str, str] | None = None,
+                 xyz_dtype: str = "<f8") -> PointCloud:
+    """A :class:`PointCloud` from a PointCloud2: xyz float64 (or the ``xyz_dtype`` the writer
+    recorded), per-point time by ``time_mode``, other fields kept (cast to ``dtypes`` where the
+    writer recorded the original dtype)."""
     arr = _cloud_array(msg, source, where)
     names = arr.dtype.names or ()
     if missing := [c for c in "xyz" if c not in names]:
         raise DataFormatError(source, f"PointCloud2 without field(s) {missing}; it has {list(names)}", where=where)
-    xyz = np.column_stack([arr[c].astype(np.float64) for c in "xyz"]) if len(arr) else np.empty((0, 3))
+    xyz = np.empty((len(arr), 3), dtype=np.dtype(xyz_dtype).newbyteorder("="))
+    for k, c in enumerate("xyz"):
+        xyz[:, k] = arr[c]
     stamp = float(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec))
     tname = _time_field(names) if time_mode != "stamp" else None
     if tname is None:
@@ -730,7 +733,8 @@ def _frame_stream(path, topic, kind, msgtype, index, first, d, time_policy, sour
         if not d:
             meta["point_time"] = time_mode
         decode = functools.partial(decode_cloud, source=source, time_mode=time_mode,
-                                   dtypes=(d or {}).get("point_dtypes"))
+                                   dtypes=(d or {}).get("point_dtypes"),
+                                   xyz_dtype=(d or {}).get("xyz_dtype", "<f8"))
     else:
         decode = functools.partial(decode_image, source=source)
     frame_id = d.get("frame_id", "") if d else (first.header.frame_id if first is not None else "")
