@@ -352,3 +352,20 @@ def test_cli_info_prints_streams_and_takes_topic_flags(tmp_path, capsys):
 
     assert main(["info", str(bag), "--topic", "/missing=x"]) == 2
     assert "/missing" in capsys.readouterr().err
+
+
+def test_frames_sharing_a_log_time_and_out_of_order_stamps(tmp_path):
+    """Two images logged at the same instant load as themselves; 'sort' orders frames by stamp."""
+    first, second = RGB, RGB[::-1].copy()
+
+    def same_log_time(b):
+        return [(T0 * 10**9, "/cam", "sensor_msgs/msg/Image", b.image(T0, 5 * 10**8, first)),
+                (T0 * 10**9, "/cam", "sensor_msgs/msg/Image", b.image(T0, 1 * 10**8, second))]
+
+    bag = write_bag(tmp_path, "mcap_file", same_log_time)
+    with pytest.raises(TimestampError):
+        open_drive(bag)
+    cam = open_drive(bag, time_policy="sort")["cam"]
+    np.testing.assert_array_equal(cam.t, [T0 + 0.1, T0 + 0.5])
+    np.testing.assert_array_equal(cam[0], second)
+    np.testing.assert_array_equal(cam[1], first)

@@ -26,7 +26,9 @@ Message types and the streams they become (``SUPPORTED_TYPES``):
 * ``/tf_static`` (``tf2_msgs/msg/TFMessage``) -> ``drive.transforms``.
 
 Time of a message is ``header.stamp`` as float64 seconds, ``sec + nanosec / 1e9``; messages without a
-header (MultiArray, MarkerArray) take the log time. Per-point time of a cloud comes from the first
+header (MultiArray, MarkerArray) take the log time. Near present-day epoch times float64 resolves
+about 0.24 us, so stamps closer than that coincide (and :func:`check_times` reports repeats);
+stamps near zero (simulated drives) keep every nanosecond. Per-point time of a cloud comes from the first
 field named ``t``, ``time`` or ``timestamp``; drivers disagree on its meaning, so it is decided once per
 stream from the first cloud and recorded in ``stream.meta["point_time"]``:
 
@@ -52,6 +54,7 @@ import functools
 import json
 import re
 import struct
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -517,19 +520,25 @@ def _boxes_of_json(items: list[dict]) -> list[Box]:
 
 class MessageLoader:
     """Loads frame ``i`` of one topic on demand: asks the bag for the message at its log time and
-    decodes it. The bag is opened on first use and kept open; pickling drops the open reader, so
-    a stream can be sent to worker processes."""
+    decodes it. The bag is opened on first use and kept open (one reader per stream, used under a
+    lock so threads may share the stream); pickling drops the open reader, so a stream can be sent
+    to worker processes."""
 
     def __init__(self, path: Path, topic: str, log_ns: np.ndarray, ordinal: np.ndarray, decode):
         self.path, self.topic, self.decode = Path(path), topic, decode
         self.log_ns, self.ordinal = log_ns, ordinal
         self._reader = None
         self._conns = None
+        self._lock = threading.Lock()
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state["_reader"] = state["_conns"] = None
+        state["_reader"] = state["_conns"] = state["_lock"] = None
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def close(self) -> None:
         if self._reader is not None:
@@ -543,14 +552,19 @@ class MessageLoader:
             pass
 
     def __call__(self, i: int):
-        if self._reader is None:
-            self._reader = _open(self.path)
-            self._conns = [c for c in self._reader.connections if c.topic == self.topic]
         ns, k = int(self.log_ns[i]), int(self.ordinal[i])
         where = f"topic {self.topic}, message {i}, log time {ns} ns"
-        for j, (conn, _, raw) in enumerate(self._reader.messages(self._conns, start=ns, stop=ns + 1)):
-            if j == k:
-                return self.decode(self._reader.deserialize(raw, conn.msgtype), where=where)
+        with self._lock:
+            if self._reader is None:
+                self._reader = _open(self.path)
+                self._conns = [c for c in self._reader.connections if c.topic == self.topic]
+            msg = None
+            for j, (conn, _, raw) in enumerate(self._reader.messages(self._conns, start=ns, stop=ns + 1)):
+                if j == k:
+                    msg = self._reader.deserialize(raw, conn.msgtype)
+                    break
+        if msg is not None:
+            return self.decode(msg, where=where)
         raise DataFormatError(self.path, "message indexed when the log was read is no longer there", where=where)
 
 
