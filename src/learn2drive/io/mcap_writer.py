@@ -291,12 +291,12 @@ class _Messages:
         return self.T["std_msgs/msg/String"](data=text)
 
     def tf_static(self, drive: Drive, h):
+        from scipy.spatial.transform import Rotation
+
         T = self.T
         out = []
         for child, tf in drive.transforms.items():
             m = np.asarray(tf.matrix, dtype=np.float64)
-            from scipy.spatial.transform import Rotation
-
             q = Rotation.from_matrix(m[:3, :3]).as_quat()
             out.append(T["geometry_msgs/msg/TransformStamped"](
                 header=self.header(h.stamp.sec, h.stamp.nanosec, tf.parent), child_frame_id=child,
