@@ -2,6 +2,7 @@
 
 from learn2drive.shock.comfort import vdv, weight_wk, wk_response
 from learn2drive.shock.extract import (
+    MAP_MIN_SPEED,
     MIN_SPEED,
     Gap,
     RoughnessMap,
@@ -21,7 +22,7 @@ from learn2drive.shock.filters import (
 )
 
 __all__ = [
-    "MIN_SPEED", "Gap", "RoughnessMap", "ShockSeries", "extract_shock", "filter_with_gaps", "find_gaps",
+    "MAP_MIN_SPEED", "MIN_SPEED", "Gap", "RoughnessMap", "ShockSeries", "extract_shock", "filter_with_gaps", "find_gaps",
     "PRESETS", "BandClippedWarning", "BandPass", "FilterResponse", "FilterSpec", "design",
     "frequency_response", "vdv", "weight_wk", "wk_response",
 ]

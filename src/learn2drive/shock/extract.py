@@ -24,6 +24,10 @@ from learn2drive.shock.filters import BandClippedWarning, BandPass, FilterSpec, 
 #: Below this speed (m/s) a reading says nothing about the road: shock / speed is undefined.
 MIN_SPEED = 1.0 * MPH
 
+#: Readings slower than this (m/s) are left out of roughness maps: there the IMU's noise and the
+#: driveline's vibration, not the road, dominate |shock|, and |shock| / speed grows without bound.
+MAP_MIN_SPEED = 10.0 * MPH
+
 
 @dataclasses.dataclass(frozen=True)
 class Gap:
@@ -101,16 +105,18 @@ class ShockSeries:
             return np.where(self.speed > min_speed, np.abs(self.shock) / self.speed, np.nan)
 
     def summary(self) -> dict:
+        nan = float("nan")
+        shock = np.abs(self.shock[np.isfinite(self.shock)])
         rug = self.ruggedness() * MPH / G
-        ok = np.isfinite(rug)
+        rug = rug[np.isfinite(rug)]
         return {"source": self.source, "samples": len(self), "fs_hz": self.fs,
                 "band_hz": [self.bandpass.low_hz, self.bandpass.high_hz], "band_clipped": self.bandpass.clipped,
-                "gaps": [str(g) for g in self.gaps], "shock_samples": int(np.isfinite(self.shock).sum()),
-                "shock_rms_g": float(np.sqrt(np.nanmean(self.shock ** 2)) / G) if ok.any() else float("nan"),
-                "shock_max_g": float(np.nanmax(np.abs(self.shock)) / G) if ok.any() else float("nan"),
-                "ruggedness_median_g_per_mph": float(np.median(rug[ok])) if ok.any() else float("nan"),
-                "ruggedness_p99_g_per_mph": float(np.percentile(rug[ok], 99)) if ok.any() else float("nan"),
-                "distance_m": float(self.distance[-1] - self.distance[0]), "notes": list(self.notes)}
+                "gaps": [str(g) for g in self.gaps], "shock_samples": len(shock),
+                "shock_rms_g": float(np.sqrt(np.mean(shock ** 2)) / G) if len(shock) else nan,
+                "shock_max_g": float(shock.max() / G) if len(shock) else nan,
+                "ruggedness_median_g_per_mph": float(np.median(rug)) if len(rug) else nan,
+                "ruggedness_p99_g_per_mph": float(np.percentile(rug, 99)) if len(rug) else nan,
+                "distance_m": float(np.nanmax(self.distance) - np.nanmin(self.distance)), "notes": list(self.notes)}
 
 
 def _speed_stream(drive: Drive, name: str | None = None) -> TimeSeries:
@@ -245,9 +251,10 @@ class RoughnessMap:
         return self.roughness * MPH / G
 
     @classmethod
-    def from_shock(cls, series: ShockSeries, *, min_speed: float = MIN_SPEED) -> RoughnessMap:
+    def from_shock(cls, series: ShockSeries, *, min_speed: float = MAP_MIN_SPEED) -> RoughnessMap:
         """Keep the readings that say something about the road: known shock, moving faster than
-        ``min_speed``, and further along the route than the reading before."""
+        ``min_speed`` (default :data:`MAP_MIN_SPEED`), and further along the route than every
+        reading before."""
         rug = series.ruggedness(min_speed=min_speed)
         keep = np.isfinite(rug) & np.isfinite(series.distance)
         idx = np.flatnonzero(keep)

@@ -101,8 +101,8 @@ class BandPass:
         if len(x) < self.length:
             raise DataFormatError(source, f"{len(x)} samples are fewer than the filter needs "
                                           f"({self.length} at {self.fs:.3g} Hz)")
-        if self.sos is not None:
-            return signal.sosfiltfilt(self.sos, x)
+        if self.sos is not None:  # pad by several periods of the low edge so its transient dies out
+            return signal.sosfiltfilt(self.sos, x, padlen=min(len(x) - 1, int(3 * self.fs / self.low_hz)))
         n, pad = len(x), len(self.taps)
         xp = np.pad(x, pad, mode="reflect", reflect_type="odd")
         y = signal.oaconvolve(xp, self.taps, mode="full")

@@ -1,0 +1,360 @@
+"""The experiments of thesis ch. 2 as functions from data to plain result objects (no printing, no plots).
+
+* :func:`filter_response` -- the true response of the shock filters (the thesis's 40 taps and better).
+* :func:`fit_experiment` -- learn (alpha, beta) from a human's drive, train / test by position (fig. 2.3).
+* :func:`events` -- per-event shock with the planner vs speed limits alone on one stretch (figs. 2.4, 2.5).
+* :func:`where_slowed` -- where the planner set the speed and by how much, per 1/10 mile (fig. 2.6).
+* :func:`tradeoff` -- completion time vs L4 shock, alpha fixed and beta swept, per route (fig. 2.7).
+* :func:`route_table` -- L4, VDV and time against limits alone, per route and planner.
+* :func:`real_data` -- filter and planner on the comma2k19 segment and on every KITTI oxts drive.
+
+Simulated drives come from :func:`load_drive` with ``"sim:<route>"``; the evaluation maps a road from
+the human's drive (filtered shock / speed per position) and replays any plan over it (thesis 2.5.2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.io import MILE, MPH, G, Drive, open_drive
+from learn2drive.shock import (
+    BandClippedWarning,
+    FilterResponse,
+    FilterSpec,
+    RoughnessMap,
+    ShockSeries,
+    extract_shock,
+    frequency_response,
+)
+from learn2drive.speed.learn import FitResult, HumanTrace, fit_to_human, loss, plan_on
+from learn2drive.speed.model import VelocityPlanner
+from learn2drive.speed.replay import Replay, replay
+
+Progress = Callable[[str], None]
+
+
+def _quiet(msg: str) -> None:
+    return None
+
+
+# -- data ----------------------------------------------------------------------------------------------
+def load_drive(spec: str | Path, *, miles: float = 10.0, seed: int = 1) -> Drive:
+    """``"sim:<route>"`` simulates ``miles`` of that route with the human driver (no laser); anything
+    else is a log path for :func:`learn2drive.io.open_drive`."""
+    spec = str(spec)
+    if spec.startswith("sim:"):
+        from learn2drive.sim import simulate
+
+        return simulate(spec[4:], miles, seed, driver="human", lasers=0)
+    return open_drive(spec)
+
+
+@dataclasses.dataclass
+class Road:
+    """A drive reduced to what ch. 2 needs: its shock series, the roughness map and the human's trace."""
+
+    name: str
+    shock: ShockSeries
+    map: RoughnessMap | None  # None when too little of the drive is fast enough to map
+    trace: HumanTrace
+    notes: list[str] = dataclasses.field(default_factory=list)
+
+
+def road_from_drive(drive: Drive, *, preset: str | FilterSpec = "thesis", cruise: bool = False) -> Road:
+    """Shock, roughness map and human trace of ``drive``. ``cruise`` scales the limits the planner
+    gets while learning by the human's median fraction of them (see :func:`fit_experiment`)."""
+    series = extract_shock(drive, preset=preset)
+    notes = list(series.notes)
+    try:
+        road = RoughnessMap.from_shock(series)
+    except DataFormatError as exc:
+        road = None
+        notes.append(f"no roughness map: {exc}")
+    limit = None
+    if cruise and series.limit is not None:
+        ok = np.isfinite(series.speed) & np.isfinite(series.limit) & (series.speed > 0)
+        limit = series.limit * float(np.median(series.speed[ok] / series.limit[ok]))
+    return Road(drive.name, series, road, HumanTrace.from_shock(series, limit=limit), notes)
+
+
+# -- filter response -----------------------------------------------------------------------------------
+@dataclasses.dataclass
+class FilterResponseResult:
+    responses: list[FilterResponse]
+
+    def rows(self) -> list[dict]:
+        return [r.summary() for r in self.responses]
+
+
+def filter_response(presets: Sequence[str] = ("thesis-literal", "thesis", "fir-long", "iir"),
+                    rates: Sequence[float] = (100.0, 10.0)) -> FilterResponseResult:
+    """Measured responses of each preset at each rate (10 Hz: KITTI oxts, band clipped)."""
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BandClippedWarning)  # the summary shows the clipped band
+        for fs in rates:
+            out += [frequency_response(p, fs, name=p) for p in presets]
+    return FilterResponseResult(out)
+
+
+# -- fig. 2.3 ------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class FitExperiment:
+    """A fit to one or more human drives, with the curves of fig. 2.3 (train and test)."""
+
+    fit: FitResult
+    names: list[str]
+    curves: list[dict[str, np.ndarray]]  # per trace: position, human, plan, limit (SI), cut index
+
+    def rows(self) -> list[dict]:
+        f = self.fit
+        pair = f"({f.alpha_g:.3f} G, {f.beta_mph_s:.3f} mph/s)"
+        race = VelocityPlanner.preset("race")
+        race_pen = race.alpha_g / race.beta_mph_s
+        return [
+            {"planner": f"learned {pair}", "train_loss": f.train_loss, "test_loss": f.test_loss,
+             "train_tracking_mph": f.train_tracking, "test_tracking_mph": f.test_tracking},
+            {"planner": "race (0.25 G, 1 mph/s)", "train_loss": f.race_train, "test_loss": f.race_test,
+             "train_tracking_mph": f.race_train - race_pen, "test_tracking_mph": f.race_test - race_pen},
+            {"planner": f"constant {f.constant_speed_mph:.1f} mph", "train_loss": f.constant_train,
+             "test_loss": f.constant_test, "train_tracking_mph": f.constant_train,
+             "test_tracking_mph": f.constant_test},
+            {"planner": "speed limits alone", "train_loss": f.limits_train, "test_loss": f.limits_test,
+             "train_tracking_mph": f.limits_train, "test_tracking_mph": f.limits_test},
+        ]
+
+
+def fit_experiment(roads: Road | Sequence[Road], *, train_fraction: float = 0.5, grid: int = 9) -> FitExperiment:
+    """Learn (alpha, beta) from the human traces of ``roads`` (thesis 2.4.3, fig. 2.3)."""
+    roads = [roads] if isinstance(roads, Road) else list(roads)
+    fit = fit_to_human([r.trace for r in roads], train_fraction=train_fraction, grid=grid)
+    curves = []
+    for tr, cut in zip(fit.traces, fit.cuts):
+        curves.append({"position": tr.position, "human": tr.speed, "plan": plan_on(tr, fit.planner),
+                       "limit": tr.limit, "cut": cut})
+    return FitExperiment(fit, [r.name for r in roads], curves)
+
+
+# -- figs. 2.4 / 2.5 -----------------------------------------------------------------------------------
+@dataclasses.dataclass
+class EventResult:
+    """Peak |shock| per event (one per ``event_m`` of road) with the planner and with limits alone."""
+
+    name: str
+    miles: tuple[float, float]
+    alpha_g: float
+    beta_mph_s: float
+    limits_g: np.ndarray
+    planner_g: np.ndarray
+
+    def row(self) -> dict:
+        above = self.limits_g > self.alpha_g
+        return {"stretch": self.name, "miles": f"{self.miles[0]:g}-{self.miles[1]:g}", "events": len(self.limits_g),
+                "above_alpha_limits": int(above.sum()), "above_alpha_planner": int((self.planner_g > self.alpha_g).sum()),
+                "max_g_limits": float(self.limits_g.max()), "max_g_planner": float(self.planner_g.max()),
+                "mean_ratio": float(np.mean(self.planner_g[self.limits_g > 0] / self.limits_g[self.limits_g > 0]))}
+
+
+def _peaks(position: np.ndarray, value: np.ndarray, bin_m: float) -> np.ndarray:
+    which = ((position - position[0]) // bin_m).astype(np.int64)
+    out = np.zeros(which[-1] + 1)
+    np.maximum.at(out, which, np.abs(value))
+    return out
+
+
+def events(road: RoughnessMap, planner: VelocityPlanner, *, miles: tuple[float, float] = (0.0, 7.0),
+           event_m: float = 5.0, name: str = "") -> EventResult:
+    """Replay the stretch ``miles`` with ``planner`` and with limits alone; peak shock per event."""
+    if not (0 <= miles[0] < miles[1]) or not event_m > 0:
+        raise ParameterError(f"need 0 <= start < end miles and event_m > 0, got {miles}, {event_m}")
+    p0 = road.position[0]
+    stretch = road.between(p0 + miles[0] * MILE, p0 + miles[1] * MILE)
+    if len(stretch) < 2:
+        raise DataFormatError(road.source or name, f"no mapped road between miles {miles[0]} and {miles[1]}")
+    base, plan = replay(stretch, None), replay(stretch, planner)
+    return EventResult(name or road.source, miles, planner.alpha_g, planner.beta_mph_s,
+                       _peaks(stretch.position, base.shock, event_m) / G, _peaks(stretch.position, plan.shock, event_m) / G)
+
+
+# -- fig. 2.6 ------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class SlowdownResult:
+    name: str
+    bin_start_miles: np.ndarray
+    max_cut_mph: np.ndarray
+    roughness_peak_g_per_mph: np.ndarray
+    planner_fraction: float
+
+    def row(self) -> dict:
+        return {"route": self.name, "planner_set_fraction": self.planner_fraction,
+                "bins_slowed": int((self.max_cut_mph > 0.05).sum()), "bins": len(self.max_cut_mph),
+                "largest_cut_mph": float(self.max_cut_mph.max()),
+                "largest_cut_at_mile": float(self.bin_start_miles[np.argmax(self.max_cut_mph)])}
+
+
+def where_slowed(road: RoughnessMap, planner: VelocityPlanner, *, bin_miles: float = 0.1, name: str = "") -> SlowdownResult:
+    """Where the planner set the speed and its largest cut below the limit per ``bin_miles`` (fig. 2.6)."""
+    r = replay(road, planner)
+    starts, cut = r.slowdown(bin_miles * MILE)
+    _, peak = road.profile(bin_miles * MILE)
+    n = min(len(starts), len(peak))
+    return SlowdownResult(name or road.source, (starts[:n] - road.position[0]) / MILE, cut[:n] / MPH,
+                          peak[:n] * MPH / G, r.planner_fraction)
+
+
+# -- fig. 2.7 and the route table ----------------------------------------------------------------------
+@dataclasses.dataclass
+class Score:
+    """One plan on one route, normalised to speed limits alone on the same route."""
+
+    route: str
+    planner: str
+    alpha_g: float
+    beta_mph_s: float
+    time_ratio: float
+    l4_ratio: float
+    vdv_ratio: float
+    planner_fraction: float
+    time_s: float
+    l4: float
+
+    @classmethod
+    def of(cls, route: str, label: str, run: Replay, base: Replay, vdv_base: float) -> Score:
+        p = run.planner
+        return cls(route, label, p.alpha_g if p else float("nan"), p.beta_mph_s if p else float("nan"),
+                   run.completion_time / base.completion_time, run.l4 / base.l4 if base.l4 > 0 else float("nan"),
+                   run.vdv() / vdv_base if vdv_base > 0 else float("nan"), run.planner_fraction if p else 0.0,
+                   run.completion_time, run.l4)
+
+
+@dataclasses.dataclass
+class TradeoffResult:
+    """Per route: (time ratio, L4 ratio) for each beta at fixed alpha, and the learned pair's point."""
+
+    alpha_g: float
+    betas_mph_s: np.ndarray
+    curves: dict[str, tuple[np.ndarray, np.ndarray]]
+    learned: dict[str, Score]
+
+
+def tradeoff(roads: dict[str, RoughnessMap], *, alpha_g: float = 0.25,
+             betas_mph_s: Sequence[float] = tuple(np.geomspace(0.1, 10.0, 20)),
+             learned: VelocityPlanner | None = None) -> TradeoffResult:
+    """Fig. 2.7: alpha fixed, beta swept, completion time and L4 normalised to limits alone."""
+    betas = np.asarray(betas_mph_s, dtype=np.float64)
+    if not (betas > 0).all() or not alpha_g > 0:
+        raise ParameterError("alpha and every beta must be positive")
+    curves, marks = {}, {}
+    for name, road in roads.items():
+        base = replay(road, None)
+        times, shocks = np.empty(len(betas)), np.empty(len(betas))
+        for i, b in enumerate(betas):
+            r = replay(road, VelocityPlanner.from_thesis_units(alpha_g, b))
+            times[i], shocks[i] = r.completion_time / base.completion_time, r.l4 / base.l4
+        curves[name] = (times, shocks)
+        if learned is not None:
+            marks[name] = Score.of(name, "learned", replay(road, learned), base, base.vdv())
+    return TradeoffResult(alpha_g, betas, curves, marks)
+
+
+def route_table(roads: dict[str, RoughnessMap], planners: dict[str, VelocityPlanner]) -> list[Score]:
+    """Every planner on every route against speed limits alone (L4, VDV, time, planner fraction)."""
+    rows = []
+    for name, road in roads.items():
+        base = replay(road, None)
+        vb = base.vdv()
+        rows.append(Score.of(name, "limits alone", base, base, vb))
+        for label, planner in planners.items():
+            rows.append(Score.of(name, label, replay(road, planner), base, vb))
+    return rows
+
+
+def frontier(road: RoughnessMap, *, l4_target: float = 0.5, alphas_g: Sequence[float] = tuple(np.geomspace(0.1, 2.0, 14)),
+             betas_mph_s: Sequence[float] = (0.5, 1.0, 2.0, 4.0)) -> VelocityPlanner | None:
+    """The (alpha, beta) of a small grid that reaches ``l4_target`` x the L4 of limits alone in the least
+    time; ``None`` when none does. Says what the road allows, whatever a human teaches."""
+    base = replay(road, None)
+    best, best_time = None, np.inf
+    for a in alphas_g:
+        for b in betas_mph_s:
+            p = VelocityPlanner.from_thesis_units(a, b)
+            r = replay(road, p)
+            if r.l4 <= l4_target * base.l4 and r.completion_time < best_time:
+                best, best_time = p, r.completion_time
+    return best
+
+
+# -- real data -----------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class RealResult:
+    """Filter and planner on real logs, and a fit to the KITTI human driver."""
+
+    comma: dict | None
+    kitti: list[dict]
+    fit: FitExperiment | None
+    skipped: list[str]
+
+
+def _drive_row(road: Road, planner: VelocityPlanner) -> dict:
+    tr = road.trace
+    plan = plan_on(tr, planner)
+    track, pen = loss([tr], planner)
+    s = road.shock.summary()
+    return {"drive": road.name, "fs_hz": s["fs_hz"], "band_hz": s["band_hz"], "band_clipped": s["band_clipped"],
+            "seconds": float(tr.t[-1] - tr.t[0]), "distance_m": s["distance_m"], "gaps": len(road.shock.gaps),
+            "shock_rms_g": s["shock_rms_g"], "shock_max_g": s["shock_max_g"],
+            "ruggedness_p99_g_per_mph": s["ruggedness_p99_g_per_mph"],
+            "mapped_readings": len(road.map) if road.map is not None else 0,
+            "planner_set_fraction": float(np.mean(plan < tr.limit * (1 - 1e-9))),
+            "race_tracking_mph": track, "human_mean_mph": float(np.nanmean(tr.speed) / MPH)}
+
+
+def real_data(data: str | Path, *, preset: str | FilterSpec = "thesis", train_fraction: float = 0.5,
+              progress: Progress = _quiet) -> RealResult:
+    """Run filter and planner on ``data``/imu/comma2k19 (100 Hz) and every ``data``/imu/kitti_oxts drive
+    (10 Hz, band clipped), then fit (alpha, beta) to the KITTI human over all drives (first part of each
+    drive's route to train, the rest to test) and compare with the best constant speed."""
+    data = Path(data)
+    if not data.is_dir():
+        raise DataFormatError(data, "no such data folder")
+    race = VelocityPlanner.preset("race")
+    skipped: list[str] = []
+    comma = None
+    segs = sorted(glob.glob(str(data / "imu" / "comma2k19" / "*" / "*" / "*")))
+    segs = [s for s in segs if Path(s, "processed_log").is_dir()]
+    if segs:
+        progress(f"comma2k19 {Path(segs[0]).parent.name}")
+        comma = _drive_row(road_from_drive(open_drive(segs[0]), preset=preset), race)
+    kitti_rows, roads = [], []
+    folders = sorted(glob.glob(str(data / "imu" / "kitti_oxts" / "*_oxts")))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BandClippedWarning)  # every oxts drive is 10 Hz: noted per row
+        for i, folder in enumerate(folders):
+            progress(f"kitti {i + 1}/{len(folders)} {Path(folder).name}")
+            try:
+                road = road_from_drive(open_drive(folder), preset=preset)
+                road.trace.cut(train_fraction)
+            except DataFormatError as exc:
+                skipped.append(f"{Path(folder).name}: {exc}")
+                continue
+            roads.append(road)
+            kitti_rows.append(_drive_row(road, race))
+    fit = None
+    if roads:
+        progress(f"fitting to the KITTI human over {len(roads)} drives")
+        fit = fit_experiment(roads, train_fraction=train_fraction)
+    return RealResult(comma, kitti_rows, fit, skipped)
+
+
+__all__ = [
+    "EventResult", "FilterResponseResult", "FitExperiment", "RealResult", "Road", "Score", "SlowdownResult",
+    "TradeoffResult", "events", "filter_response", "fit_experiment", "frontier", "load_drive", "real_data",
+    "road_from_drive", "route_table", "tradeoff", "where_slowed",
+]
