@@ -1,0 +1,173 @@
+"""The registry of experiments: one entry per thesis figure or table that learn2drive reproduces.
+
+An :class:`Experiment` names what it reproduces, the data it needs (nothing: the simulator alone;
+or folders under the data root, in the layout of ``../shared/data``; or ``DRIVE``: the data root is
+itself one log, KITTI raw or a ROS bag), the Python modules of the part it calls, the thesis's
+numbers to set beside ours, and ``run(data, out_dir, seed, quick) -> Outcome``. The part modules
+are imported only when an experiment runs, so a part that has not landed yet makes its experiments
+*unsupported* (with the reason) instead of breaking the report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+from collections.abc import Callable
+from fnmatch import fnmatchcase
+from pathlib import Path
+from typing import Any
+
+from learn2drive.errors import ParameterError
+
+#: ``needs`` token: the data root is itself one log (KITTI raw drive, ROS 1 / ROS 2 bag, MCAP, ...).
+DRIVE = "<drive log>"
+
+
+@dataclasses.dataclass(frozen=True)
+class Reference:
+    """One number from the thesis, with where it stands there."""
+
+    label: str
+    value: float
+    unit: str
+    where: str  # "Table 5.1", "sec. 2.4.3", "Fig. 2.7"
+
+
+@dataclasses.dataclass
+class Table:
+    """A small table of our own (rows of cells) shown as is."""
+
+    title: str
+    columns: list[str]
+    rows: list[list[Any]]
+
+    def as_dict(self) -> dict:
+        return {"title": self.title, "columns": list(self.columns), "rows": [list(r) for r in self.rows]}
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What one experiment produced.
+
+    ``metrics`` holds our numbers under the same keys as the experiment's :class:`Reference` s (and
+    any further ones); ``figures`` are PNG paths relative to the experiment's folder with captions;
+    ``data`` names the data actually used (files, drives, simulator settings).
+    """
+
+    metrics: dict[str, float]
+    figures: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+    tables: list[Table] = dataclasses.field(default_factory=list)
+    data: list[str] = dataclasses.field(default_factory=list)
+    notes: list[str] = dataclasses.field(default_factory=list)
+    details: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {
+            "metrics": {k: _plain(v) for k, v in self.metrics.items()},
+            "figures": [[p, c] for p, c in self.figures],
+            "tables": [t.as_dict() for t in self.tables],
+            "data": list(self.data),
+            "notes": list(self.notes),
+            "details": _plain(self.details),
+        }
+
+
+def _plain(value):
+    """``value`` as plain JSON: numpy scalars and arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+RunFn = Callable[[Path | None, Path, int, bool], Outcome]
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """One reproducible experiment; see the module docstring."""
+
+    name: str  # "<part>.<thesis id>_<what>", e.g. "speed.fig2_7_tradeoff"
+    title: str
+    thesis: str  # the thesis figure or table it is the counterpart of
+    run: RunFn
+    thesis_data: str = ""  # what the thesis ran it on
+    modules: tuple[str, ...] = ()  # "package.module" or "package.module:attribute" the run calls
+    needs: tuple[str, ...] = ()  # data folders under the root, or DRIVE; () = simulator only
+    references: dict[str, Reference] = dataclasses.field(default_factory=dict)
+    params: Callable[[bool], dict] = lambda quick: {}
+
+    @property
+    def part(self) -> str:
+        return self.name.split(".", 1)[0]
+
+    def missing_code(self) -> str | None:
+        """Why the part's code cannot be used yet, or None."""
+        for spec in self.modules:
+            mod, _, attr = spec.partition(":")
+            try:
+                module = importlib.import_module(mod)
+            except ImportError as exc:
+                return f"part not landed yet: cannot import {mod} ({exc})"
+            if attr and not hasattr(module, attr):
+                return f"part not landed yet: {mod} has no {attr}"
+        return None
+
+    def missing_data(self, data: Path | None) -> str | None:
+        """Why ``data`` (None: simulator only) cannot feed this experiment, or None."""
+        if not self.needs:
+            return None
+        if data is None:
+            return f"needs real data ({', '.join(self.needs)}); run `learn2drive reproduce --data DIR`"
+        missing = [n for n in self.needs if resolve_need(data, n) is None]
+        if missing:
+            return f"data root {data} has no {', '.join(missing)}"
+        return None
+
+    def unsupported(self, data: Path | None) -> str | None:
+        return self.missing_data(data) or self.missing_code()
+
+
+def resolve_need(data: Path, need: str) -> Path | None:
+    """The path that satisfies ``need`` under ``data``, or None."""
+    if need == DRIVE:
+        from learn2drive.errors import DataFormatError
+        from learn2drive.io import detect_format
+
+        try:
+            detect_format(data)
+        except DataFormatError:
+            return None
+        return data
+    path = data / need
+    return path if path.exists() else None
+
+
+#: Every experiment, in report order (filled by :mod:`learn2drive.report.experiments`).
+REGISTRY: dict[str, Experiment] = {}
+
+
+def register(exp: Experiment) -> Experiment:
+    if exp.name in REGISTRY:
+        raise ParameterError(f"experiment {exp.name!r} registered twice")
+    REGISTRY[exp.name] = exp
+    return exp
+
+
+def select(patterns: list[str] | None) -> list[Experiment]:
+    """The experiments whose names match any of the glob ``patterns`` (all when None or empty)."""
+    from learn2drive.report import experiments  # noqa: F401  (fills REGISTRY)
+
+    if not patterns:
+        return list(REGISTRY.values())
+    chosen = [e for e in REGISTRY.values() if any(fnmatchcase(e.name, p) for p in patterns)]
+    unmatched = [p for p in patterns if not any(fnmatchcase(e.name, p) for e in REGISTRY.values())]
+    if unmatched:
+        raise ParameterError(f"no experiment matches {', '.join(unmatched)}; known: {', '.join(REGISTRY)}")
+    return chosen
