@@ -256,7 +256,7 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
             drawn = run.fetch([run.one(sample_rows, x, d, phi, ell, (int(self.seed), r + 1, i))
                                for i, (x, d) in enumerate(zip(run.data, d2))])
             new = np.concatenate(drawn)
-            candidates = np.concatenate([candidates, new])
+            candidates = np.unique(np.concatenate([candidates, new]), axis=0)  # a repeated point counts once
             r += 1
         if len(candidates) < k:
             raise ParameterError(f"the data has fewer than {k} distinct points (k-means|| found {len(candidates)})")

@@ -1,0 +1,69 @@
+"""Where work runs: scheduler address, environment variable, local cluster."""
+
+from __future__ import annotations
+
+import pytest
+
+from learn2drive.errors import ParameterError
+from learn2drive.parallel import SCHEDULER_ENV, client_for, describe, get_client, machine_cores, resolve_scheduler
+
+
+def test_explicit_scheduler_wins_over_environment(monkeypatch):
+    monkeypatch.setenv(SCHEDULER_ENV, "tcp://10.0.0.9:8786")
+    assert resolve_scheduler("tcp://127.0.0.1:8786") == "tcp://127.0.0.1:8786"
+    assert resolve_scheduler(None) == "tcp://10.0.0.9:8786"
+
+
+def test_default_is_a_local_cluster(monkeypatch):
+    monkeypatch.delenv(SCHEDULER_ENV, raising=False)
+    assert resolve_scheduler(None) == "local"
+    assert resolve_scheduler("") == "local"
+    assert resolve_scheduler("threads") == "threads"
+
+
+def test_bare_host_port_means_tcp():
+    assert resolve_scheduler("scheduler.example:8786") == "tcp://scheduler.example:8786"
+    assert resolve_scheduler("127.0.0.1:8786") == "tcp://127.0.0.1:8786"
+
+
+@pytest.mark.parametrize("bad", ["http://host:8786", "host", "tcp://", "thread"])
+def test_bad_scheduler_is_refused_before_connecting(bad):
+    with pytest.raises(ParameterError, match="scheduler"):
+        resolve_scheduler(bad)
+
+
+def test_bad_environment_value_names_the_variable(monkeypatch):
+    monkeypatch.setenv(SCHEDULER_ENV, "nonsense")
+    with pytest.raises(ParameterError, match=SCHEDULER_ENV):
+        resolve_scheduler(None)
+
+
+def test_machine_cores_is_positive():
+    assert machine_cores() >= 1
+
+
+@pytest.mark.parametrize("n", [0, -1, 1.5, True])
+def test_bad_worker_count(n):
+    with pytest.raises(ParameterError, match="n_workers"):
+        get_client("threads", n_workers=n)
+
+
+def test_worker_count_is_refused_for_a_running_cluster():
+    with pytest.raises(ParameterError, match="local cluster only"):
+        get_client("tcp://127.0.0.1:1", n_workers=2)
+
+
+def test_threads_mode_is_sized_as_asked():
+    with client_for("threads", n_workers=2) as client:
+        info = describe(client)
+        assert client.submit(sum, [1, 2, 3]).result() == 6
+    assert info["n_workers"] == 2 and info["threads"] == 2
+    assert [w["threads"] for w in info["workers"]] == [1, 1]
+
+
+def test_connecting_by_address_sees_the_running_workers(dask_client):
+    address = dask_client.scheduler.address
+    with client_for(address) as client:
+        info = describe(client)
+    assert info["scheduler"] == address
+    assert info["n_workers"] == 2 and info["threads"] == 2
