@@ -126,9 +126,14 @@ def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: boo
 
 
 def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = False, only: list[str] | None = None,
-              progress: Progress | None = None, title: str = "learn2drive: the thesis, reproduced") -> dict:
+              experiments: list[Experiment] | None = None, progress: Progress | None = None,
+              title: str = "learn2drive: the thesis, reproduced") -> dict:
     """Run every selected experiment the data supports (resuming), write ``report.json`` and
-    ``report.html`` in ``out`` and return the report as a dict."""
+    ``report.html`` in ``out`` and return the report as a dict.
+
+    ``only``: glob patterns over the registry's names; ``experiments``: run these instead of the
+    registry's (tests, embedding).
+    """
     from learn2drive.report.html import write_html
 
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -139,7 +144,7 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     progress = progress or Progress()
-    chosen = select(only)
+    chosen = select(only) if experiments is None else list(experiments)
     t_start = time.perf_counter()
     entries = []
     where = "the simulator alone" if data is None else str(data)
