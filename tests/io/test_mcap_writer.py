@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -78,7 +79,8 @@ def every_kind_drive(seed=0) -> Drive:
 
 def assert_same_value(a, b, where):
     if isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b), where
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype, where
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), where
     elif isinstance(a, dict):
         assert isinstance(b, dict) and list(a) == list(b), where
         for k in a:
@@ -87,8 +89,14 @@ def assert_same_value(a, b, where):
         assert len(a) == len(b), where
         for k, (x, y) in enumerate(zip(a, b)):
             assert_same_value(x, y, f"{where}[{k}]")
+    elif dataclasses.is_dataclass(a):
+        assert type(b) is type(a), where
+        for f in dataclasses.fields(a):
+            assert_same_value(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, float) and np.isnan(a):
+        assert isinstance(b, float) and np.isnan(b), where
     else:
-        assert a == b, where
+        assert a == b and type(a) is type(b), where
 
 
 def assert_same_drive(a: Drive, b: Drive):
@@ -110,7 +118,7 @@ def assert_same_drive(a: Drive, b: Drive):
             x, y = s[i], r[i]
             if s.kind == "points":
                 assert_same_value([x.xyz, x.t, x.fields], [y.xyz, y.t, y.fields], f"{name}[{i}]")
-            elif s.kind == "images":
+            elif s.kind != "boxes":
                 assert_same_value(x, y, f"{name}[{i}]")
             else:
                 assert len(x) == len(y)
@@ -210,13 +218,45 @@ def test_standard_messages_alone_carry_the_data(tmp_path):
     np.testing.assert_allclose(back.transforms["velodyne"].matrix, drive.transforms["velodyne"].matrix, atol=1e-12)
 
 
-def test_times_that_are_not_whole_nanoseconds_round_to_the_nearest(tmp_path):
+def test_times_that_are_not_whole_nanoseconds_come_back_exactly(tmp_path):
+    """Stamps hold the nearest nanosecond; the exact float64 times ride along and come back."""
     t = np.array([0.1, 0.2, 1 / 3, 12.000000000_4, 99.123456789_6])
-    d = Drive("times", {"speed": TimeSeries("speed", t, {"speed": np.arange(5.0)})})
-    back = open_drive(write_mcap(d, tmp_path / "t.mcap"))["speed"]
-    assert np.max(np.abs(back.t - t)) <= 0.5e-9 + 1e-12
-    np.testing.assert_array_equal(back.t, stamp_seconds(*seconds_stamp(t)))
-    np.testing.assert_array_equal(back["speed"], np.arange(5.0))
+    d = Drive("times", {"speed": TimeSeries("speed", t, {"speed": np.arange(5.0)}),
+                        "cam": FrameStream.from_items("images", t[:2], [np.zeros((2, 2), np.uint8)] * 2)})
+    out = write_mcap(d, tmp_path / "t.mcap")
+    back = open_drive(out)
+    for name in ("speed", "cam"):
+        assert np.array_equal(back[name].t, t[: len(back[name])]), name
+    np.testing.assert_array_equal(back["speed"]["speed"], np.arange(5.0))
+    plain = open_drive(strip_learn2drive_topics(out, tmp_path / "plain"))["speed"]  # the stamps alone
+    np.testing.assert_array_equal(plain.t, stamp_seconds(*seconds_stamp(t)))
+    assert np.max(np.abs(plain.t - t)) <= 0.5e-9 + 1e-12
+    assert not np.array_equal(plain.t, t)
+
+
+REAL = {  # shared data folder -> why it is worth a round trip
+    "imu/kitti_oxts/2011_09_26_drive_0001_oxts": "imu, odometry, gnss at epoch-second stamps",
+    "lidar/nuscenes_sweep": "points, an image, 3-D and 2-D boxes with attributes",
+    "lidar/kitti_object/data/object/training": "velodyne scans, images, labels, calibration dataclasses",
+}
+
+
+@pytest.mark.parametrize("folder", list(REAL))
+def test_real_logs_round_trip_exactly(shared_data, tmp_path, folder):
+    if not (shared_data / folder).exists():
+        pytest.skip(f"{folder} not in the shared data")
+    drive = open_drive(shared_data / folder)
+    assert_same_drive(drive, open_drive(write_mcap(drive, tmp_path / "real.mcap")))
+
+
+@pytest.mark.slow
+def test_comma2k19_round_trips_exactly(shared_data, tmp_path):
+    """A boot clock in seconds with sub-nanosecond digits: the exact times matter here."""
+    segment = next((shared_data / "imu" / "comma2k19").glob("*/*/*"), None)
+    if segment is None:
+        pytest.skip("comma2k19 segment not in the shared data")
+    drive = open_drive(segment)
+    assert_same_drive(drive, open_drive(write_mcap(drive, tmp_path / "comma.mcap")))
 
 
 def test_topics_mapping_names_topics_both_ways(tmp_path):

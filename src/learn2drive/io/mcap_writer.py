@@ -24,19 +24,24 @@ any other time series           ``std_msgs/msg/Float64MultiArray``: one layout d
                                 (absolute seconds, FLOAT64), other fields in their own type
 ``images``                      ``sensor_msgs/msg/Image``: rgb8, mono8, mono16 or 32FC1
 ``boxes``                       ``visualization_msgs/msg/MarkerArray`` (a DELETEALL, then one CUBE a box)
+frames of any other kind        ``std_msgs/msg/String``: one JSON item a frame (see ``to_json``)
 transforms                      ``/tf_static`` (``tf2_msgs/msg/TFMessage``)
 ==============================  ============================================================
 
 Exact round trip. Stamps are integer nanoseconds: a time ``t`` is written as
 ``floor(t)`` s + ``round((t - floor(t)) * 1e9)`` ns, so a float64 time that is a whole number of
-nanoseconds comes back bit for bit and any other is rounded to the nearest nanosecond. Field values
+nanoseconds (``t == sec + nanosec / 1e9``) is the stamp itself; any other (``k * 0.01`` of a
+simulated drive, a boot clock in seconds) is rounded to the nearest nanosecond in the messages, and
+its exact float64 value also goes, 65,536 a message, to the Float64MultiArray topic
+``/learn2drive/time/<topic>``, from which the reader restores it bit for bit. Field values
 that a message slot holds verbatim (a float64 slot for a float64 field, int8 for a GNSS status that
 fits) go there; every other field (rpy, which a quaternion cannot hold bit for bit; odometry speed;
 integer, string or extra fields) also goes, one JSON object a sample, to the ``std_msgs/msg/String``
 topic ``/learn2drive/exact/<topic>``. Topic ``/learn2drive/drive`` holds one JSON description:
 drive name and meta (NumPy arrays as base64 with their dtype), transforms as exact matrices, and
-per stream its name, kind, fields with dtype and shape, units, frame id and notes. Meta entries that
-JSON cannot hold are left out with a warning.
+per stream its name, kind, fields with dtype and shape, units, frame id and notes. Meta entries
+that :func:`learn2drive.io.ros.to_json` cannot hold (objects other than numbers, strings, arrays,
+lists, tuples, dicts, paths and learn2drive's own dataclasses) are left out with a warning.
 """
 
 from __future__ import annotations
@@ -59,8 +64,10 @@ from learn2drive.io.ros import (
     DESCRIPTOR_TOPIC,
     EXACT_PREFIX,
     TF_STATIC,
+    TIME_PREFIX,
     rpy_to_quat,
     seconds_stamp,
+    stamp_seconds,
     to_json,
 )
 
@@ -80,6 +87,7 @@ FRAME_TYPES = {
 MULTIARRAY = "std_msgs/msg/Float64MultiArray"
 _POINT_TYPES = {"i1": 1, "u1": 2, "i2": 3, "u2": 4, "i4": 5, "u4": 6, "f4": 7, "f8": 8}
 _MAX_SEC = 2**31 - 1  # builtin_interfaces/Time.sec is int32
+_TIME_CHUNK = 65536  # exact times per Float64MultiArray message
 
 
 def _fits(arr: np.ndarray, dtype, shape: tuple[int, ...]) -> bool:
@@ -287,6 +295,12 @@ class _Messages:
                     mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
                     mesh_use_embedded_materials=False)
 
+    def times(self, t: np.ndarray):
+        T = self.T
+        dim = T["std_msgs/msg/MultiArrayDimension"](label="t", size=len(t), stride=1)
+        return T[MULTIARRAY](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0),
+                             data=np.ascontiguousarray(t, dtype=np.float64))
+
     def string(self, text: str):
         return self.T["std_msgs/msg/String"](data=text)
 
@@ -364,10 +378,7 @@ def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, over
     path = Path(path)
     topic_of = _topics_of(drive, topics)
     for name, s in drive.streams.items():
-        if isinstance(s, TimeSeries) or s.kind in FRAME_TYPES:
-            _check_times(name, s.t)
-        else:
-            raise ParameterError(f"stream {name!r}: no MCAP message for a {s.kind} frame stream")
+        _check_times(name, s.t)
     if path.exists() and not overwrite:
         raise ParameterError(f"{path} exists; pass overwrite=True to replace it")
 
@@ -379,7 +390,9 @@ def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, over
             "transforms": {c: {"parent": tf.parent, "matrix": to_json(np.asarray(tf.matrix, dtype=np.float64))}
                            for c, tf in drive.transforms.items()},
             "streams": {p["name"]: p["desc"] for p in plans}}
-    total = 1 + bool(drive.transforms) + sum(len(p["stream"]) * (1 + bool(p["desc"]["exact_topic"])) for p in plans)
+    total = 1 + bool(drive.transforms) + sum(len(p["stream"]) * (1 + bool(p["desc"]["exact_topic"]))
+                                             + (-(-len(p["stream"]) // _TIME_CHUNK) if p["desc"]["time_topic"] else 0)
+                                             for p in plans)
     report = _progress(progress, total)
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -395,7 +408,8 @@ def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, over
                                    *([(TF_STATIC, "tf2_msgs/msg/TFMessage")] if drive.transforms else []),
                                    *[(p["desc"]["topic"], p["desc"]["msgtype"]) for p in plans],
                                    *[(p["desc"]["exact_topic"], "std_msgs/msg/String") for p in plans
-                                     if p["desc"]["exact_topic"]]]:
+                                     if p["desc"]["exact_topic"]],
+                                   *[(p["desc"]["time_topic"], MULTIARRAY) for p in plans if p["desc"]["time_topic"]]]:
                 conn[topic] = writer.add_connection(topic, msgtype, typestore=msgs.store)
             ns0 = sec0 * 1_000_000_000 + nsec0
             done = 0
@@ -446,8 +460,9 @@ def _progress(progress, total: int) -> Callable[[int | None], None]:
 
 def _plan_stream(msgs: _Messages, name: str, s, topic: str) -> dict:
     """How one stream is written: its message type, the fields the companion keeps, its description."""
+    whole_ns = np.array_equal(stamp_seconds(*seconds_stamp(s.t)), s.t)
     desc = {"topic": topic, "kind": s.kind, "frame_id": s.frame_id, "notes": list(s.notes), "exact_topic": None,
-            "exact_fields": []}
+            "exact_fields": [], "time_topic": None if whole_ns else TIME_PREFIX + topic}
     plan = {"name": name, "stream": s, "desc": desc, "msgs": msgs}
     if isinstance(s, TimeSeries):
         verbatim = _verbatim(s)
@@ -461,7 +476,7 @@ def _plan_stream(msgs: _Messages, name: str, s, topic: str) -> dict:
                     exact_fields=exact, exact_topic=EXACT_PREFIX + topic if exact else None)
         plan["build"] = msgs.series(s, verbatim)
         return plan
-    desc.update(msgtype=FRAME_TYPES[s.kind], meta=_json_meta(s.meta, f"stream {name!r}"))
+    desc.update(msgtype=FRAME_TYPES.get(s.kind, "std_msgs/msg/String"), meta=_json_meta(s.meta, f"stream {name!r}"))
     if s.kind == "points":
         first = s[0] if len(s) else PointCloud(np.empty((0, 3)), np.empty(0))
         if bad := {"x", "y", "z", "t"} & set(first.fields):
@@ -489,11 +504,13 @@ def _stream_messages(k: int, plan: dict):
     sec, nsec = seconds_stamp(s.t)
     log = sec * 1_000_000_000 + nsec
     order = np.argsort(log, kind="stable")
-    topic, msgtype, exact_topic = desc["topic"], desc["msgtype"], desc["exact_topic"]
+    topic, msgtype, exact_topic, time_topic = desc["topic"], desc["msgtype"], desc["exact_topic"], desc["time_topic"]
     where = f"stream {plan['name']!r}"
-    for i in order:
+    for j, i in enumerate(order):
         h = msgs.header(sec[i], nsec[i], s.frame_id)
         ns = int(log[i])
+        if time_topic and j % _TIME_CHUNK == 0:  # the exact float64 times of the next samples
+            yield ns, k, time_topic, MULTIARRAY, msgs.times(s.t[order[j:j + _TIME_CHUNK]])
         if isinstance(s, TimeSeries):
             yield ns, k, topic, msgtype, plan["build"](i, h)
             if exact_topic:
@@ -506,6 +523,12 @@ def _stream_messages(k: int, plan: dict):
                                                     desc["xyz_dtype"])
         elif s.kind == "images":
             yield ns, k, topic, msgtype, msgs.image(item, h, f"{where}, frame {i}")
-        else:
+        elif s.kind == "boxes":
             yield ns, k, topic, msgtype, msgs.markers(item, h)
             yield ns, k, exact_topic, "std_msgs/msg/String", msgs.string(json.dumps([_box_json(b) for b in item]))
+        else:
+            try:
+                text = json.dumps(to_json(item))
+            except TypeError as exc:
+                raise ParameterError(f"{where}, frame {i}: a {s.kind} item cannot be written ({exc})") from None
+            yield ns, k, topic, msgtype, msgs.string(text)

@@ -24,6 +24,8 @@ Message types and the streams they become (``SUPPORTED_TYPES``):
   single-channel) arrays decoded with NumPy / OpenCV.
 * ``visualization_msgs/msg/MarkerArray`` -> ``boxes`` (CUBE markers as :class:`Box`).
 * ``/tf_static`` (``tf2_msgs/msg/TFMessage``) -> ``drive.transforms``.
+* in files written by learn2drive, ``std_msgs/msg/String`` topics the drive description names ->
+  frame streams of other kinds (a KITTI calibration a frame), one JSON item a message, read eagerly.
 
 Time of a message is ``header.stamp`` as float64 seconds, ``sec + nanosec / 1e9``; messages without a
 header (MultiArray, MarkerArray) take the log time. Near present-day epoch times float64 resolves
@@ -50,7 +52,9 @@ companion topic under ``/learn2drive/exact``; this reader uses both to give back
 from __future__ import annotations
 
 import base64
+import dataclasses
 import functools
+import importlib
 import json
 import re
 import struct
@@ -80,6 +84,9 @@ SUPPORTED_TYPES: dict[str, str] = {
 DESCRIPTOR_TOPIC = "/learn2drive/drive"
 #: Prefix of the JSON companion topics that keep fields a standard message cannot hold exactly.
 EXACT_PREFIX = "/learn2drive/exact"
+#: Prefix of the Float64MultiArray topics with the exact float64 times of a stream whose times are
+#: not whole nanoseconds.
+TIME_PREFIX = "/learn2drive/time"
 TF_STATIC = "/tf_static"
 _TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 #: Names of a per-point time field in PointCloud2, in order of preference.
@@ -138,40 +145,66 @@ def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
 
 
 def to_json(value):
-    """JSON-ready copy of ``value``: NumPy arrays become ``{"__ndarray__": dtype, "shape", "data"
-    (base64)}`` so they come back bit for bit; NumPy scalars become Python numbers.
+    """JSON-ready copy of ``value`` that :func:`from_json` turns back into an equal value of the same
+    types: NumPy arrays and scalars as ``{"__ndarray__": dtype, "shape", "data" (base64)}`` (bit for
+    bit), tuples and paths tagged, and dataclass instances of learn2drive's own classes (a KITTI
+    calibration, the simulator's truth) as their ``__init__`` fields.
 
     Raises ``TypeError`` for anything else JSON cannot hold.
     """
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind not in "biufcUS":
-            raise TypeError(f"cannot store an array of dtype {value.dtype}")
-        data = np.ascontiguousarray(value)
-        return {"__ndarray__": data.dtype.str, "shape": list(data.shape),
-                "data": base64.b64encode(data.tobytes()).decode("ascii")}
-    if isinstance(value, np.generic):
-        return value.item()
+    if isinstance(value, (np.ndarray, np.generic)):
+        data = np.array(value, order="C")  # 0-d for a scalar
+        if data.dtype.kind not in "biufcUS":
+            raise TypeError(f"cannot store an array of dtype {data.dtype}")
+        out = {"__ndarray__": data.dtype.str, "shape": list(data.shape),
+               "data": base64.b64encode(data.tobytes()).decode("ascii")}
+        return out | {"scalar": True} if isinstance(value, np.generic) else out
     if isinstance(value, dict):
         if not all(isinstance(k, str) for k in value):
             raise TypeError("dict keys must be strings")
         return {k: to_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, tuple):
+        return {"__tuple__": [to_json(v) for v in value]}
+    if isinstance(value, list):
         return [to_json(v) for v in value]
+    if isinstance(value, Path):
+        return {"__path__": str(value)}
     if value is None or isinstance(value, (str, bool, int, float)):
         return value
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        cls = type(value)
+        if not cls.__module__.startswith("learn2drive."):
+            raise TypeError(f"cannot store a {cls.__name__} (only learn2drive's own dataclasses)")
+        return {"__dataclass__": f"{cls.__module__}:{cls.__qualname__}",
+                "fields": {f.name: to_json(getattr(value, f.name)) for f in dataclasses.fields(value) if f.init}}
     raise TypeError(f"cannot store a {type(value).__name__}")
 
 
 def from_json(value):
-    """Inverse of :func:`to_json`."""
-    if isinstance(value, dict):
-        if "__ndarray__" in value:
-            raw = base64.b64decode(value["data"])
-            return np.frombuffer(raw, dtype=np.dtype(value["__ndarray__"])).reshape(value["shape"]).copy()
-        return {k: from_json(v) for k, v in value.items()}
+    """Inverse of :func:`to_json`. Dataclasses are rebuilt only from learn2drive's own modules."""
     if isinstance(value, list):
         return [from_json(v) for v in value]
-    return value
+    if not isinstance(value, dict):
+        return value
+    if "__ndarray__" in value:
+        raw = base64.b64decode(value["data"])
+        arr = np.frombuffer(raw, dtype=np.dtype(value["__ndarray__"])).reshape(value["shape"]).copy()
+        return arr[()] if value.get("scalar") else arr
+    if "__tuple__" in value:
+        return tuple(from_json(v) for v in value["__tuple__"])
+    if "__path__" in value:
+        return Path(value["__path__"])
+    if "__dataclass__" in value:
+        module, _, qualname = value["__dataclass__"].partition(":")
+        if not module.startswith("learn2drive."):
+            raise DataFormatError(value["__dataclass__"], "refusing to build a class from outside learn2drive")
+        cls = importlib.import_module(module)
+        for part in qualname.split("."):
+            cls = getattr(cls, part)
+        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+            raise DataFormatError(value["__dataclass__"], "not a dataclass")
+        return cls(**{k: from_json(v) for k, v in value["fields"].items()})
+    return {k: from_json(v) for k, v in value.items()}
 
 
 def stream_name_for(topic: str) -> str:
@@ -349,24 +382,24 @@ def _plan(path: Path, available: dict[str, str | None], mapping: dict[str, str] 
     by_topic = {s["topic"]: (name, s["kind"]) for name, s in (desc or {}).get("streams", {}).items()}
     internal = ({TF_STATIC} if available.get(TF_STATIC) in _TF_TYPES else set()) | (
         {DESCRIPTOR_TOPIC} if desc else set())
-    internal |= {t for t in available if desc and t.startswith(EXACT_PREFIX + "/")}
+    internal |= {t for t in available if desc and t.startswith((EXACT_PREFIX + "/", TIME_PREFIX + "/"))}
     plan: dict[str, tuple[str, str]] = {}
     if mapping is not None:
         for topic, name in mapping.items():
             if topic not in available:
                 raise MissingStreamError(f"{path}: topic {topic!r} is not in the log; it has: {_listing(available)}")
             msgtype = available[topic]
-            if msgtype not in SUPPORTED_TYPES:
+            if msgtype not in SUPPORTED_TYPES and topic not in by_topic:
                 raise UnknownMessageTypeError(
                     f"{path}: topic {topic!r} has type {msgtype}, which learn2drive does not read; "
                     f"supported: {', '.join(SUPPORTED_TYPES)}")
-            plan[topic] = (name, by_topic.get(topic, (name, SUPPORTED_TYPES[msgtype]))[1])
+            plan[topic] = (name, by_topic[topic][1] if topic in by_topic else SUPPORTED_TYPES[msgtype])
     else:
         taken: set[str] = set()
         for topic, msgtype in sorted(available.items(), key=lambda kv: kv[0]):
-            if topic in internal or msgtype not in SUPPORTED_TYPES:
+            if topic in internal or (msgtype not in SUPPORTED_TYPES and topic not in by_topic):
                 continue
-            name, kind = by_topic.get(topic, (stream_name_for(topic), SUPPORTED_TYPES[msgtype]))
+            name, kind = by_topic[topic] if topic in by_topic else (stream_name_for(topic), SUPPORTED_TYPES[msgtype])
             base, n = name, 2
             while name in taken:
                 name, n = f"{base}_{n}", n + 1
@@ -613,18 +646,23 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
     exact_topics = {s["exact_topic"]: s["topic"] for s in desc_of.values()
                     if s.get("exact_topic") and s["topic"] in plan and s["exact_topic"] in available}
 
-    type_kind = {t: SUPPORTED_TYPES[available[t]] for t in plan}  # what the message holds
+    # what the message holds; "json": a learn2drive frame stream of another kind, one JSON item a message
+    type_kind = {t: SUPPORTED_TYPES.get(available[t], "json") for t in plan}
     rows = {t: _Rows(_ROW[k][0]) for t, k in type_kind.items() if k in _ROW}
     multi = {t: ([], [], []) for t, k in type_kind.items() if k == "series"}  # log ns, data, layout
     frames = {t: ([], [], []) for t, k in type_kind.items() if k in _FRAME_KINDS}  # log ns, sec, nsec
     boxes = {t: ([], []) for t, k in type_kind.items() if k == "boxes"}  # log ns, messages
+    items_of = {t: ([], []) for t, k in type_kind.items() if k == "json"}  # log ns, items
     exact = {t: [] for t in exact_topics.values()}
+    time_topics = {s["time_topic"]: s["topic"] for s in desc_of.values()
+                   if s.get("time_topic") and s["topic"] in plan and s["time_topic"] in available}
+    exact_t = {t: [] for t in time_topics.values()}
     first_msg: dict[str, Any] = {}
     frame_ids: dict[str, str] = {}
     tf_msgs = []
 
     tf_topics = [TF_STATIC] if available.get(TF_STATIC) in _TF_TYPES else []
-    wanted = [c for t in [*plan, *exact_topics, *tf_topics] for c in conns_of.get(t, [])]
+    wanted = [c for t in [*plan, *exact_topics, *time_topics, *tf_topics] for c in conns_of.get(t, [])]
     for conn, log_ns, raw in reader.messages(wanted) if wanted else ():
         topic = conn.topic
         where = f"topic {topic}, log time {log_ns} ns"
@@ -639,6 +677,8 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
             msg = reader.deserialize(raw, conn.msgtype)
             if topic in exact_topics:
                 exact[exact_topics[topic]].append(json.loads(msg.data))
+            elif topic in time_topics:
+                exact_t[time_topics[topic]].append(np.asarray(msg.data, dtype=np.float64))
             elif topic == TF_STATIC:
                 tf_msgs.append(msg)
             elif topic in rows:
@@ -652,6 +692,9 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
             elif topic in boxes:
                 boxes[topic][0].append(log_ns)
                 boxes[topic][1].append(msg)
+            elif topic in items_of:
+                items_of[topic][0].append(log_ns)
+                items_of[topic][1].append(from_json(json.loads(msg.data)))
         except (AnyReaderError, struct.error, json.JSONDecodeError, AttributeError, IndexError) as exc:
             raise DataFormatError(path, f"cannot decode {conn.msgtype}: {exc}", where=where) from None
 
@@ -661,7 +704,17 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
         d = desc_of.get(topic)
         if topic in frames:
             drive.add(name, _frame_stream(path, topic, kind, available[topic], frames[topic], first_msg.get(topic),
-                                          d, time_policy, source))
+                                          d, time_policy, source, exact_t.get(topic)))
+            continue
+        if topic in items_of:
+            log_ns, items = items_of[topic]
+            t = stamp_seconds(*np.divmod(np.asarray(log_ns, dtype=np.int64), 1_000_000_000))
+            t = _exact_times(path, topic, t, exact_t.get(topic))
+            t, idx, notes = check_times(t, source=source, policy=time_policy)
+            if idx is not None:
+                items = [items[i] for i in idx]
+            drive.add(name, FrameStream.from_items(kind, t, items, source=source, frame_id=d.get("frame_id", ""),
+                                                   meta=from_json(d["meta"]), notes=d.get("notes", []) + notes))
             continue
         if topic in boxes:
             log_ns, msgs = boxes[topic]
@@ -671,6 +724,7 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
             if len(items) != len(t):
                 raise DataFormatError(path, f"{len(items)} exact box lists for {len(t)} MarkerArray messages",
                                       where=f"topic {topic}")
+            t = _exact_times(path, topic, t, exact_t.get(topic))
             t, idx, notes = check_times(t, source=source, policy=time_policy)
             if idx is not None:
                 items = [items[i] for i in idx]
@@ -695,6 +749,7 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
         if d:
             fields = _restore_fields(path, topic, d, fields, exact.get(topic), len(t))
             units, notes, frame_id = dict(d.get("units", {})), list(d.get("notes", [])), d.get("frame_id", frame_id)
+        t = _exact_times(path, topic, t, exact_t.get(topic))
         t, idx, new_notes = check_times(t, source=source, policy=time_policy)
         if idx is not None:
             fields = {k: v[idx] for k, v in fields.items()}
@@ -734,9 +789,20 @@ def _restore_fields(path: Path, topic: str, d: dict, decoded: dict, exact: list 
     return out
 
 
-def _frame_stream(path, topic, kind, msgtype, index, first, d, time_policy, source) -> FrameStream:
+def _exact_times(path: Path, topic: str, t: np.ndarray, chunks: list[np.ndarray] | None) -> np.ndarray:
+    """The exact float64 times a learn2drive file keeps for a stream, checked against the stamps."""
+    if chunks is None:
+        return t
+    exact = np.concatenate(chunks) if chunks else np.empty(0)
+    if len(exact) != len(t) or (len(t) and np.max(np.abs(exact - t)) > 1e-9 + 4 * np.spacing(np.max(np.abs(t)))):
+        raise DataFormatError(path, f"the exact times of {topic} ({len(exact)}) do not match its {len(t)} stamps",
+                              where=TIME_PREFIX + topic)
+    return exact
+
+
+def _frame_stream(path, topic, kind, msgtype, index, first, d, time_policy, source, exact_t=None) -> FrameStream:
     log_ns, sec, nsec = (np.asarray(x, dtype=np.int64) for x in index)
-    t = stamp_seconds(sec, nsec)
+    t = _exact_times(path, topic, stamp_seconds(sec, nsec), exact_t)
     ordinal = np.zeros(len(log_ns), dtype=np.int64)  # position among messages of the topic at one log time
     for i in range(1, len(log_ns)):
         if log_ns[i] == log_ns[i - 1]:
