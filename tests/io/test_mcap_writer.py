@@ -71,7 +71,8 @@ def every_kind_drive(seed=0) -> Drive:
               Box("pedestrian", box2d=rng.uniform(0, 100, 4))], []]
     d.add("labels", FrameStream.from_items("boxes", tf[:2], boxes, frame_id="velodyne"))
     m = np.eye(4)
-    m[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0] * np.sign(np.linalg.det(np.linalg.qr(rng.normal(size=(3, 3)))[0]))
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    m[:3, :3] = rot * np.sign(np.linalg.det(rot))  # a proper rotation (det +1)
     m[:3, 3] = rng.normal(size=3)
     d.transforms["velodyne"] = Transform("base_link", "velodyne", m)
     return d

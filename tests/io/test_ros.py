@@ -14,7 +14,13 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from scipy.spatial.transform import Rotation
 
 from learn2drive.cli import main
-from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError, TimestampError, UnknownMessageTypeError
+from learn2drive.errors import (
+    DataFormatError,
+    MissingStreamError,
+    ParameterError,
+    TimestampError,
+    UnknownMessageTypeError,
+)
 from learn2drive.io import detect_format, open_drive
 
 T0 = 1_700_000_000  # a plausible epoch second for header stamps
@@ -56,7 +62,8 @@ class Builder:
 
     def fix(self, i, sec, nsec):
         return self.T["sensor_msgs/msg/NavSatFix"](
-            header=self.header(sec, nsec, "gps"), status=self.T["sensor_msgs/msg/NavSatStatus"](status=i % 2, service=1),
+            header=self.header(sec, nsec, "gps"),
+            status=self.T["sensor_msgs/msg/NavSatStatus"](status=i % 2, service=1),
             latitude=37.0 + i * 1e-5, longitude=-122.0, altitude=10.0 + i,
             position_covariance=np.zeros(9), position_covariance_type=0)
 
