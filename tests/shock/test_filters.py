@@ -20,8 +20,8 @@ def test_thesis_preset_is_40_taps_with_zero_dc_and_cannot_hold_the_03hz_edge():
     assert r.gravity_leak < 1e-9
     # the measured -3 dB band starts an order of magnitude above the nominal 0.3 Hz edge
     assert r.passband_hz[0] > 2.0
-    assert r.gain_db_at["0.3Hz"] < -30
-    assert r.gain_db_at["12Hz"] == pytest.approx(-6.0, abs=0.5)
+    assert r.gain_db_at["low_edge"] < -30
+    assert r.gain_db_at["high_edge"] == pytest.approx(-6.0, abs=0.5)
 
 
 def test_literal_40_tap_design_passes_gravity():
@@ -32,9 +32,9 @@ def test_literal_40_tap_design_passes_gravity():
 def test_long_fir_holds_the_nominal_band():
     r = frequency_response("fir-long", 100.0)
     assert r.length > 1000
-    assert r.gain_db_at["0.3Hz"] == pytest.approx(-6.0, abs=0.5)
-    assert r.gain_db_at["1Hz"] == pytest.approx(0.0, abs=0.1)
-    assert r.gain_db_at["0Hz"] < -50
+    assert r.gain_db_at["low_edge"] == pytest.approx(-6.0, abs=0.5)
+    assert r.gain_db_at["1hz"] == pytest.approx(0.0, abs=0.1)
+    assert r.gain_db_at["dc"] < -50
     assert r.passband_hz[0] < 0.4 and r.passband_hz[1] > 11.5
 
 

@@ -26,7 +26,7 @@ MIN_SPEED = 1.0 * MPH
 
 #: Readings slower than this (m/s) are left out of roughness maps: there the IMU's noise and the
 #: driveline's vibration, not the road, dominate |shock|, and |shock| / speed grows without bound.
-MAP_MIN_SPEED = 10.0 * MPH
+MAP_MIN_SPEED = 5.0 * MPH
 
 
 @dataclasses.dataclass(frozen=True)

@@ -175,7 +175,7 @@ class FilterResponse:
     length: int
     freqs_hz: np.ndarray
     gain: np.ndarray
-    gain_db_at: dict[str, float]
+    gain_db_at: dict[str, float]  # at dc, low_edge, 1hz, high_edge
     passband_hz: tuple[float, float]  # where the gain is within 3 dB of its peak
     gravity_leak: float  # |H(0)| x 1 G, in m/s^2: what gravity leaves in the shock signal
 
@@ -191,7 +191,7 @@ def frequency_response(preset: str | FilterSpec = "thesis", fs: float = 100.0, *
     bp = design(preset, fs)
     freqs = np.linspace(0.0, fs / 2, n)
     gain = bp.response(freqs)
-    probes = {"0Hz": 0.0, f"{bp.low_hz:g}Hz": bp.low_hz, "1Hz": 1.0, f"{bp.high_hz:g}Hz": bp.high_hz}
+    probes = {"dc": 0.0, "low_edge": bp.low_hz, "1hz": 1.0, "high_edge": bp.high_hz}
     at = bp.response(np.array(list(probes.values())))
     db = {k: float(20 * np.log10(max(g, 1e-12))) for k, g in zip(probes, at)}
     inside = np.flatnonzero(gain >= gain.max() / math.sqrt(2))
