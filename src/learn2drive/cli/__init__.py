@@ -15,7 +15,7 @@ from learn2drive.cli.info import register as register_info
 from learn2drive.errors import Learn2DriveError
 
 #: Subpackages whose ``cli.register`` adds a subcommand group.
-PARTS: tuple[str, ...] = ("report", "parallel")
+PARTS: tuple[str, ...] = ("report", "speed", "parallel")
 
 
 def build_parser() -> argparse.ArgumentParser:
