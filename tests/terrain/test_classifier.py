@@ -117,7 +117,7 @@ def test_numba_kernel_equals_numpy(seed, a, upsilon, omega):
     pairs = _kernel.build_pairs(points, offsets)
     penalty = _kernel.point_penalty(points, a)
     cached = _kernel.pair_scores(*pairs, offsets, penalty, a, upsilon, omega, np.nan)
-    np.testing.assert_allclose(cached, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(cached, want, rtol=1e-5, atol=1e-6)  # float32 pair cache
 
 
 @pytest.mark.parametrize("radius", [0.05, 0.3])
@@ -129,7 +129,7 @@ def test_numba_kernel_equals_numpy_with_xy_radius(radius):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
     pairs = _kernel.build_pairs(points, offsets, radius)
     cached = _kernel.pair_scores(*pairs, offsets, np.zeros(len(points)), a, 1.2, 4, 0.0)
-    np.testing.assert_allclose(cached, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(cached, want, rtol=1e-5, atol=1e-6)  # float32 pair cache
 
 
 def test_pair_cache_holds_the_strict_lower_triangle_sorted_by_dz():
@@ -141,7 +141,7 @@ def test_pair_cache_holds_the_strict_lower_triangle_sorted_by_dz():
     for k in range(4):
         seg = slice(pair_offsets[k], pair_offsets[k + 1])
         assert (np.diff(dz[seg]) <= 0).all()
-        np.testing.assert_allclose(dz[seg], np.abs(points[rows[seg], 2] - points[cols[seg], 2]))
+        np.testing.assert_allclose(dz[seg], np.abs(points[rows[seg], 2] - points[cols[seg], 2]), rtol=1e-6)
 
 
 # -- the threshold search and the objective -------------------------------------------------------

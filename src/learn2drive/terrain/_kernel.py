@@ -190,12 +190,15 @@ def _fill_pairs(points, offsets, max_dxy, pair_offsets, dz, dt, dxy, rows, cols)
 
 def build_pairs(points, offsets, max_dxy=np.inf):
     """Per-patch pair arrays for fitting, computed once: |dz| (sorted falling within each patch),
-    |dtau|, |dxy| and the two point indices; returns ``(pair_offsets, dz, dt, dxy, rows, cols)``."""
+    |dtau|, |dxy| and the two point indices; returns ``(pair_offsets, dz, dt, dxy, rows, cols)``.
+
+    The differences are stored as float32 (20 bytes a pair): the search only ranks candidates; the
+    fitted model's threshold is then set from the exact float64 scores of :func:`patch_scores`."""
     counts = _count_pairs(points, offsets, float(max_dxy))
     pair_offsets = np.zeros(len(counts) + 1, np.int64)
     np.cumsum(counts, out=pair_offsets[1:])
     m = int(pair_offsets[-1])
-    dz, dt, dxy = np.empty(m), np.empty(m), np.empty(m)
+    dz, dt, dxy = np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.float32)
     rows, cols = np.empty(m, np.int32), np.empty(m, np.int32)
     _fill_pairs(points, offsets, float(max_dxy), pair_offsets, dz, dt, dxy, rows, cols)
     return pair_offsets, dz, dt, dxy, rows, cols
@@ -213,13 +216,13 @@ def pair_scores(pair_offsets, dz, dt, dxy, rows, cols, offsets, penalty, a, upsi
         start, stop = offsets[k], offsets[k + 1]
         p_min2 = 2.0 * penalty[start:stop].min() if stop > start else 0.0
         for j in range(pair_offsets[k], pair_offsets[k + 1]):
-            gain = a[0] * dz[j] ** a[1]
+            gain = a[0] * np.float64(dz[j]) ** a[1]
             if prune and count == omega and gain - p_min2 <= heap[0] - _MARGIN * abs(heap[0]):
                 break  # |dz| only falls from here: no later pair can enter the heap
             pen = penalty[rows[j]] + penalty[cols[j]]
             if count == omega and gain - pen <= heap[0]:
                 continue
-            delta = gain - a[2] * dt[j] ** a[3] - a[4] * dxy[j] ** a[5] - pen
+            delta = gain - a[2] * np.float64(dt[j]) ** a[3] - a[4] * np.float64(dxy[j]) ** a[5] - pen
             count = _push(heap, count, omega, delta)
         out[k] = _weighted_sum(heap, count, upsilon, empty)
     return out

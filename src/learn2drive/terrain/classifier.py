@@ -163,6 +163,11 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
     def fit(self, X: TerrainDataset, y=None, *, warm_start: bool = False):
         """Coordinate descent (3.7) on ``X``'s events; ``y`` (bool) overrides the labels
         ``X.ruggedness >= positive_threshold``. ``warm_start`` starts from the fitted parameters."""
+        data, truth = self._fit_inputs(X, y)
+        pairs = _kernel.build_pairs(data.points, data.offsets, float(self._max_dxy))
+        return self._fit_pairs(data, truth, pairs, warm_start=warm_start)
+
+    def _fit_inputs(self, X: TerrainDataset, y):
         self._validate_fit_params()
         data = self._prepare(X)
         check_patches(data, min_points=self._min_points)
@@ -170,7 +175,10 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
         if len(truth) != len(X):
             raise ParameterError(f"{len(truth)} labels for {len(X)} events")
         best_threshold(np.zeros(len(truth)), truth, self.lam)  # refuses one-class labels before any work
-        pairs = _kernel.build_pairs(data.points, data.offsets, float(self._max_dxy))
+        return data, truth
+
+    def _fit_pairs(self, data: TerrainDataset, truth: np.ndarray, pairs, *, warm_start: bool):
+        """The search over pre-computed pairs, then mu from the exact scores of the winner."""
         theta = self._theta().copy() if warm_start else self._initial_theta()
         self._check_theta(theta)
         increments = np.asarray(self.increments if self.increments is not None else DEFAULT_INCREMENTS, float)
@@ -181,16 +189,15 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
             key = tuple(t[:_ZETA])
             if key not in cache:
                 cache.clear()
-                penalty = _kernel.point_penalty(data.points, np.ascontiguousarray(t[:10]))
-                cache[key] = _kernel.pair_scores(*pairs, data.offsets, penalty, np.ascontiguousarray(t[:10]),
-                                                 float(t[_UPSILON]), int(round(t[_OMEGA])),
-                                                 float(self._empty)).reshape(-1, 2)
+                a = np.ascontiguousarray(t[:10])
+                penalty = _kernel.point_penalty(data.points, a)
+                cache[key] = _kernel.pair_scores(*pairs, data.offsets, penalty, a, float(t[_UPSILON]),
+                                                 int(round(t[_OMEGA])), float(self._empty)).reshape(-1, 2)
             r = cache[key]
-            combined = signed_power(r[:, 0], t[_ZETA]) + signed_power(r[:, 1], t[_ZETA])
-            return best_threshold(combined, truth, self.lam)
+            return best_threshold(signed_power(r[:, 0], t[_ZETA]) + signed_power(r[:, 1], t[_ZETA]), truth, self.lam)
 
         best = evaluate(theta)
-        free = [k for k in self._free]
+        free = list(self._free)
         total = self.n_sweeps * len(free) * 2
         done = 0
         history = [best[0]]
@@ -210,7 +217,10 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
             history.append(best[0])
         self.theta_ = theta
         self.omega_ = int(round(theta[_OMEGA]))
-        self.objective_, self.mu_, self.tp_rate_, self.fp_rate_ = best
+        r = _kernel.patch_scores(data.points, data.offsets, np.ascontiguousarray(theta[:10]), float(theta[_UPSILON]),
+                                 self.omega_, float(self._max_dxy), float(self._empty)).reshape(-1, 2)
+        combined = signed_power(r[:, 0], theta[_ZETA]) + signed_power(r[:, 1], theta[_ZETA])
+        self.objective_, self.mu_, self.tp_rate_, self.fp_rate_ = best_threshold(combined, truth, self.lam)
         self.history_ = np.asarray(history)
         self.n_train_events_ = len(truth)
         self.n_train_positives_ = int(truth.sum())

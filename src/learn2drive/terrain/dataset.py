@@ -97,6 +97,22 @@ class TerrainDataset:
                    offsets=np.r_[0, np.cumsum(sizes)].astype(np.int64),
                    laser=np.concatenate(lasers) if lasers else np.zeros(0, np.int16), **fields, **kw)
 
+    @classmethod
+    def concat(cls, parts: list[TerrainDataset]) -> TerrainDataset:
+        """Events of several datasets one after the other (skip counts added up, meta of the first)."""
+        if not parts:
+            raise ParameterError("nothing to concatenate")
+        shift = np.cumsum([0] + [p.n_points for p in parts[:-1]])
+        offsets = np.concatenate([[0]] + [p.offsets[1:] + s for p, s in zip(parts, shift)])
+        skipped: dict[str, int] = {}
+        for p in parts:
+            for k, v in p.skipped.items():
+                skipped[k] = skipped.get(k, 0) + v
+        return cls(points=np.concatenate([p.points for p in parts]), offsets=offsets,
+                   laser=np.concatenate([p.laser for p in parts]),
+                   **{f: np.concatenate([getattr(p, f) for p in parts]) for f in _EVENT_FIELDS},
+                   position=np.concatenate([p.position for p in parts]), skipped=skipped, meta=dict(parts[0].meta))
+
     # -- views ------------------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self.t)
@@ -138,6 +154,23 @@ class TerrainDataset:
         return dataclasses.replace(self, points=self.points[keep], laser=self.laser[keep],
                                    offsets=np.r_[0, np.cumsum(counts)], skipped=dict(self.skipped),
                                    meta=dict(self.meta))
+
+    def subsample(self, max_points: int, *, seed: int = 0) -> TerrainDataset:
+        """At most ``max_points`` points per patch, drawn at random (seeded) and kept in time order:
+        bounds the O(N^2) pair count where the laser is much denser than Stanley's."""
+        if int(max_points) != max_points or max_points < 2:
+            raise ParameterError(f"max_points must be a whole number >= 2, got {max_points}")
+        rng = np.random.default_rng(seed)
+        keep = np.ones(len(self.points), bool)
+        for k in np.flatnonzero(self.patch_sizes > max_points):
+            a, b = self.offsets[k], self.offsets[k + 1]
+            drop = np.ones(b - a, bool)
+            drop[rng.choice(b - a, int(max_points), replace=False)] = False
+            keep[a:b][drop] = False
+        counts = np.minimum(self.patch_sizes, int(max_points))
+        return dataclasses.replace(self, points=self.points[keep], laser=self.laser[keep],
+                                   offsets=np.r_[0, np.cumsum(counts)], skipped=dict(self.skipped),
+                                   meta={**self.meta, "max_points_per_patch": int(max_points)})
 
     # -- storage ----------------------------------------------------------------------------
     def save(self, path) -> Path:

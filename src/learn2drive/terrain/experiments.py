@@ -1,0 +1,314 @@
+"""The experiments of thesis 3.8 (and the online-learning proposal of 3.9) as plain result objects.
+
+No printing, no plotting: each function takes data and settings and returns numbers and curves;
+:mod:`learn2drive.terrain.figures` draws them and the CLI wires both to files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+from sklearn.metrics import roc_auc_score, roc_curve
+
+from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.io import MILE
+from learn2drive.shock import RoughnessMap, extract_shock
+from learn2drive.terrain.baseline import ZDifferenceClassifier
+from learn2drive.terrain.classifier import RoughnessClassifier
+from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDataset, g_per_mph
+from learn2drive.terrain.labelling import THESIS_LABELS, LabelConfig, label_drive
+
+#: The experiment the thesis ran (3.8), on the simulator: 10-mile train and test stretches from
+#: different routes and seeds, two roof lasers (so "closest laser only" differs from "all lasers").
+THESIS_EXPERIMENT = {"train": ("rough", 10.0, 11), "test": ("mountain", 10.0, 12), "lasers": 2}
+
+
+@dataclasses.dataclass
+class Stretch:
+    """One labelled stretch: the terrain dataset and the road's roughness map for replays."""
+
+    dataset: TerrainDataset
+    road: RoughnessMap
+    name: str
+
+    def save(self, folder) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        self.dataset.save(folder / f"{self.name}.npz")
+        np.savez_compressed(folder / f"{self.name}-road.npz", position=self.road.position,
+                            roughness=self.road.roughness, limit=self.road.limit)
+        return folder
+
+    @classmethod
+    def load(cls, folder, name: str) -> Stretch:
+        folder = Path(folder)
+        road_path = folder / f"{name}-road.npz"
+        try:
+            with np.load(road_path) as z:
+                road = RoughnessMap(z["position"], z["roughness"], limit=z["limit"], source=str(road_path))
+        except (OSError, KeyError, ValueError) as exc:
+            raise DataFormatError(road_path, f"not a terrain road map: {exc}") from None
+        return cls(TerrainDataset.load(folder / f"{name}.npz"), road, name)
+
+
+def road_map(drive) -> RoughnessMap:
+    """The road as chapter 2 maps it (0.3-12 Hz shock / speed by position), for replays."""
+    return RoughnessMap.from_shock(extract_shock(drive, preset="thesis"))
+
+
+def prepare_stretch(route: str, miles: float, seed: int, *, lasers: int = 2, config: LabelConfig = THESIS_LABELS,
+                    progress=None) -> Stretch:
+    """Simulate ``miles`` of ``route`` with ``seed`` and label it."""
+    from learn2drive.sim import simulate
+
+    drive = simulate(route=route, miles=miles, seed=seed, lasers=lasers,
+                     progress=None if progress is None else (lambda f, stage: progress(f, f"simulate {stage}")))
+    track = drive.meta["config"].vehicle.track_m if "config" in drive.meta else None
+    data = label_drive(drive, dataclasses.replace(config, track=config.track or track),
+                       progress=None if progress is None else (lambda d, t: progress(d / t, "label")))
+    data.meta.update({"route_name": route, "seed": int(seed), "miles_requested": float(miles)})
+    return Stretch(data, road_map(drive), f"{route}-{miles:g}mi-seed{seed}")
+
+
+# -- fig. 3.3: z difference of two scans of flat ground against the time between them -------------
+@dataclasses.dataclass
+class ZDriftResult:
+    """Mean |dz| of close point pairs on smooth ground, binned by the time between their scans."""
+
+    dt_bins: np.ndarray  # bin centres, s
+    mean_dz: np.ndarray  # m
+    count: np.ndarray
+    slope: float  # m per s, least squares through the bins (weighted by count)
+    intercept: float
+    pairs: int
+
+
+def z_drift(data: TerrainDataset, *, max_dxy: float = 0.05, bin_s: float = 0.25, smooth_quantile: float = 0.5,
+            max_patches: int = 4000, seed: int = 0) -> ZDriftResult:
+    """Fig. 3.3 from labelled patches: pairs closer than ``max_dxy`` in x-y, in events whose
+    ruggedness is below the ``smooth_quantile`` (flat ground), |dz| against |dtau|."""
+    if not (max_dxy > 0 and bin_s > 0 and 0 < smooth_quantile <= 1):
+        raise ParameterError("max_dxy and bin_s must be > 0, smooth_quantile in (0, 1]")
+    smooth = np.flatnonzero(data.ruggedness <= np.quantile(data.ruggedness, smooth_quantile))
+    rng = np.random.default_rng(seed)
+    events = rng.choice(smooth, min(len(smooth), max(1, max_patches // 2)), replace=False)
+    dts, dzs = [], []
+    for e in np.sort(events):
+        for wheel in ("left", "right"):
+            p = data.patch(int(e), wheel)
+            r, c = np.tril_indices(len(p), k=-1)
+            dxy = np.hypot(p[r, 0] - p[c, 0], p[r, 1] - p[c, 1])
+            dt = np.abs(p[r, 3] - p[c, 3])
+            close = (dxy < max_dxy) & (dt > 0)
+            dts.append(dt[close])
+            dzs.append(np.abs(p[r, 2] - p[c, 2])[close])
+    dt, dz = np.concatenate(dts), np.concatenate(dzs)
+    if len(dt) < 2:
+        raise DataFormatError(data.meta.get("source", "terrain dataset"),
+                              f"fewer than two point pairs closer than {max_dxy} m on smooth ground")
+    which = (dt // bin_s).astype(np.int64)
+    count = np.bincount(which)
+    total = np.bincount(which, weights=dz)
+    used = count > 0
+    centres = (np.arange(len(count)) + 0.5) * bin_s
+    mean = np.where(used, total / np.maximum(count, 1), np.nan)
+    slope, intercept = np.polyfit(centres[used], mean[used], 1, w=np.sqrt(count[used]))
+    return ZDriftResult(centres[used], mean[used], count[used], float(slope), float(intercept), int(len(dt)))
+
+
+# -- fig. 3.5: ROC of the self-supervised classifier against both baselines -----------------------
+@dataclasses.dataclass
+class RocResult:
+    """ROC curves on the test stretch, AUROC, and the learning objective at each model's own mu."""
+
+    curves: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (false-positive rate, true-positive rate)
+    auroc: dict[str, float]
+    tp_minus_5fp: dict[str, float]  # at the learned mu, on the test stretch
+    tpr_at_fpr: dict[str, np.ndarray]  # true-positive rate at FPR_GRID
+    params: dict[str, dict]
+    train_objective: dict[str, float]
+    n_test: int
+    n_test_positive: int
+    n_train: int
+    n_train_positive: int
+    threshold_g_per_mph: float
+
+    FPR_GRID = np.linspace(0.0, 0.2, 21)
+
+    def wins_everywhere(self, name: str = "self-supervised", upto: float = 0.2) -> bool:
+        """Whether ``name``'s ROC lies above every other curve for FPR in [0, upto]: at least as high at
+        every point of the grid (all curves start at 0 at FPR 0) and higher at every point past 0."""
+        grid = self.FPR_GRID <= upto + 1e-12
+        mine = self.tpr_at_fpr[name][grid]
+        past0 = self.FPR_GRID[grid] > 0
+        return all(np.all(mine >= other[grid]) and np.all(mine[past0] > other[grid][past0])
+                   for n, other in self.tpr_at_fpr.items() if n != name)
+
+    def table(self) -> list[dict]:
+        return [{"method": n, "auroc": self.auroc[n], "tp_minus_5fp_test": self.tp_minus_5fp[n],
+                 "tp_minus_5fp_train": self.train_objective[n],
+                 **{f"tpr@fpr={f:.2f}": float(v) for f, v in zip(self.FPR_GRID[::5], self.tpr_at_fpr[n][::5])}}
+                for n in self.curves]
+
+
+def _tpr_at(fpr, tpr, grid):
+    """The best true-positive rate reachable at each false-positive rate (step ROC, no interpolation)."""
+    return np.array([tpr[fpr <= g + 1e-12].max() for g in grid])
+
+
+def fit_models(train: TerrainDataset, *, seed: int = 0, n_sweeps: int = 6, threshold: float = THESIS_POSITIVE_THRESHOLD,
+               progress=None) -> dict:
+    """The self-supervised classifier and the two z-difference baselines, each fit on ``train``."""
+    common = dict(positive_threshold=threshold, random_state=seed, n_sweeps=n_sweeps)
+    models = {"self-supervised": RoughnessClassifier(**common, progress=progress),
+              "z-difference, all lasers": ZDifferenceClassifier(**common, lasers="all"),
+              "z-difference, closest laser": ZDifferenceClassifier(**common, lasers="closest")}
+    for model in models.values():
+        model.fit(train)
+    return models
+
+
+def roc_experiment(models: dict, train: TerrainDataset, test: TerrainDataset, *,
+                   threshold: float = THESIS_POSITIVE_THRESHOLD) -> RocResult:
+    """Score ``test`` with every fitted model: ROC, AUROC, TP - 5 FP at the learned mu."""
+    truth = test.labels(threshold)
+    if truth.all() or not truth.any():
+        raise DataFormatError(test.meta.get("source", "test stretch"),
+                              f"the test stretch needs positive and negative events at {g_per_mph(threshold):.4f} G/mph")
+    curves, auroc, objective, at, params, train_obj = {}, {}, {}, {}, {}, {}
+    for name, model in models.items():
+        if "closest" in name and "closest_laser" in train.meta and "closest_laser" in test.meta:
+            model.set_params(closest_laser=test.meta["closest_laser"])
+        score = model.decision_function(test)
+        fpr, tpr, _ = roc_curve(truth, score)
+        curves[name] = (fpr, tpr)
+        auroc[name] = float(roc_auc_score(truth, score))
+        pred = score > model.mu_
+        objective[name] = float(pred[truth].mean() - model.lam * pred[~truth].mean())
+        at[name] = _tpr_at(fpr, tpr, RocResult.FPR_GRID)
+        params[name] = model.learned_parameters()
+        train_obj[name] = float(model.objective_)
+    pos_train = train.labels(threshold)
+    return RocResult(curves, auroc, objective, at, params, train_obj, len(test), int(truth.sum()), len(train),
+                     int(pos_train.sum()), float(g_per_mph(threshold)))
+
+
+# -- fig. 3.6: shock against completion time, reactive only vs self-supervised proactive -----------
+@dataclasses.dataclass
+class TradeoffResult:
+    """Completion time and L4 shock of each planner setting, normalised by the speed limits alone."""
+
+    alpha_g: np.ndarray
+    reactive_time: np.ndarray
+    reactive_shock: np.ndarray
+    proactive_time: np.ndarray
+    proactive_shock: np.ndarray
+    base_time_s: float
+    base_l4: float
+    predicted_ruggedness_g_per_mph: float
+    rugged_fraction: float  # of the test route's mapped positions predicted rugged
+
+    def reduction_at_equal_time(self) -> np.ndarray:
+        """Per proactive setting: 1 - its shock / the reactive shock at the same completion time
+        (reactive curve interpolated; NaN outside its time range)."""
+        order = np.argsort(self.reactive_time)
+        rt, rs = self.reactive_time[order], self.reactive_shock[order]
+        inside = (self.proactive_time >= rt[0]) & (self.proactive_time <= rt[-1])
+        ref = np.interp(self.proactive_time, rt, rs)
+        return np.where(inside, 1.0 - self.proactive_shock / ref, np.nan)
+
+    def table(self) -> list[dict]:
+        red = self.reduction_at_equal_time()
+        return [{"alpha_g": float(a), "reactive_time": float(rt), "reactive_shock": float(rs),
+                 "proactive_time": float(pt), "proactive_shock": float(ps), "shock_cut_at_equal_time": float(r)}
+                for a, rt, rs, pt, ps, r in zip(self.alpha_g, self.reactive_time, self.reactive_shock,
+                                                self.proactive_time, self.proactive_shock, red)]
+
+
+def rugged_roughness(road: RoughnessMap, data: TerrainDataset, rugged, event_length: float) -> float:
+    """The mean of the road's peak ruggedness (1/s) over events called rugged: what the proactive
+    planner expects to feel on a patch predicted rugged."""
+    rugged = np.asarray(rugged, bool)
+    if not rugged.any():
+        raise DataFormatError(data.meta.get("source", "terrain dataset"), "no event is predicted rugged")
+    peaks = []
+    for start in data.distance[rugged]:
+        seg = (road.position >= start) & (road.position < start + event_length)
+        if seg.any():
+            peaks.append(road.roughness[seg].max())
+    return float(np.mean(peaks))
+
+
+def tradeoff_experiment(road: RoughnessMap, test: TerrainDataset, rugged, *, predicted_ruggedness: float,
+                        alphas_g=(0.05, 0.075, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.6, 1.0), beta_mph_s: float = 1.0
+                        ) -> TradeoffResult:
+    """Replay the test road with the reactive planner alone and with the proactive cap added, for
+    each tolerated shock alpha (beta fixed), both normalised by the speed limits alone."""
+    from learn2drive.speed import VelocityPlanner, replay
+    from learn2drive.terrain.proactive import predicted_roughness, replay_proactive
+
+    event_length = float(test.meta.get("event_length_m", 1.5))
+    here = predicted_roughness(road, test.distance, event_length, rugged)
+    base = replay(road, None)
+    rt, rs, pt, ps = [], [], [], []
+    for a in alphas_g:
+        planner = VelocityPlanner.from_thesis_units(a, beta_mph_s)
+        r = replay(road, planner)
+        p = replay_proactive(road, planner, here, predicted_ruggedness=predicted_ruggedness)
+        rt.append(r.completion_time / base.completion_time)
+        rs.append(r.l4 / base.l4)
+        pt.append(p.completion_time / base.completion_time)
+        ps.append(p.l4 / base.l4)
+    return TradeoffResult(np.asarray(alphas_g, float), np.array(rt), np.array(rs), np.array(pt), np.array(ps),
+                          base.completion_time, base.l4, float(g_per_mph(predicted_ruggedness)), float(here.mean()))
+
+
+# -- online learning: held-out score against miles driven ------------------------------------------
+@dataclasses.dataclass
+class OnlineResult:
+    miles: np.ndarray
+    auroc: np.ndarray  # on the held-out stretch (NaN before the first update)
+    tp_minus_5fp: np.ndarray
+    positives_seen: np.ndarray
+    updates: np.ndarray
+
+
+def online_experiment(train: TerrainDataset, test: TerrainDataset, *, batch_miles: float = 0.5,
+                      threshold: float = THESIS_POSITIVE_THRESHOLD, seed: int = 0, update_every: int = 500,
+                      progress=None) -> OnlineResult:
+    """Stream ``train`` in batches of ``batch_miles`` (in driving order) into an
+    :class:`~learn2drive.terrain.online.OnlineRoughnessLearner`; after each batch score ``test``."""
+    from learn2drive.terrain.online import OnlineRoughnessLearner
+
+    if not batch_miles > 0:
+        raise ParameterError(f"batch_miles must be > 0, got {batch_miles}")
+    learner = OnlineRoughnessLearner(RoughnessClassifier(positive_threshold=threshold, random_state=seed),
+                                     update_every=update_every)
+    truth = test.labels(threshold)
+    order = np.argsort(train.distance, kind="stable")
+    d0 = train.distance[order[0]]
+    which = ((train.distance[order] - d0) // (batch_miles * MILE)).astype(np.int64)
+    out = {k: [] for k in ("miles", "auroc", "tp", "pos", "updates")}
+    seen_pos = 0
+    batches = np.unique(which)
+    for i, b in enumerate(batches):
+        batch = train.take(order[which == b])
+        learner.partial_fit(batch)
+        seen_pos += int(batch.labels(threshold).sum())
+        out["miles"].append(float((batch.distance.max() - d0) / MILE))
+        if learner.fitted:
+            score = learner.decision_function(test)
+            pred = score > learner.classifier.mu_
+            out["auroc"].append(float(roc_auc_score(truth, score)))
+            out["tp"].append(float(pred[truth].mean() - learner.classifier.lam * pred[~truth].mean()))
+        else:
+            out["auroc"].append(np.nan)
+            out["tp"].append(np.nan)
+        out["pos"].append(seen_pos)
+        out["updates"].append(learner.n_updates_)
+        if progress is not None:
+            progress(i + 1, len(batches))
+    return OnlineResult(np.array(out["miles"]), np.array(out["auroc"]), np.array(out["tp"]), np.array(out["pos"]),
+                        np.array(out["updates"]))
