@@ -45,8 +45,9 @@ Points and images are indexed, not loaded: reading a bag parses only each frame'
 the serialized bytes, and ``stream[i]`` asks the bag for that one message (by topic and log time,
 reopening the bag lazily in the loader) and decodes it. Files written by
 :func:`learn2drive.io.mcap_writer.write_mcap` also carry a description of the drive on topic
-``/learn2drive/drive`` and, where a standard message cannot hold a field bit for bit, a JSON
-companion topic under ``/learn2drive/exact``; this reader uses both to give back the same drive.
+``/learn2drive/drive``, where a standard message cannot hold a field bit for bit a JSON companion
+topic under ``/learn2drive/exact``, and where times are not whole nanoseconds their exact float64
+values under ``/learn2drive/time``; this reader uses them to give back the same drive.
 """
 
 from __future__ import annotations
