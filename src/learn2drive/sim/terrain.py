@@ -1,0 +1,635 @@
+"""Routes over a procedural height field with clustered roughness.
+
+A route is a centre line (curves and grades, sampled every ``DS`` metres as a polyline) and a height
+field in route coordinates (station ``s`` along the centre line, lateral offset ``d``, left positive):
+
+    height(s, d) = elevation(s) + side slope off the road + micro-roughness + rough features
+
+Rough features come in clustered zones (thesis ch. 2: "rough terrain tends to be clustered"): a
+Poisson process of zones along the route, each a run of stretches of washboard, potholes, rocks or
+ruts of a few centimetres. Everything is evaluated on demand by numba kernels, never as a grid of the
+whole route; only the micro-roughness is a small periodic tile (bilinear lookup).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from numba import njit
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
+from scipy.spatial import cKDTree
+
+from learn2drive.errors import ParameterError
+from learn2drive.io.drive import MILE, MPH
+
+#: Roughness kinds; a feature's code is its index here.
+KINDS = ("smooth", "washboard", "potholes", "rocks", "ruts")
+WASHBOARD, POTHOLES, ROCKS, RUTS = 1, 2, 3, 4
+
+DS = 0.5  # centre-line spacing, m
+MARGIN_BEFORE = 100.0  # centre line extends before the start (m) ...
+MARGIN_AFTER = 300.0  # ... and after the end, so lasers see ground beyond both ends
+TILE_CELL = 0.05  # micro-roughness tile resolution, m
+TILE_SHAPE = (2048, 512)  # tile cells along s and d: 102.4 m x 25.6 m, periodic
+RUT_HALF_GAUGE = 0.82  # half the distance between the two ruts a typical vehicle wears, m
+BOUND_BIN = 1.0  # bin of the per-station roughness bound used by the ray caster, m
+
+# centre-line table columns
+C_S, C_X, C_Y, C_Z, C_TX, C_TY, C_LEN, C_GRADE, C_DGRADE, C_CURV, C_LEFT, C_RIGHT, C_WANDER = range(13)
+N_COLS = 13
+# stretch table columns
+T_S0, T_S1, T_KIND, T_AMP, T_WAVE, T_PHASE, T_CENTRE, T_SEV = range(8)
+# road scalar parameters
+P_SMIN, P_DS, P_HALFW, P_OFFROAD, P_RMAX, P_TILE_CELL, P_BIN, P_LENGTH = range(8)
+
+
+@dataclasses.dataclass(frozen=True)
+class RouteConfig:
+    """How to generate a route: geometry, speed limits and roughness, in the thesis's units where
+    they are the natural ones (mph, miles) and SI otherwise."""
+
+    name: str
+    difficulty: str
+    speed_limits_mph: tuple[float, ...] = (25.0, 30.0, 35.0)
+    segment_miles: tuple[float, float] = (0.3, 1.5)  # length of one speed-limit segment
+    straight_m: tuple[float, float] = (50.0, 300.0)
+    curve_m: tuple[float, float] = (50.0, 250.0)
+    radius_m: tuple[float, float] | None = (100.0, 400.0)  # None: a straight route
+    grade_max: float = 0.05  # |rise / run|
+    grade_m: tuple[float, float] = (150.0, 600.0)  # length of one grade section
+    road_half_width_m: float = 4.0
+    side_slope_max: float = 0.2  # terrain beside the road rises or falls by up to this slope
+    micro_rms_m: float = 0.003  # rms of the fine road texture
+    offroad_roughness: float = 3.0  # micro-roughness beside the road, relative to on it
+    zones_per_mile: float = 3.0
+    stretches_per_zone: tuple[int, int] = (1, 5)
+    stretch_m: tuple[float, float] = (10.0, 60.0)
+    gap_m: tuple[float, float] = (5.0, 40.0)  # between stretches of one zone
+    kind_weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)  # washboard, potholes, rocks, ruts
+    severity: tuple[float, float] = (0.3, 1.0)
+    wander_m: float = 0.3  # how far the driving line strays from the lane centre
+
+    def validate(self) -> None:
+        """Raise :class:`ParameterError` naming the first bad field."""
+        def fail(field, why):
+            raise ParameterError(f"route {self.name!r}: {field} {why}")
+
+        if not self.speed_limits_mph:
+            fail("speed_limits_mph", "is empty")
+        for v in self.speed_limits_mph:
+            if not np.isfinite(v) or v <= 0:
+                fail("speed_limits_mph", f"must be positive, got {v}")
+        for field in ("segment_miles", "straight_m", "curve_m", "grade_m", "stretch_m", "gap_m", "severity"):
+            lo, hi = getattr(self, field)
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi) or (field != "severity" and hi <= 0):
+                fail(field, f"must be a range 0 <= lo <= hi with hi > 0, got {(lo, hi)}")
+        if self.radius_m is not None and not 0 < self.radius_m[0] <= self.radius_m[1]:
+            fail("radius_m", f"must be 0 < min <= max, got {self.radius_m}")
+        if self.radius_m is not None and self.radius_m[0] < 30.0:
+            fail("radius_m", f"minimum radius {self.radius_m[0]} m is tighter than a road allows (30 m)")
+        if not 0 <= self.grade_max < 0.3:
+            fail("grade_max", f"must be in [0, 0.3), got {self.grade_max}")
+        if not 1.0 <= self.road_half_width_m <= 10.0:
+            fail("road_half_width_m", f"must be in [1, 10] m, got {self.road_half_width_m}")
+        if not 0 <= self.side_slope_max <= 1.0:
+            fail("side_slope_max", f"must be in [0, 1], got {self.side_slope_max}")
+        if not 0 <= self.micro_rms_m <= 0.05:
+            fail("micro_rms_m", f"must be in [0, 0.05] m, got {self.micro_rms_m}")
+        if self.offroad_roughness < 0:
+            fail("offroad_roughness", f"must be >= 0, got {self.offroad_roughness}")
+        if self.zones_per_mile < 0:
+            fail("zones_per_mile", f"must be >= 0, got {self.zones_per_mile}")
+        lo, hi = self.stretches_per_zone
+        if not 1 <= lo <= hi:
+            fail("stretches_per_zone", f"must be 1 <= lo <= hi, got {(lo, hi)}")
+        w = np.asarray(self.kind_weights, dtype=float)
+        if w.shape != (4,) or (w < 0).any() or (self.zones_per_mile > 0 and w.sum() <= 0):
+            fail("kind_weights", f"must be 4 non-negative weights (washboard, potholes, rocks, ruts), got {self.kind_weights}")
+        if not 0 <= self.wander_m <= 1.0:
+            fail("wander_m", f"must be in [0, 1] m, got {self.wander_m}")
+
+
+#: Named route presets; ``flat`` is a straight, level, perfectly smooth road for sensor tests.
+ROUTES: dict[str, RouteConfig] = {
+    "easy": RouteConfig(
+        name="easy", difficulty="easy plains", speed_limits_mph=(35.0, 40.0, 45.0), segment_miles=(0.5, 2.0),
+        straight_m=(300.0, 1500.0), curve_m=(100.0, 400.0), radius_m=(400.0, 1500.0), grade_max=0.02,
+        grade_m=(300.0, 1000.0), road_half_width_m=4.0, side_slope_max=0.03, micro_rms_m=0.002,
+        zones_per_mile=1.0, stretches_per_zone=(1, 3), stretch_m=(10.0, 40.0), severity=(0.2, 0.6),
+        kind_weights=(0.4, 0.3, 0.1, 0.2)),
+    "mountain": RouteConfig(
+        name="mountain", difficulty="mountain road", speed_limits_mph=(20.0, 25.0, 30.0, 35.0),
+        segment_miles=(0.3, 1.5), straight_m=(30.0, 200.0), curve_m=(60.0, 250.0), radius_m=(80.0, 300.0),
+        grade_max=0.08, grade_m=(150.0, 600.0), road_half_width_m=3.5, side_slope_max=0.6, micro_rms_m=0.003,
+        zones_per_mile=3.0, stretches_per_zone=(2, 5), stretch_m=(10.0, 60.0), severity=(0.3, 1.0),
+        kind_weights=(0.25, 0.2, 0.35, 0.2)),
+    "rough": RouteConfig(
+        name="rough", difficulty="extremely rough", speed_limits_mph=(15.0, 20.0, 25.0, 30.0),
+        segment_miles=(0.2, 1.0), straight_m=(50.0, 400.0), curve_m=(50.0, 200.0), radius_m=(150.0, 600.0),
+        grade_max=0.04, grade_m=(200.0, 600.0), road_half_width_m=3.0, side_slope_max=0.3, micro_rms_m=0.005,
+        zones_per_mile=8.0, stretches_per_zone=(3, 8), stretch_m=(20.0, 100.0), gap_m=(5.0, 30.0),
+        severity=(0.6, 1.5), kind_weights=(0.25, 0.25, 0.25, 0.25)),
+    "flat": RouteConfig(
+        name="flat", difficulty="flat test road", speed_limits_mph=(25.0,), segment_miles=(100.0, 100.0),
+        radius_m=None, grade_max=0.0, side_slope_max=0.0, micro_rms_m=0.0, offroad_roughness=0.0,
+        zones_per_mile=0.0, wander_m=0.0),
+}
+
+
+@dataclasses.dataclass
+class Route:
+    """A generated route: centre line, speed-limit segments, rough stretches and features.
+
+    ``cl`` is the centre-line table (columns ``C_*``), ``stretches`` the rough stretches (columns
+    ``T_*``), ``items`` the discrete potholes / rocks (s, d, radius, signed height), ``tile`` the
+    micro-roughness, ``bound`` the largest feature height per metre of station (for the ray caster).
+    """
+
+    config: RouteConfig
+    length: float
+    seed: int
+    cl: np.ndarray
+    limit_start: np.ndarray
+    limit_end: np.ndarray
+    limit: np.ndarray
+    stretches: np.ndarray
+    items: np.ndarray
+    tile: np.ndarray
+    bound: np.ndarray
+    params: np.ndarray
+    _tree: Any = dataclasses.field(default=None, repr=False, init=False, compare=False)
+
+    @property
+    def arrays(self) -> tuple:
+        """What the numba kernels take: (cl, tile, stretches, items, bound, params)."""
+        return self.cl, self.tile, self.stretches, self.items, self.bound, self.params
+
+    def speed_limit_at(self, s) -> np.ndarray:
+        """Speed limit (m/s) at stations ``s`` (clamped to the route)."""
+        s = np.clip(np.asarray(s, dtype=np.float64), 0.0, self.length)
+        i = np.clip(np.searchsorted(self.limit_start, s, side="right") - 1, 0, len(self.limit) - 1)
+        return self.limit[i]
+
+    def to_xy(self, s, d) -> np.ndarray:
+        """World (x, y) of route coordinates (station s, lateral offset d, left positive)."""
+        s, d = np.broadcast_arrays(np.asarray(s, dtype=np.float64), np.asarray(d, dtype=np.float64))
+        out = np.empty(s.shape + (2,))
+        _to_xy_many(s.ravel(), d.ravel(), self.cl, self.params, out.reshape(-1, 2))
+        return out
+
+    def to_sd(self, x, y) -> np.ndarray:
+        """Route coordinates (s, d) of world points, by nearest centre-line vertex then a local walk."""
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        if self._tree is None:
+            self._tree = cKDTree(self.cl[:, [C_X, C_Y]])
+        hint = self._tree.query(np.column_stack([x.ravel(), y.ravel()]))[1]
+        out = np.empty(x.shape + (2,))
+        _to_sd_many(x.ravel(), y.ravel(), hint.astype(np.int64), self.cl, out.reshape(-1, 2))
+        return out
+
+    def height_sd(self, s, d) -> np.ndarray:
+        """True ground height (m) at route coordinates."""
+        s, d = np.broadcast_arrays(np.asarray(s, dtype=np.float64), np.asarray(d, dtype=np.float64))
+        out = np.empty(s.shape)
+        _height_many(s.ravel(), d.ravel(), *self.arrays, out.reshape(-1))
+        return out
+
+    def height(self, x, y) -> np.ndarray:
+        """True ground height (m) at world points (x, y)."""
+        sd = self.to_sd(x, y)
+        return self.height_sd(sd[..., 0], sd[..., 1])
+
+    def elevation(self, s) -> np.ndarray:
+        """Centre-line elevation (m) at stations s (the smooth base, without roughness)."""
+        return np.interp(s, self.cl[:, C_S], self.cl[:, C_Z])
+
+    def driving_line(self, s) -> np.ndarray:
+        """Lateral offset (m) of the vehicle's path from the centre line at stations s."""
+        return np.interp(s, self.cl[:, C_S], self.cl[:, C_WANDER])
+
+    def labels(self, s, d=None) -> np.ndarray:
+        """Roughness kind code (index into :data:`KINDS`) at stations s (and offsets d: off the road
+        is smooth). A stretch of potholes or rocks is labelled as a whole, also between features."""
+        s = np.asarray(s, dtype=np.float64)
+        j = np.searchsorted(self.stretches[:, T_S0], s, side="right") - 1
+        inside = (j >= 0) & (s < self.stretches[np.maximum(j, 0), T_S1]) if len(self.stretches) else np.zeros(s.shape, bool)
+        out = np.zeros(s.shape, dtype=np.int8)
+        if len(self.stretches):
+            out[inside] = self.stretches[j[inside], T_KIND].astype(np.int8)
+        if d is not None:
+            out[np.abs(np.asarray(d)) > self.config.road_half_width_m] = 0
+        return out
+
+    def rough_fraction(self) -> float:
+        """Fraction of the route's length inside rough stretches."""
+        return float(np.sum(self.stretches[:, T_S1] - self.stretches[:, T_S0]) / self.length) if len(self.stretches) else 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain summary: length, difficulty, speed-limit segments (m, m, m/s) and rough stretches."""
+        return {
+            "name": self.config.name,
+            "difficulty": self.config.difficulty,
+            "length_m": self.length,
+            "seed": self.seed,
+            "speed_limit_segments": [
+                {"start_m": float(a), "end_m": float(b), "limit_mps": float(v)}
+                for a, b, v in zip(self.limit_start, self.limit_end, self.limit)],
+            "stretches": [
+                {"start_m": float(r[T_S0]), "end_m": float(r[T_S1]), "kind": KINDS[int(r[T_KIND])],
+                 "amplitude_m": float(r[T_AMP]), "severity": float(r[T_SEV])} for r in self.stretches],
+            "rough_fraction": self.rough_fraction(),
+        }
+
+
+def build_route(config: RouteConfig, miles: float, seed: int) -> Route:
+    """Generate a route of ``miles`` from ``config``; the same seed gives the same bytes, and each
+    part (curves, grades, limits, roughness, texture, driving line) has its own random stream."""
+    config.validate()
+    length = check_miles(miles) * MILE
+    rng = lambda part: np.random.default_rng([int(seed), 1, part])  # noqa: E731
+    s = np.arange(-MARGIN_BEFORE, length + MARGIN_AFTER + DS, DS)
+    n = len(s)
+    cl = np.zeros((n, N_COLS))
+    cl[:, C_S] = s
+
+    curv = _curvature(config, s, rng(0))
+    heading = np.cumsum(curv) * DS
+    heading -= np.interp(0.0, s, heading)
+    mid = heading + 0.5 * curv * DS  # chord direction of each segment
+    x = np.r_[0.0, np.cumsum(np.cos(mid[:-1]) * DS)]
+    y = np.r_[0.0, np.cumsum(np.sin(mid[:-1]) * DS)]
+    x -= np.interp(0.0, s, x)
+    y -= np.interp(0.0, s, y)
+    dx, dy = np.diff(x, append=x[-1] + np.cos(mid[-1]) * DS), np.diff(y, append=y[-1] + np.sin(mid[-1]) * DS)
+    seg = np.hypot(dx, dy)
+    cl[:, C_X], cl[:, C_Y] = x, y
+    cl[:, C_TX], cl[:, C_TY], cl[:, C_LEN] = dx / seg, dy / seg, seg
+    cl[:, C_CURV] = curv
+
+    grade = _smooth_steps(rng(1), s, config.grade_m, -config.grade_max, config.grade_max, window=80.0)
+    z = np.cumsum(grade) * DS
+    cl[:, C_Z] = z - np.interp(0.0, s, z)
+    cl[:, C_GRADE] = grade
+    cl[:, C_DGRADE] = np.gradient(grade, DS)
+
+    side = rng(2)
+    cl[:, C_LEFT] = _smooth_steps(side, s, (100.0, 400.0), -config.side_slope_max, config.side_slope_max, window=40.0)
+    cl[:, C_RIGHT] = _smooth_steps(side, s, (100.0, 400.0), -config.side_slope_max, config.side_slope_max, window=40.0)
+    cl[:, C_WANDER] = _wander(rng(3), s, config.wander_m)
+
+    starts, ends, limits = _limits(config, length, rng(4))
+    stretches, items = _roughness(config, length, rng(5))
+    tile = _micro_tile(rng(6), config.micro_rms_m)
+
+    bound = np.zeros(int(np.ceil((length + MARGIN_AFTER + MARGIN_BEFORE) / BOUND_BIN)) + 1)
+    origin = -MARGIN_BEFORE
+    for r in stretches:
+        lo, hi = int((r[T_S0] - origin) // BOUND_BIN), int((r[T_S1] - origin) // BOUND_BIN) + 1
+        bound[lo:hi] = np.maximum(bound[lo:hi], _stretch_bound(r, items))
+    bound = maximum_filter1d(bound, size=7, mode="nearest")
+    bound[bound > 0] += 0.002
+    rmax = float(items[:, 2].max()) if len(items) else 0.0
+    params = np.array([s[0], DS, config.road_half_width_m, config.offroad_roughness, rmax, TILE_CELL,
+                       BOUND_BIN, length])
+    return Route(config, length, int(seed), cl, starts, ends, limits, stretches, items, tile,
+                 bound.astype(np.float64), params)
+
+
+def check_miles(miles) -> float:
+    """A route length in miles must be a positive finite number (at most 500 miles)."""
+    try:
+        miles = float(miles)
+    except (TypeError, ValueError):
+        raise ParameterError(f"miles must be a number, got {miles!r}") from None
+    if not np.isfinite(miles) or miles <= 0:
+        raise ParameterError(f"miles must be positive (a route needs a length), got {miles}")
+    if miles > 500:
+        raise ParameterError(f"miles must be at most 500, got {miles}")
+    return miles
+
+
+def _uniform(rng, lohi) -> float:
+    lo, hi = lohi
+    return float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+
+
+def _curvature(config: RouteConfig, s: np.ndarray, rng) -> np.ndarray:
+    """Alternating straights and arcs, with linear curvature transitions (box-smoothed, 30 m)."""
+    curv = np.zeros_like(s)
+    if config.radius_m is None:
+        return curv
+    pos, i = s[0], 0
+    while pos < s[-1]:
+        straight = _uniform(rng, config.straight_m)
+        arc = _uniform(rng, config.curve_m)
+        radius = _uniform(rng, config.radius_m)
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        a, b = pos + straight, pos + straight + arc
+        curv[(s >= a) & (s < b)] = sign / radius
+        pos, i = b, i + 1
+    width = int(round(30.0 / DS)) | 1
+    return uniform_filter1d(curv, size=width, mode="nearest")
+
+
+def _smooth_steps(rng, s, seg_m, lo, hi, *, window: float) -> np.ndarray:
+    """A piecewise-constant random profile in [lo, hi] with sections of ``seg_m``, box-smoothed."""
+    out = np.zeros_like(s)
+    if hi <= lo:
+        return out + lo
+    pos = s[0]
+    while pos < s[-1]:
+        ln = _uniform(rng, seg_m)
+        out[(s >= pos) & (s < pos + ln)] = rng.uniform(lo, hi)
+        pos += ln
+    width = int(round(window / DS)) | 1
+    return uniform_filter1d(out, size=width, mode="nearest")
+
+
+def _wander(rng, s, amplitude) -> np.ndarray:
+    """The driving line: a slow sum of three sinusoids (wavelengths 80-400 m) of total amplitude."""
+    if amplitude <= 0:
+        return np.zeros_like(s)
+    waves = rng.uniform(80.0, 400.0, 3)
+    phases = rng.uniform(0, 2 * np.pi, 3)
+    weights = rng.dirichlet(np.ones(3)) * amplitude
+    return sum(w * np.sin(2 * np.pi * s / lam + p) for w, lam, p in zip(weights, waves, phases))
+
+
+def _limits(config: RouteConfig, length: float, rng):
+    starts, limits = [], []
+    pos = 0.0
+    while pos < length:
+        starts.append(pos)
+        limits.append(float(rng.choice(np.asarray(config.speed_limits_mph))) * MPH)
+        pos += _uniform(rng, config.segment_miles) * MILE
+    starts = np.asarray(starts)
+    return starts, np.r_[starts[1:], length], np.asarray(limits)
+
+
+#: Feature sizes at severity 1: (amplitude m, wavelength / radius range m, items per metre of stretch).
+WASHBOARD_AMP, WASHBOARD_WAVE = 0.025, (0.5, 0.9)
+RUT_DEPTH, RUT_WIDTH = 0.05, 0.25
+POTHOLE_DEPTH, POTHOLE_RADIUS, POTHOLE_DENSITY = (0.03, 0.10), (0.2, 0.6), 0.12
+ROCK_HEIGHT, ROCK_RADIUS, ROCK_DENSITY = (0.03, 0.10), (0.08, 0.3), 0.3
+
+
+def _roughness(config: RouteConfig, length: float, rng):
+    """Clustered rough stretches: a Poisson process of zones, each a run of stretches mostly of one
+    kind, with discrete potholes / rocks concentrated in the wheel paths."""
+    stretches, items = [], []
+    if config.zones_per_mile <= 0:
+        return np.zeros((0, 8)), np.zeros((0, 4))
+    weights = np.asarray(config.kind_weights, dtype=float)
+    weights = weights / weights.sum()
+    n_zones = rng.poisson(config.zones_per_mile * length / MILE)
+    zone_starts = np.sort(rng.uniform(0.0, length, n_zones))
+    hw = config.road_half_width_m
+    cursor = 0.0
+    for z0 in zone_starts:
+        dominant = 1 + int(rng.choice(4, p=weights))
+        zone_sev = _uniform(rng, config.severity)
+        pos = max(z0, cursor)
+        for _ in range(int(rng.integers(config.stretches_per_zone[0], config.stretches_per_zone[1] + 1))):
+            kind = dominant if rng.random() < 0.7 else 1 + int(rng.choice(4, p=weights))
+            ln = _uniform(rng, config.stretch_m)
+            sev = max(0.05, zone_sev * rng.uniform(0.8, 1.2))
+            s0, s1 = pos, min(pos + ln, length)
+            if s1 - s0 < 2.0:
+                break
+            amp = wave = phase = 0.0
+            centre = float(rng.uniform(-0.3, 0.3))
+            if kind == WASHBOARD:
+                amp, wave, phase = WASHBOARD_AMP * sev, _uniform(rng, WASHBOARD_WAVE), float(rng.uniform(0, 2 * np.pi))
+            elif kind == RUTS:
+                amp, wave, phase = RUT_DEPTH * sev, float(rng.uniform(5.0, 12.0)), float(rng.uniform(0, 2 * np.pi))
+            else:
+                heights, radii, density, sign = ((POTHOLE_DEPTH, POTHOLE_RADIUS, POTHOLE_DENSITY, -1.0)
+                                                 if kind == POTHOLES else (ROCK_HEIGHT, ROCK_RADIUS, ROCK_DENSITY, 1.0))
+                count = max(1, int(rng.poisson(density * (s1 - s0) * min(sev, 1.5))))
+                ss = rng.uniform(s0, s1, count)
+                in_path = rng.random(count) < 0.6
+                side = np.where(rng.random(count) < 0.5, -1.0, 1.0)
+                dd = np.where(in_path, centre + side * RUT_HALF_GAUGE + rng.normal(0, 0.3, count),
+                              rng.uniform(-hw + 0.3, hw - 0.3, count))
+                rr = rng.uniform(*radii, count)
+                hh = sign * rng.uniform(*heights, count) * sev
+                items.append(np.column_stack([ss, np.clip(dd, -hw + 0.2, hw - 0.2), rr, hh]))
+                amp = float(np.abs(hh).max())
+            stretches.append([s0, s1, kind, amp, wave, phase, centre, sev])
+            pos = s1 + _uniform(rng, config.gap_m)
+            if pos >= length:
+                break
+        cursor = pos
+    st = np.asarray(stretches, dtype=np.float64).reshape(-1, 8)
+    it = np.concatenate(items) if items else np.zeros((0, 4))
+    return st, it[np.argsort(it[:, 0], kind="stable")]
+
+
+def _stretch_bound(row, items) -> float:
+    kind = int(row[T_KIND])
+    if kind == RUTS:
+        return row[T_AMP] * 1.3
+    return row[T_AMP]
+
+
+def _micro_tile(rng, rms: float) -> np.ndarray:
+    """A periodic texture with a 1/f amplitude spectrum (roughly ISO 8608's slope), of given rms."""
+    ns, nd = TILE_SHAPE
+    if rms <= 0:
+        return np.zeros((ns, nd), dtype=np.float32)
+    fs = np.fft.fftfreq(ns, TILE_CELL)[:, None]
+    fd = np.fft.rfftfreq(nd, TILE_CELL)[None, :]
+    f = np.hypot(fs, fd)
+    amp = np.where((f > 0.05) & (f < 8.0), 1.0 / np.maximum(f, 1e-9), 0.0)
+    spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
+    tile = np.fft.irfft2(spec, s=(ns, nd))
+    return (tile * (rms / tile.std())).astype(np.float32)
+
+
+# ---------------------------------------------------------------- numba kernels (shared by vehicle and lasers)
+
+@njit(cache=True, error_model="numpy")
+def seg_index(s, params, n):
+    """Centre-line segment holding station s."""
+    i = int((s - params[P_SMIN]) / params[P_DS])
+    return min(max(i, 0), n - 2)
+
+
+@njit(cache=True, error_model="numpy")
+def to_xy(s, d, cl, params):
+    i = seg_index(s, params, cl.shape[0])
+    u = s - cl[i, C_S]
+    return (cl[i, C_X] + u * cl[i, C_TX] - d * cl[i, C_TY],
+            cl[i, C_Y] + u * cl[i, C_TY] + d * cl[i, C_TX])
+
+
+@njit(cache=True, error_model="numpy")
+def to_sd(x, y, hint, cl):
+    """(s, d, segment) of a world point, from segment ``hint``: a few jumps by the along-track
+    offset (Newton-like on curves), then single steps until the point projects into its segment."""
+    n = cl.shape[0]
+    i = min(max(hint, 0), n - 2)
+    moved = 0
+    dx = x - cl[i, C_X]
+    dy = y - cl[i, C_Y]
+    u = dx * cl[i, C_TX] + dy * cl[i, C_TY]
+    for it in range(100000):
+        below = u < 0.0 and i > 0
+        above = u >= cl[i, C_LEN] and i < n - 2
+        if not (below or above):
+            break
+        jump = int(np.floor(u / cl[i, C_LEN]))
+        if it < 8 and (jump > 1 or jump < -1):
+            i = min(max(i + jump, 0), n - 2)
+        elif below and moved <= 0:
+            i -= 1
+            moved = -1
+        elif above and moved >= 0:
+            i += 1
+            moved = 1
+        else:
+            break
+        dx = x - cl[i, C_X]
+        dy = y - cl[i, C_Y]
+        u = dx * cl[i, C_TX] + dy * cl[i, C_TY]
+    d = -dx * cl[i, C_TY] + dy * cl[i, C_TX]
+    return cl[i, C_S] + u, d, i
+
+
+@njit(cache=True, error_model="numpy")
+def interp_col(s, cl, col, params):
+    i = seg_index(s, params, cl.shape[0])
+    w = (s - cl[i, C_S]) / params[P_DS]
+    w = min(max(w, 0.0), 1.0)
+    return cl[i, col] * (1.0 - w) + cl[i + 1, col] * w
+
+
+@njit(cache=True, error_model="numpy")
+def _tile_at(s, d, tile, cell):
+    """Bilinear lookup in the periodic tile (its sides are powers of two: wrap by bit mask)."""
+    ns, nd = tile.shape
+    fs = s / cell
+    fd = d / cell
+    i0 = int(np.floor(fs))
+    j0 = int(np.floor(fd))
+    a = fs - i0
+    b = fd - j0
+    i0 &= ns - 1
+    j0 &= nd - 1
+    i1 = (i0 + 1) & (ns - 1)
+    j1 = (j0 + 1) & (nd - 1)
+    return ((1 - a) * ((1 - b) * tile[i0, j0] + b * tile[i0, j1])
+            + a * ((1 - b) * tile[i1, j0] + b * tile[i1, j1]))
+
+
+@njit(cache=True, error_model="numpy")
+def smooth_relief(s, d, cl, tile, params):
+    """Terrain beside the road (side slope, C1 ramp over 1 m) and the micro texture, m."""
+    hw = params[P_HALFW]
+    ad = abs(d)
+    h = 0.0
+    if ad > hw:
+        u = ad - hw
+        slope = interp_col(s, cl, C_LEFT if d > 0 else C_RIGHT, params)
+        h += slope * (u * u / 2.0 if u < 1.0 else u - 0.5)
+    off = min(max(ad - hw, 0.0), 1.0)
+    h += _tile_at(s, d, tile, params[P_TILE_CELL]) * (1.0 + (params[P_OFFROAD] - 1.0) * off)
+    return h
+
+
+@njit(cache=True, error_model="numpy")
+def _taper(x, width):
+    if x >= width:
+        return 1.0
+    if x <= 0.0:
+        return 0.0
+    t = x / width
+    return t * t * (3.0 - 2.0 * t)
+
+
+@njit(cache=True, error_model="numpy")
+def feature_relief(s, d, stretches, items, params):
+    """Height of the rough features at (s, d), m (zero off the road and outside stretches)."""
+    hw = params[P_HALFW]
+    if abs(d) > hw or stretches.shape[0] == 0:
+        return 0.0
+    j = np.searchsorted(stretches[:, T_S0], s, side="right") - 1
+    if j < 0 or s >= stretches[j, T_S1]:
+        return 0.0
+    s0 = stretches[j, T_S0]
+    s1 = stretches[j, T_S1]
+    kind = int(stretches[j, T_KIND])
+    amp = stretches[j, T_AMP]
+    edge = _taper(hw - abs(d), 0.3)
+    if kind == WASHBOARD:
+        taper = _taper(s - s0, 2.0) * _taper(s1 - s, 2.0)
+        return amp * taper * edge * np.sin(2.0 * np.pi * (s - s0) / stretches[j, T_WAVE] + stretches[j, T_PHASE])
+    if kind == RUTS:
+        taper = _taper(s - s0, 3.0) * _taper(s1 - s, 3.0)
+        c = stretches[j, T_CENTRE]
+        gl = (d - c - RUT_HALF_GAUGE) / RUT_WIDTH
+        gr = (d - c + RUT_HALF_GAUGE) / RUT_WIDTH
+        depth = amp * (1.0 + 0.3 * np.sin(2.0 * np.pi * s / stretches[j, T_WAVE] + stretches[j, T_PHASE]))
+        return -depth * taper * (np.exp(-gl * gl) + np.exp(-gr * gr))
+    # potholes (flat bottom, steep walls) and rocks (domes)
+    rmax = params[P_RMAX]
+    k = np.searchsorted(items[:, 0], s - rmax)
+    h = 0.0
+    n = items.shape[0]
+    while k < n and items[k, 0] <= s + rmax:
+        ds = s - items[k, 0]
+        dd = d - items[k, 1]
+        r = items[k, 2]
+        rho2 = (ds * ds + dd * dd) / (r * r)
+        if rho2 < 1.0:
+            hk = items[k, 3]
+            if hk < 0.0:
+                q = np.sqrt(rho2)
+                h += hk * _taper(1.0 - q, 0.25)
+            else:
+                h += hk * (1.0 - rho2)
+        k += 1
+    return h
+
+
+@njit(cache=True, error_model="numpy")
+def relief(s, d, cl, tile, stretches, items, params):
+    """Height above the centre-line elevation at (s, d), m: what a tyre at (s, d) rides on."""
+    return smooth_relief(s, d, cl, tile, params) + feature_relief(s, d, stretches, items, params)
+
+
+@njit(cache=True, error_model="numpy")
+def height(s, d, cl, tile, stretches, items, params):
+    return interp_col(s, cl, C_Z, params) + relief(s, d, cl, tile, stretches, items, params)
+
+
+@njit(cache=True, error_model="numpy")
+def feature_bound(s, bound, params):
+    i = int((s - params[P_SMIN]) / params[P_BIN])
+    if i < 0 or i >= bound.shape[0]:
+        return 0.0
+    return bound[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _height_many(s, d, cl, tile, stretches, items, bound, params, out):
+    for k in range(s.shape[0]):
+        out[k] = height(s[k], d[k], cl, tile, stretches, items, params)
+
+
+@njit(cache=True, error_model="numpy")
+def _to_xy_many(s, d, cl, params, out):
+    for k in range(s.shape[0]):
+        x, y = to_xy(s[k], d[k], cl, params)
+        out[k, 0] = x
+        out[k, 1] = y
+
+
+@njit(cache=True, error_model="numpy")
+def _to_sd_many(x, y, hint, cl, out):
+    for k in range(x.shape[0]):
+        s, d, _ = to_sd(x[k], y[k], hint[k], cl)
+        out[k, 0] = s
+        out[k, 1] = d
