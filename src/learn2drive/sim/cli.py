@@ -1,0 +1,62 @@
+"""``learn2drive sim``: simulate a drive and write it as MCAP (standard ROS 2 messages)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from learn2drive.errors import ParameterError
+from learn2drive.io.drive import MILE
+
+
+#: The presets of :data:`learn2drive.sim.PRESETS`, named here so that building the parser stays light.
+ROUTE_CHOICES = ("easy", "mountain", "rough", "flat")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sim", help="simulate a drive (IMU, pose, wheel speed, roof lasers) and write it as MCAP")
+    p.add_argument("--route", choices=ROUTE_CHOICES, default="mountain", help="route preset (default: mountain)")
+    p.add_argument("--miles", type=float, default=10.0, help="route length in miles (default: 10)")
+    p.add_argument("--seed", type=int, default=1, help="random seed; the same seed gives the same bytes (default: 1)")
+    p.add_argument("-o", "--out", required=True, type=Path, help="output MCAP file (.mcap) or rosbag2 folder")
+    p.add_argument("--lasers", type=int, default=1, help="roof lasers at different tilts, 0 for none (default: 1)")
+    p.add_argument("--driver", choices=("human", "limit"), default="human",
+                   help="human-driver model, or the speed limits alone (default: human)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from learn2drive.io.mcap_writer import write_mcap
+    from learn2drive.sim.simulate import simulate
+
+    if args.out.exists() and not args.overwrite:
+        raise ParameterError(f"{args.out} exists; pass --overwrite to replace it")
+    bars = []  # made on the first report, so that a parameter error prints no bar
+
+    def progress(fraction: float, stage: str) -> None:
+        if args.no_progress:
+            return
+        if not bars:
+            bars.append(tqdm(total=100, desc="simulate", unit="%", file=sys.stderr,
+                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}"))
+        bars[0].set_postfix_str(stage, refresh=False)
+        bars[0].update(round(100 * fraction, 1) - bars[0].n)
+
+    start = time.perf_counter()
+    drive = simulate(args.route, args.miles, args.seed, driver=args.driver, lasers=args.lasers, progress=progress)
+    for bar in bars:
+        bar.close()
+    took = time.perf_counter() - start
+    t0, t1 = drive.span
+    print(f"simulated {drive.meta['route']['length_m'] / MILE:g} mi of {args.route!r} in {took:.1f} s "
+          f"({(t1 - t0) / took:.0f}x real time, {t1 - t0:.0f} s of driving)", file=sys.stderr)
+    path = write_mcap(drive, args.out, overwrite=args.overwrite, compress=args.compress,
+                      progress=None if args.no_progress else True)
+    print(path)
+    return 0
