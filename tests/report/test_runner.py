@@ -20,7 +20,9 @@ def test_result_json_holds_parameters_seed_duration_machine(tmp_path):
     exp = gaussian_experiment()
     report = reproduce(None, tmp_path, seed=3, experiments=[exp], progress=quiet())
     result = json.loads((tmp_path / "test.gauss" / "result.json").read_text())
-    assert result["key"] == {"params": {"size": 200}, "seed": 3, "quick": False, "data": {}}
+    assert {k: v for k, v in result["key"].items() if k != "code"} == {"params": {"size": 200}, "seed": 3,
+                                                                       "quick": False, "data": {}}
+    assert len(result["key"]["code"]) == 64
     assert result["duration_s"] >= 0
     assert result["machine"]["cpu_count"] >= 1 and result["machine"]["platform"]
     assert result["outcome"]["metrics"]["n"] == 200
@@ -118,3 +120,24 @@ def test_bad_seed_is_refused_before_work(tmp_path, seed):
 def test_missing_data_folder_is_refused(tmp_path):
     with pytest.raises(ParameterError, match="does not exist"):
         reproduce(tmp_path / "nope", tmp_path / "out", experiments=[gaussian_experiment()], progress=quiet())
+
+
+def test_changed_code_is_rerun(tmp_path, monkeypatch):
+    import learn2drive.report.runner as runner
+
+    calls = []
+    exp = gaussian_experiment("test.a", calls)
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    monkeypatch.setattr(runner, "code_fingerprint", lambda e: "changed")
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    assert calls == ["test.a", "test.a"]
+
+
+def test_fingerprint_covers_the_part_packages():
+    from learn2drive.report.runner import code_fingerprint
+
+    plain = gaussian_experiment()
+    with_part = gaussian_experiment(modules=("learn2drive.report.html",))
+    assert code_fingerprint(plain) != code_fingerprint(with_part)
+    assert code_fingerprint(with_part) == code_fingerprint(gaussian_experiment(modules=("learn2drive.report.html",)))

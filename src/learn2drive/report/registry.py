@@ -43,7 +43,7 @@ class Table:
     rows: list[list[Any]]
 
     def as_dict(self) -> dict:
-        return {"title": self.title, "columns": list(self.columns), "rows": [list(r) for r in self.rows]}
+        return {"title": self.title, "columns": list(self.columns), "rows": [_plain(list(r)) for r in self.rows]}
 
 
 @dataclasses.dataclass

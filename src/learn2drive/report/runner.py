@@ -10,6 +10,9 @@ reported as failed with its error and is retried on the next run.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
+import importlib
+import inspect
 import json
 import os
 import platform
@@ -61,10 +64,24 @@ def write_text_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def code_fingerprint(exp: Experiment) -> str:
+    """SHA-256 of the Python sources the experiment runs: its wiring module and every package of
+    the part modules it calls, so that changed code is rerun and unchanged code is not."""
+    files = {Path(inspect.getsourcefile(exp.run))}
+    for spec in exp.modules:
+        module = importlib.import_module(spec.partition(":")[0])
+        files.update(Path(module.__file__).parent.glob("*.py"))
+    digest = hashlib.sha256()
+    for path in sorted(files):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
 def run_key(exp: Experiment, data: Path | None, seed: int, quick: bool) -> dict:
-    """What a finished result must match to be reused."""
+    """What a finished result must match to be reused: parameters, seed, data and code."""
     used = {n: str(resolve_need(data, n).resolve()) for n in exp.needs} if data is not None else {}
-    return {"params": exp.params(quick), "seed": int(seed), "quick": bool(quick), "data": used}
+    return {"params": exp.params(quick), "seed": int(seed), "quick": bool(quick), "data": used,
+            "code": code_fingerprint(exp)}
 
 
 def load_result(folder: Path) -> dict | None:
