@@ -18,6 +18,7 @@ order on the client, so the result does not depend on which worker ran what: the
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -132,15 +133,14 @@ def partial_sums(x: np.ndarray, centres: np.ndarray, chunk_rows: int) -> tuple[n
 class _Runner:
     """The same calls, here (``client=None``) or as Dask tasks on data that stays on the workers."""
 
-    def __init__(self, client, shards, array_key):
+    def __init__(self, client, shards, load):
         self.client = client
         if client is None:
-            self.data = [load_shard(s, array_key) for s in shards]
+            self.data = [load(s) for s in shards]
         else:
             from distributed import Future
 
-            self.data = [s if isinstance(s, Future) else client.submit(load_shard, s, array_key, pure=False)
-                         for s in shards]
+            self.data = [s if isinstance(s, Future) else client.submit(load, s, pure=False) for s in shards]
 
     def each(self, func, *per_shard, **common):
         """``[func(x_s, *per_shard_s, **common) for every shard s]``, results fetched here."""
@@ -201,14 +201,19 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise ParameterError(f"tol must be >= 0, got {self.tol!r}")
 
-    def fit(self, X, y=None, *, client=None, array_key: str | None = None):
+    def fit(self, X, y=None, *, client=None, array_key: str | None = None, loader=None):
         """Fit on ``X``: a list of shards (arrays, ``.npy`` / ``.npz`` paths read on the workers, or
-        Dask futures of arrays already on the workers). ``client=None`` runs here, shard after shard."""
+        Dask futures of arrays already on the workers). ``client=None`` runs here, shard after shard.
+
+        ``array_key`` names the ``.npz`` member to read; ``loader(source) -> 2-D array`` replaces the
+        default reader (a module-level function, so that workers can import it)."""
         self._validate()
         shards = list(X) if not isinstance(X, np.ndarray) else [X]
         if not shards:
             raise ParameterError("DistributedKMeans.fit needs at least one shard")
-        run = _Runner(client, shards, array_key)
+        if loader is not None and array_key is not None:
+            raise ParameterError("give array_key or loader, not both")
+        run = _Runner(client, shards, loader or functools.partial(load_shard, key=array_key))
         k, rows = int(self.n_clusters), int(self.chunk_rows)
 
         stats = run.each(shard_stats)
