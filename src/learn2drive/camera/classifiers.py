@@ -1,0 +1,200 @@
+"""The thesis's classifiers of image vectors (5.5.4): histogram-intersection SVM, cubic polynomial SVM,
+linear SVM, random forest, k-nearest neighbours.
+
+* :class:`IntersectionSVC` -- the exact histogram-intersection kernel SVM (libsvm on a precomputed
+  Gram matrix; the O(n^2 d) Gram is a parallel numba loop). Exact, but only for small training sets.
+* :class:`AdditiveIntersectionMap` -- an explicit feature map whose dot product approximates the
+  intersection kernel, so a *linear* SVM trains on it in linear time (Vedaldi & Zisserman 2012,
+  "Efficient additive kernels via explicit feature maps"). scikit-learn's ``AdditiveChi2Sampler`` is
+  the same construction but hard-wires the chi-squared kernel's spectrum sech(pi*lambda); no sklearn
+  class offers the intersection kernel's spectrum 2 / (pi * (1 + 4 lambda^2)), so it is implemented
+  here. That spectrum decays only as 1/lambda^2, so the map needs more terms than chi2 for the same
+  error; :func:`intersection_map_error` measures it.
+* :class:`PolynomialSVC` -- the cubic SVM, with its Gram matrix from one BLAS product (much faster
+  than libsvm evaluating the kernel one pair at a time).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
+from sklearn.ensemble import RandomForestClassifier
+from sklearn.neighbors import KNeighborsClassifier
+from sklearn.pipeline import Pipeline
+from sklearn.svm import SVC, LinearSVC
+from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
+
+from learn2drive.errors import ParameterError
+
+
+@numba.njit(parallel=True, cache=True)
+def _intersection_gram(a, b):  # pragma: no cover - compiled
+    out = np.empty((a.shape[0], b.shape[0]), np.float64)
+    for i in numba.prange(a.shape[0]):
+        for j in range(b.shape[0]):
+            s = 0.0
+            for d in range(a.shape[1]):
+                x, y = a[i, d], b[j, d]
+                s += x if x < y else y
+            out[i, j] = s
+    return out
+
+
+def intersection_kernel(A, B=None) -> np.ndarray:
+    """Histogram intersection k(a, b) = sum_d min(a_d, b_d) for every row pair (n_a, n_b)."""
+    A = np.ascontiguousarray(A, np.float32)
+    B = A if B is None else np.ascontiguousarray(B, np.float32)
+    if A.shape[1] != B.shape[1]:
+        raise ParameterError(f"feature lengths differ: {A.shape[1]} and {B.shape[1]}")
+    return _intersection_gram(A, B)
+
+
+class _KernelSVC(ClassifierMixin, BaseEstimator):
+    """libsvm SVC on a precomputed Gram matrix; keeps only the support vectors for prediction."""
+
+    def _kernel(self, A, B):
+        raise NotImplementedError
+
+    def _check_params(self) -> None:
+        if not self.C > 0:
+            raise ParameterError(f"C must be positive, got {self.C}")
+
+    def fit(self, X, y):
+        self._check_params()
+        X, y = check_X_y(X, y, dtype=np.float32)
+        self.classes_ = np.unique(y)
+        if len(self.classes_) != 2:
+            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
+        self._prepare(X)
+        svc = SVC(kernel="precomputed", C=self.C, class_weight=self.class_weight, cache_size=500)
+        svc.fit(self._kernel(X, X), y)
+        self.support_vectors_ = X[svc.support_]
+        self.dual_coef_ = svc.dual_coef_[0].astype(np.float64)
+        self.intercept_ = float(svc.intercept_[0])
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def _prepare(self, X) -> None:
+        """Hook to learn kernel parameters from the training data."""
+
+    def decision_function(self, X) -> np.ndarray:
+        check_is_fitted(self, "support_vectors_")
+        X = check_array(X, dtype=np.float32)
+        out = np.empty(len(X))
+        for s in range(0, len(X), 2048):
+            out[s:s + 2048] = self._kernel(X[s:s + 2048], self.support_vectors_) @ self.dual_coef_ + self.intercept_
+        return out
+
+    def predict(self, X) -> np.ndarray:
+        return self.classes_[(self.decision_function(X) > 0).astype(int)]
+
+
+class IntersectionSVC(_KernelSVC):
+    """Exact histogram-intersection kernel SVM (Lazebnik et al.'s and the thesis's choice)."""
+
+    def __init__(self, *, C: float = 1.0, class_weight=None):
+        self.C = C
+        self.class_weight = class_weight
+
+    def _kernel(self, A, B):
+        return intersection_kernel(A, B)
+
+
+class PolynomialSVC(_KernelSVC):
+    """Polynomial kernel SVM, k(a, b) = (gamma * a.b + coef0) ** degree; degree 3 is the thesis's cubic
+    SVM. ``gamma=None`` means 1 / (n_features * var(X)) (scikit-learn's "scale")."""
+
+    def __init__(self, *, degree: int = 3, gamma: float | None = None, coef0: float = 1.0, C: float = 1.0,
+                 class_weight=None):
+        self.degree = degree
+        self.gamma = gamma
+        self.coef0 = coef0
+        self.C = C
+        self.class_weight = class_weight
+
+    def _check_params(self) -> None:
+        super()._check_params()
+        if int(self.degree) < 1 or (self.gamma is not None and not self.gamma > 0):
+            raise ParameterError("degree must be >= 1 and gamma positive (or None)")
+
+    def _prepare(self, X) -> None:
+        var = float(X.var())
+        self.gamma_ = float(self.gamma) if self.gamma is not None else 1.0 / (X.shape[1] * var if var > 0 else 1.0)
+
+    def _kernel(self, A, B):
+        g = A.astype(np.float32) @ B.astype(np.float32).T
+        return (self.gamma_ * g.astype(np.float64) + self.coef0) ** int(self.degree)
+
+
+def _intersection_spectrum(lam):
+    """kappa(lambda) of the intersection kernel written as a homogeneous kernel (Vedaldi & Zisserman)."""
+    return 2.0 / (np.pi * (1.0 + 4.0 * lam ** 2))
+
+
+class AdditiveIntersectionMap(TransformerMixin, BaseEstimator):
+    """Explicit map Psi with Psi(x).Psi(y) ~= sum_d min(x_d, y_d) for non-negative x, y.
+
+    Each value x becomes 2 * ``sample_steps`` - 1 values: sqrt(x L kappa(0)), and for j = 1..n-1
+    sqrt(2 x L kappa(jL)) times cos and sin of j L log x (L = ``sample_interval``). Stateless.
+    """
+
+    def __init__(self, *, sample_steps: int = 3, sample_interval: float = 0.5):
+        self.sample_steps = sample_steps
+        self.sample_interval = sample_interval
+
+    def fit(self, X, y=None):
+        if int(self.sample_steps) < 1 or not self.sample_interval > 0:
+            raise ParameterError("sample_steps must be >= 1 and sample_interval positive")
+        X = check_array(X, dtype=np.float32)
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def transform(self, X) -> np.ndarray:
+        check_is_fitted(self, "n_features_in_")
+        X = check_array(X, dtype=np.float32)
+        if (X < 0).any():
+            raise ParameterError("the intersection map needs non-negative inputs (histograms)")
+        L, n = float(self.sample_interval), int(self.sample_steps)
+        out = np.zeros((X.shape[0], X.shape[1] * (2 * n - 1)), np.float32)
+        nz = X > 0
+        xs = X[nz]
+        logx = np.log(xs)
+        d = X.shape[1]
+        out[:, :d][nz] = np.sqrt(xs * L * _intersection_spectrum(0.0))
+        for j in range(1, n):
+            amp = np.sqrt(2.0 * xs * L * _intersection_spectrum(j * L))
+            out[:, (2 * j - 1) * d:2 * j * d][nz] = amp * np.cos(j * L * logx)
+            out[:, 2 * j * d:(2 * j + 1) * d][nz] = amp * np.sin(j * L * logx)
+        return out
+
+
+def intersection_map_error(X, *, sample_steps: int = 3, sample_interval: float = 0.5) -> float:
+    """Largest |Psi(a).Psi(b) - k(a, b)| / max k over all row pairs of X: how well the map stands in."""
+    mapper = AdditiveIntersectionMap(sample_steps=sample_steps, sample_interval=sample_interval).fit(X)
+    P = mapper.transform(X).astype(np.float64)
+    exact = intersection_kernel(X)
+    return float(np.abs(P @ P.T - exact).max() / exact.max())
+
+
+#: Named classifier presets (the thesis's five families). ``C`` values chosen on a held-out block of the
+#: training crops, never on the test crops.
+CLASSIFIERS = ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn")
+
+
+def make_classifier(name: str, *, seed: int = 0, C: float | None = None):
+    """A fresh classifier of one of :data:`CLASSIFIERS` (the feature vectors are pyramids of histograms)."""
+    if name == "hik_map":
+        return Pipeline([("map", AdditiveIntersectionMap()),
+                         ("svm", LinearSVC(C=C or 1.0, class_weight="balanced", max_iter=5000, random_state=seed))])
+    if name == "hik_exact":
+        return IntersectionSVC(C=C or 1.0, class_weight="balanced")
+    if name == "cubic":
+        return PolynomialSVC(degree=3, C=C or 1.0, class_weight="balanced")
+    if name == "linear":
+        return LinearSVC(C=C or 1.0, class_weight="balanced", max_iter=5000, random_state=seed)
+    if name == "forest":
+        return RandomForestClassifier(n_estimators=200, n_jobs=2, class_weight="balanced", random_state=seed)
+    if name == "knn":
+        return KNeighborsClassifier(n_neighbors=5, n_jobs=2)
+    raise ParameterError(f"classifier must be one of {CLASSIFIERS}, not {name!r}")

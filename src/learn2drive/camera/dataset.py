@@ -1,0 +1,102 @@
+"""The labelled crop folders (train: laser-derived KITTI cars + Extras; test: hand-labelled GTI) and a
+descriptor cache so repeated experiments do not re-extract.
+
+The cache lives in ``$LEARN2DRIVE_CACHE`` (default ``~/.cache/learn2drive/camera``), never in the
+repository: it is derived from licensed data. Its key covers the file list, sizes, modification times
+and the extractor's parameters, so a changed image or setting is never served stale.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.camera.descriptors import DescriptorExtractor, FeatureSet
+from learn2drive.errors import DataFormatError, ParameterError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+#: Class folder names -> label (1 = car).
+CLASS_DIRS = {"vehicles": 1, "non-vehicles": 0}
+
+
+@dataclasses.dataclass
+class CropSet:
+    """Image paths with labels (1 car, 0 non-car) and the source folder of each (e.g. ``GTI_Far``)."""
+
+    paths: list[Path]
+    labels: np.ndarray
+    groups: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def subset(self, idx) -> CropSet:
+        idx = np.asarray(idx, dtype=np.int64)
+        return CropSet([self.paths[i] for i in idx], self.labels[idx], self.groups[idx])
+
+
+def vehicles_root(data_root) -> Path:
+    return Path(data_root) / "images" / "vehicles"
+
+
+def load_crops(folder) -> CropSet:
+    """All crops under ``folder`` laid out as ``vehicles/<source>/*.png`` and ``non-vehicles/<source>/*.png``
+    (the layout of ``images/vehicles/train`` and ``.../test``), sorted by name within each source so that
+    consecutive video frames stay in order. A class with no images is an error, naming the folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataFormatError(folder, "no such folder of crops")
+    paths, labels, groups = [], [], []
+    for cls, label in CLASS_DIRS.items():
+        cdir = folder / cls
+        found = sorted(p for p in cdir.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES) if cdir.is_dir() else []
+        if not found:
+            raise DataFormatError(cdir, f"no {cls} images: both classes need examples ({', '.join(CLASS_DIRS)})")
+        for p in found:
+            paths.append(p)
+            labels.append(label)
+            groups.append(p.parent.name)
+    return CropSet(paths, np.array(labels, np.int64), np.array(groups))
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("LEARN2DRIVE_CACHE", Path.home() / ".cache" / "learn2drive")) / "camera"
+
+
+def _key(paths, extractor: DescriptorExtractor) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps({k: list(v) if isinstance(v, tuple) else v for k, v in sorted(extractor.get_params().items())
+                         if k != "descriptor"}, sort_keys=True).encode())
+    for p in paths:
+        st = os.stat(p)
+        h.update(f"{p}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:24]
+
+
+def extract_cached(paths, extractor: DescriptorExtractor, *, cache: Path | None = None, progress=None) -> FeatureSet:
+    """Descriptors of ``paths``, from the cache when present. SIFT and RootSIFT share one cache entry
+    (RootSIFT is computed from the stored SIFT values). ``progress``: optional callable(done, total)."""
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ParameterError("no images to extract descriptors from")
+    cache = cache_dir() if cache is None else Path(cache)
+    file = cache / f"desc-{_key(paths, extractor)}.npz"
+    if file.is_file():
+        with np.load(file) as z:
+            return FeatureSet(z["descriptors"], z["xy"], z["scale"], z["offsets"], extractor.descriptor)
+    parts, step = [], 500
+    for s in range(0, len(paths), step):
+        parts.append(extractor.transform(paths[s:s + step]))
+        if progress is not None:
+            progress(min(len(paths), s + step), len(paths))
+    feats = FeatureSet.concatenate(parts)
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = file.with_suffix(".tmp.npz")
+    np.savez(tmp, descriptors=feats.descriptors, xy=feats.xy, scale=feats.scale, offsets=feats.offsets)
+    os.replace(tmp, file)
+    return feats

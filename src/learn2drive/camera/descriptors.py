@@ -1,0 +1,203 @@
+"""Keypoint descriptors per image window (thesis 5.5.1): SIFT or RootSIFT, at detected or dense keypoints.
+
+The thesis used SURF at detected keypoints. SURF is patented and in no OpenCV wheel, so SIFT stands in
+(RootSIFT: Arandjelovic & Zisserman 2012, the Hellinger-mapped SIFT). On 64 x 64 crops the SIFT detector
+finds few keypoints, so a dense grid of keypoints at a few scales is offered as well.
+
+All descriptors of a set of windows live in one :class:`FeatureSet` (one array, per-image offsets),
+so that millions of descriptors stay compact (SIFT values are integers 0-255: stored as uint8).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+from sklearn.base import BaseEstimator, TransformerMixin
+
+from learn2drive.errors import DataFormatError, ParameterError
+
+DETECTORS = ("dense", "sift")
+DESCRIPTORS = ("sift", "rootsift")
+
+
+@dataclasses.dataclass
+class FeatureSet:
+    """Descriptors of many windows: ``descriptors`` (N, 128) uint8, ``xy`` (N, 2) keypoint positions as
+    fractions of the window's width and height in [0, 1), ``scale`` (N,) keypoint size in pixels, and
+    ``offsets`` (n_images + 1,): image ``i`` owns rows ``offsets[i]:offsets[i + 1]``. ``kind`` is the
+    descriptor ("sift" or "rootsift"), applied by :meth:`float_descriptors`."""
+
+    descriptors: np.ndarray
+    xy: np.ndarray
+    scale: np.ndarray
+    offsets: np.ndarray
+    kind: str = "sift"
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Number of descriptors per image."""
+        return np.diff(self.offsets)
+
+    @property
+    def image_index(self) -> np.ndarray:
+        """For every descriptor, the image it belongs to."""
+        return np.repeat(np.arange(len(self)), self.counts)
+
+    def float_descriptors(self, rows: slice | None = None) -> np.ndarray:
+        """Descriptors as float32 with unit L2 norm (SIFT as Lowe normalises it; RootSIFT: square root
+        of the L1-normalised SIFT, which has unit L2 norm by construction). All-zero descriptors stay 0."""
+        d = self.descriptors[rows if rows is not None else slice(None)].astype(np.float32)
+        if self.kind == "rootsift":
+            s = d.sum(axis=1, keepdims=True)
+            return np.sqrt(d / np.maximum(s, 1e-12), dtype=np.float32)
+        n = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+        return d / np.maximum(n, 1e-12)
+
+    def subset(self, idx) -> FeatureSet:
+        """The feature set of images ``idx`` (in that order)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.dtype == bool or (idx.size and (idx.min() < -len(self) or idx.max() >= len(self))):
+            raise ParameterError(f"image indices must be in [0, {len(self)})")
+        counts = self.counts[idx]
+        rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx]) if len(idx) else np.zeros(0, np.int64)
+        return FeatureSet(self.descriptors[rows], self.xy[rows], self.scale[rows],
+                          np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), self.kind)
+
+    def with_kind(self, kind: str) -> FeatureSet:
+        """The same descriptors read as ``kind`` (SIFT and RootSIFT share the stored SIFT values)."""
+        if kind not in DESCRIPTORS:
+            raise ParameterError(f"descriptor must be one of {DESCRIPTORS}, not {kind!r}")
+        return dataclasses.replace(self, kind=kind)
+
+    @classmethod
+    def concatenate(cls, sets: Sequence[FeatureSet]) -> FeatureSet:
+        if not sets:
+            raise ParameterError("nothing to concatenate")
+        counts = np.concatenate([s.counts for s in sets])
+        return cls(np.concatenate([s.descriptors for s in sets]), np.concatenate([s.xy for s in sets]),
+                   np.concatenate([s.scale for s in sets]),
+                   np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), sets[0].kind)
+
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.descriptors, self.xy, self.scale, self.offsets))
+
+
+def read_gray(path) -> np.ndarray:
+    """An image file as a 2-D uint8 gray array; :class:`DataFormatError` for unreadable or empty files."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFormatError(path, "no such image file")
+    if path.stat().st_size == 0:
+        raise DataFormatError(path, "empty file (0 bytes)")
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None or img.size == 0:
+        raise DataFormatError(path, "not a readable image (OpenCV could not decode it)")
+    return img
+
+
+def as_gray(image, *, source: str = "image") -> np.ndarray:
+    """An RGB / gray array (uint8 or float in [0, 1]) or a path, as a 2-D uint8 gray array."""
+    if isinstance(image, (str, Path)):
+        return read_gray(image)
+    img = np.asarray(image)
+    if img.size == 0 or img.ndim not in (2, 3):
+        raise DataFormatError(source, f"an image must be a non-empty H x W or H x W x 3 array, got shape {img.shape}")
+    if img.dtype != np.uint8:
+        if not np.issubdtype(img.dtype, np.floating):
+            raise DataFormatError(source, f"image dtype must be uint8 or float, got {img.dtype}")
+        img = np.clip(np.nan_to_num(img) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    if img.ndim == 3:
+        if img.shape[2] == 1:
+            img = img[:, :, 0]
+        elif img.shape[2] in (3, 4):
+            img = cv2.cvtColor(np.ascontiguousarray(img[:, :, :3]), cv2.COLOR_RGB2GRAY)
+        else:
+            raise DataFormatError(source, f"an image must have 1, 3 or 4 channels, got {img.shape[2]}")
+    return np.ascontiguousarray(img)
+
+
+class DescriptorExtractor(TransformerMixin, BaseEstimator):
+    """Images -> :class:`FeatureSet` of keypoint descriptors (stateless transformer).
+
+    Parameters
+    ----------
+    detector : "dense" (a grid every ``step`` pixels at each size in ``sizes``) or "sift" (the SIFT
+        detector with ``contrast_threshold``; the thesis used detected keypoints with "very low
+        thresholds").
+    descriptor : "sift" or "rootsift".
+    window : side of the square the window is resized to before extraction (64: the crops' size).
+    mirror : extract from the left-right mirrored window (training-set augmentation: a mirrored car
+        is still a car, so it doubles the labelled data for free).
+    """
+
+    def __init__(self, *, detector: str = "dense", descriptor: str = "rootsift", window: int = 64,
+                 step: int = 8, sizes: Sequence[float] = (8.0, 12.0, 16.0),
+                 contrast_threshold: float = 0.01, edge_threshold: float = 10.0, mirror: bool = False):
+        self.detector = detector
+        self.descriptor = descriptor
+        self.window = window
+        self.step = step
+        self.sizes = sizes
+        self.contrast_threshold = contrast_threshold
+        self.edge_threshold = edge_threshold
+        self.mirror = mirror
+
+    def _validate(self) -> None:
+        if self.detector not in DETECTORS:
+            raise ParameterError(f"detector must be one of {DETECTORS}, not {self.detector!r}")
+        if self.descriptor not in DESCRIPTORS:
+            raise ParameterError(f"descriptor must be one of {DESCRIPTORS}, not {self.descriptor!r}")
+        if int(self.window) < 16:
+            raise ParameterError(f"window must be at least 16 pixels, got {self.window}")
+        if int(self.step) < 1 or not len(self.sizes) or min(self.sizes) <= 0:
+            raise ParameterError("step must be >= 1 and sizes a non-empty list of positive keypoint sizes")
+        if not self.contrast_threshold > 0:
+            raise ParameterError(f"contrast_threshold must be positive, got {self.contrast_threshold}")
+
+    def fit(self, X=None, y=None):
+        self._validate()
+        return self
+
+    def _grid(self) -> list:
+        w, s = int(self.window), int(self.step)
+        margin = s // 2
+        coords = np.arange(margin, w - margin + 1e-9, s, dtype=np.float32) if w > 2 * margin else np.array([w / 2], np.float32)
+        return [cv2.KeyPoint(float(x), float(y), float(size)) for size in self.sizes for y in coords for x in coords]
+
+    def transform(self, X: Iterable) -> FeatureSet:
+        """``X``: image arrays or paths (any size: each is resized to ``window`` x ``window``)."""
+        self._validate()
+        w = int(self.window)
+        sift = cv2.SIFT_create(contrastThreshold=float(self.contrast_threshold), edgeThreshold=float(self.edge_threshold))
+        grid = self._grid() if self.detector == "dense" else None
+        descs, xys, scales, counts = [], [], [], []
+        for i, image in enumerate(X):
+            img = as_gray(image, source=str(image) if isinstance(image, (str, Path)) else f"image {i}")
+            if img.shape != (w, w):
+                img = cv2.resize(img, (w, w), interpolation=cv2.INTER_AREA if min(img.shape) > w else cv2.INTER_LINEAR)
+            if self.mirror:
+                img = np.ascontiguousarray(img[:, ::-1])
+            if grid is not None:
+                kps, d = sift.compute(img, grid)
+            else:
+                kps, d = sift.detectAndCompute(img, None)
+            if d is None or not len(kps):
+                counts.append(0)
+                continue
+            descs.append(np.clip(np.rint(d), 0, 255).astype(np.uint8))
+            xys.append(np.array([kp.pt for kp in kps], np.float32).reshape(-1, 2) / w)
+            scales.append(np.array([kp.size for kp in kps], np.float32))
+            counts.append(len(kps))
+        if descs:
+            D, P, S = np.concatenate(descs), np.clip(np.concatenate(xys), 0.0, np.nextafter(1.0, 0.0)), np.concatenate(scales)
+        else:
+            D, P, S = np.zeros((0, 128), np.uint8), np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return FeatureSet(D, P.astype(np.float32), S, offsets, self.descriptor)
