@@ -1,0 +1,126 @@
+"""``learn2drive features ...``: extract patch sets, search parameters, check, run the chapter-4 experiment."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from tqdm import tqdm
+
+from learn2drive.errors import ParameterError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("features", help="feature optimisation from video (thesis ch. 4)")
+    fs = p.add_subparsers(dest="features_command", required=True, metavar="STEP")
+
+    e = fs.add_parser("extract", help="patch sets from a video file or image folder")
+    e.add_argument("source")
+    e.add_argument("--out", required=True, help="output .npz")
+    e.add_argument("--mask", help="region mask image (nonzero = valid), e.g. the endoscope's circle")
+    e.add_argument("--pattern", default="*", help="file pattern inside an image folder (default: *)")
+    e.add_argument("--patch-size", type=int, default=32)
+    e.add_argument("--max-corners", type=int, default=150)
+    e.set_defaults(func=_extract)
+
+    s = fs.add_parser("search", help="optimise HOG or SIFT parameters on a patch-set file (eq. 4.2)")
+    s.add_argument("patch_sets")
+    s.add_argument("--feature", choices=("hog", "sift"), required=True)
+    s.add_argument("--method", choices=("coordinate", "random", "exhaustive"), default="coordinate")
+    s.add_argument("--passes", type=int, default=2)
+    s.add_argument("--random", type=int, default=100, help="settings drawn by --method random")
+    s.add_argument("--sets", type=int, default=400)
+    s.add_argument("--per-set", type=int, default=10)
+    s.add_argument("--gamma", type=float, default=1.0)
+    s.add_argument("--jobs", type=int, default=2)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", help="write the result (with every evaluated setting) as JSON")
+    s.set_defaults(func=_search)
+
+    c = fs.add_parser("sfm-check", help="do endoscopy patch sets agree with the SfM reconstruction?")
+    c.add_argument("patch_sets")
+    c.add_argument("sequence", help="the sequence folder with motion.yaml, structure.ply, ...")
+    c.add_argument("--tolerance", type=float, default=3.0, help="pixels")
+    c.set_defaults(func=_sfm)
+
+    v = fs.add_parser("sift-check", help="correlation of our SIFT with OpenCV's on the same keypoints")
+    v.add_argument("image")
+    v.set_defaults(func=_sift_check)
+
+    x = fs.add_parser("experiment", help="the whole chapter-4 experiment on the shared data; JSON + figures")
+    x.add_argument("--data", help="data root (default: $LEARN2DRIVE_DATA or ../shared/data)")
+    x.add_argument("--out", default="out/features")
+    x.add_argument("--trials", type=int, default=10)
+    x.add_argument("--features", default="hog,sift")
+    x.add_argument("--jobs", type=int, default=2)
+    x.add_argument("--seed", type=int, default=0)
+    x.set_defaults(func=_experiment)
+
+
+def _extract(args) -> int:
+    from learn2drive.features.patchsets import TrackerParams, patch_sets_from
+    params = TrackerParams(patch_size=args.patch_size, max_corners=args.max_corners)
+    with tqdm(desc="frames", unit="frame") as bar:
+        sets = patch_sets_from(args.source, params, mask_path=args.mask, pattern=args.pattern, progress=bar.update)
+    sets.save(args.out)
+    print(f"{sets.n_sets} sets, {len(sets.set_ids)} patches -> {args.out}")
+    print(json.dumps(sets.stats))
+    return 0
+
+
+def _search(args) -> int:
+    from learn2drive.features.objective import ObjectiveData
+    from learn2drive.features.patchsets import PatchSets
+    from learn2drive.features.search import search
+    data = ObjectiveData.sample(PatchSets.load(args.patch_sets), n_sets=args.sets, per_set=args.per_set,
+                                gamma=args.gamma, seed=args.seed)
+    with tqdm(desc="settings", unit="setting") as bar:
+        r = search(args.feature, data, method=args.method, passes=args.passes, n_random=args.random,
+                   n_jobs=args.jobs, seed=args.seed, progress=bar.update)
+    print(f"{args.feature}: objective {r.start_score:.5f} (defaults) -> {r.best_score:.5f}; "
+          f"{len(r.history)} settings scored, {r.invalid} inconsistent skipped")
+    print(json.dumps(r.best))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(r.to_dict(), indent=1))
+    return 0
+
+
+def _sfm(args) -> int:
+    from learn2drive.features.patchsets import PatchSets
+    from learn2drive.features.sfm import check_patch_sets, load_reconstruction
+    a = check_patch_sets(PatchSets.load(args.patch_sets), load_reconstruction(args.sequence), tolerance=args.tolerance)
+    print(json.dumps(a.summary(), indent=1))
+    return 0
+
+
+def _sift_check(args) -> int:
+    import cv2
+
+    from learn2drive.errors import DataFormatError
+    from learn2drive.features.sift import opencv_agreement
+    img = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise DataFormatError(args.image, "cannot decode image")
+    print(json.dumps(opencv_agreement(img), indent=1))
+    return 0
+
+
+def _experiment(args) -> int:
+    from learn2drive.features import experiment, figures
+    from learn2drive.io import shared_data_root
+    feats = tuple(f.strip() for f in args.features.split(",") if f.strip())
+    if not feats or set(feats) - {"hog", "sift"}:
+        raise ParameterError(f"--features must name hog and/or sift (got {args.features!r})")
+    cfg = experiment.ExperimentConfig(data_root=str(args.data or shared_data_root()), n_trials=args.trials,
+                                      features=feats, n_jobs=args.jobs, seed=args.seed,
+                                      cache_dir=str(Path(args.out) / "cache"))
+    result = experiment.run(cfg, progress=lambda line: print(line, flush=True))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(result, indent=1))
+    for p in figures.save_all(result, out):
+        print(f"figure: {p}")
+    print("\n".join(result["verdict"]))
+    print(f"results: {out / 'results.json'}")
+    return 0

@@ -1,0 +1,189 @@
+"""The chapter-4 experiment end to end: patch sets, searches, both tasks, rotation, graffiti, SfM check.
+
+:func:`run` returns a plain dict (JSON-ready); figures and printing live elsewhere. Patch sets are
+cached under ``cache_dir`` (keyed by source and tracker settings), never in the repository.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from learn2drive.errors import DataFormatError
+from learn2drive.features import sift
+from learn2drive.features.evaluation import (Comparison, cars_task, correspondence_task, curves, graffiti_matching,
+                                             read_homography, rotation_scores, test_set_score)
+from learn2drive.features.objective import ObjectiveData, feature_params
+from learn2drive.features.patchsets import PatchSets, TrackerParams, patch_sets_from, read_mask
+from learn2drive.features.search import SPACES, per_parameter, search
+from learn2drive.features.sfm import check_patch_sets, load_reconstruction
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Sizes of every stage; the defaults finish in minutes on 2 cores."""
+
+    data_root: str
+    cache_dir: str = "out/features/cache"
+    features: tuple[str, ...] = ("hog", "sift")
+    tracker: TrackerParams = TrackerParams()
+    objective_sets: int = 400
+    objective_per_set: int = 10
+    gamma: float = 1.0
+    passes: int = 2
+    n_trials: int = 10
+    cars_pool_per_class: int = 200
+    grids: tuple[int, ...] = (1, 2, 4, 6)
+    best_search_trials: int = 3
+    best_search_grid: int = 2
+    n_jobs: int = 2
+    seed: int = 0
+
+    def paths(self) -> dict:
+        root = Path(self.data_root)
+        return {"driving": root / "video" / "driving" / "solidWhiteRight.mp4",
+                "endoscopy": root / "video" / "endoscopy" / "seq1",
+                "vehicles": root / "images" / "vehicles", "opencv": root / "video" / "opencv"}
+
+
+def cached_patch_sets(source, params: TrackerParams, cache_dir, *, mask_path=None, pattern: str = "*",
+                      progress=None) -> PatchSets:
+    """Patch sets of ``source``, from the cache when the same source and settings were extracted before."""
+    key = json.dumps([str(Path(source).resolve()), asdict(params), str(mask_path), pattern], sort_keys=True)
+    path = Path(cache_dir) / f"patchsets-{Path(source).stem}-{hashlib.sha1(key.encode()).hexdigest()[:12]}.npz"
+    if path.exists():
+        return PatchSets.load(path)
+    sets = patch_sets_from(source, params, mask_path=mask_path, pattern=pattern, progress=progress)
+    sets.save(path)
+    return sets
+
+
+def domain_patch_sets(cfg: ExperimentConfig, progress=None) -> dict[str, PatchSets]:
+    p = cfg.paths()
+    endo = p["endoscopy"]
+    return {"driving": cached_patch_sets(p["driving"], cfg.tracker, cfg.cache_dir, progress=progress),
+            "endoscopy": cached_patch_sets(endo, cfg.tracker, cfg.cache_dir, mask_path=endo / "undistorted_mask.png",
+                                           pattern="*.jpg", progress=progress)}
+
+
+def split_endoscopy(sets: PatchSets, *, per_set: int = 20, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Held-out evaluation sets (half of those with ``per_set`` views) and the rest for optimisation."""
+    sizes = np.bincount(sets.set_ids)
+    long_sets = np.flatnonzero(sizes >= per_set)
+    rng = np.random.default_rng(seed)
+    held = np.sort(rng.choice(long_sets, len(long_sets) // 2, replace=False))
+    return held, np.setdiff1d(np.arange(len(sizes)), held)
+
+
+def run(cfg: ExperimentConfig, progress=print) -> dict:
+    """Everything; ``progress`` gets one line per stage."""
+    paths = cfg.paths()
+    for name, path in paths.items():
+        if not path.exists():
+            raise DataFormatError(path, f"{name} data not found")
+    say = progress or (lambda *_: None)
+    sets = domain_patch_sets(cfg)
+    held, optimise = split_endoscopy(sets["endoscopy"], seed=cfg.seed)
+    result: dict = {"config": {k: (asdict(v) if isinstance(v, TrackerParams) else v) for k, v in asdict(cfg).items()},
+                    "patch_sets": {d: {"sets": s.n_sets, "patches": int(len(s.set_ids)), "stats": s.stats}
+                                   for d, s in sets.items()},
+                    "endoscopy_split": {"held_out_sets": int(len(held)), "optimisation_sets": int(len(optimise))}}
+    say(f"patch sets: driving {sets['driving'].n_sets}, endoscopy {sets['endoscopy'].n_sets} "
+        f"({len(held)} held out for task B)")
+
+    rec = load_reconstruction(paths["endoscopy"])
+    result["sfm"] = check_patch_sets(sets["endoscopy"], rec).summary()
+    say(f"SfM agreement: {result['sfm']}")
+
+    objective = {"driving": ObjectiveData.sample(sets["driving"], n_sets=cfg.objective_sets,
+                                                 per_set=cfg.objective_per_set, gamma=cfg.gamma, seed=cfg.seed),
+                 "endoscopy": ObjectiveData.sample(sets["endoscopy"], n_sets=cfg.objective_sets,
+                                                   per_set=cfg.objective_per_set, gamma=cfg.gamma, seed=cfg.seed,
+                                                   set_ids=optimise)}
+    optimised: dict = {}
+    result["searches"] = {}
+    for feature in cfg.features:
+        for domain, data in objective.items():
+            r = search(feature, data, passes=cfg.passes, n_jobs=cfg.n_jobs, seed=cfg.seed)
+            optimised[(feature, domain)] = r.best
+            result["searches"][f"{feature}/{domain}"] = {k: v for k, v in r.to_dict().items() if k != "history"}
+            say(f"search {feature} on {domain}: {r.best} objective {r.start_score:.4f} -> {r.best_score:.4f}")
+
+    tasks = {"cars": (cars_task(paths["vehicles"], n_trials=cfg.n_trials, pool_per_class=cfg.cars_pool_per_class,
+                                seed=cfg.seed), "driving", "endoscopy"),
+             "correspondence": (correspondence_task(sets["endoscopy"], held, n_trials=cfg.n_trials, seed=cfg.seed),
+                                "endoscopy", "driving")}
+    comparisons = []
+    for task_name, (task, own, other) in tasks.items():
+        for feature in cfg.features:
+            quick = (task.restrict(cfg.best_search_trials), cfg.best_search_grid)
+            best = search(feature, quick, space=per_parameter(SPACES[feature]), passes=1, score=test_set_score,
+                          n_jobs=cfg.n_jobs)
+            worst_params, _ = best.worst()
+            choices = {f"optimised on {own} (own)": optimised[(feature, own)],
+                       f"optimised on {other} (other)": optimised[(feature, other)],
+                       "library defaults": {}, "approx. best (test set)": best.best,
+                       "approx. worst (test set)": worst_params}
+            comp = Comparison(task_name, feature)
+            for label, params in choices.items():
+                comp.curves[label] = curves(task, feature, params, label, grids=cfg.grids)
+            comparisons.append(comp)
+            say(f"{task_name}/{feature}: " + "; ".join(f"{r['params']} {r['accuracy_mean']:.3f}±{r['accuracy_std']:.3f}"
+                                                       for r in comp.table()))
+    result["comparisons"] = [{"task": c.task, "feature": c.feature, "table": c.table(),
+                              "curves": [cv.to_dict() for cv in c.curves.values()]} for c in comparisons]
+    result["verdict"] = verdict(result["comparisons"])
+
+    if "sift" in cfg.features:
+        result["rotation"] = rotation_analysis(paths["endoscopy"], {
+            "library defaults": sift.SiftParams(),
+            "optimised on endoscopy": feature_params("sift", optimised[("sift", "endoscopy")]),
+            "optimised on driving": feature_params("sift", optimised[("sift", "driving")])})
+        o = cfg.paths()["opencv"]
+        g1, g3 = cv2.imread(str(o / "graf1.png")), cv2.imread(str(o / "graf3.png"))
+        result["graffiti"] = graffiti_matching(g1, g3, read_homography(o / "H1to3p.xml"), {
+            "ours, defaults": sift.SiftParams(),
+            "ours, optimised on endoscopy": feature_params("sift", optimised[("sift", "endoscopy")]),
+            "ours, optimised on driving": feature_params("sift", optimised[("sift", "driving")])})
+        result["sift_vs_opencv"] = sift.opencv_agreement(cv2.cvtColor(g1, cv2.COLOR_BGR2GRAY))
+        say(f"graffiti: {result['graffiti']}")
+    return result
+
+
+def verdict(comparisons: list[dict]) -> list[str]:
+    """Plain sentences: per task and feature, does own-domain beat other-domain and defaults?"""
+    lines = []
+    for c in comparisons:
+        rows = {r["params"]: r for r in c["table"]}
+        own = next(r for k, r in rows.items() if k.endswith("(own)"))
+        other = next(r for k, r in rows.items() if k.endswith("(other)"))
+        default = rows["library defaults"]
+        for name, r in (("other-domain", other), ("defaults", default)):
+            diff = own["accuracy_mean"] - r["accuracy_mean"]
+            sep = "beyond" if diff > max(own["accuracy_std"], r["accuracy_std"]) else "within"
+            word = "beats" if diff > 0 else ("ties" if diff == 0 else "DOES NOT beat")
+            lines.append(f"{c['task']}/{c['feature']}: own-domain {own['accuracy_mean']:.3f}±{own['accuracy_std']:.3f} "
+                         f"{word} {name} {r['accuracy_mean']:.3f}±{r['accuracy_std']:.3f} "
+                         f"(difference {diff:+.3f}, {sep} one std)")
+    return lines
+
+
+def rotation_analysis(endoscopy_dir, params_by_label: dict, *, step: int = 50) -> dict:
+    """Eq. 4.3 on every ``step``-th endoscopy frame (skipping the first two), rotated about the circle's centre."""
+    files = sorted(Path(endoscopy_dir).glob("*.jpg"))[2 * step::step]
+    images = [cv2.imread(str(f)) for f in files]
+    mask = read_mask(Path(endoscopy_dir) / "undistorted_mask.png", images[0].shape)
+    ys, xs = np.nonzero(mask)
+    centre = (float(xs.mean()), float(ys.mean()))
+    angles = list(range(0, 181, 10))
+    out = {"frames": [f.name for f in files], "centre": centre, "angles_deg": angles, "curves": {}}
+    for label, p in params_by_label.items():
+        s = rotation_scores(images, centre, p, angles=angles)
+        out["curves"][label] = {"rotation_invariant": bool(p.rotation_invariant), "ori_bins": int(p.ori_bins),
+                                "mean": s.mean(1).tolist(), "std": s.std(1).tolist()}
+    return out
