@@ -1,0 +1,105 @@
+import glob
+import json
+
+import numpy as np
+import pytest
+
+from learn2drive.cli import main
+from learn2drive.io import MPH
+from learn2drive.speed import VelocityPlanner
+from learn2drive.speed import experiments as ex
+
+
+@pytest.fixture(scope="module")
+def roads():
+    """Half-mile simulated routes with the human driver (fast)."""
+    return {r: ex.road_from_drive(ex.load_drive(f"sim:{r}", miles=0.5, seed=2)) for r in ("easy", "mountain")}
+
+
+def test_filter_response_covers_both_rates():
+    res = ex.filter_response()
+    rows = {(r["preset"], r["fs_hz"]): r for r in res.rows()}
+    assert rows[("thesis", 10.0)]["band_hz"][1] == pytest.approx(4.5)
+    assert rows[("thesis", 100.0)]["band_hz"] == [0.3, 12.0]
+    assert rows[("thesis-literal", 100.0)]["gravity_leak_m_s2"] > 8.0
+
+
+def test_road_from_a_simulated_drive(roads):
+    r = roads["mountain"]
+    assert r.map is not None and (np.diff(r.map.position) > 0).all()
+    assert r.map.limit is not None and (r.map.limit > 0).all()
+    assert len(r.trace) == len(r.shock) and r.trace.length == pytest.approx(0.5 * 1609.344, rel=0.02)
+
+
+def test_fit_experiment_beats_the_thesis_pair_on_its_training_part(roads):
+    res = ex.fit_experiment(roads["mountain"], grid=5)
+    f = res.fit
+    assert f.train_loss <= f.race_train + 1e-9
+    c = res.curves[0]
+    assert len(c["plan"]) == len(c["human"]) and 0 < c["cut"] < len(c["plan"])
+    assert np.all(c["plan"] <= c["limit"] + 1e-12)
+    assert {r["planner"].split()[0] for r in res.rows()} == {"learned", "race", "constant", "speed"}
+
+
+def test_planner_never_feels_more_shock_than_limits_alone(roads):
+    for name, road in roads.items():
+        e = ex.events(road.map, VelocityPlanner.preset("race"), miles=(0.0, 0.5), name=name)
+        assert len(e.limits_g) == len(e.planner_g) > 50
+        assert np.all(e.planner_g <= e.limits_g + 1e-12)
+
+
+def test_where_slowed_and_table(roads):
+    m = roads["mountain"].map
+    s = ex.where_slowed(m, VelocityPlanner.preset("race"), name="mountain")
+    assert 0 <= s.planner_fraction <= 1 and np.all(s.max_cut_mph >= 0)
+    assert np.all(s.max_cut_mph <= m.limit.max() / MPH)
+    rows = ex.route_table({k: v.map for k, v in roads.items()}, {"race": VelocityPlanner.preset("race")})
+    base = [r for r in rows if r.planner == "limits alone"]
+    assert len(rows) == 4 and all(r.time_ratio == 1 and r.l4_ratio == 1 for r in base)
+    for r in rows:  # slowing never makes the route faster nor rougher
+        assert r.time_ratio >= 1 - 1e-12 and r.l4_ratio <= 1 + 1e-12
+
+
+def test_tradeoff_curves(roads):
+    maps = {k: v.map for k, v in roads.items()}
+    res = ex.tradeoff(maps, betas_mph_s=np.geomspace(0.1, 10, 5), learned=VelocityPlanner.preset("race"))
+    for name, (times, shocks) in res.curves.items():
+        assert times.shape == shocks.shape == (5,)
+        assert np.all(times >= 1 - 1e-12) and np.all(shocks <= 1 + 1e-12)
+        assert res.learned[name].planner == "learned"
+
+
+def test_real_data_on_a_few_drives(shared_data, tmp_path):
+    """comma2k19 at its own ~104 Hz and three KITTI drives at 10 Hz, linked (not copied) into a folder."""
+    kitti = tmp_path / "imu" / "kitti_oxts"
+    kitti.mkdir(parents=True)
+    for name in ("2011_09_26_drive_0001_oxts", "2011_09_26_drive_0005_oxts", "2011_09_26_drive_0048_oxts"):
+        (kitti / name).symlink_to(shared_data / "imu" / "kitti_oxts" / name)
+    (tmp_path / "imu" / "comma2k19").symlink_to(shared_data / "imu" / "comma2k19")
+    res = ex.real_data(tmp_path)
+    assert res.comma is not None and not res.comma["band_clipped"] and res.comma["fs_hz"] > 100
+    assert len(res.kitti) + len(res.skipped) == 3
+    assert any("fewer than the shock filter needs" in s for s in res.skipped)  # drive 0048: 22 packets
+    assert all(k["band_clipped"] and k["band_hz"][1] == pytest.approx(4.5, abs=0.01) for k in res.kitti)
+    assert res.fit is not None and res.fit.fit.train_loss <= res.fit.fit.race_train + 1e-9
+
+
+def test_cli_filter_response_writes_png_and_json(tmp_path, capsys):
+    assert main(["speed", "filter-response", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "thesis-literal" in out and "gravity_leak" in out
+    data = json.loads((tmp_path / "filter_response.json").read_text())
+    assert len(data["filters"]) == 8 and (tmp_path / "filter_response.png").stat().st_size > 10_000
+
+
+def test_cli_fit_on_a_short_simulated_route(tmp_path, capsys):
+    assert main(["speed", "fit", "--drive", "sim:easy", "--miles", "0.3", "--out", str(tmp_path)]) == 0
+    assert "learned (" in capsys.readouterr().out
+    data = json.loads((tmp_path / "fig_2_3_fit.json").read_text())
+    assert data["fit"]["alpha_g"] > 0 and (tmp_path / "fig_2_3_fit.png").exists()
+
+
+def test_cli_bad_drive_is_one_clear_line(tmp_path, capsys):
+    assert main(["speed", "fit", "--drive", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no such file" in err and "Traceback" not in err
