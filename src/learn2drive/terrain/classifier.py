@@ -294,3 +294,45 @@ class RoughnessClassifier(_PairwiseRoughness):
         if a.shape != (10,):
             raise ParameterError(f"a must hold the 10 coefficients a1..a10 of eq. 3.4, got shape {a.shape}")
         return np.r_[a, float(self.upsilon), float(self.omega), float(self.zeta)]
+
+
+def save_model(model: _PairwiseRoughness, path) -> None:
+    """Write a (fitted) classifier as JSON: its class, constructor parameters and learned values."""
+    import json
+    from pathlib import Path
+
+    params = {k: (list(v) if isinstance(v, tuple) else v) for k, v in model.get_params().items() if k != "progress"}
+    fitted = {}
+    if hasattr(model, "theta_"):
+        fitted = {"theta_": model.theta_.tolist(), "mu_": model.mu_, "objective_": model.objective_,
+                  "tp_rate_": model.tp_rate_, "fp_rate_": model.fp_rate_, "history_": model.history_.tolist(),
+                  "n_train_events_": model.n_train_events_, "n_train_positives_": model.n_train_positives_}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps({"class": type(model).__name__, "params": params, "fitted": fitted,
+                                      "learned": model.learned_parameters()}, indent=2))
+
+
+def load_model(path) -> _PairwiseRoughness:
+    """Read a classifier written by :func:`save_model`."""
+    import json
+    from pathlib import Path
+
+    from learn2drive.terrain.baseline import ZDifferenceClassifier
+
+    try:
+        doc = json.loads(Path(path).read_text())
+        cls = {"RoughnessClassifier": RoughnessClassifier, "ZDifferenceClassifier": ZDifferenceClassifier}[doc["class"]]
+        params = doc["params"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataFormatError(path, f"not a terrain model file: {exc}") from None
+    if "a" in params:
+        params["a"] = tuple(params["a"])
+    if params.get("increments") is not None:
+        params["increments"] = tuple(params["increments"])
+    model = cls(**params)
+    for k, v in doc.get("fitted", {}).items():
+        setattr(model, k, np.asarray(v) if k in ("theta_", "history_") else v)
+    if "theta_" in doc.get("fitted", {}):
+        model.omega_ = int(round(model.theta_[_OMEGA]))
+        model.classes_ = np.array([False, True])
+    return model

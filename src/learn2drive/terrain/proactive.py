@@ -53,7 +53,8 @@ def proactive_cap(road: RoughnessMap, rugged_here: np.ndarray, planner: Velocity
         reachable = 0.5 * (c + np.sqrt(c * c + 4.0 * down * ds[i]))
         if reachable < cap[i]:
             cap[i] = reachable
-    return cap
+    # the replay applies the target set at reading i on the way to reading i + 1: aim one reading early
+    return np.minimum(cap, np.r_[cap[1:], cap[-1]])
 
 
 def replay_proactive(road: RoughnessMap, planner: VelocityPlanner, rugged_here: np.ndarray, *,

@@ -1,0 +1,261 @@
+"""``learn2drive terrain ...``: label drives, fit and score the roughness classifier, run ch. 3.
+
+    learn2drive terrain label --sim rough --miles 10 --seed 11 --out out/terrain     (or --log PATH)
+    learn2drive terrain fit out/terrain/rough-10mi-seed11.npz --out out/terrain/model.json
+    learn2drive terrain score out/terrain/model.json out/terrain/mountain-10mi-seed12.npz
+    learn2drive terrain experiment --out out/terrain        (figs 3.3, 3.5, 3.6, online; tables)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.errors import ParameterError
+from learn2drive.io import G, MPH, open_drive
+from learn2drive.terrain import experiments as ex
+from learn2drive.terrain.baseline import ZDifferenceClassifier
+from learn2drive.terrain.classifier import RoughnessClassifier, load_model, save_model
+from learn2drive.terrain.dataset import TerrainDataset
+from learn2drive.terrain.labelling import LabelConfig, label_drive
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+class _Bar:
+    """A one-line progress report on stderr, at most every half second."""
+
+    def __init__(self, what: str):
+        self.what, self.last, self.t0 = what, 0.0, time.perf_counter()
+
+    def __call__(self, done, total, extra=None):
+        now = time.perf_counter()
+        if now - self.last < 0.5 and done < total:
+            return
+        self.last = now
+        tail = "" if extra is None else f"  best {extra:.4f}"
+        print(f"\r{self.what}: {done}/{total}{tail}  ({now - self.t0:.0f} s)", end="\n" if done >= total else "",
+              file=sys.stderr, flush=True)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _table(rows: list[dict]) -> str:
+    if not rows:
+        return "(none)"
+    cols = list(rows[0])
+    fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else str(v)  # noqa: E731
+    cells = [[fmt(r[c]) for c in cols] for r in rows]
+    width = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
+    line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, width)).rstrip()  # noqa: E731
+    return "\n".join([line(cols), line(["-" * w for w in width])] + [line(r) for r in cells])
+
+
+def _threshold(args) -> float:
+    if not args.threshold > 0:
+        raise ParameterError(f"--threshold must be > 0 G/mph, got {args.threshold}")
+    return args.threshold * G / MPH
+
+
+def _label_config(args) -> LabelConfig:
+    return LabelConfig(radius=args.radius, event_length=args.event_length)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("terrain", help="self-supervised terrain roughness from laser and IMU (thesis ch. 3)")
+    tsub = p.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
+
+    lab = tsub.add_parser("label", help="IMU shock labels laser patches: write a reloadable dataset")
+    src = lab.add_mutually_exclusive_group(required=True)
+    src.add_argument("--sim", metavar="ROUTE", help="simulate this route preset (rough, mountain, easy, ...)")
+    src.add_argument("--log", metavar="PATH", help="a recorded drive with IMU, pose and laser points")
+    lab.add_argument("--miles", type=float, default=10.0)
+    lab.add_argument("--seed", type=int, default=1)
+    lab.add_argument("--lasers", type=int, default=2, help="roof lasers in the simulator")
+    lab.add_argument("--radius", type=float, default=0.30, help="patch radius around each rear wheel's track (m)")
+    lab.add_argument("--event-length", type=float, default=1.5, help="m of travel per event")
+    lab.add_argument("--out", required=True, help="output folder")
+    lab.set_defaults(func=run_label)
+
+    fit = tsub.add_parser("fit", help="learn the classifier (or a baseline) from a labelled dataset")
+    fit.add_argument("dataset")
+    fit.add_argument("--model", choices=("self-supervised", "zdiff-all", "zdiff-closest"), default="self-supervised")
+    fit.add_argument("--threshold", type=float, default=0.02, help="positives: ruggedness >= this (G/mph)")
+    fit.add_argument("--sweeps", type=int, default=6)
+    fit.add_argument("--seed", type=int, default=0)
+    fit.add_argument("--max-points", type=int, default=48, help="points per patch at most (seeded draw)")
+    fit.add_argument("--out", required=True, help="model JSON to write")
+    fit.set_defaults(func=run_fit)
+
+    sc = tsub.add_parser("score", help="score a labelled dataset with a fitted model: AUROC, TP - 5 FP")
+    sc.add_argument("model")
+    sc.add_argument("dataset")
+    sc.add_argument("--threshold", type=float, default=0.02)
+    sc.add_argument("--max-points", type=int, default=48)
+    sc.add_argument("--json", action="store_true")
+    sc.set_defaults(func=run_score)
+
+    exp = tsub.add_parser("experiment", help="thesis 3.8: figs 3.3, 3.5, 3.6 and online learning, with tables")
+    exp.add_argument("--train", default="rough:10:11", help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
+    exp.add_argument("--test", default="mountain:10:12", help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
+    exp.add_argument("--lasers", type=int, default=2)
+    exp.add_argument("--threshold", type=float, default=0.02)
+    exp.add_argument("--sweeps", type=int, default=6)
+    exp.add_argument("--seed", type=int, default=0)
+    exp.add_argument("--max-points", type=int, default=48)
+    exp.add_argument("--radius", type=float, default=0.30)
+    exp.add_argument("--event-length", type=float, default=1.5)
+    exp.add_argument("--no-online", action="store_true", help="skip the online-learning run")
+    exp.add_argument("--out", required=True)
+    exp.set_defaults(func=run_experiment)
+
+
+def run_label(args) -> int:
+    out = Path(args.out)
+    if args.sim:
+        bar = _Bar(f"{args.sim} {args.miles:g} mi")
+        stretch = ex.prepare_stretch(args.sim, args.miles, args.seed, lasers=args.lasers, config=_label_config(args),
+                                     progress=lambda f, stage: bar(round(100 * f), 100))
+    else:
+        drive = open_drive(args.log)
+        data = label_drive(drive, _label_config(args), progress=_Bar("laser frames"))
+        stretch = ex.Stretch(data, ex.road_map(drive), Path(args.log).stem)
+    stretch.save(out)
+    d = stretch.dataset
+    _say(f"wrote {out / stretch.name}.npz: {len(d)} events, {d.n_points} points, "
+         f"{int(d.labels().sum())} >= 0.02 G/mph; skipped {d.skipped}")
+    return 0
+
+
+def _load(path, max_points: int, seed: int) -> TerrainDataset:
+    return TerrainDataset.load(path).subsample(max_points, seed=seed)
+
+
+def run_fit(args) -> int:
+    threshold = _threshold(args)
+    data = _load(args.dataset, args.max_points, args.seed)
+    common = dict(positive_threshold=threshold, n_sweeps=args.sweeps, random_state=args.seed,
+                  progress=_Bar("coordinate descent"))
+    model = (RoughnessClassifier(**common) if args.model == "self-supervised" else
+             ZDifferenceClassifier(**common, lasers="all" if args.model == "zdiff-all" else "closest"))
+    model.fit(data)
+    model.set_params(progress=None)
+    save_model(model, args.out)
+    _say(f"wrote {args.out}: TP - {model.lam:g} FP = {model.objective_:.4f} on {len(data)} training events "
+         f"({model.n_train_positives_} positive)")
+    return 0
+
+
+def run_score(args) -> int:
+    from sklearn.metrics import roc_auc_score
+
+    model = load_model(args.model)
+    data = _load(args.dataset, args.max_points, 0)
+    truth = data.labels(_threshold(args))
+    score = model.decision_function(data)
+    pred = score > model.mu_
+    row = {"events": len(data), "positives": int(truth.sum()),
+           "auroc": float(roc_auc_score(truth, score)) if 0 < truth.sum() < len(truth) else float("nan"),
+           "tp_rate": float(pred[truth].mean()) if truth.any() else float("nan"),
+           "fp_rate": float(pred[~truth].mean()) if (~truth).any() else float("nan")}
+    row["tp_minus_5fp"] = row["tp_rate"] - model.lam * row["fp_rate"]
+    print(json.dumps(_jsonable(row), indent=2) if args.json else _table([row]))
+    return 0
+
+
+def _stretch(spec: str, args, out: Path) -> ex.Stretch:
+    """A stretch from ROUTE:MILES:SEED (simulated once, then reused from ``out``) or a saved dataset."""
+    if spec.endswith(".npz"):
+        path = Path(spec)
+        return ex.Stretch.load(path.parent, path.stem)
+    try:
+        route, miles, seed = spec.split(":")
+        miles, seed = float(miles), int(seed)
+    except ValueError:
+        raise ParameterError(f"stretch must be ROUTE:MILES:SEED or a .npz dataset, not {spec!r}") from None
+    name = f"{route}-{miles:g}mi-seed{seed}"
+    if (out / f"{name}.npz").exists() and (out / f"{name}-road.npz").exists():
+        _say(f"reusing {out / name}.npz")
+        return ex.Stretch.load(out, name)
+    bar = _Bar(f"{name}")
+    stretch = ex.prepare_stretch(route, miles, seed, lasers=args.lasers, config=_label_config(args),
+                                 progress=lambda f, stage: bar(round(100 * f), 100))
+    stretch.save(out)
+    return stretch
+
+
+def run_experiment(args) -> int:
+    from learn2drive.terrain import figures
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    threshold = _threshold(args)
+    train_s, test_s = _stretch(args.train, args, out), _stretch(args.test, args, out)
+    train = train_s.dataset.subsample(args.max_points, seed=args.seed)
+    test = test_s.dataset.subsample(args.max_points, seed=args.seed)
+    _say(f"train {train_s.name}: {len(train)} events, {train.n_points} points, {int(train.labels(threshold).sum())} "
+         f"positive; test {test_s.name}: {len(test)} events, {test.n_points} points, "
+         f"{int(test.labels(threshold).sum())} positive")
+    results = {"train": train_s.name, "test": test_s.name, "threshold_g_per_mph": args.threshold,
+               "max_points_per_patch": args.max_points}
+
+    drift = ex.z_drift(test, seed=args.seed)
+    figures.fig_3_3(drift).savefig(out / "fig_3_3.png", dpi=120)
+    results["fig_3_3"] = dataclasses.asdict(drift)
+
+    t0 = time.perf_counter()
+    models = ex.fit_models(train, seed=args.seed, n_sweeps=args.sweeps, threshold=threshold,
+                           progress=_Bar("self-supervised fit"))
+    models["self-supervised"].set_params(progress=None)
+    results["fit_seconds"] = time.perf_counter() - t0
+    for name, model in models.items():
+        save_model(model, out / f"model-{name.replace(', ', '-').replace(' ', '-')}.json")
+    roc = ex.roc_experiment(models, train, test, threshold=threshold)
+    figures.fig_3_5(roc).savefig(out / "fig_3_5.png", dpi=120)
+    results["fig_3_5"] = {"table": roc.table(), "wins_0_to_20pct": roc.wins_everywhere(), "params": roc.params,
+                          "n_test": roc.n_test, "n_test_positive": roc.n_test_positive, "n_train": roc.n_train,
+                          "n_train_positive": roc.n_train_positive,
+                          "tpr_at_fpr": {k: v for k, v in roc.tpr_at_fpr.items()}, "fpr_grid": roc.FPR_GRID}
+    print("ROC on the test stretch (fig. 3.5)")
+    print(_table(roc.table()))
+    print(f"self-supervised above both baselines for FPR 0-20 %: {roc.wins_everywhere()}")
+
+    clf = models["self-supervised"]
+    expected = ex.rugged_roughness(train_s.road, train, clf.predict(train), float(train.meta.get("event_length_m", 1.5)))
+    trade = ex.tradeoff_experiment(test_s.road, test, clf.predict(test), predicted_ruggedness=expected)
+    figures.fig_3_6(trade).savefig(out / "fig_3_6.png", dpi=120)
+    results["fig_3_6"] = {"table": trade.table(), "base_time_s": trade.base_time_s, "base_l4": trade.base_l4,
+                          "predicted_ruggedness_g_per_mph": trade.predicted_ruggedness_g_per_mph,
+                          "rugged_fraction": trade.rugged_fraction}
+    print("\nShock vs completion time (fig. 3.6), normalised by the speed limits alone")
+    print(_table(trade.table()))
+
+    if not args.no_online:
+        online = ex.online_experiment(train, test, threshold=threshold, seed=args.seed, progress=_Bar("online"))
+        figures.fig_online(online).savefig(out / "fig_online.png", dpi=120)
+        results["online"] = dataclasses.asdict(online)
+        print("\nOnline learning: held-out score against miles driven")
+        print(_table([{"miles": float(m), "auroc": float(a), "tp_minus_5fp": float(t), "positives_seen": int(p)}
+                      for m, a, t, p in zip(online.miles, online.auroc, online.tp_minus_5fp, online.positives_seen)]))
+    (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))
+    _say(f"wrote {out}/results.json and figures")
+    return 0
