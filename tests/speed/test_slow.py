@@ -12,7 +12,7 @@ from learn2drive.speed import experiments as ex
 
 pytestmark = pytest.mark.slow
 
-NOT_LINEAR = ("the simulator's shock hardly grows with speed (x0.9-1.1 from 6 to 18 m/s at constant speed, "
+NOT_LINEAR = ("the simulator's shock hardly grows with speed (peak per 10 m x0.6-1.6, median x1.0, from 6 to 18 m/s, "
               "where eq. 2.1 predicts x3), so slowing buys less than the thesis's linear map assumes")
 CAUTIOUS = ("the simulated human is far more cautious than the thesis's (on its own it takes +25 % on mountain "
             "and +77 % on rough against speed limits alone), so the pair learned from it is slow; and " + NOT_LINEAR)
