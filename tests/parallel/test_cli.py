@@ -48,9 +48,9 @@ def test_cluster_kmeans_writes_the_same_centres_as_the_library(tmp_path, dask_cl
         np.save(tmp_path / f"s{i}.npy", rng.normal(size=(200, 4)) + 5 * (i % 2))
         paths.append(str(tmp_path / f"s{i}.npy"))
     out = tmp_path / "codebook.npz"
-    assert main(["cluster", "kmeans", *paths, "--k", "4", "--seed", "2", "--out", str(out),
+    assert main(["cluster", "kmeans", *paths, "--k", "4", "--seed", "2", "--max-iter", "5", "--out", str(out),
                  "--scheduler", dask_client.scheduler.address]) == 0
-    ref = DistributedKMeans(n_clusters=4, seed=2).fit(paths)
+    ref = DistributedKMeans(n_clusters=4, seed=2, max_iter=5).fit(paths)
     with np.load(out) as z:
         assert z["centres"].tobytes() == ref.cluster_centers_.tobytes()
     assert "600 points, 4 centres" in capsys.readouterr().out

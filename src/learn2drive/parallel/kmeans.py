@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.base import BaseEstimator, ClusterMixin
 from sklearn.cluster import kmeans_plusplus
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from learn2drive.errors import DataFormatError, ParameterError
 
@@ -55,6 +55,16 @@ def load_shard(source, key: str | None = None) -> np.ndarray:
         raise DataFormatError(source if isinstance(source, (str, Path)) else "shard",
                               f"expected a 2-D array (points x dimensions), got shape {data.shape}")
     return data
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def one_thread():
+    """BLAS on one thread: a matrix product then gives the same bits here and on any worker."""
+    return _blas().limit(limits=1, user_api="blas")
 
 
 def _blocks(x: np.ndarray, rows: int):
@@ -88,7 +98,7 @@ def min_d2(x: np.ndarray, prev: np.ndarray | None, *, new: np.ndarray, chunk_row
     """Squared distance of each row to its nearest candidate, updated with the ``new`` candidates."""
     out = np.empty(len(x)) if prev is None else prev.copy()
     c2 = np.einsum("ij,ij->i", new, new)
-    with threadpool_limits(1):
+    with one_thread():
         for s, block in _blocks(x, chunk_rows):
             _, d = _nearest(block, new, c2)
             out[s:s + len(block)] = d if prev is None else np.minimum(out[s:s + len(block)], d)
@@ -109,7 +119,7 @@ def nearest_counts(x: np.ndarray, centres: np.ndarray, chunk_rows: int) -> np.nd
     """How many rows of ``x`` have each centre as their nearest."""
     counts = np.zeros(len(centres), dtype=np.int64)
     c2 = np.einsum("ij,ij->i", centres, centres)
-    with threadpool_limits(1):
+    with one_thread():
         for _, block in _blocks(x, chunk_rows):
             counts += np.bincount(_nearest(block, centres, c2)[0], minlength=len(centres))
     return counts
@@ -121,7 +131,7 @@ def partial_sums(x: np.ndarray, centres: np.ndarray, chunk_rows: int) -> tuple[n
     counts = np.zeros(len(centres), dtype=np.int64)
     inertia = 0.0
     c2 = np.einsum("ij,ij->i", centres, centres)
-    with threadpool_limits(1):
+    with one_thread():
         for _, block in _blocks(x, chunk_rows):
             idx, d = _nearest(block, centres, c2)
             np.add.at(sums, idx, block)
@@ -267,7 +277,7 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
             raise ParameterError(f"the data has fewer than {k} distinct points (k-means|| found {len(candidates)})")
         weights = np.sum(run.each(nearest_counts, centres=candidates, chunk_rows=rows), axis=0).astype(np.float64)
         self.n_candidates_ = len(candidates)
-        with threadpool_limits(1):
+        with one_thread():
             seeds, _ = kmeans_plusplus(candidates, k, sample_weight=np.maximum(weights, 1e-12),
                                        random_state=int(self.seed))
         return np.asarray(seeds, dtype=np.float64)
@@ -290,5 +300,5 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
         if x.shape[1] != self.cluster_centers_.shape[1]:
             raise ParameterError(f"X has {x.shape[1]} dimensions, the centres {self.cluster_centers_.shape[1]}")
         c2 = np.einsum("ij,ij->i", self.cluster_centers_, self.cluster_centers_)
-        with threadpool_limits(1):
+        with one_thread():
             return np.concatenate([_nearest(b, self.cluster_centers_, c2)[0] for _, b in _blocks(x, int(self.chunk_rows))])

@@ -1,0 +1,136 @@
+"""The parts' heavy stages through map_shards: the same bytes serial and on 2 workers."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.parallel import jobs
+
+
+@pytest.fixture(scope="module")
+def frames_folder(tmp_path_factory):
+    """24 frames of a smooth random texture panning 2 px right and 1 px down per frame."""
+    folder = tmp_path_factory.mktemp("frames")
+    rng = np.random.default_rng(5)
+    world = cv2.GaussianBlur(rng.integers(0, 255, (200, 260), dtype=np.uint8), (0, 0), 2.0)
+    world = cv2.normalize(world, None, 0, 255, cv2.NORM_MINMAX)
+    for i in range(24):
+        frame = world[10 + i:10 + i + 120, 20 + 2 * i:20 + 2 * i + 160]
+        cv2.imwrite(str(folder / f"{i:04d}.png"), cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
+    return folder
+
+
+def _same_patch_sets(a, b) -> bool:
+    return all(getattr(a, f).tobytes() == getattr(b, f).tobytes() for f in ("patches", "set_ids", "frame_ids", "xy"))
+
+
+def test_patch_sets_whole_video_equal_the_part_called_directly(frames_folder, tmp_path, dask_client):
+    from learn2drive.features.patchsets import patch_sets_from
+
+    direct = patch_sets_from(frames_folder)
+    (par,) = jobs.extract_patch_sets([frames_folder], tmp_path, dask_client)
+    assert direct.n_sets > 10 and _same_patch_sets(direct, par)
+
+
+def test_patch_set_windows_parallel_equal_serial(frames_folder, tmp_path, dask_client):
+    serial = jobs.extract_patch_sets([frames_folder], tmp_path / "s", frames_per_shard=8)
+    par = jobs.extract_patch_sets([frames_folder], tmp_path / "p", dask_client, frames_per_shard=8)
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [
+        "frames0-f000000-000008.npz", "frames0-f000008-000016.npz", "frames0-f000016-000024.npz"]
+    assert len(serial) == len(par) == 3
+    for i, (a, b) in enumerate(zip(serial, par)):
+        assert _same_patch_sets(a, b)
+        assert a.frame_ids.min() >= 8 * i and a.frame_ids.max() < 8 * (i + 1)  # each window keeps its frames
+
+
+def test_patch_set_shards_validate():
+    with pytest.raises(ParameterError, match="frames_per_shard"):
+        jobs.patch_set_shards(["x.mp4"], frames_per_shard=1)
+    with pytest.raises(DataFormatError, match="no such"):
+        jobs.patch_set_shards(["/nonexistent/video.mp4"], frames_per_shard=10)
+
+
+def test_shard_keys_are_safe_and_unique():
+    assert jobs.shard_keys(["a b", "a b", ".x", "ok-1.2"]) == ["a_b", "a_b-2", "x", "ok-1.2"]
+
+
+@pytest.fixture(scope="module")
+def image_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("images")
+    rng = np.random.default_rng(9)
+    paths = []
+    for i in range(10):
+        img = cv2.GaussianBlur(rng.integers(0, 255, (64, 64), dtype=np.uint8), (0, 0), 1.0 + 0.2 * i)
+        paths.append(folder / f"img{i:02d}.png")
+        cv2.imwrite(str(paths[-1]), img)
+    return paths
+
+
+def test_descriptors_codebook_and_codes_parallel_equal_serial(image_files, tmp_path, dask_client):
+    from learn2drive.camera.coding import CodebookView, PyramidCoder
+    from learn2drive.camera.descriptors import DescriptorExtractor
+
+    shards = jobs.image_shards(image_files, 4)
+    assert [k for k, _ in shards] == ["images-000000", "images-000004", "images-000008"]
+    files_s = jobs.extract_descriptors(shards, tmp_path / "ds")
+    files_p = jobs.extract_descriptors(shards, tmp_path / "dp", dask_client)
+    for a, b in zip(files_s, files_p):
+        assert open(a, "rb").read() == open(b, "rb").read()
+    book_s = jobs.fit_codebook(files_s, 12, seed=3, max_iter=4)
+    book_p = jobs.fit_codebook(files_p, 12, dask_client, seed=3, max_iter=4)
+    assert book_s.cluster_centers_.tobytes() == book_p.cluster_centers_.tobytes()
+    assert book_p.cluster_centers_.shape == (12, 128) and book_p.n_descriptors_fit_ == sum(len(jobs.read_features(f).descriptors) for f in files_p) == 10 * 8 * 8 * 3
+
+    codes_s = jobs.encode_images(shards, book_s, tmp_path / "cs")
+    codes_p = jobs.encode_images(shards, book_p, tmp_path / "cp", dask_client)
+    direct = PyramidCoder().transform(CodebookView(DescriptorExtractor().transform(image_files), book_s.cluster_centers_))
+    stacked = np.concatenate([c["codes"] for c in codes_p])
+    assert stacked.tobytes() == np.concatenate([c["codes"] for c in codes_s]).tobytes()
+    np.testing.assert_allclose(stacked, direct, rtol=1e-6, atol=1e-7)
+    assert stacked.shape == (10, 5 * 12)
+    np.testing.assert_allclose(stacked.reshape(10, 5, 12).sum(axis=2), 1.0, rtol=1e-5)  # each cell sums to 1
+
+
+def test_encode_needs_centres(image_files, tmp_path):
+    with pytest.raises(ParameterError, match="codebook"):
+        jobs.encode_images(jobs.image_shards(image_files, 5), np.zeros(5), tmp_path)
+
+
+def test_training_size_sweep_parallel_equals_serial(tmp_path, dask_client):
+    from sklearn.neighbors import KNeighborsClassifier
+
+    rng = np.random.default_rng(0)
+    X = np.vstack([rng.normal(0, 1, (60, 3)), rng.normal(1.5, 1, (60, 3))])
+    y = np.repeat([0, 1], 60)
+    Xt = np.vstack([rng.normal(0, 1, (40, 3)), rng.normal(1.5, 1, (40, 3))])
+    yt = np.repeat([0, 1], 40)
+    est = KNeighborsClassifier(n_neighbors=3)
+    serial = jobs.training_size_sweep(est, X, y, Xt, yt, [3, 30], tmp_path / "s", trials=4, seed=1)
+    par = jobs.training_size_sweep(est, X, y, Xt, yt, [3, 30], tmp_path / "p", dask_client, trials=4, seed=1)
+    np.testing.assert_array_equal(serial.accuracy, par.accuracy)
+    assert serial.accuracy.shape == (2, 4) and len(list((tmp_path / "p").glob("*.json"))) == 8
+    assert serial.mean[1] > 0.7 and serial.std[1] < serial.std[0] + 0.1
+    with pytest.raises(ParameterError, match="exceeds"):
+        jobs.training_size_sweep(est, X, y, Xt, yt, [61], tmp_path / "x")
+
+
+@pytest.mark.slow
+def test_label_routes_parallel_equal_serial(tmp_path, dask_client):
+    runs = [("rough", 0.03, 1), ("easy", 0.03, 2)]
+    serial = jobs.label_routes(runs, tmp_path / "s")
+    par = jobs.label_routes(runs, tmp_path / "p", dask_client)
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["easy-0.03mi-seed2.npz", "rough-0.03mi-seed1.npz"]
+    for a, b in zip(serial, par):
+        assert len(a.offsets) > 2
+        assert a.points.tobytes() == b.points.tobytes() and a.offsets.tobytes() == b.offsets.tobytes()
+
+
+@pytest.mark.slow
+def test_simulate_routes_writes_one_drive_per_route(tmp_path, dask_client):
+    paths = jobs.simulate_routes([{"route": "easy", "miles": 0.02, "seed": 3}], tmp_path, dask_client, lasers=0)
+    assert paths == [str(tmp_path / "easy-0.02mi-seed3.mcap")]
+    drive = jobs.DRIVE_MCAP.read(paths[0])
+    assert {"imu", "pose"} <= set(drive.streams)
