@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from learn2drive.errors import DataFormatError, MissingStreamError
-from learn2drive.io import MPH, Drive, G, TimeSeries, open_drive
+from learn2drive.io import Drive, G, open_drive
 from learn2drive.shock import BandClippedWarning, RoughnessMap, extract_shock, find_gaps
 from tests.shock.synthetic import drive
 

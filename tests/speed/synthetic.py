@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learn2drive.io import MILE, MPH
+from learn2drive.io import MILE
 from learn2drive.speed import HumanTrace, VelocityPlanner
 
 

@@ -1,4 +1,3 @@
-import glob
 import json
 
 import numpy as np

@@ -45,16 +45,16 @@ class Gap:
         return f"{self.seconds:.3f} s gap before sample {self.index} (t={self.t_before:.3f} -> {self.t_after:.3f})"
 
 
-def find_gaps(t: np.ndarray, *, factor: float = 1.5) -> tuple[float, list[Gap]]:
+def find_gaps(t: np.ndarray, *, factor: float = 1.5, source: str = "time series") -> tuple[float, list[Gap]]:
     """The nominal rate (1 / median step) and every step longer than ``factor`` x the median."""
     if factor <= 1:
         raise ParameterError(f"gap factor must be above 1, not {factor}")
     dt = np.diff(t)
     if len(dt) == 0:
-        raise DataFormatError("time series", "one sample has no rate")
+        raise DataFormatError(source, "one sample has no rate")
     step = float(np.median(dt))
     if not step > 0:
-        raise DataFormatError("time series", f"median time step is {step}: timestamps are not increasing")
+        raise DataFormatError(source, f"median time step is {step}: timestamps are not increasing")
     idx = np.flatnonzero(dt > factor * step) + 1
     return 1.0 / step, [Gap(int(i), float(t[i - 1]), float(t[i])) for i in idx]
 
@@ -166,7 +166,7 @@ def extract_shock(drive: Drive, *, preset: str | FilterSpec = "thesis", imu: str
     if len(stream) < 2:
         raise DataFormatError(source, f"{len(stream)} IMU sample(s): too few to filter")
     t = stream.t
-    fs, gaps = find_gaps(t, factor=gap_factor)
+    fs, gaps = find_gaps(t, factor=gap_factor, source=source)
     notes = [f"IMU gap: {g}" for g in gaps]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BandClippedWarning)
