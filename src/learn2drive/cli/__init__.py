@@ -15,7 +15,7 @@ from learn2drive.cli.info import register as register_info
 from learn2drive.errors import Learn2DriveError
 
 #: Subpackages whose ``cli.register`` adds a subcommand group.
-PARTS: tuple[str, ...] = ("report", "speed", "parallel", "sim", "terrain", "features")
+PARTS: tuple[str, ...] = ("report", "speed", "parallel", "sim", "terrain", "features", "camera")
 
 
 def build_parser() -> argparse.ArgumentParser:
