@@ -34,6 +34,7 @@ MARGIN_AFTER = 300.0  # ... and after the end, so lasers see ground beyond both 
 TILE_CELL = 0.05  # micro-roughness tile resolution, m
 TILE_SHAPE = (2048, 512)  # tile cells along s and d: 102.4 m x 25.6 m, periodic
 RUT_HALF_GAUGE = 0.82  # half the distance between the two ruts a typical vehicle wears, m
+MAX_HEADING = 1.3  # rad: the route's heading stays within this of its start (no loops)
 BOUND_BIN = 1.0  # bin of the per-station roughness bound used by the ray caster, m
 
 # centre-line table columns
@@ -316,19 +317,25 @@ def _uniform(rng, lohi) -> float:
 
 
 def _curvature(config: RouteConfig, s: np.ndarray, rng) -> np.ndarray:
-    """Alternating straights and arcs, with linear curvature transitions (box-smoothed, 30 m)."""
+    """Alternating straights and arcs, with linear curvature transitions (box-smoothed, 30 m).
+
+    The heading stays within +-MAX_HEADING of the start (each arc turns at most 1.2 rad, and turns
+    back when it would leave the band), so the route never crosses or folds back on itself.
+    """
     curv = np.zeros_like(s)
     if config.radius_m is None:
         return curv
-    pos, i = s[0], 0
+    pos, heading = s[0], 0.0
     while pos < s[-1]:
         straight = _uniform(rng, config.straight_m)
-        arc = _uniform(rng, config.curve_m)
         radius = _uniform(rng, config.radius_m)
+        arc = min(_uniform(rng, config.curve_m), 1.2 * radius)
         sign = 1.0 if rng.random() < 0.5 else -1.0
+        if abs(heading + sign * arc / radius) > MAX_HEADING:
+            sign = -sign
         a, b = pos + straight, pos + straight + arc
         curv[(s >= a) & (s < b)] = sign / radius
-        pos, i = b, i + 1
+        pos, heading = b, heading + sign * arc / radius
     width = int(round(30.0 / DS)) | 1
     return uniform_filter1d(curv, size=width, mode="nearest")
 

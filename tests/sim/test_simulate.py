@@ -1,0 +1,171 @@
+"""simulate(): determinism, parameter errors, drivers, MCAP round trip, CLI."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from learn2drive.cli import main
+from learn2drive.errors import ParameterError
+from learn2drive.io import MPH, open_drive
+from learn2drive.io.drive import FrameStream, TimeSeries
+from learn2drive.sim import PRESETS, ROUTES, DriverState, LaserConfig, RouteConfig, SimConfig, simulate
+from learn2drive.sim import cli as sim_cli
+from learn2drive.sim import terrain
+
+
+def stream_bytes(drive) -> dict[str, bytes]:
+    out = {}
+    for name, s in drive.streams.items():
+        out[f"{name}.t"] = s.t.tobytes()
+        if isinstance(s, TimeSeries):
+            out.update({f"{name}.{f}": a.tobytes() for f, a in s.fields.items()})
+        else:
+            for i, c in enumerate(s):
+                out[f"{name}[{i}]"] = c.xyz.tobytes() + c.t.tobytes() + b"".join(v.tobytes() for v in c.fields.values())
+    truth = drive.meta["truth"]
+    for f in dataclasses.fields(truth):
+        v = getattr(truth, f.name)
+        if isinstance(v, np.ndarray):
+            out[f"truth.{f.name}"] = v.tobytes()
+    return out
+
+
+@pytest.fixture(scope="module")
+def small():
+    return simulate("mountain", 0.03, 1)
+
+
+def test_interface_streams(small):
+    assert set(small.streams) == {"imu", "pose", "wheel_speed", "speed_limit", "laser"}
+    assert small["imu"].kind == "imu" and small["imu"]["accel"].shape[1] == 3
+    pose = small["pose"]
+    assert pose.kind == "odometry"
+    assert {"position", "rpy", "velocity", "speed", "distance"} <= set(pose.fields)
+    assert np.all(np.diff(pose["distance"]) >= 0) and pose["distance"][-1] >= small.meta["route"]["length_m"]
+    assert small["wheel_speed"].kind == "speed"
+    assert small["speed_limit"].kind == "series" and np.all(small["speed_limit"]["speed_limit"] > 0)
+    assert isinstance(small["laser"], FrameStream) and small["laser"].kind == "points"
+    for s in small.streams.values():
+        assert s.rate == pytest.approx(100.0 if s.kind != "points" else 75.0, rel=1e-6)
+    cloud = small["laser"][0]
+    assert set(cloud.fields) == {"beam", "range"}
+    truth = small.meta["truth"]
+    assert truth.wheel_contact.shape == (len(truth.t), 2, 3)
+    # the rear wheels' contact points lie on the true ground, a track apart
+    xy = truth.wheel_contact[..., :2].reshape(-1, 2)
+    ground = truth.height(xy[:, 0], xy[:, 1]).reshape(-1, 2)
+    assert np.abs(ground - truth.wheel_contact[..., 2]).max() < 1e-3
+    gap = np.linalg.norm(truth.wheel_contact[:, 0, :2] - truth.wheel_contact[:, 1, :2], axis=1)
+    assert gap == pytest.approx(small.meta["config"].vehicle.track_m, abs=0.02)
+
+
+def test_same_seed_same_bytes(small):
+    again = simulate("mountain", 0.03, 1)
+    a, b = stream_bytes(small), stream_bytes(again)
+    assert a.keys() == b.keys()
+    assert all(a[k] == b[k] for k in a)
+    other = stream_bytes(simulate("mountain", 0.03, 2))
+    assert other["imu.accel"] != a["imu.accel"]
+
+
+def test_closed_loop_driver_sees_the_imu_and_the_limit():
+    seen = []
+
+    def driver(state: DriverState) -> float:
+        seen.append((state.t, len(state.accel_z), state.speed_limit))
+        return state.speed_limit
+
+    drive = simulate("mountain", 0.05, 3, driver=driver, lasers=0)
+    truth = drive.meta["truth"]
+    assert len(seen) == len(truth.t) - 1
+    assert all(n == i + 1 for i, (_, n, _) in enumerate(seen))
+    assert np.array_equal([s[0] for s in seen], truth.t[:-1])
+    assert seen[-1][1] == len(truth.t) - 1 and drive["imu"]["accel"][len(seen) - 1, 2] != 0
+    # commanding the limit, step by step, is the limit driver
+    ref = simulate("mountain", 0.05, 3, driver="limit", lasers=0).meta["truth"]
+    n = min(len(ref.t), len(truth.t))
+    assert np.abs(ref.speed[:n] - truth.speed[:n]).max() < 0.05
+
+
+def test_human_driver_mostly_under_the_limit_and_slows_for_rough_road():
+    route = dataclasses.replace(ROUTES["mountain"], zones_per_mile=10.0)
+    drive = simulate(route, 1.0, 4, lasers=0)
+    truth = drive.meta["truth"]
+    limit = drive["speed_limit"]["speed_limit"]
+    moving = truth.t > 30.0
+    assert np.mean(truth.speed[moving] > limit[moving]) < 0.02
+    assert np.max(truth.speed / limit) < 1.04
+    ratio = truth.speed / limit
+    rough = truth.wheel_labels.max(axis=1) > 0
+    assert ratio[moving & rough].mean() < 0.9 * ratio[moving & ~rough].mean()
+    # slows before the stretch: on entering a rough stretch it is already slower than on clear road
+    entry = np.flatnonzero(np.diff(rough.astype(int)) == 1)
+    entry = entry[truth.t[entry] > 30.0]
+    assert len(entry) > 3
+    assert np.median(ratio[entry]) < 0.9 * ratio[moving & ~rough].mean()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(route=dataclasses.replace(ROUTES["easy"], speed_limits_mph=(-5.0,))), "speed_limits_mph"),
+    (dict(miles=0.0), "miles must be positive"),
+    (dict(miles=-1.0), "miles must be positive"),
+    (dict(lasers=[LaserConfig(tilt_deg=0.0)]), "cannot see the ground"),
+    (dict(lasers=[LaserConfig(tilt_deg=1.0)]), "cannot see the ground"),
+    (dict(lasers=[LaserConfig(tilt_deg=-3.0)]), "cannot see the ground"),
+    (dict(route="moon"), "unknown route"),
+    (dict(driver="robot"), "driver must be"),
+    (dict(seed=-1), "seed"),
+    (dict(lasers=-1), "lasers"),
+])
+def test_bad_parameters_fail_before_any_work(monkeypatch, kwargs, match):
+    def boom(*a, **k):
+        raise AssertionError("work started before the parameters were checked")
+
+    monkeypatch.setattr(terrain, "build_route", boom)
+    args = dict(route="easy", miles=0.1, seed=1) | kwargs
+    with pytest.raises(ParameterError, match=match):
+        simulate(args.pop("route"), args.pop("miles"), args.pop("seed"), **args)
+
+
+def test_a_driver_returning_nonsense_is_named():
+    with pytest.raises(ParameterError, match="sample 0"):
+        simulate("flat", 0.01, 1, driver=lambda s: float("nan"), lasers=0)
+    with pytest.raises(ParameterError, match="must return a speed"):
+        simulate("flat", 0.01, 1, driver=lambda s: "fast", lasers=0)
+
+
+def test_config_objects_are_accepted():
+    cfg = SimConfig(route=RouteConfig(name="custom", difficulty="test", speed_limits_mph=(20.0,), radius_m=None,
+                                      zones_per_mile=0.0), lasers=())
+    drive = simulate(cfg, 0.02, 1)
+    assert "laser" not in drive
+    assert drive["speed_limit"]["speed_limit"] == pytest.approx(20 * MPH)
+
+
+def test_mcap_round_trip_unchanged(small, tmp_path):
+    from learn2drive.io.mcap_writer import write_mcap
+
+    path = write_mcap(small, tmp_path / "drive.mcap")
+    back = open_drive(path)
+    assert set(back.streams) == set(small.streams)
+    for name, s in small.streams.items():
+        assert back[name].kind == s.kind
+    assert stream_bytes(back) == stream_bytes(small)
+    for name, tf in small.transforms.items():
+        assert np.array_equal(back.transforms[name].matrix, tf.matrix)
+    assert back.meta["route"] == small.meta["route"]
+
+
+def test_cli_writes_an_mcap_that_opens(tmp_path, capsys):
+    out = tmp_path / "d.mcap"
+    assert main(["sim", "--route", "flat", "--miles", "0.01", "--seed", "2", "-o", str(out), "--no-progress"]) == 0
+    drive = open_drive(out)
+    assert {"imu", "pose", "laser"} <= set(drive.streams)
+    assert main(["sim", "--route", "flat", "--miles", "0", "-o", str(tmp_path / "e.mcap")]) == 2
+    assert "miles must be positive" in capsys.readouterr().err
+    assert not (tmp_path / "e.mcap").exists()
+
+
+def test_cli_route_choices_are_the_presets():
+    assert sim_cli.ROUTE_CHOICES == tuple(PRESETS)
