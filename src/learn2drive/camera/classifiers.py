@@ -169,6 +169,18 @@ class AdditiveIntersectionMap(TransformerMixin, BaseEstimator):
         return out
 
 
+def intersection_map_bound(*, sample_steps: int = 3, sample_interval: float = 0.5, max_log_ratio: float = 20.0) -> float:
+    """Per-dimension error bound eps of the map: |Psi(x).Psi(y) - min(x, y)| <= eps * sqrt(x y) for all
+    x, y > 0 with |log(y / x)| <= ``max_log_ratio``. For the homogeneous kernel min(x, y) =
+    sqrt(xy) exp(-|lambda| / 2), lambda = log(y / x), and the map's kernel is sqrt(xy) times the
+    truncated Fourier series L kappa(0) + 2 L sum_j kappa(jL) cos(j L lambda); eps is the largest gap
+    between the two over lambda (evaluated on a fine grid)."""
+    L, n = float(sample_interval), int(sample_steps)
+    lam = np.linspace(-max_log_ratio, max_log_ratio, 400_001)
+    approx = L * _intersection_spectrum(0.0) + sum(2 * L * _intersection_spectrum(j * L) * np.cos(j * L * lam) for j in range(1, n))
+    return float(np.abs(approx - np.exp(-np.abs(lam) / 2)).max())
+
+
 def intersection_map_error(X, *, sample_steps: int = 3, sample_interval: float = 0.5) -> float:
     """Largest |Psi(a).Psi(b) - k(a, b)| / max k over all row pairs of X: how well the map stands in."""
     mapper = AdditiveIntersectionMap(sample_steps=sample_steps, sample_interval=sample_interval).fit(X)

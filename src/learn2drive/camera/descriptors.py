@@ -135,11 +135,14 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
     window : side of the square the window is resized to before extraction (64: the crops' size).
     mirror : extract from the left-right mirrored window (training-set augmentation: a mirrored car
         is still a car, so it doubles the labelled data for free).
+    source_size : if set, shrink the window to this many pixels and enlarge it back first: what a
+        segment of that size carries (fig. 5.8, accuracy vs segment size).
     """
 
     def __init__(self, *, detector: str = "dense", descriptor: str = "rootsift", window: int = 64,
                  step: int = 8, sizes: Sequence[float] = (8.0, 12.0, 16.0),
-                 contrast_threshold: float = 0.01, edge_threshold: float = 10.0, mirror: bool = False):
+                 contrast_threshold: float = 0.01, edge_threshold: float = 10.0, mirror: bool = False,
+                 source_size: int | None = None):
         self.detector = detector
         self.descriptor = descriptor
         self.window = window
@@ -148,6 +151,7 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         self.contrast_threshold = contrast_threshold
         self.edge_threshold = edge_threshold
         self.mirror = mirror
+        self.source_size = source_size
 
     def _validate(self) -> None:
         if self.detector not in DETECTORS:
@@ -158,6 +162,8 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
             raise ParameterError(f"window must be at least 16 pixels, got {self.window}")
         if int(self.step) < 1 or not len(self.sizes) or min(self.sizes) <= 0:
             raise ParameterError("step must be >= 1 and sizes a non-empty list of positive keypoint sizes")
+        if self.source_size is not None and not 4 <= int(self.source_size) <= int(self.window):
+            raise ParameterError(f"source_size must be between 4 and the window ({self.window}), got {self.source_size}")
         if not self.contrast_threshold > 0:
             raise ParameterError(f"contrast_threshold must be positive, got {self.contrast_threshold}")
 
@@ -182,6 +188,9 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
             img = as_gray(image, source=str(image) if isinstance(image, (str, Path)) else f"image {i}")
             if img.shape != (w, w):
                 img = cv2.resize(img, (w, w), interpolation=cv2.INTER_AREA if min(img.shape) > w else cv2.INTER_LINEAR)
+            if self.source_size is not None and int(self.source_size) < w:
+                small = cv2.resize(img, (int(self.source_size),) * 2, interpolation=cv2.INTER_AREA)
+                img = cv2.resize(small, (w, w), interpolation=cv2.INTER_LINEAR)
             if self.mirror:
                 img = np.ascontiguousarray(img[:, ::-1])
             if grid is not None:

@@ -1,0 +1,222 @@
+"""``learn2drive camera ...``: the laser teacher, the camera student, Table 5.1 and figs. 5.4, 5.7-5.9."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pickle
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from learn2drive.errors import DataFormatError, ParameterError
+
+
+def _progress(what: str):
+    start = time.perf_counter()
+
+    def report(done, total):
+        print(f"\r{what}: {done}/{total} ({time.perf_counter() - start:.0f} s)", end="" if done < total else "\n",
+              file=sys.stderr, flush=True)
+    return report
+
+
+def _data_root(args) -> Path:
+    from learn2drive.io import shared_data_root
+    return Path(args.data) if args.data else shared_data_root()
+
+
+def _config(args):
+    from learn2drive.camera.experiments import PRESETS
+    if args.preset not in PRESETS:
+        raise ParameterError(f"preset must be one of {', '.join(PRESETS)}, not {args.preset!r}")
+    cfg = PRESETS[args.preset]
+    changes = {k: v for k, v in (("K", getattr(args, "k", None)), ("classifier", getattr(args, "classifier", None)),
+                                 ("detector", getattr(args, "detector", None))) if v is not None}
+    return dataclasses.replace(cfg, **changes)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("camera", help="cost-effective sensing (thesis ch. 5): a laser teaches a camera car classifier")
+    cmds = p.add_subparsers(dest="camera_command", required=True, metavar="STEP")
+
+    t = cmds.add_parser("teach", help="run the laser teacher on KITTI object frames or a nuScenes sweep; write windows")
+    t.add_argument("path", help="a KITTI object folder (.../object/training) or a nuScenes sweep (.pcd.bin or its folder)")
+    t.add_argument("--frames", nargs="*", type=int, help="KITTI frame numbers (default: all with velodyne scans)")
+    t.add_argument("--out", required=True, help="output folder: vehicles/laser/, non-vehicles/laser/, teacher.json")
+    t.add_argument("--max-negatives", type=int, default=200, help="sliding-window negatives per frame (default 200)")
+    t.add_argument("--seed", type=int, default=0)
+    t.set_defaults(func=run_teach)
+
+    common = []
+    for name, helptext in (("table", "Table 5.1: per-class and mean accuracy of each configuration"),
+                           ("figures", "figs. 5.4, 5.7, 5.8, 5.9 (PNG + JSON)"),
+                           ("train", "train one configuration on a crop folder and save the pipeline")):
+        c = cmds.add_parser(name, help=helptext)
+        c.add_argument("--data", help="shared data root (default $LEARN2DRIVE_DATA or ../shared/data)")
+        c.add_argument("--out", required=True, help="output folder (or model file for train)")
+        common.append(c)
+    table, figures, train = common
+    table.add_argument("--rows", default="best,cubic_5000,cubic_1000,forest_1000,knn_1000,linear_100",
+                       help="comma-separated presets (default: the thesis's rows plus this project's best)")
+    for c in (figures, train):
+        c.add_argument("--preset", default="best", help="student preset (default best)")
+        c.add_argument("--k", type=int, help="override the codebook size K")
+        c.add_argument("--classifier", help="override the classifier")
+        c.add_argument("--detector", choices=("dense", "sift"), help="override the keypoint detector")
+    figures.add_argument("--which", default="5.4,5.7,5.8,5.9", help="comma-separated figure numbers")
+    train.add_argument("--train-dir", help="crop folder with vehicles/ and non-vehicles/ (default: the shared train crops)")
+    table.set_defaults(func=run_table)
+    figures.set_defaults(func=run_figures)
+    train.set_defaults(func=run_train)
+
+    pr = cmds.add_parser("predict", help="classify image windows with a saved pipeline")
+    pr.add_argument("model", help="a pipeline saved by `camera train`")
+    pr.add_argument("images", nargs="+", help="image files (any size: each is one window)")
+    pr.set_defaults(func=run_predict)
+
+
+def run_teach(args) -> int:
+    from learn2drive.camera.teacher import CameraModel, box_iou, teach_frame
+    from learn2drive.camera.windows import WindowSet, labelled_windows, write_windows
+
+    path, out = Path(args.path), Path(args.out)
+    report, sets = [], []
+    frames = []  # (name, xyz, image, camera, labelled car boxes)
+    if path.name.endswith(".pcd.bin") or (path.is_dir() and any(path.glob("*.pcd.bin"))):
+        from learn2drive.io import open_drive
+        drive = open_drive(path, format="nuscenes_sweep")
+        cam = CameraModel.from_drive(drive)
+        image = drive["cam_front"][0]
+        labelled = [b.box2d for b in drive["cam_front_boxes"][0] if b.label == "car"] if "cam_front_boxes" in drive else []
+        frames.append((drive.name, drive["lidar_top"][0].xyz, image, cam, labelled))
+    else:
+        from learn2drive.io.kitti import read_object_frame
+        base = path / "training" if (path / "training").is_dir() else path
+        ids = args.frames if args.frames else sorted(int(p.stem) for p in (base / "velodyne").glob("*.bin"))
+        if not ids:
+            raise DataFormatError(base / "velodyne", "no velodyne scans")
+        for f in ids:
+            fr = read_object_frame(base, f)
+            image = fr.load_image()
+            cam = CameraModel.from_kitti(fr.calib, (image.shape[1], image.shape[0]))
+            frames.append((f"{f:06d}", fr.points.xyz, image, cam, [b.box2d for b in fr.boxes if b.label == "Car"]))
+    progress = _progress("teaching")
+    for i, (name, xyz, image, cam, labelled) in enumerate(frames):
+        res = teach_frame(xyz, cam, seed=args.seed)
+        cars = res.car_boxes
+        sets.append(labelled_windows(image, cars, max_negatives=args.max_negatives, seed=args.seed, source=name))
+        report.append({"frame": name, "clusters": len(res.clusters), "cars": [np.round(b, 1).tolist() for b in cars],
+                       "labelled_cars": [np.round(np.asarray(b), 1).tolist() for b in labelled],
+                       "best_iou_per_labelled_car": [max((box_iou(c, b) for c in cars), default=0.0) for b in labelled]})
+        progress(i + 1, len(frames))
+    counts = write_windows(WindowSet.concatenate(sets), out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "teacher.json").write_text(json.dumps({"frames": report, "windows": counts}, indent=2))
+    for r in report:
+        ious = ", ".join(f"{v:.2f}" for v in r["best_iou_per_labelled_car"]) or "-"
+        print(f"{r['frame']}: {r['clusters']} clusters, {len(r['cars'])} car boxes; labelled cars' best IoU: {ious}")
+    print(f"windows: {counts['vehicles']} car, {counts['non-vehicles']} non-car -> {out}")
+    return 0
+
+
+def run_table(args) -> int:
+    from learn2drive.camera.experiments import PRESETS, data_folders, table_5_1
+    from learn2drive.camera.figures import table_markdown
+
+    names = [n.strip() for n in args.rows.split(",") if n.strip()]
+    bad = [n for n in names if n not in PRESETS]
+    if bad:
+        raise ParameterError(f"unknown preset(s) {bad}; presets: {', '.join(PRESETS)}")
+    train_dir, test_dir = data_folders(_data_root(args))
+    result = table_5_1(train_dir, test_dir, [PRESETS[n] for n in names], progress=_progress("table rows"))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table_5_1.json").write_text(json.dumps(result.as_dict(), indent=2, default=str))
+    md = table_markdown(result)
+    (out / "table_5_1.md").write_text(md + "\n")
+    print(md)
+    return 0
+
+
+def run_figures(args) -> int:
+    from learn2drive.camera import experiments as ex
+    from learn2drive.camera import figures as figs
+
+    cfg = _config(args)
+    train_dir, test_dir = ex.data_folders(_data_root(args))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    which = {w.strip() for w in args.which.split(",")}
+    unknown = which - {"5.4", "5.7", "5.8", "5.9"}
+    if unknown:
+        raise ParameterError(f"figures are 5.4, 5.7, 5.8 and 5.9, not {sorted(unknown)}")
+    done = []
+    if "5.7" in which:
+        curves = [ex.learning_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.7"))]
+        figs.fig_5_7(curves).savefig(out / "fig_5_7.png", dpi=120)
+        (out / "fig_5_7.json").write_text(json.dumps([c.as_dict() for c in curves], indent=2, default=str))
+        done.append("5.7")
+    if "5.8" in which:
+        curve = ex.segment_size_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.8"))
+        figs.fig_5_8(curve).savefig(out / "fig_5_8.png", dpi=120)
+        (out / "fig_5_8.json").write_text(json.dumps(curve.as_dict(), indent=2, default=str))
+        done.append("5.8")
+    if "5.9" in which:
+        curve = ex.label_noise_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.9"))
+        figs.fig_5_9(curve).savefig(out / "fig_5_9.png", dpi=120)
+        (out / "fig_5_9.json").write_text(json.dumps(curve.as_dict(), indent=2, default=str))
+        done.append("5.9")
+    if "5.4" in which:
+        patches = ex.codebook_patches(train_dir, dataclasses.replace(cfg, K=min(cfg.K, 400)))
+        figs.fig_5_4(patches).savefig(out / "fig_5_4.png", dpi=150)
+        done.append("5.4")
+    print(f"figures {', '.join(done)} -> {out}")
+    return 0
+
+
+def run_train(args) -> int:
+    from sklearn.pipeline import Pipeline
+
+    from learn2drive.camera.classifiers import make_classifier
+    from learn2drive.camera.coding import PyramidCoder
+    from learn2drive.camera.experiments import data_folders, encode, fit_codebook, load_split
+
+    cfg = _config(args)
+    train_dir = Path(args.train_dir) if args.train_dir else data_folders(_data_root(args))[0]
+    t0 = time.perf_counter()
+    train = load_split(train_dir, cfg, mirror=cfg.mirror, progress=_progress("descriptors"))
+    book = fit_codebook(train, cfg)
+    X, _, _ = encode(train, [], cfg, codebook=book, cache=False)
+    clf = make_classifier(cfg.classifier, seed=cfg.seed, C=cfg.C).fit(X, train.labels)
+    pipe = Pipeline([("descriptors", cfg.extractor()), ("codebook", book), ("coding", PyramidCoder(coding=cfg.coding)),
+                     ("classifier", clf)])
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "wb") as fh:
+        pickle.dump({"config": dataclasses.asdict(cfg), "pipeline": pipe}, fh)
+    print(f"trained {cfg.label} on {len(train.labels)} windows ({train.n_dropped} without keypoints dropped) "
+          f"in {time.perf_counter() - t0:.1f} s -> {out}")
+    return 0
+
+
+def run_predict(args) -> int:
+    from learn2drive.camera.descriptors import read_gray
+    from learn2drive.camera.windows import drop_empty
+
+    with open(args.model, "rb") as fh:
+        saved = pickle.load(fh)
+    pipe = saved["pipeline"]
+    images = [read_gray(p) for p in args.images]
+    feats = pipe.named_steps["descriptors"].transform(images)
+    kept, names, dropped = drop_empty(feats, list(args.images))
+    skipped = set(args.images) - set(names)
+    if len(kept):
+        X = pipe.named_steps["coding"].transform(pipe.named_steps["codebook"].transform(kept))
+        for name, y in zip(names, pipe.named_steps["classifier"].predict(X)):
+            print(f"{name}\t{'car' if y == 1 else 'non-car'}")
+    for name in sorted(skipped):
+        print(f"{name}\tskipped: no keypoints")
+    return 0

@@ -1,0 +1,395 @@
+"""The thesis's camera experiments (5.6) as functions returning plain results; no printing, no plots.
+
+Train on ``train/`` (the lidar-derived KITTI car crops and the Extras negatives), test on ``test/``
+(the hand-labelled GTI crops); the two are never mixed, and the GTI video frames are never split.
+Scores are per class and their mean ("mean per-class accuracy", the thesis's "Mean" column).
+
+The codebook is unsupervised: it is always fitted on the descriptors of the training crops only (all of
+them, labels unused), so a smaller training subset for the learning curve still shares one codebook.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from sklearn.pipeline import Pipeline
+
+from learn2drive.camera.classifiers import CLASSIFIERS, make_classifier
+from learn2drive.camera.codebook import Codebook
+from learn2drive.camera.coding import CODINGS, PyramidCoder
+from learn2drive.camera.dataset import CropSet, cache_dir, extract_cached, load_crops
+from learn2drive.camera.descriptors import DESCRIPTORS, DETECTORS, DescriptorExtractor, FeatureSet
+from learn2drive.camera.windows import drop_empty
+from learn2drive.errors import ParameterError
+
+
+@dataclasses.dataclass(frozen=True)
+class StudentConfig:
+    """One camera student: descriptors, codebook size K, coding, classifier (see :data:`PRESETS`)."""
+
+    detector: str = "dense"
+    descriptor: str = "rootsift"
+    K: int = 1000
+    coding: str = "triangle"
+    classifier: str = "hik_map"
+    C: float | None = None
+    mirror: bool = False  # add mirrored training crops (doubles the training set)
+    codebook_descriptors: int = 300_000
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.detector not in DETECTORS or self.descriptor not in DESCRIPTORS:
+            raise ParameterError(f"detector must be one of {DETECTORS} and descriptor one of {DESCRIPTORS}")
+        if self.coding not in CODINGS:
+            raise ParameterError(f"coding must be one of {CODINGS}, not {self.coding!r}")
+        if self.classifier not in CLASSIFIERS:
+            raise ParameterError(f"classifier must be one of {CLASSIFIERS}, not {self.classifier!r}")
+        if int(self.K) < 2 or self.codebook_descriptors < self.K:
+            raise ParameterError(f"K must be >= 2 and codebook_descriptors >= K, got K={self.K}")
+
+    @property
+    def label(self) -> str:
+        c = "" if self.C is None else f", C={self.C:g}"
+        m = ", +mirror" if self.mirror else ""
+        return f"{self.classifier}, K={self.K}, {self.coding}, {self.detector} {self.descriptor}{c}{m}"
+
+    def extractor(self, **kw) -> DescriptorExtractor:
+        return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, **kw)
+
+    def pipeline(self) -> Pipeline:
+        """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""
+        return Pipeline([("descriptors", self.extractor()),
+                         ("codebook", Codebook(n_clusters=self.K, max_descriptors=self.codebook_descriptors, seed=self.seed)),
+                         ("coding", PyramidCoder(coding=self.coding)),
+                         ("classifier", make_classifier(self.classifier, seed=self.seed, C=self.C))])
+
+
+#: Table 5.1's rows in the thesis's order, with this project's descriptors (the thesis used SURF at
+#: detected keypoints; "thesis" rows keep its classifiers and K, "best" is this project's choice).
+PRESETS: dict[str, StudentConfig] = {
+    "best": StudentConfig(classifier="hik_map", K=1000, mirror=True),
+    "cubic_5000": StudentConfig(classifier="cubic", K=5000),
+    "cubic_1000": StudentConfig(classifier="cubic", K=1000),
+    "forest_1000": StudentConfig(classifier="forest", K=1000),
+    "knn_1000": StudentConfig(classifier="knn", K=1000),
+    "linear_100": StudentConfig(classifier="linear", K=100, coding="probabilistic"),
+}
+
+
+@dataclasses.dataclass
+class Score:
+    """Accuracy per class (car, non-car) and their mean, with counts."""
+
+    car: float
+    noncar: float
+    n_car: int
+    n_noncar: int
+
+    @property
+    def mean(self) -> float:
+        return (self.car + self.noncar) / 2
+
+    @classmethod
+    def of(cls, y_true, y_pred) -> Score:
+        y_true, y_pred = np.asarray(y_true), np.asarray(y_pred)
+        cars, non = y_true == 1, y_true == 0
+        if not cars.any() or not non.any():
+            raise ParameterError("scoring needs test examples of both classes")
+        return cls(float((y_pred[cars] == 1).mean()), float((y_pred[non] == 0).mean()), int(cars.sum()), int(non.sum()))
+
+    def as_dict(self) -> dict:
+        return {"car": self.car, "noncar": self.noncar, "mean": self.mean, "n_car": self.n_car, "n_noncar": self.n_noncar}
+
+
+@dataclasses.dataclass
+class SplitData:
+    """Descriptors of one split's crops with labels; ``n_dropped`` windows had no keypoints."""
+
+    features: FeatureSet
+    crops: CropSet
+    n_dropped: int
+
+    @property
+    def labels(self) -> np.ndarray:
+        return self.crops.labels
+
+
+def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=None, **extractor_kw) -> SplitData:
+    """Descriptors (cached) of every crop under ``folder``, windows without keypoints dropped."""
+    crops = load_crops(folder)
+    feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress).with_kind(config.descriptor)
+    if mirror:
+        flipped = extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw), progress=progress)
+        feats = FeatureSet.concatenate([feats, flipped.with_kind(config.descriptor)])
+        crops = CropSet(crops.paths * 2, np.concatenate([crops.labels] * 2), np.concatenate([crops.groups] * 2))
+    feats, paths, labels, groups, dropped = drop_empty(feats, crops.paths, crops.labels, crops.groups)
+    return SplitData(feats, CropSet(paths, labels, groups), dropped)
+
+
+def _array_cache(tag: dict, compute):
+    """An array computed once and kept in the cache folder, keyed by ``tag``."""
+    key = hashlib.sha256(json.dumps(tag, sort_keys=True, default=str).encode()).hexdigest()[:24]
+    file = cache_dir() / f"enc-{key}.npy"
+    if file.is_file():
+        return np.load(file)
+    arr = compute()
+    file.parent.mkdir(parents=True, exist_ok=True)
+    tmp = file.with_suffix(".tmp.npy")
+    np.save(tmp, arr)
+    os.replace(tmp, file)
+    return arr
+
+
+def _fingerprint(data: SplitData) -> str:
+    h = hashlib.sha256(data.features.offsets.tobytes())
+    h.update(data.features.descriptors[:: max(1, len(data.features.descriptors) // 4096)].tobytes())
+    return h.hexdigest()[:16]
+
+
+def fit_codebook(train: SplitData, config: StudentConfig) -> Codebook:
+    return Codebook(n_clusters=config.K, max_descriptors=config.codebook_descriptors, seed=config.seed).fit(train.features)
+
+
+def encode(train: SplitData, others: list[SplitData], config: StudentConfig, *, codebook: Codebook | None = None,
+           cache: bool = True) -> tuple[np.ndarray, list[np.ndarray], dict]:
+    """Image vectors (5K values each) of the training split and of ``others``, with the codebook fitted
+    on ``train``. Returns (X_train, [X_other...], timings in s)."""
+    timings = {}
+    coder = PyramidCoder(coding=config.coding)
+    state = {}
+
+    def book():
+        if "cb" not in state:
+            t = time.perf_counter()
+            state["cb"] = codebook or fit_codebook(train, config)
+            timings["codebook_s"] = time.perf_counter() - t
+        return state["cb"]
+
+    def enc(data: SplitData):
+        def run():
+            t = time.perf_counter()
+            X = coder.transform(book().transform(data.features))
+            timings.setdefault("encode_s", 0.0)
+            timings["encode_s"] += time.perf_counter() - t
+            return X
+        if not cache:
+            return run()
+        tag = {"data": _fingerprint(data), "train": _fingerprint(train), "K": config.K, "coding": config.coding,
+               "kind": config.descriptor, "cbn": config.codebook_descriptors, "seed": config.seed, "v": 1}
+        return _array_cache(tag, run)
+
+    return enc(train), [enc(o) for o in others], timings
+
+
+@dataclasses.dataclass
+class RunResult:
+    """One trained and tested configuration."""
+
+    config: StudentConfig
+    score: Score
+    n_train: int
+    fit_s: float
+    predict_s: float
+    feature_bytes_per_1000: int
+    per_group: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"config": dataclasses.asdict(self.config), "label": self.config.label, **self.score.as_dict(),
+                "n_train": self.n_train, "fit_s": self.fit_s, "predict_s": self.predict_s,
+                "feature_bytes_per_1000": self.feature_bytes_per_1000, "per_group": self.per_group}
+
+
+def train_and_score(config: StudentConfig, X_train, y_train, X_test, test: SplitData) -> RunResult:
+    """Fit ``config``'s classifier on image vectors and score it on the test split."""
+    clf = make_classifier(config.classifier, seed=config.seed, C=config.C)
+    t = time.perf_counter()
+    clf.fit(X_train, y_train)
+    fit_s = time.perf_counter() - t
+    t = time.perf_counter()
+    pred = clf.predict(X_test)
+    predict_s = time.perf_counter() - t
+    groups = {g: float((pred[test.crops.groups == g] == test.labels[test.crops.groups == g]).mean())
+              for g in np.unique(test.crops.groups)}
+    return RunResult(config, Score.of(test.labels, pred), len(y_train), fit_s, predict_s,
+                     int(X_train[0].nbytes * 1000), groups)
+
+
+def balanced_subset(labels, n_per_class: int, *, seed: int = 0) -> np.ndarray:
+    """Indices of ``n_per_class`` examples of each class (drawn with ``seed``), sorted."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for c in (0, 1):
+        idx = np.flatnonzero(np.asarray(labels) == c)
+        if len(idx) == 0:
+            raise ParameterError(f"no training examples of class {c}")
+        if n_per_class > len(idx):
+            raise ParameterError(f"asked for {n_per_class} examples of class {c}, only {len(idx)} exist")
+        out.append(rng.choice(idx, n_per_class, replace=False))
+    return np.sort(np.concatenate(out))
+
+
+# ----------------------------------------------------------------------------------------- Table 5.1
+
+
+@dataclasses.dataclass
+class TableResult:
+    rows: list[RunResult]
+    n_dropped_train: int
+    n_dropped_test: int
+
+    def as_dict(self) -> dict:
+        return {"rows": [r.as_dict() for r in self.rows], "n_dropped_train": self.n_dropped_train,
+                "n_dropped_test": self.n_dropped_test}
+
+
+def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=None) -> TableResult:
+    """Per-class and mean accuracy of each configuration, trained on all of ``train_dir``."""
+    rows, dropped = [], (0, 0)
+    cache_split: dict = {}
+    for cfg in configs:
+        key = (cfg.detector, cfg.descriptor, cfg.mirror)
+        if key not in cache_split:
+            cache_split[key] = (load_split(train_dir, cfg, mirror=cfg.mirror, progress=progress),
+                                load_split(test_dir, cfg, progress=progress))
+        train, test = cache_split[key]
+        dropped = (train.n_dropped, test.n_dropped)
+        Xtr, (Xte,), _ = encode(train, [test], cfg)
+        rows.append(train_and_score(cfg, Xtr, train.labels, Xte, test))
+        if progress is not None:
+            progress(len(rows), len(configs))
+    return TableResult(rows, *dropped)
+
+
+# ---------------------------------------------------------------------------------- fig. 5.7, 5.9
+
+
+@dataclasses.dataclass
+class CurveResult:
+    """y (mean per-class error or accuracy) against x for one configuration; ``runs`` keeps the scores."""
+
+    config: StudentConfig
+    x: list[float]
+    runs: list[RunResult]
+    xlabel: str
+
+    def mean_error(self) -> np.ndarray:
+        return np.array([1.0 - r.score.mean for r in self.runs])
+
+    def as_dict(self) -> dict:
+        return {"label": self.config.label, "xlabel": self.xlabel, "x": list(self.x),
+                "runs": [r.as_dict() for r in self.runs]}
+
+    def doubling_factor(self) -> float:
+        """Error ratio per doubling of the data, from a least-squares line in log-log (fig. 5.7)."""
+        slope = np.polyfit(np.log2(self.x), np.log2(self.mean_error()), 1)[0]
+        return float(2.0 ** slope)
+
+
+def learning_curve(train_dir, test_dir, config: StudentConfig, *, smallest: int = 156, progress=None) -> CurveResult:
+    """Error vs training size, doubling the (class-balanced) training set each step up to all of the
+    smaller class (fig. 5.7)."""
+    train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
+    Xtr, (Xte,), _ = encode(train, [test], config)
+    largest = int(np.bincount(train.labels, minlength=2).min())
+    sizes = []
+    n = largest
+    while n >= smallest:
+        sizes.append(n)
+        n //= 2
+    sizes = sizes[::-1]
+    runs = []
+    for i, n in enumerate(sizes):
+        idx = balanced_subset(train.labels, n, seed=config.seed)
+        runs.append(train_and_score(config, Xtr[idx], train.labels[idx], Xte, test))
+        if progress is not None:
+            progress(i + 1, len(sizes))
+    return CurveResult(config, [2 * n for n in sizes], runs, "training examples (equal per class)")
+
+
+def label_noise_curve(train_dir, test_dir, config: StudentConfig, *, rates=(0.0, 0.05, 0.1, 0.2, 0.3, 0.4),
+                      progress=None) -> CurveResult:
+    """Accuracy vs the fraction of training labels flipped at random (seeded) (fig. 5.9)."""
+    train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
+    Xtr, (Xte,), _ = encode(train, [test], config)
+    rng = np.random.default_rng(config.seed)
+    runs = []
+    for i, r in enumerate(rates):
+        if not 0 <= r < 0.5:
+            raise ParameterError(f"label noise rates must be in [0, 0.5), got {r}")
+        y = train.labels.copy()
+        flip = rng.random(len(y)) < r
+        y[flip] = 1 - y[flip]
+        runs.append(train_and_score(config, Xtr, y, Xte, test))
+        if progress is not None:
+            progress(i + 1, len(rates))
+    return CurveResult(config, list(rates), runs, "fraction of training labels flipped")
+
+
+# -------------------------------------------------------------------------------------- fig. 5.8
+
+
+def segment_size_curve(train_dir, test_dir, config: StudentConfig, *, sizes=(8, 12, 16, 24, 32, 48, 64),
+                       progress=None) -> CurveResult:
+    """Accuracy vs segment size. The crops were all resized to 64 x 64 by their makers, so a smaller
+    segment is simulated: each test crop is shrunk to s x s pixels and enlarged back before its
+    descriptors are taken; the classifier is trained once on the full-size training crops."""
+    train = load_split(train_dir, config, mirror=config.mirror)
+    book = fit_codebook(train, config)
+    tests = [load_split(test_dir, config, source_size=s if s < 64 else None) for s in sizes]
+    Xtr, Xtests, _ = encode(train, tests, config, codebook=book)
+    clf = make_classifier(config.classifier, seed=config.seed, C=config.C).fit(Xtr, train.labels)
+    runs = []
+    for i, (s, test, Xte) in enumerate(zip(sizes, tests, Xtests)):
+        t = time.perf_counter()
+        pred = clf.predict(Xte)
+        runs.append(RunResult(config, Score.of(test.labels, pred), len(train.labels), 0.0, time.perf_counter() - t,
+                              int(Xtr[0].nbytes * 1000)))
+        if progress is not None:
+            progress(i + 1, len(sizes))
+    return CurveResult(config, [float(s) for s in sizes], runs, "segment size (pixels per side)")
+
+
+# -------------------------------------------------------------------------------------- fig. 5.4
+
+
+@dataclasses.dataclass
+class CodebookPatches:
+    """For each codebook centre, the image patch around the training descriptor nearest to it."""
+
+    patches: np.ndarray  # (K, p, p) uint8
+    config: StudentConfig
+
+
+def codebook_patches(train_dir, config: StudentConfig, *, patch: int = 16, max_centres: int | None = None) -> CodebookPatches:
+    """Fig. 5.4: the nearest patch to each codebook centre (centres in codebook order)."""
+    import cv2
+
+    from learn2drive.camera.descriptors import read_gray
+    train = load_split(train_dir, config)
+    book = fit_codebook(train, config)
+    rows = book.nearest_descriptors(train.features)
+    if max_centres is not None:
+        rows = rows[:max_centres]
+    owner = train.features.image_index[rows]
+    out = np.zeros((len(rows), patch, patch), np.uint8)
+    for k, (r, i) in enumerate(zip(rows, owner)):
+        img = read_gray(train.crops.paths[i])
+        img = cv2.resize(img, (64, 64)) if img.shape != (64, 64) else img
+        cx, cy = train.features.xy[r] * 64
+        half = max(2.0, float(train.features.scale[r]))
+        x0, y0 = int(max(0, cx - half)), int(max(0, cy - half))
+        x1, y1 = int(min(64, cx + half)), int(min(64, cy + half))
+        out[k] = cv2.resize(img[y0:y1, x0:x1], (patch, patch), interpolation=cv2.INTER_LINEAR)
+    return CodebookPatches(out, config)
+
+
+def data_folders(data_root) -> tuple[Path, Path]:
+    """``(train, test)`` crop folders under the shared data root."""
+    base = Path(data_root) / "images" / "vehicles"
+    return base / "train", base / "test"

@@ -1,0 +1,239 @@
+"""The camera student: coding against hand-worked values, the pyramid's length and order, the kernel
+map's error bound, the kernel SVMs, descriptors on tiny synthetic images, and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.svm import SVC
+
+from learn2drive.camera.classifiers import (
+    AdditiveIntersectionMap,
+    IntersectionSVC,
+    PolynomialSVC,
+    intersection_kernel,
+    intersection_map_bound,
+    make_classifier,
+)
+from learn2drive.camera.codebook import Codebook
+from learn2drive.camera.coding import CodebookView, PyramidCoder, descriptor_codes
+from learn2drive.camera.dataset import load_crops
+from learn2drive.camera.descriptors import DescriptorExtractor, FeatureSet, as_gray, read_gray
+from learn2drive.camera.windows import drop_empty
+from learn2drive.errors import DataFormatError, ParameterError
+
+CENTRES = np.array([[3.0, 4.0], [0.0, 1.0], [0.0, 3.0]])
+
+
+def test_triangle_coding_by_hand():
+    # f = (0, 0): C = (5, 1, 3), mean 3 -> max(0, 3 - C) = (0, 2, 0)
+    # f = (0, 2): C = (sqrt 13, 1, 1), mean (sqrt 13 + 2) / 3 = 1.868517 -> (0, 0.868517, 0.868517)
+    codes = descriptor_codes(np.array([[0.0, 0.0], [0.0, 2.0]]), CENTRES, coding="triangle")
+    np.testing.assert_allclose(codes, [[0, 2, 0], [0, 0.868517, 0.868517]], atol=1e-5)
+    z = codes.sum(axis=0) / codes.sum()  # one window holding both descriptors, normalised to sum 1
+    np.testing.assert_allclose(z, [0, 0.767592, 0.232408], atol=1e-5)
+
+
+def test_probabilistic_coding_by_hand():
+    # f = (0, 0): exp(-(5, 1, 3)) = (0.0067379, 0.3678794, 0.0497871), sum 0.4244044
+    codes = descriptor_codes(np.array([[0.0, 0.0]]), CENTRES, coding="probabilistic")
+    np.testing.assert_allclose(codes[0], [0.0067379, 0.3678794, 0.0497871], rtol=1e-5)
+    np.testing.assert_allclose(codes[0] / codes[0].sum(), [0.015876, 0.866813, 0.117311], atol=1e-5)
+    beta = descriptor_codes(np.array([[0.0, 0.0]]), CENTRES, coding="probabilistic", beta=2.0)
+    np.testing.assert_allclose(beta[0], np.exp(-2.0 * np.array([5.0, 1.0, 3.0])), rtol=1e-5)
+
+
+def _one_hot_features(positions, axes, n_dims=128) -> FeatureSet:
+    """One image whose descriptors are unit vectors along ``axes`` at ``positions`` (fractions)."""
+    d = np.zeros((len(axes), n_dims), np.uint8)
+    d[np.arange(len(axes)), axes] = 200
+    return FeatureSet(d, np.asarray(positions, np.float32), np.full(len(axes), 8, np.float32),
+                      np.array([0, len(axes)]), "sift")
+
+
+def test_pyramid_length_and_order():
+    centres = np.eye(128, dtype=np.float32)[:3]
+    # descriptor along axis 0 in the top-left cell, along axis 1 in the bottom-right cell
+    feats = _one_hot_features([[0.1, 0.2], [0.9, 0.7]], [0, 1])
+    Z = PyramidCoder(coding="triangle").transform(CodebookView(feats, centres))
+    assert Z.shape == (1, 5 * 3)
+    z = Z[0].reshape(5, 3)
+    # each unit vector is at distance 0 from its centre and sqrt(2) from the others: it codes one-hot
+    np.testing.assert_allclose(z[0], [0.5, 0.5, 0.0], atol=1e-6)  # level 0: the whole window
+    np.testing.assert_allclose(z[1], [1.0, 0.0, 0.0], atol=1e-6)  # level 1, top-left
+    np.testing.assert_allclose(z[2], 0.0)  # top-right: empty cell stays zero
+    np.testing.assert_allclose(z[3], 0.0)  # bottom-left
+    np.testing.assert_allclose(z[4], [0.0, 1.0, 0.0], atol=1e-6)  # bottom-right
+    for row in (z[0], z[1], z[4]):
+        assert row.sum() == pytest.approx(1.0)
+
+
+def test_coder_matches_per_descriptor_codes_in_chunks():
+    rng = np.random.default_rng(1)
+    d = rng.integers(0, 255, (300, 128)).astype(np.uint8)
+    feats = FeatureSet(d, rng.random((300, 2)).astype(np.float32), np.ones(300, np.float32),
+                       np.array([0, 120, 300]), "rootsift")
+    centres = rng.random((17, 128)).astype(np.float32)
+    Z = PyramidCoder(coding="probabilistic", grids=(1,), chunk=7).transform(CodebookView(feats, centres))
+    codes = descriptor_codes(feats.float_descriptors(), centres, coding="probabilistic")
+    expect = np.stack([codes[:120].sum(0), codes[120:].sum(0)])
+    np.testing.assert_allclose(Z, expect / expect.sum(1, keepdims=True), rtol=1e-4)
+
+
+def test_rootsift_is_hellinger_of_sift():
+    d = np.array([[4, 0, 12] + [0] * 125], np.uint8)
+    f = FeatureSet(d, np.zeros((1, 2), np.float32), np.ones(1, np.float32), np.array([0, 1]), "rootsift")
+    np.testing.assert_allclose(f.float_descriptors()[0, :3], np.sqrt([0.25, 0.0, 0.75]), rtol=1e-6)
+    assert np.linalg.norm(f.with_kind("sift").float_descriptors()[0]) == pytest.approx(1.0)
+
+
+def test_map_error_within_its_bound_and_shrinking():
+    rng = np.random.default_rng(0)
+    X = rng.dirichlet(np.full(40, 0.5), size=30).astype(np.float32) + 1e-4
+    exact = intersection_kernel(X)
+    ratio = np.abs(np.log(X[:, None, :] / X[None, :, :])).max()
+    root = np.sqrt(X.astype(np.float64)) @ np.sqrt(X.astype(np.float64)).T
+    errors = []
+    for steps in (1, 3, 5, 8):
+        P = AdditiveIntersectionMap(sample_steps=steps, sample_interval=0.3).fit(X).transform(X).astype(np.float64)
+        err = np.abs(P @ P.T - exact)
+        eps = intersection_map_bound(sample_steps=steps, sample_interval=0.3, max_log_ratio=ratio)
+        assert (err <= eps * root + 1e-5).all()
+        errors.append(err.max())
+    assert errors == sorted(errors, reverse=True)
+    assert errors[-1] < 0.5 * errors[0]
+
+
+def test_one_step_map_is_a_scaled_sum():
+    # one step: Psi(x).Psi(x) = x L kappa(0) per dimension, a fixed fraction of min(x, x) = x
+    X = np.array([[0.2, 0.8, 0.0]], np.float32)
+    P = AdditiveIntersectionMap(sample_steps=1, sample_interval=0.5).fit(X).transform(X)
+    assert (P @ P.T)[0, 0] == pytest.approx(0.5 * 2 / np.pi, rel=1e-5)
+    with pytest.raises(ParameterError):
+        AdditiveIntersectionMap().fit(X).transform(-X)
+
+
+def test_intersection_kernel_by_hand():
+    A = np.array([[0.2, 0.5, 0.3]])
+    B = np.array([[0.4, 0.1, 0.5], [0.2, 0.5, 0.3]])
+    np.testing.assert_allclose(intersection_kernel(A, B), [[0.2 + 0.1 + 0.3, 1.0]])
+
+
+def _two_blobs(n=60, d=20, seed=0):
+    rng = np.random.default_rng(seed)
+    a = rng.dirichlet(np.r_[np.full(d // 2, 3.0), np.full(d // 2, 1.0)], n)
+    b = rng.dirichlet(np.r_[np.full(d // 2, 1.0), np.full(d // 2, 3.0)], n)
+    return np.vstack([a, b]).astype(np.float32), np.r_[np.zeros(n), np.ones(n)].astype(int)
+
+
+def test_kernel_svcs_match_libsvm_with_the_same_kernel():
+    X, y = _two_blobs()
+    ours = IntersectionSVC(C=1.0).fit(X, y)
+    ref = SVC(kernel="precomputed", C=1.0).fit(intersection_kernel(X), y)
+    np.testing.assert_allclose(ours.decision_function(X[::7]), ref.decision_function(intersection_kernel(X[::7], X)), atol=1e-6)
+    cubic = PolynomialSVC(degree=3, gamma=2.0, coef0=1.0).fit(X, y)
+    ref3 = SVC(kernel="poly", degree=3, gamma=2.0, coef0=1.0).fit(X.astype(np.float64), y)
+    np.testing.assert_allclose(cubic.decision_function(X[::5]), ref3.decision_function(X[::5].astype(np.float64)), atol=1e-4)
+    assert (ours.predict(X) == y).mean() > 0.9
+
+
+@pytest.mark.parametrize("name", ["hik_map", "hik_exact", "cubic", "linear", "forest", "knn"])
+def test_every_classifier_learns_two_blobs(name):
+    X, y = _two_blobs()
+    Xt, yt = _two_blobs(seed=1)
+    clf = make_classifier(name, C=10.0 if name in ("linear", "hik_map") else None).fit(X, y)
+    assert (clf.predict(Xt) == yt).mean() > 0.85
+
+
+def test_svc_needs_two_classes():
+    X, _ = _two_blobs()
+    with pytest.raises(ParameterError, match="two classes"):
+        IntersectionSVC().fit(X, np.zeros(len(X), int))
+
+
+def _synthetic_images(n, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        img = np.full((64, 64), 40, np.uint8)
+        if i % 2:  # a bright "car" block with edges
+            img[20:44, 12:52] = 200
+            img[30:34, 16:48] = 90
+        else:
+            img += rng.integers(0, 30, (64, 64)).astype(np.uint8)
+        out.append(img)
+    return out, np.arange(n) % 2
+
+
+def test_dense_and_detected_descriptors_on_synthetic_images():
+    imgs, _ = _synthetic_images(4)
+    dense = DescriptorExtractor(detector="dense", step=16, sizes=(8.0, 16.0)).fit().transform(imgs)
+    assert dense.counts.tolist() == [2 * 16] * 4  # 4 x 4 grid, two sizes
+    assert dense.descriptors.dtype == np.uint8 and dense.descriptors.shape[1] == 128
+    assert ((dense.xy >= 0) & (dense.xy < 1)).all()
+    flat = DescriptorExtractor(detector="sift").fit().transform([np.full((64, 64), 128, np.uint8)])
+    assert flat.counts.tolist() == [0]  # a constant window has no keypoints
+    mirrored = DescriptorExtractor(detector="dense", step=16, sizes=(8.0,), mirror=True).transform([imgs[1]])
+    direct = DescriptorExtractor(detector="dense", step=16, sizes=(8.0,)).transform([imgs[1][:, ::-1]])
+    np.testing.assert_array_equal(mirrored.descriptors, direct.descriptors)
+
+
+def test_windows_without_keypoints_are_dropped_and_counted():
+    imgs, labels = _synthetic_images(4)
+    imgs[2] = np.full((64, 64), 7, np.uint8)
+    feats = DescriptorExtractor(detector="sift").transform(imgs)
+    kept, kept_labels, dropped = drop_empty(feats, labels)
+    assert dropped == int((feats.counts == 0).sum()) >= 1
+    assert len(kept) == len(kept_labels) == 4 - dropped and (kept.counts > 0).all()
+
+
+def test_pipeline_end_to_end_on_synthetic_images():
+    from learn2drive.camera.experiments import StudentConfig
+
+    imgs, labels = _synthetic_images(40)
+    pipe = StudentConfig(K=8, classifier="hik_exact", codebook_descriptors=5000).pipeline()
+    pipe.set_params(descriptors__step=16)
+    pipe.fit(imgs, labels)
+    assert (pipe.predict(imgs) == labels).mean() == 1.0
+    assert pipe.named_steps["codebook"].cluster_centers_.shape == (8, 128)
+
+
+def test_codebook_is_seeded_and_validated():
+    rng = np.random.default_rng(0)
+    d = rng.integers(0, 255, (500, 128)).astype(np.uint8)
+    f = FeatureSet(d, rng.random((500, 2)).astype(np.float32), np.ones(500, np.float32), np.array([0, 500]), "sift")
+    a = Codebook(n_clusters=10, max_descriptors=300, seed=3).fit(f).cluster_centers_
+    b = Codebook(n_clusters=10, max_descriptors=300, seed=3).fit(f).cluster_centers_
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ParameterError, match="cannot make a codebook"):
+        Codebook(n_clusters=600, max_descriptors=None).fit(f)
+    with pytest.raises(ParameterError):
+        Codebook(n_clusters=0).fit(f)
+    with pytest.raises(ParameterError, match="not fitted"):
+        Codebook().transform(f)
+
+
+def test_bad_images(tmp_path):
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    with pytest.raises(DataFormatError, match="empty"):
+        read_gray(empty)
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not a png at all")
+    with pytest.raises(DataFormatError, match="junk.png.*not a readable image"):
+        DescriptorExtractor().transform([junk])
+    with pytest.raises(DataFormatError, match="no such image"):
+        read_gray(tmp_path / "missing.png")
+    with pytest.raises(DataFormatError, match="non-empty"):
+        as_gray(np.zeros((0, 5), np.uint8))
+    with pytest.raises(ParameterError):
+        DescriptorExtractor(detector="surf").fit()
+
+
+def test_a_class_with_no_examples_is_an_error(tmp_path):
+    import cv2
+
+    (tmp_path / "vehicles" / "a").mkdir(parents=True)
+    cv2.imwrite(str(tmp_path / "vehicles" / "a" / "x.png"), np.zeros((64, 64), np.uint8))
+    with pytest.raises(DataFormatError, match="non-vehicles.*no non-vehicles images"):
+        load_crops(tmp_path)
