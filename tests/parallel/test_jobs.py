@@ -134,3 +134,30 @@ def test_simulate_routes_writes_one_drive_per_route(tmp_path, dask_client):
     assert paths == [str(tmp_path / "easy-0.02mi-seed3.mcap")]
     drive = jobs.DRIVE_MCAP.read(paths[0])
     assert {"imu", "pose"} <= set(drive.streams)
+
+
+@pytest.fixture(scope="module")
+def objective_data(frames_folder):
+    from learn2drive.features.objective import ObjectiveData
+    from learn2drive.features.patchsets import patch_sets_from
+
+    return ObjectiveData.sample(patch_sets_from(frames_folder), n_sets=20, per_set=4, seed=0)
+
+
+def test_one_task_per_setting_equals_serial_and_resumes(objective_data, tmp_path, dask_client):
+    from learn2drive.features.objective import score_setting
+
+    settings = [{"ori_bins": b, "rotation_invariant": r} for b in (4, 8) for r in (True, False)]
+    par = jobs.score_settings("sift", settings, objective_data, tmp_path, dask_client)
+    assert len(list(tmp_path.glob("sift-*.json"))) == 4
+    for s, r in zip(settings, par):
+        assert r == {"params": s, "score": score_setting("sift", s, objective_data)}
+    assert jobs.score_settings("sift", settings, objective_data, tmp_path) == par  # served from the files
+
+
+def test_search_on_the_cluster_equals_serial(objective_data, dask_client):
+    space = {"ori_bins": [4, 8, 12], "magnification": [2.0, 3.0]}
+    serial = jobs.search_descriptor_params("sift", objective_data, space=space, passes=1)
+    par = jobs.search_descriptor_params("sift", objective_data, dask_client, space=space, passes=1)
+    assert par.best == serial.best and par.best_score == serial.best_score
+    assert [s for _, s in par.history] == [s for _, s in serial.history] and len(par.history) == 5  # start, 3 ori_bins, 1 other magnification
