@@ -124,8 +124,12 @@ class SfmAgreement:
                 "fraction_within_tolerance": self.fraction(min_parallax=0.0),
                 "min_parallax_deg": float(np.degrees(self.min_parallax)), "sets_with_parallax": int(wide.sum()),
                 "fraction_within_tolerance_with_parallax": self.fraction(),
+                "fraction_median_view_within_tolerance": float((self.median_error <= self.tolerance).mean()),
                 "median_max_error_px": float(np.nanmedian(self.max_error)),
-                "median_views": float(np.median(self.views))}
+                "median_views": float(np.median(self.views)),
+                "fraction_by_views": {f"{lo}-{hi - 1}": float((self.max_error[sel] <= self.tolerance).mean())
+                                      for lo, hi in ((5, 10), (10, 20), (20, 50), (50, 10 ** 6))
+                                      if (sel := (self.views >= lo) & (self.views < hi)).any()}}
 
 
 def check_patch_sets(sets, rec: Reconstruction, *, tolerance: float = 3.0, min_views: int = 5,
