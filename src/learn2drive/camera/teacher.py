@@ -245,7 +245,7 @@ class ClusterClassifier(ClassifierMixin, BaseEstimator):
     """
 
     def __init__(self, *, method: str = "prior", length_range=(1.2, 6.0), max_width: float = 2.6,
-                 top_range=(1.0, 2.1), max_bottom: float = 0.8, min_points: int = 5, far_range: float = 45.0,
+                 top_range=(1.0, 2.1), max_bottom: float = 0.8, min_points: int = 8, far_range: float = 45.0,
                  far_min_length: float = 0.5, far_min_top: float = 0.5, seed: int = 0):
         self.far_range = far_range
         self.far_min_length = far_min_length
