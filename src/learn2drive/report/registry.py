@@ -125,6 +125,9 @@ class Experiment:
             return None
         if data is None:
             return f"needs real data ({', '.join(self.needs)}); run `learn2drive reproduce --data DIR`"
+        if DRIVE in self.needs and resolve_need(data, DRIVE) is None:
+            return (f"needs --data to be one log (KITTI raw drive, ROS 1/2 bag, MCAP, comma2k19 segment, ...); "
+                    f"{data} is not one")
         missing = [n for n in self.needs if resolve_need(data, n) is None]
         if missing:
             return f"data root {data} has no {', '.join(missing)}"

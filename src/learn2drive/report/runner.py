@@ -94,14 +94,22 @@ def load_result(folder: Path) -> dict | None:
 
 
 class Progress:
-    """One line per step on a stream (stderr by default), with a heartbeat for long steps."""
+    """One line per step on a stream (stderr by default), with a heartbeat for long steps and the
+    running experiment's own stages (see :func:`stage`), at most one line per ``heartbeat`` seconds."""
 
     def __init__(self, stream=None, heartbeat: float = HEARTBEAT_S):
         self.stream = stream if stream is not None else sys.stderr
         self.heartbeat = heartbeat
+        self._last_stage = 0.0
 
     def say(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
+
+    def stage(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_stage >= self.heartbeat:
+            self._last_stage = now
+            self.say(f"    ... {text}")
 
     def running(self, label: str) -> Callable[[], None]:
         """Start a heartbeat for ``label``; call the returned function to stop it."""
@@ -115,6 +123,26 @@ class Progress:
         thread = threading.Thread(target=beat, daemon=True)
         thread.start()
         return stop.set
+
+
+_ACTIVE: list[Progress] = []
+
+
+def stage(text: str) -> None:
+    """Called by experiments as they advance (e.g. "simulating 40 %"); shown, throttled, by the
+    running :class:`Progress`; a no-op outside a run."""
+    if _ACTIVE:
+        _ACTIVE[-1].stage(text)
+
+
+def fraction_stage(what: str):
+    """A ``progress(fraction, stage)`` callback (the simulator's and the terrain part's form)."""
+    return lambda fraction, name="": stage(f"{what}: {name} {100 * fraction:.0f} %")
+
+
+def count_stage(what: str):
+    """A ``progress(done, total)`` callback (the camera part's form)."""
+    return lambda done, total, *_: stage(f"{what}: {done}/{total}")
 
 
 def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: bool) -> dict:
@@ -187,6 +215,7 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
             continue
         progress.say(f"{head}: running ({exp.title})")
         stop = progress.running(exp.name)
+        _ACTIVE.append(progress)
         try:
             result = run_one(exp, data, out, seed, quick)
         except Exception as exc:  # one part's failure must not lose the others' results
@@ -198,6 +227,7 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
             progress.say(f"{head}: done in {result['duration_s']:.1f} s")
         finally:
             stop()
+            _ACTIVE.pop()
         entries.append(entry)
     report = {
         "title": title, "generated_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

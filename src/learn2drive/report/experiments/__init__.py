@@ -3,4 +3,4 @@
 inside the run functions, so a part that has not landed makes its experiments unsupported, not the
 registry unimportable."""
 
-from learn2drive.report.experiments import sim, speed  # noqa: F401
+from learn2drive.report.experiments import sim, speed, terrain, features, camera  # noqa: F401, I001  (report order)

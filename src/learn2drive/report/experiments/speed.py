@@ -46,7 +46,7 @@ def _table(title: str, rows: list[dict]) -> Table:
 # -- fig. 2.2: the shock filter ------------------------------------------------------------------------
 def filter_params(quick: bool) -> dict:
     return {"presets": ["thesis-literal", "thesis", "fir-long", "iir"], "rates_hz": [100.0, 10.0],
-            "route": TEACHER, "miles": 0.5 if quick else 1.0}
+            "route": TEACHER, "miles": _miles(quick)}
 
 
 def run_filter(data, out: Path, seed: int, quick: bool) -> Outcome:
@@ -62,13 +62,13 @@ def run_filter(data, out: Path, seed: int, quick: bool) -> Outcome:
     drive = sim_drive(p["route"], p["miles"], seed)
     series = extract_shock(drive, preset="thesis")
     imu = drive.first("imu")
-    k = int(np.argmax(np.abs(series.shock)))
-    win = slice(max(0, k - 500), k + 500)
+    k = int(np.argmax(np.abs(drive.meta["truth"].shock)))  # the roughest moment of the drive
+    win = slice(max(0, k - 300), k + 300)
     fig, ax = plt.subplots(figsize=(10, 3.5), constrained_layout=True)
     ax.plot(imu.t[win], imu["accel"][win, 2] / G - 1.0, lw=0.6, color="0.55", label="raw z - 1 G")
     ax.plot(series.t[win], series.shock[win] / G, lw=1.0, color="tab:red", label="band-passed (thesis preset)")
     ax.set(xlabel="time (s)", ylabel="acceleration (G)",
-           title=f"raw vs filtered IMU z around the largest shock of {drive.name}")
+           title=f"raw vs filtered IMU z around the roughest moment of {drive.name}")
     ax.legend(loc="upper right", fontsize=8)
     metrics = {"taps": literal.length, "band_low_hz": literal.passband_hz[0], "band_high_hz": literal.passband_hz[1],
                "rate_hz": literal.fs, "gravity_leak_g": literal.gravity_leak / G}

@@ -1,0 +1,166 @@
+"""Chapter 5 (a camera trained by the laser) through :mod:`learn2drive.camera.experiments`.
+
+Training crops are ``images/vehicles/train`` (KITTI cars cut with lidar-assisted boxes: the
+"laser-labelled" set) and the test crops ``images/vehicles/test`` (GTI, hand-labelled, another
+source); descriptors and encodings are cached by the camera part in its own cache folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from learn2drive.report import thesis
+from learn2drive.report.experiments.common import save
+from learn2drive.report.registry import Experiment, Outcome, Table, register
+
+EXPERIMENTS = "learn2drive.camera.experiments"
+NEEDS = ("images/vehicles/train", "images/vehicles/test")
+#: Our presets for the thesis's Table 5.1 rows (the laser and sparse-coding rows have none here).
+ROWS = {"cubic_5000": "cubic_k5000", "cubic_1000": "cubic_k1000", "forest_1000": "forest_k1000",
+        "knn_1000": "knn_k1000", "linear_100": "linear_k100"}
+THESIS_DATA = "Junior's logs: laser-labelled training windows, 930 hand-labelled test cars and 20,734 non-car windows"
+
+
+def _modules(*names: str) -> tuple[str, ...]:
+    return tuple(f"{EXPERIMENTS}:{n}" for n in names) + ("learn2drive.camera.figures",)
+
+
+def _folders(data) -> tuple[Path, Path]:
+    from learn2drive.camera.experiments import data_folders
+
+    return data_folders(data)
+
+
+def _used(data) -> list[str]:
+    train, test = _folders(data)
+    return [f"{train} (training, laser-labelled KITTI crops and background)", f"{test} (test, hand-labelled GTI crops)"]
+
+
+def table_params(quick: bool) -> dict:
+    rows = ["linear_100", "best"] if quick else [*ROWS, "best"]
+    return {"rows": rows}
+
+
+def run_table(data, out: Path, seed: int, quick: bool) -> Outcome:
+    from learn2drive.camera.experiments import PRESETS, table_5_1
+
+    p = table_params(quick)
+    configs = [dataclasses.replace(PRESETS[n], seed=seed) for n in p["rows"]]
+    train, test = _folders(data)
+    res = table_5_1(train, test, configs)
+    metrics = {}
+    rows = []
+    for name, r in zip(p["rows"], res.rows):
+        key = ROWS.get(name, name)
+        s = r.score
+        metrics.update({f"{key}_car": 100 * s.car, f"{key}_noncar": 100 * s.noncar, f"{key}_mean": 100 * s.mean})
+        metrics[f"{key}_fit_s"] = r.fit_s
+        rows.append([name, r.config.label, 100 * s.car, 100 * s.noncar, 100 * s.mean, r.n_train, r.fit_s, r.predict_s])
+    if rows:
+        metrics["train_examples"] = res.rows[0].n_train
+        metrics["test_cars"] = res.rows[0].score.n_car
+        metrics["test_noncars"] = res.rows[0].score.n_noncar
+    if "cubic_5000" in p["rows"]:
+        metrics["train_seconds_cubic_k5000"] = res.rows[p["rows"].index("cubic_5000")].fit_s
+    return Outcome(metrics=metrics,
+                   tables=[Table("Table 5.1 as measured", ["preset", "configuration", "car %", "non-car %", "mean %",
+                                                           "n train", "fit s", "predict s"], rows)],
+                   data=_used(data),
+                   notes=[f"windows without keypoints dropped: {res.n_dropped_train} train, {res.n_dropped_test} test",
+                          "no laser row: the laser teacher's own accuracy needs laser frames with hand labels, "
+                          "which the shared data lacks; the sparse-coding row [49] is not implemented"])
+
+
+register(Experiment(
+    name="camera.table5_1", title="Car / non-car accuracy per class: camera students", thesis="Table 5.1",
+    thesis_data=THESIS_DATA, run=run_table, modules=_modules("table_5_1", "PRESETS"), needs=NEEDS,
+    references={**thesis.CAMERA_TABLE, **thesis.CAMERA_SCALE}, params=table_params))
+
+
+def curve_params(quick: bool) -> dict:
+    return {"preset": "linear_100" if quick else "best"}
+
+
+def _curve_outcome(curve, fig, out: Path, name: str, caption: str, data, metrics: dict) -> Outcome:
+    rows = [[x, 100 * r.score.car, 100 * r.score.noncar, 100 * r.score.mean, r.n_train] for x, r in zip(curve.x, curve.runs)]
+    return Outcome(metrics=metrics, figures=[(save(fig, out, name), caption)],
+                   tables=[Table(curve.config.label, [curve.xlabel, "car %", "non-car %", "mean %", "n train"], rows)],
+                   data=_used(data))
+
+
+def run_learning_curve(data, out: Path, seed: int, quick: bool) -> Outcome:
+    from learn2drive.camera import figures
+    from learn2drive.camera.experiments import PRESETS, learning_curve
+
+    cfg = dataclasses.replace(PRESETS[curve_params(quick)["preset"]], seed=seed)
+    curve = learning_curve(*_folders(data), cfg)
+    return _curve_outcome(curve, figures.fig_5_7([curve]), out, "learning_curve",
+                          "Fig. 5.7 counterpart: mean per-class error vs training examples, log-log.", data,
+                          {"error_factor_per_doubling": curve.doubling_factor(),
+                           "largest_train": max(curve.x), "error_at_largest_pct": 100 * float(curve.mean_error()[-1])})
+
+
+register(Experiment(
+    name="camera.fig5_7_learning_curve", title="Error vs amount of training data", thesis="Fig. 5.7",
+    thesis_data=THESIS_DATA, run=run_learning_curve, modules=_modules("learning_curve"), needs=NEEDS,
+    params=curve_params))
+
+
+def run_segment_size(data, out: Path, seed: int, quick: bool) -> Outcome:
+    from learn2drive.camera import figures
+    from learn2drive.camera.experiments import PRESETS, segment_size_curve
+
+    cfg = dataclasses.replace(PRESETS[curve_params(quick)["preset"]], seed=seed)
+    curve = segment_size_curve(*_folders(data), cfg)
+    acc = [r.score.mean for r in curve.runs]
+    return _curve_outcome(curve, figures.fig_5_8(curve), out, "segment_size",
+                          "Fig. 5.8 counterpart: accuracy vs segment size (test crops shrunk first).", data,
+                          {"smallest_mean_pct": 100 * acc[0], "largest_mean_pct": 100 * acc[-1]})
+
+
+register(Experiment(
+    name="camera.fig5_8_segment_size", title="Accuracy vs segment size", thesis="Fig. 5.8", thesis_data=THESIS_DATA,
+    run=run_segment_size, modules=_modules("segment_size_curve"), needs=NEEDS, params=curve_params))
+
+
+def run_label_noise(data, out: Path, seed: int, quick: bool) -> Outcome:
+    from learn2drive.camera import figures
+    from learn2drive.camera.experiments import PRESETS, label_noise_curve
+
+    cfg = dataclasses.replace(PRESETS[curve_params(quick)["preset"]], seed=seed)
+    curve = label_noise_curve(*_folders(data), cfg)
+    acc = [r.score.mean for r in curve.runs]
+    return _curve_outcome(curve, figures.fig_5_9(curve), out, "label_noise",
+                          "Fig. 5.9 counterpart: test accuracy vs the fraction of training labels flipped.", data,
+                          {"clean_mean_pct": 100 * acc[0], "noisiest_mean_pct": 100 * acc[-1],
+                           "noisiest_rate": float(curve.x[-1])})
+
+
+register(Experiment(
+    name="camera.fig5_9_label_noise", title="Accuracy vs random label errors", thesis="Fig. 5.9",
+    thesis_data="a hand-labelled training set with errors injected", run=run_label_noise,
+    modules=_modules("label_noise_curve"), needs=NEEDS, params=curve_params))
+
+
+def codebook_params(quick: bool) -> dict:
+    return {"preset": "best", "K": 100 if quick else 400}
+
+
+def run_codebook(data, out: Path, seed: int, quick: bool) -> Outcome:
+    from learn2drive.camera import figures
+    from learn2drive.camera.experiments import PRESETS, codebook_patches
+
+    p = codebook_params(quick)
+    cfg = dataclasses.replace(PRESETS[p["preset"]], K=p["K"], seed=seed)
+    res = codebook_patches(_folders(data)[0], cfg)
+    return Outcome(metrics={"centres": len(res.patches)},
+                   figures=[(save(figures.fig_5_4(res), out, "codebook"),
+                             "Fig. 5.4 counterpart: the training patch nearest to each codebook centre.")],
+                   data=_used(data)[:1])
+
+
+register(Experiment(
+    name="camera.fig5_4_codebook", title="The codebook's centres as image patches", thesis="Fig. 5.4",
+    thesis_data="K = 5000 centres from Junior's camera windows", run=run_codebook,
+    modules=_modules("codebook_patches"), needs=NEEDS[:1], params=codebook_params))
