@@ -2,11 +2,8 @@
 
 import glob
 
-import numpy as np
 import pytest
 
-from learn2drive.io import G
-from learn2drive.shock import RoughnessMap, design, extract_shock
 from learn2drive.speed import VelocityPlanner, replay
 from learn2drive.speed import experiments as ex
 
@@ -61,31 +58,11 @@ def test_done_when_learned_planner_halves_shock_for_at_most_5_percent_time(ten_m
 
 @pytest.mark.xfail(strict=True, reason=NOT_LINEAR)
 def test_map_replay_agrees_with_the_closed_loop_simulator():
-    """The race planner drives the simulator itself (causal thesis filter on the raw IMU every 10 ms);
-    its L4 per metre and time against limits alone should match the map-based replay."""
-    from learn2drive.sim import simulate
-
-    taps = design("thesis", 100.0).taps[::-1].copy()
-    planner = VelocityPlanner.preset("race")
-
-    def driver(state):
-        z = state.accel_z
-        s = float(taps[-len(z):] @ z[-len(taps):]) if len(z) >= len(taps) else 0.0
-        return planner.step(s, state.speed, 0.01, state.speed_limit)
-
-    def l4_per_m(shock, dist):
-        return float(np.sum((np.nan_to_num(shock[:-1]) / G) ** 4 * np.diff(dist)))
-
-    route, miles, seed = "mountain", 2.0, 3
-    m = RoughnessMap.from_shock(extract_shock(simulate(route, miles, seed, lasers=0)))
-    b, p = replay(m, None), replay(m, planner)
-    replay_l4, replay_time = l4_per_m(p.shock, m.position) / l4_per_m(b.shock, m.position), p.completion_time / b.completion_time
-    planner.reset()
-    runs = [extract_shock(simulate(route, miles, seed, lasers=0, driver=d)) for d in ("limit", driver)]
-    loop_l4 = l4_per_m(runs[1].shock, runs[1].distance) / l4_per_m(runs[0].shock, runs[0].distance)
-    loop_time = runs[1].t[-1] / runs[0].t[-1]
-    assert loop_l4 == pytest.approx(replay_l4, rel=0.5)
-    assert loop_time == pytest.approx(replay_time, rel=0.03)
+    """The race planner drives the simulator itself (LivePlanner: causal thesis filter on the raw IMU
+    every 10 ms); its L4 per metre and time against limits alone should match the map-based replay."""
+    (row,) = ex.closed_loop(["mountain"], {"race": VelocityPlanner.preset("race")}, miles=2.0, seed=3)
+    assert row.loop_l4_ratio == pytest.approx(row.replay_l4_ratio, rel=0.5)
+    assert row.loop_time_ratio == pytest.approx(row.replay_time_ratio, rel=0.03)
 
 
 def test_every_kitti_drive_and_the_comma_segment(shared_data):

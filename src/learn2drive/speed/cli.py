@@ -3,6 +3,7 @@ printing its table."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
@@ -163,6 +164,25 @@ def run_tradeoff(args) -> int:
     return 0
 
 
+def run_closed_loop(args) -> int:
+    planners = {"race (0.25 G, 1 mph/s)": VelocityPlanner.preset("race"),
+                f"({args.alpha:g} G, {args.beta:g} mph/s)": _planner(args)}
+    if args.learned:
+        teacher = _road(f"sim:{args.learn_on}", argparse.Namespace(**{**vars(args), "miles": 10.0}), seed=args.learn_seed)
+        learned = ex.fit_experiment(teacher).fit.planner
+        planners[f"learned ({learned.alpha_g:.3f} G, {learned.beta_mph_s:.3f} mph/s)"] = learned
+    rows = ex.closed_loop(args.routes, planners, miles=args.miles, seed=args.seed, preset=args.preset,
+                          progress=_progress)
+    table = [{"route": r.route, "planner": r.planner,
+              "loop_L4_%": 100 * (r.loop_l4_ratio - 1), "replay_L4_%": 100 * (r.replay_l4_ratio - 1),
+              "loop_time_%": 100 * (r.loop_time_ratio - 1), "replay_time_%": 100 * (r.replay_time_ratio - 1),
+              "loop_VDV_%": 100 * (r.loop_vdv_ratio - 1), "replay_VDV_%": 100 * (r.replay_vdv_ratio - 1)} for r in rows]
+    _print(f"planner in the simulator's loop vs the map replay ({args.miles:g} mi, seed {args.seed}; "
+           "changes against speed limits alone; L4 per metre)", table)
+    _write(args.out, "closed_loop", {"rows": table, "scores": rows})
+    return 0
+
+
 def run_real(args) -> int:
     res = ex.real_data(args.data, preset=args.preset, progress=_progress)
     if res.comma:
@@ -231,6 +251,14 @@ def register(sub) -> None:
     p.add_argument("--learn-on", default="mountain", choices=ROUTES, help="route whose human teaches (default mountain)")
     p.add_argument("--learn-seed", type=int, default=1, help="seed of the teaching drive (default 1)")
     p.set_defaults(func=run_tradeoff)
+
+    p = cmds.add_parser("closed-loop", help="the planner driving the simulator live vs the map-based replay")
+    _common(p, planner=True, miles=2.0, seed=3)
+    p.add_argument("--routes", nargs="+", default=list(ROUTES), choices=ROUTES)
+    p.add_argument("--learned", action="store_true", help="also the pair learned from a 10-mile human drive")
+    p.add_argument("--learn-on", default="mountain", choices=ROUTES)
+    p.add_argument("--learn-seed", type=int, default=1)
+    p.set_defaults(func=run_closed_loop, alpha=1.0, beta=4.0)
 
     p = cmds.add_parser("real", help="filter and planner on comma2k19 and every KITTI oxts drive; fit to KITTI")
     p.add_argument("--data", type=Path, required=True, help="the shared data folder (holding imu/)")

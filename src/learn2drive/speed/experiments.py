@@ -7,6 +7,7 @@
 * :func:`tradeoff` -- completion time vs L4 shock, alpha fixed and beta swept, per route (fig. 2.7).
 * :func:`route_table` -- L4, VDV and time against limits alone, per route and planner.
 * :func:`real_data` -- filter and planner on the comma2k19 segment and on every KITTI oxts drive.
+* :func:`closed_loop` -- the planner driving the simulator itself, against the map-based replay.
 
 Simulated drives come from :func:`load_drive` with ``"sim:<route>"``; the evaluation maps a road from
 the human's drive (filtered shock / speed per position) and replays any plan over it (thesis 2.5.2).
@@ -291,6 +292,56 @@ def frontier(road: RoughnessMap, *, l4_target: float = 0.5, alphas_g: Sequence[f
     return best
 
 
+# -- closed loop ---------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class ClosedLoopScore:
+    """One planner driving the simulator live (causal filter), and the map replay of the same planner,
+    both against speed limits alone. L4 here is per metre (sum of shock^4 x distance), so that runs
+    at different speeds compare."""
+
+    route: str
+    planner: str
+    loop_time_ratio: float
+    loop_l4_ratio: float
+    loop_vdv_ratio: float
+    replay_time_ratio: float
+    replay_l4_ratio: float
+    replay_vdv_ratio: float
+
+
+def _l4_per_m(shock: np.ndarray, distance: np.ndarray) -> float:
+    return float(np.sum((np.nan_to_num(shock[:-1]) / G) ** 4 * np.diff(distance)))
+
+
+def closed_loop(routes: Sequence[str], planners: dict[str, VelocityPlanner], *, miles: float = 2.0, seed: int = 3,
+                preset: str = "thesis", progress: Progress = _quiet) -> list[ClosedLoopScore]:
+    """Drive each route with speed limits alone and with each planner in the loop (a
+    :class:`~learn2drive.speed.online.LivePlanner` fed the raw IMU every 10 ms), and replay the same
+    planners over the map of the human's drive: does the map-based evaluation predict the loop?"""
+    from learn2drive.sim import simulate
+    from learn2drive.shock import vdv
+    from learn2drive.speed.online import LivePlanner
+
+    rows = []
+    for route in routes:
+        progress(f"closed loop on {route}: human map, limits alone")
+        road = RoughnessMap.from_shock(extract_shock(simulate(route, miles, seed, lasers=0), preset=preset))
+        base_replay = replay(road, None)
+        base_run = extract_shock(simulate(route, miles, seed, lasers=0, driver="limit"), preset=preset)
+        base_l4, base_vdv = _l4_per_m(base_run.shock, base_run.distance), vdv(base_run.shock, base_run.fs)
+        for label, planner in planners.items():
+            progress(f"closed loop on {route}: {label}")
+            run = extract_shock(simulate(route, miles, seed, lasers=0, driver=LivePlanner(planner, preset=preset)),
+                                preset=preset)
+            rep = replay(road, planner)
+            rows.append(ClosedLoopScore(
+                route, label, run.t[-1] / base_run.t[-1], _l4_per_m(run.shock, run.distance) / base_l4,
+                vdv(run.shock, run.fs) / base_vdv, rep.completion_time / base_replay.completion_time,
+                _l4_per_m(rep.shock, road.position) / _l4_per_m(base_replay.shock, road.position),
+                rep.vdv() / base_replay.vdv()))
+    return rows
+
+
 # -- real data -----------------------------------------------------------------------------------------
 @dataclasses.dataclass
 class RealResult:
@@ -354,7 +405,7 @@ def real_data(data: str | Path, *, preset: str | FilterSpec = "thesis", train_fr
 
 
 __all__ = [
-    "EventResult", "FilterResponseResult", "FitExperiment", "RealResult", "Road", "Score", "SlowdownResult",
-    "TradeoffResult", "events", "filter_response", "fit_experiment", "frontier", "load_drive", "real_data",
+    "ClosedLoopScore", "EventResult", "FilterResponseResult", "FitExperiment", "RealResult", "Road", "Score", "SlowdownResult",
+    "TradeoffResult", "closed_loop", "events", "filter_response", "fit_experiment", "frontier", "load_drive", "real_data",
     "road_from_drive", "route_table", "tradeoff", "where_slowed",
 ]
