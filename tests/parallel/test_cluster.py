@@ -67,3 +67,11 @@ def test_connecting_by_address_sees_the_running_workers(dask_client):
         info = describe(client)
     assert info["scheduler"] == address
     assert info["n_workers"] == 2 and info["threads"] == 2
+
+
+def test_local_worker_processes_keep_opencv_to_one_thread():
+    import cv2
+
+    with client_for("local", n_workers=1) as client:
+        threads = client.run(cv2.getNumThreads)
+    assert list(threads.values()) == [1]

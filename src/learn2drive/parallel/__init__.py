@@ -6,9 +6,10 @@ keeps each result in its own file; :class:`DistributedKMeans` clusters descripto
 them; :mod:`learn2drive.parallel.jobs` runs the heavy stages of the other parts through these.
 """
 
-from learn2drive.parallel.cluster import SCHEDULER_ENV, client_for, describe, get_client, machine_cores, resolve_scheduler
+from learn2drive.parallel.cluster import (SCHEDULER_ENV, client_for, describe, get_client, limit_worker_threads,
+                                         machine_cores, resolve_scheduler)
 from learn2drive.parallel.kmeans import DistributedKMeans
 from learn2drive.parallel.shards import CODECS, Codec, ShardError, map_shards, shard_path
 
 __all__ = ["CODECS", "Codec", "DistributedKMeans", "SCHEDULER_ENV", "ShardError", "client_for", "describe",
-           "get_client", "machine_cores", "map_shards", "resolve_scheduler", "shard_path"]
+           "get_client", "limit_worker_threads", "machine_cores", "map_shards", "resolve_scheduler", "shard_path"]

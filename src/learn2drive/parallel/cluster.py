@@ -18,7 +18,7 @@ import re
 from collections.abc import Iterator
 
 import dask.system
-from distributed import Client
+from distributed import Client, WorkerPlugin
 
 from learn2drive.errors import ParameterError
 
@@ -54,11 +54,29 @@ def resolve_scheduler(scheduler: str | None = None) -> str:
     return value
 
 
+class OneThreadPerWorker(WorkerPlugin):
+    """Keep OpenCV to one thread in each worker process (Dask's nanny already does so for OpenMP, MKL
+    and OpenBLAS), so that N single-threaded workers use N cores, not N x cores."""
+
+    name = "learn2drive-one-thread"
+
+    def setup(self, worker) -> None:
+        import cv2
+
+        cv2.setNumThreads(1)
+
+
+def limit_worker_threads(client: Client) -> None:
+    """Register :class:`OneThreadPerWorker` on ``client``'s cluster (also for workers that join later)."""
+    client.register_plugin(OneThreadPerWorker())
+
+
 def get_client(scheduler: str | None = None, *, n_workers: int | None = None, timeout: float = 10.0) -> Client:
     """A Dask client for ``scheduler`` (see :func:`resolve_scheduler`).
 
     For a local mode a new cluster of ``n_workers`` (default: :func:`machine_cores`) single-threaded
-    workers is started and owned by the client: ``client.close()`` shuts it down. For an address the
+    workers is started and owned by the client: ``client.close()`` shuts it down; worker processes
+    (``"local"``) get :class:`OneThreadPerWorker`. For an address the
     running cluster is used as it is; ``n_workers`` must then be None. ``timeout`` (s) bounds the wait
     for a remote scheduler.
     """
@@ -68,7 +86,10 @@ def get_client(scheduler: str | None = None, *, n_workers: int | None = None, ti
     if mode in LOCAL_MODES:
         workers = int(n_workers) if n_workers is not None else machine_cores()
         # Client starts (and on close() stops) the LocalCluster itself.
-        return Client(n_workers=workers, threads_per_worker=1, processes=(mode == "local"), dashboard_address=None)
+        client = Client(n_workers=workers, threads_per_worker=1, processes=(mode == "local"), dashboard_address=None)
+        if mode == "local":
+            limit_worker_threads(client)
+        return client
     if n_workers is not None:
         raise ParameterError(f"n_workers applies to a local cluster only; {mode} has the workers it has")
     return Client(mode, timeout=timeout)
