@@ -14,7 +14,8 @@ reversing) or with zero shock the reading says nothing about the road, so v* is 
 constraint). A NaN shock or speed raises by default (``nan_policy="raise"``); with
 ``nan_policy="hold"`` the planner holds its previous speed (never accelerates on blind data). When the
 limit is below the floor the limit wins: the floor guards against stalling on shock, not against a
-lower legal limit.
+lower legal limit. With no limit at all (``speed_limit=inf`` and none per sample) the plan is +inf
+until the first shock above alpha: give the road's limit.
 
 :meth:`VelocityPlanner.step` (online, one reading at a time) and :meth:`VelocityPlanner.plan` (a whole
 drive, compiled with numba) run the same compiled step function and agree sample for sample.
