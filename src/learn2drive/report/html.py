@@ -32,7 +32,7 @@ td,th{border:1px solid #ccc;padding:.25em .6em;text-align:left;vertical-align:to
 th{background:#f2f2f2}td.num{text-align:right;font-variant-numeric:tabular-nums}
 .produced{color:#176c2a}.unsupported{color:#8a6100}.failed{color:#b00020}
 figure{margin:1em 0}figure img{max-width:100%;border:1px solid #eee}figcaption{font-size:.92em;color:#444}
-pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.85em}.meta{color:#555;font-size:.92em}
+.wide{overflow-x:auto;max-width:100%}pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.85em}.meta{color:#555;font-size:.92em}
 """
 
 
@@ -80,7 +80,7 @@ def _table(columns, rows, numeric_from: int = 1) -> str:
     body = "".join("<tr>" + "".join(f'<td class="num">{_e(c)}</td>' if j >= numeric_from and
                                     isinstance(c, (int, float)) else f"<td>{_e(c)}</td>" for j, c in enumerate(r))
                    + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    return f'<div class="wide"><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>'
 
 
 def _image(path: Path, caption: str) -> str:

@@ -124,7 +124,7 @@ class Experiment:
         if not self.needs:
             return None
         if data is None:
-            return f"needs real data ({', '.join(self.needs)}); run `learn2drive reproduce --data DIR`"
+            return f"needs real data: {', '.join(self.needs)} (give --data DIR)"
         if DRIVE in self.needs and resolve_need(data, DRIVE) is None:
             return (f"needs --data to be one log (KITTI raw drive, ROS 1/2 bag, MCAP, comma2k19 segment, ...); "
                     f"{data} is not one")
