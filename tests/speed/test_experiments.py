@@ -102,3 +102,13 @@ def test_cli_bad_drive_is_one_clear_line(tmp_path, capsys):
     assert main(["speed", "fit", "--drive", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "no such file" in err and "Traceback" not in err
+
+
+def test_cli_tradeoff_prints_the_route_table(tmp_path, capsys):
+    argv = ["speed", "tradeoff", "--miles", "0.3", "--betas", "3", "--routes", "easy", "mountain", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "L4_change_%" in out and "limits alone" in out and "fig. 2.7 sweep: 2 routes x 3 beta values" in out
+    data = json.loads((tmp_path / "fig_2_7_tradeoff.json").read_text())
+    assert {r["route"] for r in data["rows"]} == {"easy", "mountain"}
+    assert (tmp_path / "fig_2_7_tradeoff.png").exists()
