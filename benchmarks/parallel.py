@@ -37,12 +37,13 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")  # before distributed is imported: no INFO lines
 
-from learn2drive.io import shared_data_root
-from learn2drive.parallel import DistributedKMeans, get_client, limit_worker_threads
-from learn2drive.parallel import jobs
-from learn2drive.parallel.shards import map_shards
+import numpy as np  # noqa: E402
+
+from learn2drive.io import shared_data_root  # noqa: E402
+from learn2drive.parallel import DistributedKMeans, get_client, jobs, limit_worker_threads  # noqa: E402
+from learn2drive.parallel.shards import map_shards  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "parallel.json"
 VIDEO = "video/driving/solidWhiteRight.mp4"
