@@ -13,6 +13,7 @@ from pathlib import Path
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save
 from learn2drive.report.registry import Experiment, Outcome, Table, register
+from learn2drive.report.runner import count_stage
 
 EXPERIMENTS = "learn2drive.camera.experiments"
 NEEDS = ("images/vehicles/train", "images/vehicles/test")
@@ -48,7 +49,7 @@ def run_table(data, out: Path, seed: int, quick: bool) -> Outcome:
     p = table_params(quick)
     configs = [dataclasses.replace(PRESETS[n], seed=seed) for n in p["rows"]]
     train, test = _folders(data)
-    res = table_5_1(train, test, configs)
+    res = table_5_1(train, test, configs, progress=count_stage("Table 5.1 rows and descriptors"))
     metrics = {}
     rows = []
     for name, r in zip(p["rows"], res.rows):
@@ -94,7 +95,7 @@ def run_learning_curve(data, out: Path, seed: int, quick: bool) -> Outcome:
     from learn2drive.camera.experiments import PRESETS, learning_curve
 
     cfg = dataclasses.replace(PRESETS[curve_params(quick)["preset"]], seed=seed)
-    curve = learning_curve(*_folders(data), cfg)
+    curve = learning_curve(*_folders(data), cfg, progress=count_stage("training sizes"))
     return _curve_outcome(curve, figures.fig_5_7([curve]), out, "learning_curve",
                           "Fig. 5.7 counterpart: mean per-class error vs training examples, log-log.", data,
                           {"error_factor_per_doubling": curve.doubling_factor(),
@@ -112,7 +113,7 @@ def run_segment_size(data, out: Path, seed: int, quick: bool) -> Outcome:
     from learn2drive.camera.experiments import PRESETS, segment_size_curve
 
     cfg = dataclasses.replace(PRESETS[curve_params(quick)["preset"]], seed=seed)
-    curve = segment_size_curve(*_folders(data), cfg)
+    curve = segment_size_curve(*_folders(data), cfg, progress=count_stage("segment sizes"))
     acc = [r.score.mean for r in curve.runs]
     return _curve_outcome(curve, figures.fig_5_8(curve), out, "segment_size",
                           "Fig. 5.8 counterpart: accuracy vs segment size (test crops shrunk first).", data,
@@ -129,7 +130,7 @@ def run_label_noise(data, out: Path, seed: int, quick: bool) -> Outcome:
     from learn2drive.camera.experiments import PRESETS, label_noise_curve
 
     cfg = dataclasses.replace(PRESETS[curve_params(quick)["preset"]], seed=seed)
-    curve = label_noise_curve(*_folders(data), cfg)
+    curve = label_noise_curve(*_folders(data), cfg, progress=count_stage("noise rates"))
     acc = [r.score.mean for r in curve.runs]
     return _curve_outcome(curve, figures.fig_5_9(curve), out, "label_noise",
                           "Fig. 5.9 counterpart: test accuracy vs the fraction of training labels flipped.", data,
@@ -164,3 +165,53 @@ register(Experiment(
     name="camera.fig5_4_codebook", title="The codebook's centres as image patches", thesis="Fig. 5.4",
     thesis_data="K = 5000 centres from Junior's camera windows", run=run_codebook,
     modules=_modules("codebook_patches"), needs=NEEDS[:1], params=codebook_params))
+
+
+def run_teacher(data, out: Path, seed: int, quick: bool) -> Outcome:
+    """The laser teacher on the KITTI object frames: segment, classify, project the car boxes into
+    the camera; compared with KITTI's lidar-assisted 2-D car labels."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from learn2drive.camera.teacher import CameraModel, box_iou, teach_frame
+    from learn2drive.io.kitti import read_object_frame
+
+    base = Path(data) / "lidar" / "kitti_object" / "data" / "object" / "training"
+    ids = sorted(int(p.stem) for p in (base / "velodyne").glob("*.bin"))
+    fig, axes = plt.subplots(len(ids), 1, figsize=(10, 3.2 * len(ids)), squeeze=False, constrained_layout=True)
+    ious, rows, found, labelled_total = [], [], 0, 0
+    for ax, f in zip(axes[:, 0], ids):
+        fr = read_object_frame(base, f)
+        image = fr.load_image()
+        cam = CameraModel.from_kitti(fr.calib, (image.shape[1], image.shape[0]))
+        res = teach_frame(fr.points.xyz, cam, seed=seed)
+        labelled = [b.box2d for b in fr.boxes if b.label == "Car"]
+        best = [max((box_iou(c, b) for c in res.car_boxes), default=0.0) for b in labelled]
+        ious += best
+        found += len(res.car_boxes)
+        labelled_total += len(labelled)
+        rows.append([f"{f:06d}", len(res.clusters), len(res.car_boxes), len(labelled),
+                     ", ".join(f"{v:.2f}" for v in best) or "-"])
+        ax.imshow(image, cmap="gray" if image.ndim == 2 else None)
+        for b in labelled:
+            ax.add_patch(Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="yellow", ls="--", lw=1.5))
+        for b in res.car_boxes:
+            ax.add_patch(Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="lime", lw=1.5))
+        ax.set_title(f"frame {f:06d}: laser car boxes (green) and KITTI's car labels (yellow, dashed)", fontsize=9)
+        ax.set_axis_off()
+    metrics = {"frames": len(ids), "laser_car_boxes": found, "labelled_cars": labelled_total,
+               "mean_best_iou": float(sum(ious) / len(ious)) if ious else None,
+               "labelled_cars_found_iou_0_5": sum(v >= 0.5 for v in ious)}
+    return Outcome(metrics=metrics,
+                   figures=[(save(fig, out, "teacher"),
+                             "Figs. 5.1 / 5.3 counterpart: the laser teacher's car boxes projected into the camera.")],
+                   tables=[Table("laser teacher per frame", ["frame", "clusters", "laser car boxes", "labelled cars",
+                                                             "best IoU per labelled car"], rows)],
+                   data=[str(base)])
+
+
+register(Experiment(
+    name="camera.fig5_3_teacher", title="The laser teacher: car boxes projected into the camera", thesis="Figs. 5.1, 5.3",
+    thesis_data="Junior's Velodyne and camera logs", run=run_teacher,
+    modules=("learn2drive.camera.teacher:teach_frame", "learn2drive.io.kitti:read_object_frame"),
+    needs=("lidar/kitti_object",), params=lambda quick: {}))

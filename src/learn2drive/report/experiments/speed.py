@@ -295,3 +295,40 @@ register(Experiment(
     thesis_data="four desert routes (2004 and 2005 Grand Challenge, two near Phoenix)", run=run_tradeoff,
     modules=_modules("tradeoff", "route_table", "fit_experiment"), references=thesis.SPEED_TRADEOFF,
     params=tradeoff_params))
+
+
+# -- beyond the thesis: the planner in the loop --------------------------------------------------------
+def loop_params(quick: bool) -> dict:
+    return {"routes": [TEACHER] if quick else [TEACHER, "rough"], "miles": 1.0 if quick else 2.0,
+            "alpha_g": 0.25, "beta_mph_s": 1.0}
+
+
+def run_closed_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
+    """The race planner driving the simulator live (causal filter, raw IMU every 10 ms) against the
+    thesis's map replay of the same planner: does the offline evaluation predict the loop?"""
+    import dataclasses
+
+    from learn2drive.report.runner import stage
+    from learn2drive.speed import experiments as ex
+    from learn2drive.speed.model import VelocityPlanner
+
+    p = loop_params(quick)
+    planner = VelocityPlanner.from_thesis_units(p["alpha_g"], p["beta_mph_s"])
+    rows = ex.closed_loop(p["routes"], {"race (0.25 G, 1 mph/s)": planner}, miles=p["miles"], seed=seed + 2,
+                          progress=stage)
+    table = [dataclasses.asdict(r) for r in rows]
+    metrics = {}
+    for r in rows:
+        metrics[f"{r.route}: loop L4 change %"] = 100 * (r.loop_l4_ratio - 1)
+        metrics[f"{r.route}: replay L4 change %"] = 100 * (r.replay_l4_ratio - 1)
+        metrics[f"{r.route}: loop time change %"] = 100 * (r.loop_time_ratio - 1)
+        metrics[f"{r.route}: replay time change %"] = 100 * (r.replay_time_ratio - 1)
+    return Outcome(metrics=metrics, tables=[_table("closed loop vs map replay, relative to speed limits alone", table)],
+                   data=[f"learn2drive.sim routes {', '.join(p['routes'])}, {p['miles']:g} mi, seed {seed + 2}"],
+                   notes=["L4 is per metre here (sum of shock^4 x distance) so that runs at different speeds compare."])
+
+
+register(Experiment(
+    name="speed.closed_loop", title="Beyond the thesis: the planner driving live vs the map replay",
+    thesis="sec. 2.5.2 (evaluation method)", thesis_data="map replay only", run=run_closed_loop,
+    modules=_modules("closed_loop"), params=loop_params))
