@@ -113,10 +113,9 @@ def test_numba_kernel_equals_numpy(seed, a, upsilon, omega):
     a = np.asarray(a)
     want = _kernel.patch_scores_numpy(points, offsets, a, upsilon, omega)
     got = _kernel.patch_scores(points, offsets, a, upsilon, omega, np.inf, np.nan)
-    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
-    pairs = _kernel.build_pairs(points, offsets)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)  # fast exponent paths: a few ulp
     penalty = _kernel.point_penalty(points, a)
-    cached = _kernel.pair_scores(*pairs, offsets, penalty, a, upsilon, omega, np.nan)
+    cached = _kernel.PairTerms(points, offsets).scores(penalty, a, upsilon, omega, np.nan)
     np.testing.assert_allclose(cached, want, rtol=1e-5, atol=1e-6)  # float32 pair cache
 
 
@@ -126,9 +125,8 @@ def test_numba_kernel_equals_numpy_with_xy_radius(radius):
     a = np.asarray(Z_ONLY)
     want = _kernel.patch_scores_numpy(points, offsets, a, 1.2, 4, radius, 0.0)
     got = _kernel.patch_scores(points, offsets, a, 1.2, 4, radius, 0.0)
-    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
-    pairs = _kernel.build_pairs(points, offsets, radius)
-    cached = _kernel.pair_scores(*pairs, offsets, np.zeros(len(points)), a, 1.2, 4, 0.0)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)  # fast exponent paths: a few ulp
+    cached = _kernel.PairTerms(points, offsets, radius).scores(np.zeros(len(points)), a, 1.2, 4, 0.0)
     np.testing.assert_allclose(cached, want, rtol=1e-5, atol=1e-6)  # float32 pair cache
 
 

@@ -25,6 +25,22 @@ _MARGIN = 1e-12
 
 
 @njit(cache=True, inline="always")
+def _pow(x, e):
+    """``x ** e`` for x >= 0, without the libm call for the exponents the coordinate descent meets
+    most (it starts from 1 and moves in halving steps): 1, 2, 0.5, 1.5. Each fast path is monotone
+    in x, as the pruning needs, and within a few ulp of ``x ** e``."""
+    if e == 1.0:
+        return x
+    if e == 2.0:
+        return x * x
+    if e == 0.5:
+        return np.sqrt(x)
+    if e == 1.5:
+        return x * np.sqrt(x)
+    return x ** e
+
+
+@njit(cache=True, inline="always")
 def _push(heap, count, omega, value):
     """Keep the ``omega`` largest values seen in the min-heap ``heap[:count]``; return the new count."""
     if count < omega:
@@ -75,7 +91,7 @@ def point_penalty(points, a):
     n = points.shape[0]
     out = np.empty(n)
     for i in prange(n):
-        out[i] = a[6] * abs(points[i, 4]) ** a[7] + a[8] * abs(points[i, 5]) ** a[9]
+        out[i] = a[6] * _pow(abs(points[i, 4]), a[7]) + a[8] * _pow(abs(points[i, 5]), a[9])
     return out
 
 
@@ -109,17 +125,23 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                     dz = abs(zr - points[c, 2])
                     if dz <= limit:
                         break
+                    # Delta = ((gain - t_term) - xy_term) - pen, built term by term; each partial
+                    # value is an exact upper bound (the terms are >= 0 and rounding is monotone), so
+                    # a pair stops as soon as one cannot beat the heap's minimum
+                    gain = a[0] * _pow(dz, a[1])
+                    pen = pr + penalty[c]
+                    full = count == omega
+                    if full and gain - pen <= heap[0]:
+                        continue
+                    partial = gain - a[2] * _pow(abs(tr - points[c, 3]), a[3])
+                    if full and partial - pen <= heap[0]:
+                        continue
                     dx = xr - points[c, 0]
                     dy = yr - points[c, 1]
                     dxy = np.sqrt(dx * dx + dy * dy)
                     if dxy > max_dxy:
                         continue
-                    gain = a[0] * dz ** a[1]
-                    pen = pr + penalty[c]
-                    if count == omega and gain - pen <= heap[0]:
-                        continue  # an exact upper bound: rounding is monotone and the rest is >= 0
-                    dt = abs(tr - points[c, 3])
-                    delta = gain - a[2] * dt ** a[3] - a[4] * dxy ** a[5] - pen
+                    delta = partial - a[4] * _pow(dxy, a[5]) - pen
                     if count < omega or delta > heap[0]:
                         count = _push(heap, count, omega, delta)
                         if prune and count == omega:  # the heap's minimum rose: tighten the limit
@@ -205,27 +227,74 @@ def build_pairs(points, offsets, max_dxy=np.inf):
 
 
 @njit(cache=True, parallel=True)
-def pair_scores(pair_offsets, dz, dt, dxy, rows, cols, offsets, penalty, a, upsilon, omega, empty):
-    """R (eq. 3.3) for every patch from the pre-computed pairs of :func:`build_pairs`."""
+def powered(x, exponent):
+    """``x ** exponent`` element-wise into float32: one term of eq. 3.4 with a unit coefficient."""
+    out = np.empty(len(x), np.float32)
+    for i in prange(len(x)):
+        out[i] = _pow(np.float64(x[i]), exponent)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def pair_scores(pair_offsets, u_dz, u_dt, u_dxy, rows, cols, offsets, penalty, a1, a3, a5, upsilon, omega, empty):
+    """R (eq. 3.3) for every patch from pre-computed pairs (:func:`build_pairs`) whose three pair terms
+    are already raised to their exponents (:func:`powered`): ``Delta = a1 u_dz - a3 u_dt - a5 u_dxy -
+    (P_r + P_c)``. Changing a coefficient then costs no power at all, an exponent one pass of
+    :func:`powered` over one term; pairs come sorted by falling |dz|, so a patch stops at the first pair
+    whose ``a1 u_dz - 2 P_min`` cannot enter the heap."""
     n_patches = len(pair_offsets) - 1
     out = np.empty(n_patches)
-    prune = a[0] > 0.0 and a[1] > 0.0
     for k in prange(n_patches):
         heap = np.empty(max(omega, 1))
         count = 0
         start, stop = offsets[k], offsets[k + 1]
         p_min2 = 2.0 * penalty[start:stop].min() if stop > start else 0.0
         for j in range(pair_offsets[k], pair_offsets[k + 1]):
-            gain = a[0] * np.float64(dz[j]) ** a[1]
-            if prune and count == omega and gain - p_min2 <= heap[0] - _MARGIN * abs(heap[0]):
-                break  # |dz| only falls from here: no later pair can enter the heap
-            pen = penalty[rows[j]] + penalty[cols[j]]
-            if count == omega and gain - pen <= heap[0]:
-                continue
-            delta = gain - a[2] * np.float64(dt[j]) ** a[3] - a[4] * np.float64(dxy[j]) ** a[5] - pen
+            gain = a1 * np.float64(u_dz[j])
+            if count == omega:
+                if gain - p_min2 <= heap[0] - _MARGIN * abs(heap[0]):
+                    break  # |dz| only falls from here: no later pair can enter the heap
+                pen = penalty[rows[j]] + penalty[cols[j]]
+                if gain - pen <= heap[0]:
+                    continue
+                partial = gain - a3 * np.float64(u_dt[j])
+                if partial - pen <= heap[0]:
+                    continue
+            else:
+                pen = penalty[rows[j]] + penalty[cols[j]]
+                partial = gain - a3 * np.float64(u_dt[j])
+            delta = partial - a5 * np.float64(u_dxy[j]) - pen
             count = _push(heap, count, omega, delta)
         out[k] = _weighted_sum(heap, count, upsilon, empty)
     return out
+
+
+class PairTerms:
+    """The fit's pair cache: pairs built once, each term raised to an exponent at most once per value
+    tried (the current best's and the latest trial's are kept)."""
+
+    def __init__(self, points, offsets, max_dxy=np.inf, pairs=None):
+        self.offsets = offsets
+        self.pairs = build_pairs(points, offsets, max_dxy) if pairs is None else pairs
+        self._powered: dict[tuple[int, float], np.ndarray] = {}
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.pairs[0][-1])
+
+    def term(self, which: int, exponent: float) -> np.ndarray:
+        key = (which, float(exponent))
+        if key not in self._powered:
+            stale = [k for k in self._powered if k[0] == which]
+            if len(stale) >= 2:
+                del self._powered[stale[0]]
+            self._powered[key] = powered(self.pairs[1 + which], float(exponent))
+        return self._powered[key]
+
+    def scores(self, penalty, a, upsilon, omega, empty):
+        pair_offsets, _, _, _, rows, cols = self.pairs
+        return pair_scores(pair_offsets, self.term(0, a[1]), self.term(1, a[3]), self.term(2, a[5]), rows, cols,
+                           self.offsets, penalty, float(a[0]), float(a[2]), float(a[4]), upsilon, omega, empty)
 
 
 def patch_scores_numpy(points, offsets, a, upsilon, omega, max_dxy=np.inf, empty=np.nan):

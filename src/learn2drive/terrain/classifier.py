@@ -164,7 +164,7 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
         """Coordinate descent (3.7) on ``X``'s events; ``y`` (bool) overrides the labels
         ``X.ruggedness >= positive_threshold``. ``warm_start`` starts from the fitted parameters."""
         data, truth = self._fit_inputs(X, y)
-        pairs = _kernel.build_pairs(data.points, data.offsets, float(self._max_dxy))
+        pairs = _kernel.PairTerms(data.points, data.offsets, float(self._max_dxy))
         return self._fit_pairs(data, truth, pairs, warm_start=warm_start)
 
     def _fit_inputs(self, X: TerrainDataset, y):
@@ -191,8 +191,8 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
                 cache.clear()
                 a = np.ascontiguousarray(t[:10])
                 penalty = _kernel.point_penalty(data.points, a)
-                cache[key] = _kernel.pair_scores(*pairs, data.offsets, penalty, a, float(t[_UPSILON]),
-                                                 int(round(t[_OMEGA])), float(self._empty)).reshape(-1, 2)
+                cache[key] = pairs.scores(penalty, a, float(t[_UPSILON]), int(round(t[_OMEGA])),
+                                          float(self._empty)).reshape(-1, 2)
             r = cache[key]
             return best_threshold(signed_power(r[:, 0], t[_ZETA]) + signed_power(r[:, 1], t[_ZETA]), truth, self.lam)
 

@@ -77,7 +77,7 @@ class OnlineRoughnessLearner:
         if self._since_update < self.update_every or truth.sum() < self.min_positives or truth.all():
             return self
         shift = np.cumsum([0] + [p.n_points for p in self._parts[:-1]])
-        pairs = _concat_pairs(self._caches, shift)
+        pairs = _kernel.PairTerms(seen.points, seen.offsets, pairs=_concat_pairs(self._caches, shift))
         base = np.asarray(clf.increments if clf.increments is not None else DEFAULT_INCREMENTS, float)
         if not self.fitted:
             clf.set_params(n_sweeps=self.first_sweeps)
