@@ -54,7 +54,7 @@ def _run_name(spec: dict) -> str:
     return f"{spec['route']}-{float(spec['miles']):g}mi-seed{spec['seed']}"
 
 
-def simulate_route(spec: dict, *, lasers=None) -> "object":
+def simulate_route(spec: dict, *, lasers=None):
     """One simulated drive (:func:`learn2drive.sim.simulate`)."""
     from learn2drive.sim import simulate
 

@@ -77,7 +77,7 @@ def _read_npz(path: Path):
 
 
 def _write_json(result, path: Path) -> None:
-    text = json.dumps(result, allow_nan=True, sort_keys=False)
+    text = json.dumps(result)
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
 
