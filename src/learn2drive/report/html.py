@@ -122,7 +122,8 @@ def _experiment(entry: dict, out: Path) -> str:
         parts.append(f"<p class='meta'>Note: {_e(note)}</p>")
     m = result["machine"]
     parts.append(
-        f"<p class='meta'>Data: {_e('; '.join(outcome['data']) or 'simulator')}. "
+        f"<p class='meta'>Data: {_e('; '.join(outcome['data']) or 'simulator')} "
+        f"(the thesis: {_e(entry.get('thesis_data') or '-')}). "
         f"Took {result['duration_s']:.1f} s on {_e(m['node'])} ({_e(m['processor'])}, {m['cpu_count']} CPUs, "
         f"{_e(m['platform'])}, Python {_e(m['python'])}), started {_e(result['started_utc'])}"
         f"{'; kept from an earlier run' if status == 'resumed' else ''}.</p>")

@@ -23,10 +23,12 @@ MODULES = (f"{EXPERIMENTS}:prepare_stretch", f"{EXPERIMENTS}:fit_models", "learn
 
 
 def params(quick: bool) -> dict:
-    """The thesis's setting (10-mile train and test stretches, sec. 3.8) or a short one for the demo."""
+    """Train and test stretches of one kind of route, as the thesis took miles 60-70 and 70-80 of one
+    race route. The full setting is 3 miles each (the thesis: 10), sized so that the whole reproduce
+    stays within an hour on 2 shared cores; the quick one is for the demo."""
     if quick:
         return {"train": ["rough", 0.5], "test": ["rough", 0.5], "lasers": 2, "sweeps": 2, "max_points": 32}
-    return {"train": ["rough", 10.0], "test": ["mountain", 10.0], "lasers": 2, "sweeps": 6, "max_points": 48}
+    return {"train": ["rough", 3.0], "test": ["rough", 3.0], "lasers": 2, "sweeps": 4, "max_points": 48}
 
 
 @functools.lru_cache(maxsize=2)
