@@ -60,3 +60,72 @@ def test_cluster_kmeans_missing_file(tmp_path, capsys):
     assert main(["cluster", "kmeans", str(tmp_path / "none.npy"), "--k", "2", "--out", str(tmp_path / "c.npz"),
                  "--scheduler", "threads"]) == 2
     assert "none.npy" in capsys.readouterr().err
+
+
+def test_seed_ranges():
+    from learn2drive.parallel.cli import parse_seeds
+
+    assert parse_seeds("1-4,9") == [1, 2, 3, 4, 9]
+    assert parse_seeds("7") == [7]
+    for bad in ("4-1", "a", "-3"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse_seeds(bad)
+
+
+def test_descriptors_codebook_encode_from_the_command_line(tmp_path, dask_client, capsys):
+    import cv2
+
+    from learn2drive.parallel import jobs
+
+    rng = np.random.default_rng(1)
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i in range(6):
+        cv2.imwrite(str(folder / f"{i}.png"), cv2.GaussianBlur(rng.integers(0, 255, (64, 64), dtype=np.uint8), (0, 0), 1.5))
+    where = ["--scheduler", dask_client.scheduler.address]
+    assert main(["cluster", "descriptors", str(folder), "--shard-size", "4", "--out", str(tmp_path / "d"), *where]) == 0
+    assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["images-000000.npz", "images-000004.npz"]
+    assert main(["cluster", "codebook", str(tmp_path / "d"), "--k", "6", "--max-iter", "3",
+                 "--out", str(tmp_path / "cb.npz"), *where]) == 0
+    assert main(["cluster", "encode", str(folder), "--codebook", str(tmp_path / "cb.npz"), "--shard-size", "4",
+                 "--out", str(tmp_path / "codes"), *where]) == 0
+    assert "6 image vector(s) of 30 values in 2 shard(s)" in capsys.readouterr().out
+    with np.load(tmp_path / "cb.npz") as z:
+        ref = jobs.fit_codebook(sorted(str(p) for p in (tmp_path / "d").glob("*.npz")), 6, seed=0, max_iter=3)
+        assert z["centres"].tobytes() == ref.cluster_centers_.tobytes()
+
+
+def test_patch_sets_from_the_command_line(tmp_path, capsys):
+    import cv2
+
+    rng = np.random.default_rng(2)
+    world = cv2.GaussianBlur(rng.integers(0, 255, (160, 200), dtype=np.uint8), (0, 0), 2.0)
+    folder = tmp_path / "video"
+    folder.mkdir()
+    for i in range(10):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), world[i:i + 100, 2 * i:2 * i + 120])
+    assert main(["cluster", "patch-sets", str(folder), "--frames-per-shard", "5", "--out", str(tmp_path / "ps"),
+                 "--scheduler", "threads", "--workers", "2"]) == 0
+    assert "in 2 shard(s)" in capsys.readouterr().out
+    assert len(list((tmp_path / "ps").glob("*.npz"))) == 2
+
+
+def test_label_needs_drives_or_routes(tmp_path, capsys):
+    assert main(["cluster", "label", "--out", str(tmp_path), "--scheduler", "threads"]) == 2
+    assert "either logged drives or --route" in capsys.readouterr().err
+
+
+def test_images_must_exist(tmp_path, capsys):
+    assert main(["cluster", "descriptors", str(tmp_path / "none"), "--out", str(tmp_path / "d"),
+                 "--scheduler", "threads"]) == 2
+    assert "no such image file or folder" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_simulate_and_label_from_the_command_line(tmp_path, capsys):
+    assert main(["cluster", "simulate", "--route", "easy", "--miles", "0.02", "--seeds", "1-2", "--lasers", "0",
+                 "--out", str(tmp_path / "sim"), "--scheduler", "threads", "--workers", "2"]) == 0
+    assert sorted(p.name for p in (tmp_path / "sim").iterdir()) == ["easy-0.02mi-seed1.mcap", "easy-0.02mi-seed2.mcap"]
+    assert main(["cluster", "label", "--route", "rough", "--miles", "0.03", "--seeds", "3",
+                 "--out", str(tmp_path / "lab"), "--scheduler", "threads"]) == 0
+    assert "labelled event(s) in 1 drive(s)" in capsys.readouterr().out

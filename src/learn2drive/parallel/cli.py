@@ -1,4 +1,6 @@
-"""``learn2drive cluster ...``: see where work would run; k-means over descriptor shards on it.
+"""``learn2drive cluster ...``: see where work would run, and run the heavy stages on it, one shard
+per drive, video window or image batch, one result file per shard in ``--out`` (a rerun skips
+finished shards).
 
 Other parts' commands take the same ``--scheduler`` / ``--workers`` options through
 :func:`add_scheduler_option` and open the client with :func:`client_from_args`.
@@ -14,8 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from learn2drive.errors import ParameterError
+from learn2drive.parallel import jobs
 from learn2drive.parallel.cluster import LOCAL_MODES, SCHEDULER_ENV, client_for, describe, resolve_scheduler
 from learn2drive.parallel.kmeans import DistributedKMeans
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
 
 def _positive_int(text: str) -> int:
@@ -38,6 +43,37 @@ def add_scheduler_option(parser: argparse.ArgumentParser) -> None:
                        help="workers of the local cluster (default: one per core); not with an address")
 
 
+def parse_seeds(text: str) -> list[int]:
+    """``"1-4,9"`` -> ``[1, 2, 3, 4, 9]``."""
+    seeds = []
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        try:
+            a, b = int(lo), int(hi or lo)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"seeds must look like 1-8 or 1,5,9, not {text!r}") from None
+        if a < 0 or b < a:
+            raise argparse.ArgumentTypeError(f"bad seed range {part!r}")
+        seeds.extend(range(a, b + 1))
+    return seeds
+
+
+def image_paths(items: list[str]) -> list[str]:
+    """Image files given, and those under folders given (sorted by path)."""
+    out = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            out.extend(str(p) for p in sorted(path.rglob("*")) if p.suffix.lower() in IMAGE_SUFFIXES)
+        elif path.is_file():
+            out.append(str(path))
+        else:
+            raise ParameterError(f"{item}: no such image file or folder")
+    if not out:
+        raise ParameterError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(items)}")
+    return out
+
+
 def client_from_args(args):
     """``with client_from_args(args) as client:`` for a parser given :func:`add_scheduler_option`."""
     return client_for(args.scheduler, n_workers=args.workers)
@@ -52,6 +88,57 @@ def register(sub) -> None:
     info.add_argument("--json", action="store_true", help="print as JSON")
     info.set_defaults(func=run_info)
 
+    sim = csub.add_parser("simulate", help="simulate many routes, one MCAP file per drive")
+    _route_options(sim)
+    sim.add_argument("--lasers", type=int, default=None, help="lasers per car (default: the preset's; 0: none)")
+    add_scheduler_option(sim)
+    sim.set_defaults(func=run_simulate)
+
+    lab = csub.add_parser("label", help="terrain patches labelled by shock, one .npz per drive "
+                                        "(simulated routes, or logged drives given as paths)")
+    lab.add_argument("drives", nargs="*", help="logged drives (any readable format); else --route/--seeds")
+    _route_options(lab, required=False)
+    lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car (default 2)")
+    add_scheduler_option(lab)
+    lab.set_defaults(func=run_label)
+
+    ps = csub.add_parser("patch-sets", help="patch sets of videos or image folders, one .npz per video or window")
+    ps.add_argument("videos", nargs="+")
+    ps.add_argument("--out", required=True, type=Path)
+    ps.add_argument("--frames-per-shard", type=_positive_int, default=None,
+                    help="cut each video into windows of this many frames (tracks end at window edges)")
+    ps.add_argument("--mask", default=None, help="region mask image (nonzero = valid)")
+    ps.add_argument("--pattern", default="*", help="file pattern inside an image folder")
+    add_scheduler_option(ps)
+    ps.set_defaults(func=run_patch_sets)
+
+    de = csub.add_parser("descriptors", help="keypoint descriptors of images, one .npz per shard of images")
+    de.add_argument("images", nargs="+", help="image files or folders")
+    de.add_argument("--shard-size", type=_positive_int, default=500)
+    de.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift")
+    de.add_argument("--out", required=True, type=Path)
+    add_scheduler_option(de)
+    de.set_defaults(func=run_descriptors)
+
+    cb = csub.add_parser("codebook", help="k-means codebook over descriptor shards from `cluster descriptors`")
+    cb.add_argument("shards", nargs="+", help="the .npz files (or their folder)")
+    cb.add_argument("--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)")
+    cb.add_argument("--max-iter", type=_positive_int, default=100)
+    cb.add_argument("--seed", type=int, default=0)
+    cb.add_argument("--out", required=True, type=Path, help="the centres (.npz)")
+    add_scheduler_option(cb)
+    cb.set_defaults(func=run_codebook)
+
+    en = csub.add_parser("encode", help="pyramid codes of images against a codebook, one .npz per shard")
+    en.add_argument("images", nargs="+", help="image files or folders")
+    en.add_argument("--codebook", required=True, type=Path, help="centres from `cluster codebook` or `cluster kmeans`")
+    en.add_argument("--shard-size", type=_positive_int, default=500)
+    en.add_argument("--coding", choices=("triangle", "probabilistic"), default="triangle")
+    en.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift")
+    en.add_argument("--out", required=True, type=Path)
+    add_scheduler_option(en)
+    en.set_defaults(func=run_encode)
+
     km = csub.add_parser("kmeans", help="a k-means codebook over descriptor shards (.npy / .npz), data left in place")
     km.add_argument("shards", nargs="+", help="shard files, read by the workers (a shared file system on a cluster)")
     km.add_argument("--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)")
@@ -61,6 +148,118 @@ def register(sub) -> None:
     km.add_argument("--out", required=True, type=Path, help="where to write the centres (.npz)")
     add_scheduler_option(km)
     km.set_defaults(func=run_kmeans)
+
+
+def _route_options(p, *, required: bool = True) -> None:
+    p.add_argument("--route", required=required, help="simulator route preset (easy, mountain, rough, flat)")
+    p.add_argument("--miles", type=float, default=1.0, help="miles per drive (default 1)")
+    p.add_argument("--seeds", type=parse_seeds, default=None, required=required, help="one drive per seed: 1-8 or 1,5,9")
+    p.add_argument("--out", required=True, type=Path)
+
+
+def _say(text: str) -> None:
+    print(f"[cluster] {text}", file=sys.stderr, flush=True)
+
+
+def _runs(args) -> list[dict]:
+    return [{"route": args.route, "miles": args.miles, "seed": s} for s in args.seeds]
+
+
+def run_simulate(args) -> int:
+    with client_from_args(args) as client:
+        _say(f"simulating {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
+        paths = jobs.simulate_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
+    print(f"{len(paths)} drive(s) in {args.out}")
+    return 0
+
+
+def run_label(args) -> int:
+    if bool(args.drives) == bool(args.route or args.seeds):
+        raise ParameterError("give either logged drives or --route with --seeds, not both or neither")
+    if not args.drives and not (args.route and args.seeds):
+        raise ParameterError("--route and --seeds go together")
+    with client_from_args(args) as client:
+        if args.drives:
+            _say(f"labelling {len(args.drives)} drive(s) on {client.scheduler.address}")
+            sets = jobs.label_drives([str(Path(d).resolve()) for d in args.drives], args.out, client, progress=True)
+        else:
+            _say(f"simulating and labelling {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
+            sets = jobs.label_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
+    print(f"{sum(len(d) for d in sets)} labelled event(s) in {len(sets)} drive(s) -> {args.out}")
+    return 0
+
+
+def run_patch_sets(args) -> int:
+    videos = [str(Path(v).resolve()) for v in args.videos]
+    mask = str(Path(args.mask).resolve()) if args.mask else None
+    with client_from_args(args) as client:
+        _say(f"patch sets of {len(videos)} video(s) on {client.scheduler.address}")
+        sets = jobs.extract_patch_sets(videos, args.out, client, frames_per_shard=args.frames_per_shard, mask=mask,
+                                       pattern=args.pattern, progress=True)
+    print(f"{sum(s.n_sets for s in sets)} patch set(s), {sum(len(s.set_ids) for s in sets)} patches "
+          f"in {len(sets)} shard(s) -> {args.out}")
+    return 0
+
+
+def _extractor(descriptor: str):
+    from learn2drive.camera.descriptors import DescriptorExtractor
+
+    return DescriptorExtractor(descriptor=descriptor)
+
+
+def run_descriptors(args) -> int:
+    shards = jobs.image_shards(image_paths(args.images), args.shard_size)
+    with client_from_args(args) as client:
+        _say(f"descriptors of {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on "
+             f"{client.scheduler.address}")
+        files = jobs.extract_descriptors(shards, args.out, client, extractor=_extractor(args.descriptor), progress=True)
+    print(f"{len(files)} descriptor shard(s) -> {args.out}")
+    return 0
+
+
+def _shard_files(items: list[str]) -> list[str]:
+    files = []
+    for item in items:
+        path = Path(item)
+        files.extend(str(p.resolve()) for p in (sorted(path.glob("*.npz")) if path.is_dir() else [path]))
+    missing = [f for f in files if not Path(f).is_file()]
+    if missing or not files:
+        raise ParameterError(f"shard file(s) not found: {', '.join(missing[:5]) or ', '.join(items)}")
+    return files
+
+
+def _save_centres(path: Path, centres: np.ndarray, **extra) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as fh:
+        np.savez(fh, centres=centres, **extra)
+
+
+def run_codebook(args) -> int:
+    files = _shard_files(args.shards)
+    with client_from_args(args) as client:
+        _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
+        book = jobs.fit_codebook(files, args.k, client, seed=args.seed, max_iter=args.max_iter)
+    _save_centres(args.out, book.cluster_centers_)
+    print(f"{book.n_descriptors_fit_} descriptors, {args.k} centres, inertia {book.inertia_:.6g} -> {args.out}")
+    return 0
+
+
+def run_encode(args) -> int:
+    from learn2drive.camera.coding import PyramidCoder
+
+    try:
+        with np.load(args.codebook, allow_pickle=False) as z:
+            centres = z["centres"]
+    except (OSError, KeyError, ValueError) as exc:
+        raise ParameterError(f"{args.codebook}: not a codebook file with 'centres' ({exc})") from None
+    shards = jobs.image_shards(image_paths(args.images), args.shard_size)
+    with client_from_args(args) as client:
+        _say(f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on {client.scheduler.address}")
+        codes = jobs.encode_images(shards, centres, args.out, client, extractor=_extractor(args.descriptor),
+                                   coder=PyramidCoder(coding=args.coding), progress=True)
+    print(f"{sum(len(c['codes']) for c in codes)} image vector(s) of {codes[0]['codes'].shape[1]} values "
+          f"in {len(codes)} shard(s) -> {args.out}")
+    return 0
 
 
 def run_info(args) -> int:
@@ -86,9 +285,7 @@ def run_kmeans(args) -> int:
         print(f"[cluster] k-means K={args.k} over {len(args.shards)} shard(s) on {client.scheduler.address}",
               file=sys.stderr, flush=True)
         model.fit([str(Path(s).resolve()) for s in args.shards], client=client, array_key=args.array_key)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with open(args.out, "wb") as fh:
-        np.savez(fh, centres=model.cluster_centers_, counts=model.counts_)
+    _save_centres(args.out, model.cluster_centers_, counts=model.counts_)
     print(f"{model.n_samples_} points, {args.k} centres, {model.n_iter_} iteration(s), inertia {model.inertia_:.6g}"
           f" -> {args.out}")
     return 0
