@@ -14,6 +14,7 @@ import pytest
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.parallel import Codec, ShardError, map_shards, shard_path
+from learn2drive.parallel import shards as shards_module
 from tests.parallel import _tasks
 
 SHARDS = {f"drive-{i:02d}": (100 + i, 50 + 7 * i) for i in range(8)}
@@ -139,8 +140,12 @@ def test_bad_format_and_result(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_killing_a_worker_mid_run_gives_the_same_result(tmp_path, dask_client):
-    """SIGKILL one worker process while shards run: Dask reruns its shard, the result is unchanged."""
+@pytest.mark.parametrize("scatter", [False, True])
+def test_killing_a_worker_mid_run_gives_the_same_result(tmp_path, dask_client, monkeypatch, scatter):
+    """SIGKILL one worker process while shards run: Dask reruns its shard, the result is unchanged,
+    whether the shared kwargs travelled in the graph or were scattered to every worker."""
+    if scatter:
+        monkeypatch.setattr(shards_module, "SCATTER_BYTES", 0)
     shards = {f"s{i:02d}": 20 + i for i in range(12)}
     expected = map_shards(_tasks.slow_square, shards, tmp_path / "serial")
     victim = dask_client.run(os.getpid)[sorted(dask_client.scheduler_info()["workers"])[0]]

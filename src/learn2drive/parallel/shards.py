@@ -29,6 +29,9 @@ from dask.base import tokenize
 
 from learn2drive.errors import DataFormatError, Learn2DriveError, ParameterError
 
+#: ``kwargs`` larger than this are scattered to every worker instead of travelling in the task graph.
+SCATTER_BYTES = 8 * 2**20
+
 _KEY = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,200}$")
 _ARRAY = "__array__"  # npz member that marks a result that was a single array
 
@@ -152,7 +155,8 @@ def map_shards(func: Callable, shards: Mapping[str, Any] | Iterable[tuple[str, A
     out_dir : folder of the per-shard results (created).
     client : a :class:`distributed.Client`, or None to run here, in order.
     fmt : ``"npz"`` (a dict of arrays, or one array), ``"json"``, or a :class:`Codec`.
-    kwargs : the same keyword arguments for every shard; sent to the cluster once.
+    kwargs : the same keyword arguments for every shard; sent to the cluster once (large ones, over
+        :data:`SCATTER_BYTES`, straight to every worker).
     gather : return the results (read back from their files); False returns the file paths and leaves
         the data where it is (for large per-shard outputs that later stages read on the workers).
     progress : a tqdm progress bar on stderr.
@@ -198,8 +202,7 @@ def _run_on_cluster(client, func, pairs, paths, codec, kwargs, gather, results, 
             todo.append(i)
     if not todo:
         return
-    # kwargs travel once, as a task of their own: recomputed from the graph if its worker is lost
-    common = client.submit(dict, kwargs, key=f"shard-kwargs-{tokenize(kwargs)}") if kwargs else None
+    common = _share(client, kwargs) if kwargs else None
     name = getattr(func, "__name__", "shard")
     futures = {client.submit(run_shard, func, pairs[i][1], paths[i], codec, common, gather,
                              key=f"{name}-{pairs[i][0]}-{tokenize(func, pairs[i][1], paths[i], codec, gather)}"): i
@@ -212,6 +215,17 @@ def _run_on_cluster(client, func, pairs, paths, codec, kwargs, gather, results, 
             failures[i] = exc
         future.release()
         bar.update(1)
+
+
+def _share(client, kwargs: dict):
+    """``kwargs`` on the cluster once. Small: a task of their own in the graph (recomputed if its
+    worker is lost). Large: sent straight to every worker (not through the scheduler), so losing a
+    worker leaves the other copies."""
+    from dask.sizeof import sizeof
+
+    if sizeof(kwargs) > SCATTER_BYTES:
+        return client.scatter([kwargs], broadcast=True, hash=False)[0]
+    return client.submit(dict, kwargs, key=f"shard-kwargs-{tokenize(kwargs)}")
 
 
 def _progress(enabled: bool, total: int, desc: str):
