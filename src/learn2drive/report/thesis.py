@@ -10,11 +10,10 @@ from learn2drive.report.registry import Reference
 
 R = Reference
 
+#: The thesis's band, beside the band its literal design (40 taps at 100 Hz) measurably passes.
 SHOCK_FILTER = {
-    "taps": R("FIR length", 40, "taps", "sec. 2.4.1"),
     "band_low_hz": R("pass band, lower edge", 0.3, "Hz", "sec. 2.4.1"),
     "band_high_hz": R("pass band, upper edge", 12.0, "Hz", "sec. 2.4.1"),
-    "rate_hz": R("IMU rate", 100.0, "Hz", "sec. 2.4.1"),
 }
 
 SPEED_FIT = {
@@ -33,7 +32,6 @@ SPEED_TRADEOFF = {
     "shock_reduction_max_pct": R("shock reduction at the learned pair, most of the routes", 80.0, "%", "Fig. 2.7"),
     "time_increase_min_pct": R("completion-time increase, least of the routes", 2.5, "%", "Fig. 2.7"),
     "time_increase_max_pct": R("completion-time increase, most of the routes", 5.0, "%", "Fig. 2.7"),
-    "alpha_g": R("alpha held fixed along each curve", 0.25, "G", "Fig. 2.7"),
 }
 
 SPEED_ABOVE_ALPHA = {
@@ -47,8 +45,10 @@ TERRAIN_LABELS = {
 }
 
 TERRAIN_ROC = {
-    **TERRAIN_LABELS,
-    "fp_range_pct": R("false-positive range where self-supervision must win", 20.0, "%", "Fig. 3.5"),
+    "train_positive_pct": TERRAIN_LABELS["train_positive_pct"],
+    "test_positive_pct": TERRAIN_LABELS["test_positive_pct"],
+    "self_supervised_wins_fp_0_20": R("self-supervised above both z-difference baselines for FPR 0-20 %", 1,
+                                      "1 = yes", "Fig. 3.5"),
 }
 
 TERRAIN_PROACTIVE = {

@@ -2,7 +2,8 @@
 
 One run of the part's experiment (patch sets from both videos, the searches, both tasks, rotation)
 feeds every figure of the chapter; it is memoised per (data, quick, seed, cache), so the figures of
-one reproduce share it. Patch sets are cached in ``<out>/_cache/features``.
+one reproduce share it. Patch sets are cached where the part caches them (``out/features/cache``
+under the working folder), so a second run skips the tracking.
 """
 
 from __future__ import annotations
@@ -22,26 +23,29 @@ THESIS_DATA = "Street View driving video (cars task) and sinus endoscopy video (
 
 
 def params(quick: bool) -> dict:
-    """The part's defaults (thesis-sized trials) or a smaller run for a quick look."""
+    """Changes to the part's :class:`~learn2drive.features.experiment.ExperimentConfig` defaults: the
+    full setting keeps the thesis's 100 examples per class but runs 5 trials per point (the thesis:
+    10) and one search pass, to stay within the hour on 2 shared cores; quick is smaller still."""
     if quick:
         return {"objective_sets": 100, "passes": 1, "n_trials": 3, "cars_pool_per_class": 100, "grids": [1, 2, 4],
                 "best_search_trials": 2}
-    return {}
+    return {"passes": 1, "n_trials": 5, "best_search_trials": 2}
 
 
 @functools.lru_cache(maxsize=2)
-def _result(data: str, quick: bool, seed: int, cache: str) -> dict:
+def _result(data: str, quick: bool, seed: int) -> dict:
+    """The part's whole experiment; patch sets come from (and go to) the part's own cache folder."""
     from learn2drive.features.experiment import ExperimentConfig, run
 
     p = params(quick)
     if "grids" in p:
         p = {**p, "grids": tuple(p["grids"])}
-    cfg = ExperimentConfig(data_root=data, cache_dir=cache, seed=seed, **p)
+    cfg = ExperimentConfig(data_root=data, seed=seed, **p)
     return run(cfg, progress=stage)
 
 
 def _get(data, out: Path, seed: int, quick: bool) -> dict:
-    return _result(str(data), quick, seed, str(out.parent / "_cache" / "features"))
+    return _result(str(data), quick, seed)
 
 
 def _used(data) -> list[str]:

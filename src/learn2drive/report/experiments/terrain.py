@@ -101,8 +101,7 @@ def run_roc(data, out: Path, seed: int, quick: bool) -> Outcome:
     _, _, train, test, models = _prepared(quick, seed)
     roc = ex.roc_experiment(models, train, test)
     metrics = _label_metrics(train, test)
-    metrics["fp_range_pct"] = 20.0
-    metrics["self_supervised_wins_fp_0_20"] = bool(roc.wins_everywhere())
+    metrics["self_supervised_wins_fp_0_20"] = int(roc.wins_everywhere())
     for name, auc in roc.auroc.items():
         metrics[f"auroc {name}"] = auc
     grid = roc.FPR_GRID
