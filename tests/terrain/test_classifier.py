@@ -244,3 +244,23 @@ def test_bad_fit_settings_raise():
         RoughnessClassifier(increments=(1.0,) * 3).fit(data)
     with pytest.raises(ParameterError, match="lasers"):
         ZDifferenceClassifier(lasers="nearest").fit(data)
+
+
+def test_only_laser_keeps_empty_and_trailing_patches_aligned():
+    a = pts([[0, 0, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0]])
+    data = TerrainDataset.from_patches([a, a], [a, np.zeros((0, 6))], [0.0, 1.0],
+                                       laser_left=[[0, 1], [1, 1]], laser_right=[[1, 0], []])
+    one = data.only_laser(1)
+    assert one.patch_sizes.tolist() == [1, 1, 2, 0]
+    np.testing.assert_array_equal(one.patch(1, "left"), a)
+
+
+def test_subsample_is_seeded_and_bounded():
+    points, offsets = random_patches(4, n_patches=10, max_n=40)  # 10 patches = 5 events
+    n = len(offsets) - 1
+    data = TerrainDataset(points=points, offsets=offsets, laser=np.zeros(len(points), np.int16),
+                          t=np.zeros(n // 2), shock=np.zeros(n // 2), speed=np.ones(n // 2),
+                          ruggedness=np.zeros(n // 2), distance=np.zeros(n // 2), position=np.zeros((n // 2, 2)))
+    a, b = data.subsample(10, seed=3), data.subsample(10, seed=3)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert (a.patch_sizes == np.minimum(data.patch_sizes, 10)).all()

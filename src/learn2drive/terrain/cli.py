@@ -245,9 +245,10 @@ def run_experiment(args) -> int:
     figures.fig_3_6(trade).savefig(out / "fig_3_6.png", dpi=120)
     results["fig_3_6"] = {"table": trade.table(), "base_time_s": trade.base_time_s, "base_l4": trade.base_l4,
                           "predicted_ruggedness_g_per_mph": trade.predicted_ruggedness_g_per_mph,
-                          "rugged_fraction": trade.rugged_fraction}
+                          "rugged_fraction": trade.rugged_fraction, "best_cut_at_equal_time": trade.best_cut()}
     print("\nShock vs completion time (fig. 3.6), normalised by the speed limits alone")
     print(_table(trade.table()))
+    print(f"largest L4 cut at equal completion time: {100 * trade.best_cut():.1f} %")
 
     if not args.no_online:
         online = ex.online_experiment(train, test, threshold=threshold, seed=args.seed, progress=_Bar("online"))

@@ -149,8 +149,8 @@ class TerrainDataset:
     def only_laser(self, laser: int) -> TerrainDataset:
         """The same events with only the points of one laser (the closest-laser baseline)."""
         keep = self.laser == laser
-        counts = np.add.reduceat(keep.astype(np.int64), self.offsets[:-1]) if len(keep) else np.zeros(0, np.int64)
-        counts[self.patch_sizes == 0] = 0  # reduceat repeats the next value for empty segments
+        patch_of = np.repeat(np.arange(len(self.offsets) - 1), self.patch_sizes)
+        counts = np.bincount(patch_of[keep], minlength=len(self.offsets) - 1)
         return dataclasses.replace(self, points=self.points[keep], laser=self.laser[keep],
                                    offsets=np.r_[0, np.cumsum(counts)], skipped=dict(self.skipped),
                                    meta=dict(self.meta))

@@ -179,8 +179,6 @@ def roc_experiment(models: dict, train: TerrainDataset, test: TerrainDataset, *,
                               f"the test stretch needs positive and negative events at {g_per_mph(threshold):.4f} G/mph")
     curves, auroc, objective, at, params, train_obj = {}, {}, {}, {}, {}, {}
     for name, model in models.items():
-        if "closest" in name and "closest_laser" in train.meta and "closest_laser" in test.meta:
-            model.set_params(closest_laser=test.meta["closest_laser"])
         score = model.decision_function(test)
         fpr, tpr, _ = roc_curve(truth, score)
         curves[name] = (fpr, tpr)
@@ -219,6 +217,11 @@ class TradeoffResult:
         ref = np.interp(self.proactive_time, rt, rs)
         return np.where(inside, 1.0 - self.proactive_shock / ref, np.nan)
 
+    def best_cut(self) -> float:
+        """The largest shock cut at equal completion time over the settings (NaN if none overlaps)."""
+        red = self.reduction_at_equal_time()
+        return float(np.nanmax(red)) if np.isfinite(red).any() else float("nan")
+
     def table(self) -> list[dict]:
         red = self.reduction_at_equal_time()
         return [{"alpha_g": float(a), "reactive_time": float(rt), "reactive_shock": float(rs),
@@ -242,7 +245,8 @@ def rugged_roughness(road: RoughnessMap, data: TerrainDataset, rugged, event_len
 
 
 def tradeoff_experiment(road: RoughnessMap, test: TerrainDataset, rugged, *, predicted_ruggedness: float,
-                        alphas_g=(0.05, 0.075, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.6, 1.0), beta_mph_s: float = 1.0
+                        alphas_g=(0.05, 0.075, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.5),
+                        beta_mph_s: float = 1.0
                         ) -> TradeoffResult:
     """Replay the test road with the reactive planner alone and with the proactive cap added, for
     each tolerated shock alpha (beta fixed), both normalised by the speed limits alone."""
@@ -275,8 +279,8 @@ class OnlineResult:
     updates: np.ndarray
 
 
-def online_experiment(train: TerrainDataset, test: TerrainDataset, *, batch_miles: float = 0.5,
-                      threshold: float = THESIS_POSITIVE_THRESHOLD, seed: int = 0, update_every: int = 500,
+def online_experiment(train: TerrainDataset, test: TerrainDataset, *, batch_miles: float = 1.0,
+                      threshold: float = THESIS_POSITIVE_THRESHOLD, seed: int = 0, update_every: int = 1000,
                       progress=None) -> OnlineResult:
     """Stream ``train`` in batches of ``batch_miles`` (in driving order) into an
     :class:`~learn2drive.terrain.online.OnlineRoughnessLearner`; after each batch score ``test``."""

@@ -165,7 +165,8 @@ def label_drive(drive: Drive, config: LabelConfig = THESIS_LABELS, *, progress=N
     inc = np.r_[True, np.diff(dist[ok]) > 0]
     t_grid = np.interp(grid, dist[ok][inc], shock.t[ok][inc])
     grid_event = ((grid - d0) // config.event_length).astype(np.int64)
-    track = config.track or drive.meta.get("track_m") or DEFAULT_TRACK
+    sim_vehicle = getattr(drive.meta.get("config"), "vehicle", None)  # the simulator's geometry
+    track = config.track or drive.meta.get("track_m") or getattr(sim_vehicle, "track_m", None) or DEFAULT_TRACK
     tracks = _wheel_tracks(t_grid, pose, 0.5 * float(track), grid_event)
 
     # laser points near either track, seen before their event began
