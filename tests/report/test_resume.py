@@ -40,6 +40,8 @@ def test_interrupted_in_process_run_resumes(tmp_path):
         reproduce(None, tmp_path / "run", experiments=[first, flaky], progress=Progress(io.StringIO()))
     assert (tmp_path / "run" / "test.first" / "result.json").exists()
     assert not (tmp_path / "run" / "test.second" / "result.json").exists()
+    partial = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert [e["status"] for e in partial["experiments"]] == ["done", "pending"] and not partial["complete"]
     interrupt["on"] = False
     report = reproduce(None, tmp_path / "run", experiments=[first, flaky], progress=Progress(io.StringIO()))
     assert [e["status"] for e in report["experiments"]] == ["resumed", "done"]
@@ -68,7 +70,9 @@ def test_killed_reproduce_resumes_without_redoing(tmp_path):
     done_at_kill = {n for n in names if (run / n / "result.json").exists()}
     assert done_at_kill == {names[0]}, f"killed too late: {done_at_kill} had finished"
     kept = (run / names[0] / "result.json").read_bytes()
-    assert not (run / "report.json").exists()
+    partial = json.loads((run / "report.json").read_text())  # written after each experiment
+    assert not partial["complete"]
+    assert [e["status"] for e in partial["experiments"]] == ["done", "pending"]
 
     rerun = subprocess.run(_command(run), capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr

@@ -21,7 +21,7 @@ PARTS = {
 }
 
 STATUS = {"done": "produced", "resumed": "produced (kept from an earlier run)", "unsupported": "not produced",
-          "failed": "failed"}
+          "failed": "failed", "pending": "not run yet"}
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:72em;
@@ -90,7 +90,7 @@ def _image(path: Path, caption: str) -> str:
 
 
 def _status_class(status: str) -> str:
-    return "produced" if status in ("done", "resumed") else status
+    return {"done": "produced", "resumed": "produced", "pending": "unsupported"}.get(status, status)
 
 
 def _experiment(entry: dict, out: Path) -> str:
@@ -145,6 +145,9 @@ def render(report: dict, out: Path) -> str:
                              f"{r['duration_s']:.1f}" if r else "-", e["reason"] or ""])
     body = [
         f"<h1>{_e(report['title'])}</h1>",
+        "" if report.get("complete", True) else
+        "<p class='failed'>This run has not finished (or was interrupted): run the same command again to "
+        "complete it; finished experiments are kept.</p>",
         f"<p class='meta'>Generated {_e(report['generated_utc'])} by <code>{_e(report['command'])}</code>; "
         f"data: {_e(data)}; seed {report['seed']}{'; quick settings' if report['quick'] else ''}; "
         f"{report['wall_s']:.1f} s on {_e(m['node'])} ({m['cpu_count']} CPUs, {_e(m['platform'])}).</p>",
@@ -156,7 +159,7 @@ def render(report: dict, out: Path) -> str:
         "<h2>Summary</h2>",
         _table(["experiment", "thesis", "status", "seconds", "why not produced"], summary_rows),
     ]
-    missing = [e for e in entries if e["status"] in ("unsupported", "failed")]
+    missing = [e for e in entries if e["status"] in ("unsupported", "failed", "pending")]
     if missing:
         body.append("<h2>Not produced, and why</h2><ul>" + "".join(
             f"<li><b>{_e(e['name'])}</b> (thesis {_e(e['thesis'])}): {_e(e['reason'])}</li>" for e in missing)

@@ -27,7 +27,8 @@ def results_table(report: dict) -> str:
     lines = [
         f"Generated from `{_cell(report.get('command') or 'learn2drive reproduce')}` "
         f"({report['generated_utc']}, data: {_cell(report['data_root'] or 'simulator only')}, seed "
-        f"{report['seed']}{', quick settings' if report['quick'] else ''}). Regenerate with "
+        f"{report['seed']}{', quick settings' if report['quick'] else ''}"
+        f"{'; AN UNFINISHED RUN' if not report.get('complete', True) else ''}). Regenerate with "
         "`learn2drive reproduce --data DIR --out DIR --update-readme README.md`.",
         "",
         "| experiment | thesis | quantity | thesis value | learn2drive | difference | thesis data | our data |",

@@ -191,27 +191,36 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
     progress = progress or Progress()
     chosen = select(only) if experiments is None else list(experiments)
     t_start = time.perf_counter()
-    entries = []
     where = "the simulator alone" if data is None else str(data)
     progress.say(f"learn2drive reproduce: {len(chosen)} experiment(s) on {where}, seed {seed}"
                  f"{', quick settings' if quick else ''}; output in {out}")
-    for i, exp in enumerate(chosen, 1):
+    entries = [{"name": exp.name, "title": exp.title, "thesis": exp.thesis, "thesis_data": exp.thesis_data,
+                "part": exp.part, "needs": list(exp.needs), "status": "pending",
+                "reason": "not run yet: the run stopped before it", "result": None} for exp in chosen]
+
+    def write(final: bool) -> dict:
+        report = {
+            "title": title, "generated_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "data_root": None if data is None else str(data.resolve()), "seed": seed, "quick": quick,
+            "command": " ".join(sys.argv) if sys.argv else "", "machine": machine(),
+            "wall_s": time.perf_counter() - t_start, "complete": final, "experiments": entries,
+        }
+        write_json_atomic(out / REPORT_JSON, report)
+        write_html(report, out, out / REPORT_HTML)
+        return report
+
+    for i, (exp, entry) in enumerate(zip(chosen, entries), 1):
         head = f"[{i}/{len(chosen)}] {exp.name}"
-        entry = {"name": exp.name, "title": exp.title, "thesis": exp.thesis, "thesis_data": exp.thesis_data,
-                 "part": exp.part,
-                 "needs": list(exp.needs), "status": None, "reason": None, "result": None}
         reason = exp.unsupported(data)
         if reason:
             entry.update(status="unsupported", reason=reason)
             progress.say(f"{head}: not produced: {reason}")
-            entries.append(entry)
             continue
         key = run_key(exp, data, seed, quick)
         previous = load_result(out / exp.name)
         if previous is not None and previous.get("key") == key:
-            entry.update(status="resumed", result=previous)
+            entry.update(status="resumed", reason=None, result=previous)
             progress.say(f"{head}: already done ({previous['duration_s']:.1f} s earlier), kept")
-            entries.append(entry)
             continue
         progress.say(f"{head}: running ({exp.title})")
         stop = progress.running(exp.name)
@@ -223,20 +232,13 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
                          traceback=traceback.format_exc(limit=8))
             progress.say(f"{head}: FAILED: {type(exc).__name__}: {exc}")
         else:
-            entry.update(status="done", result=result)
+            entry.update(status="done", reason=None, result=result)
             progress.say(f"{head}: done in {result['duration_s']:.1f} s")
         finally:
             stop()
             _ACTIVE.pop()
-        entries.append(entry)
-    report = {
-        "title": title, "generated_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "data_root": None if data is None else str(data.resolve()), "seed": seed, "quick": quick,
-        "command": " ".join(sys.argv) if sys.argv else "", "machine": machine(),
-        "wall_s": time.perf_counter() - t_start, "experiments": entries,
-    }
-    write_json_atomic(out / REPORT_JSON, report)
-    write_html(report, out, out / REPORT_HTML)
+        write(final=False)  # an interrupted run still leaves a report of what it finished
+    report = write(final=True)
     counts = {s: sum(e["status"] == s for e in entries) for s in ("done", "resumed", "unsupported", "failed")}
     progress.say("summary: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
                  + f"; {report['wall_s']:.1f} s")
