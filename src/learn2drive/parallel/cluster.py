@@ -86,7 +86,8 @@ def get_client(scheduler: str | None = None, *, n_workers: int | None = None, ti
     if mode in LOCAL_MODES:
         workers = int(n_workers) if n_workers is not None else machine_cores()
         # Client starts (and on close() stops) the LocalCluster itself.
-        client = Client(n_workers=workers, threads_per_worker=1, processes=(mode == "local"), dashboard_address=None)
+        client = Client(n_workers=workers, threads_per_worker=1, processes=(mode == "local"),
+                        dashboard_address=":0")  # any free port: never a clash with another cluster
         if mode == "local":
             limit_worker_threads(client)
         return client
