@@ -122,3 +122,15 @@ def test_bad_parameters_refused_before_work(param, value):
 def test_predict_needs_a_fit():
     with pytest.raises(ParameterError, match="not fitted"):
         DistributedKMeans().predict(np.zeros((2, 2)))
+
+
+def test_small_block_budget_gives_the_same_partition(blobs, monkeypatch):
+    """Distances in blocks of a few rows (a huge codebook's memory bound) change nothing but rounding."""
+    from learn2drive.parallel import kmeans
+
+    _, _, shards = blobs
+    ref = DistributedKMeans(n_clusters=6, seed=1).fit(shards)
+    monkeypatch.setattr(kmeans, "BLOCK_BYTES", 8 * 6 * 3)  # 3 rows against 6 centres
+    small = DistributedKMeans(n_clusters=6, seed=1).fit(shards)
+    np.testing.assert_allclose(small.cluster_centers_, ref.cluster_centers_, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(small.counts_, ref.counts_)

@@ -28,8 +28,10 @@ from threadpoolctl import ThreadpoolController
 
 from learn2drive.errors import DataFormatError, ParameterError
 
-#: Rows per block when computing distances (bounds memory at chunk_rows x n_clusters float64).
+#: Rows per block when computing distances, at most.
 CHUNK_ROWS = 4096
+#: Bytes of one block's distance matrix, at most (fewer rows against many centres or candidates).
+BLOCK_BYTES = 64 * 2**20
 
 
 def load_shard(source, key: str | None = None) -> np.ndarray:
@@ -67,7 +69,9 @@ def one_thread():
     return _blas().limit(limits=1, user_api="blas")
 
 
-def _blocks(x: np.ndarray, rows: int):
+def _blocks(x: np.ndarray, rows: int, n_centres: int):
+    """Row blocks of ``x`` as float64, small enough that a block's distances fit in BLOCK_BYTES."""
+    rows = max(1, min(int(rows), BLOCK_BYTES // (8 * max(1, n_centres))))
     for s in range(0, len(x), rows):
         yield s, np.asarray(x[s:s + rows], dtype=np.float64)
 
@@ -99,7 +103,7 @@ def min_d2(x: np.ndarray, prev: np.ndarray | None, *, new: np.ndarray, chunk_row
     out = np.empty(len(x)) if prev is None else prev.copy()
     c2 = np.einsum("ij,ij->i", new, new)
     with one_thread():
-        for s, block in _blocks(x, chunk_rows):
+        for s, block in _blocks(x, chunk_rows, len(new)):
             _, d = _nearest(block, new, c2)
             out[s:s + len(block)] = d if prev is None else np.minimum(out[s:s + len(block)], d)
     return out
@@ -120,7 +124,7 @@ def nearest_counts(x: np.ndarray, centres: np.ndarray, chunk_rows: int) -> np.nd
     counts = np.zeros(len(centres), dtype=np.int64)
     c2 = np.einsum("ij,ij->i", centres, centres)
     with one_thread():
-        for _, block in _blocks(x, chunk_rows):
+        for _, block in _blocks(x, chunk_rows, len(centres)):
             counts += np.bincount(_nearest(block, centres, c2)[0], minlength=len(centres))
     return counts
 
@@ -132,7 +136,7 @@ def partial_sums(x: np.ndarray, centres: np.ndarray, chunk_rows: int) -> tuple[n
     inertia = 0.0
     c2 = np.einsum("ij,ij->i", centres, centres)
     with one_thread():
-        for _, block in _blocks(x, chunk_rows):
+        for _, block in _blocks(x, chunk_rows, len(centres)):
             idx, d = _nearest(block, centres, c2)
             np.add.at(sums, idx, block)
             counts += np.bincount(idx, minlength=len(centres))
@@ -185,7 +189,8 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
     max_iter : Lloyd iterations at most.
     tol : stop when the summed squared centre shift is at most ``tol`` times the data's total variance.
     seed : seeds every random draw.
-    chunk_rows : rows per distance block (memory ~ chunk_rows x n_clusters x 8 bytes per worker).
+    chunk_rows : rows per distance block at most (fewer when a block's distances would pass
+        :data:`BLOCK_BYTES`).
 
     Fitted attributes: ``cluster_centers_`` (K, D) float64, ``counts_`` (K,), ``inertia_`` (for the
     final centres), ``n_iter_``, ``n_samples_``, ``n_candidates_`` (k-means|| candidates).
@@ -301,4 +306,4 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
             raise ParameterError(f"X has {x.shape[1]} dimensions, the centres {self.cluster_centers_.shape[1]}")
         c2 = np.einsum("ij,ij->i", self.cluster_centers_, self.cluster_centers_)
         with one_thread():
-            return np.concatenate([_nearest(b, self.cluster_centers_, c2)[0] for _, b in _blocks(x, int(self.chunk_rows))])
+            return np.concatenate([_nearest(b, self.cluster_centers_, c2)[0] for _, b in _blocks(x, int(self.chunk_rows), len(c2))])
