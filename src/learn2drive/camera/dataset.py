@@ -76,27 +76,37 @@ def _key(paths, extractor: DescriptorExtractor) -> str:
                          if k != "descriptor" and v is not None and v is not False}, sort_keys=True).encode())
     for p in paths:
         st = os.stat(p)
-        h.update(f"{p}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+        h.update(f"{os.path.realpath(p)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
     return h.hexdigest()[:24]
 
 
-def extract_cached(paths, extractor: DescriptorExtractor, *, cache: Path | None = None, progress=None) -> FeatureSet:
+def extract_cached(paths, extractor: DescriptorExtractor, *, cache: Path | None = None, progress=None,
+                   n_jobs: int = 1, use_cache: bool = True) -> FeatureSet:
     """Descriptors of ``paths``, from the cache when present. SIFT and RootSIFT share one cache entry
-    (RootSIFT is computed from the stored SIFT values). ``progress``: optional callable(done, total)."""
+    (RootSIFT is computed from the stored SIFT values). ``progress``: optional callable(done, total);
+    ``n_jobs`` processes extract blocks of 500 images in parallel (joblib)."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise ParameterError("no images to extract descriptors from")
     cache = cache_dir() if cache is None else Path(cache)
     file = cache / f"desc-{_key(paths, extractor)}.npz"
-    if file.is_file():
+    if use_cache and file.is_file():
         with np.load(file) as z:
             return FeatureSet(z["descriptors"], z["xy"], z["scale"], z["offsets"], extractor.descriptor)
-    parts, step = [], 500
-    for s in range(0, len(paths), step):
-        parts.append(extractor.transform(paths[s:s + step]))
-        if progress is not None:
-            progress(min(len(paths), s + step), len(paths))
+    step = 500
+    blocks = [paths[s:s + step] for s in range(0, len(paths), step)]
+    if n_jobs == 1:
+        parts = []
+        for i, block in enumerate(blocks):
+            parts.append(extractor.transform(block))
+            if progress is not None:
+                progress(min(len(paths), (i + 1) * step), len(paths))
+    else:
+        from joblib import Parallel, delayed
+        parts = Parallel(n_jobs=n_jobs)(delayed(extractor.transform)(b) for b in blocks)
     feats = FeatureSet.concatenate(parts)
+    if not use_cache:
+        return feats
     cache.mkdir(parents=True, exist_ok=True)
     tmp = file.with_suffix(".tmp.npz")
     np.savez(tmp, descriptors=feats.descriptors, xy=feats.xy, scale=feats.scale, offsets=feats.offsets)

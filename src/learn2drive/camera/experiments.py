@@ -393,3 +393,13 @@ def data_folders(data_root) -> tuple[Path, Path]:
     """``(train, test)`` crop folders under the shared data root."""
     base = Path(data_root) / "images" / "vehicles"
     return base / "train", base / "test"
+
+
+def map_vs_exact(train_dir, test_dir, config: StudentConfig, *, n_per_class: int = 1000) -> tuple[RunResult, RunResult]:
+    """The explicit intersection map + linear SVM against the exact intersection-kernel SVM, both trained
+    on the same class-balanced subsample (the exact SVM's O(n^2) Gram matrix limits its size)."""
+    train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
+    Xtr, (Xte,), _ = encode(train, [test], config)
+    idx = balanced_subset(train.labels, n_per_class, seed=config.seed)
+    return tuple(train_and_score(dataclasses.replace(config, classifier=name), Xtr[idx], train.labels[idx], Xte, test)
+                 for name in ("hik_map", "hik_exact"))

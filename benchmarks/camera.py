@@ -1,0 +1,205 @@
+"""Camera student benchmarks (thesis ch. 5) on the real crops under $LEARN2DRIVE_DATA/images/vehicles.
+
+1. encode   -- descriptors encoded per second, triangle coding, K = 1000, one core (BLAS distances +
+               one fused numba pass), against a plain scipy cdist + numpy + np.add.at baseline.
+2. codebook -- MiniBatchKMeans codebook of K = 1000 on 1 million descriptors, against full-batch
+               k-means (sklearn KMeans, Lloyd) on 100,000 of them; inertia on the same held-out sample.
+3. train    -- fit time, peak memory (VmHWM growth) and test accuracy per classifier at several
+               training sizes, against the exact histogram-intersection SVM where it can run.
+4. end_to_end -- the best configuration trained from the image files (no descriptor cache) on
+               2 cores: extraction, codebook, coding, classifier; the target is 225 s (1 % of the
+               thesis's 22,528 s cubic SVM on 20,000 examples).
+
+Usage: .venv/bin/python benchmarks/camera.py [--quick] [--skip end_to_end,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from learn2drive.camera.classifiers import make_classifier
+from learn2drive.camera.codebook import Codebook
+from learn2drive.camera.coding import CodebookView, PyramidCoder, pyramid_cells
+from learn2drive.camera.dataset import extract_cached, load_crops
+from learn2drive.camera.descriptors import FeatureSet
+from learn2drive.camera.experiments import PRESETS, Score, balanced_subset, data_folders, encode, fit_codebook, load_split
+from learn2drive.io import shared_data_root
+
+RESULTS = Path(__file__).parent / "results" / "camera.json"
+
+
+def _status_kb(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def measure(fn):
+    """(result, seconds, peak memory growth in MB) of ``fn()``: the kernel's peak-RSS mark is reset
+    first (Linux /proc/self/clear_refs), so allocations inside C libraries (libsvm) count too."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+    before = _status_kb("VmRSS")
+    t = time.perf_counter()
+    out = fn()
+    dt = time.perf_counter() - t
+    return out, dt, max(0, _status_kb("VmHWM") - before) / 1024
+
+
+def baseline_triangle(feats: FeatureSet, centres: np.ndarray) -> np.ndarray:
+    """The textbook version: scipy cdist, numpy triangle coding, np.add.at pooling."""
+    from scipy.spatial.distance import cdist
+
+    d = feats.float_descriptors()
+    cells = pyramid_cells(feats.xy, feats.image_index, (1, 2))
+    out = np.zeros((len(feats) * 5, len(centres)))
+    C = cdist(d, centres)
+    z = np.maximum(0.0, C.mean(axis=1, keepdims=True) - C)
+    for level in range(cells.shape[1]):
+        np.add.at(out, cells[:, level], z)
+    s = out.sum(axis=1, keepdims=True)
+    return np.divide(out, s, out=np.zeros_like(out), where=s > 0).reshape(len(feats), -1)
+
+
+def bench_encode(train_feats: FeatureSet, n_images: int) -> dict:
+    feats = train_feats.subset(np.arange(min(n_images, len(train_feats))))
+    centres = Codebook(n_clusters=1000, max_descriptors=50_000, max_iter=3).fit(feats).cluster_centers_
+    view = CodebookView(feats, centres)
+    coder = PyramidCoder(coding="triangle")
+    small = feats.subset(np.arange(min(100, len(feats))))
+    with threadpool_limits(1):
+        coder.transform(CodebookView(small, centres))  # compile / warm up
+        ours, t_ours, _ = measure(lambda: coder.transform(view))
+        base, t_base, _ = measure(lambda: baseline_triangle(small, centres))
+    agree = float(np.abs(coder.transform(CodebookView(small, centres)) - base).max())
+    n, nb = len(feats.descriptors), len(small.descriptors)
+    return {"descriptors": n, "ours_s": t_ours, "ours_per_s": n / t_ours, "baseline_descriptors": nb,
+            "baseline_s": t_base, "baseline_per_s": nb / t_base, "speedup": (n / t_ours) / (nb / t_base),
+            "max_abs_difference": agree, "target_per_s": 100_000}
+
+
+def bench_codebook(train_feats: FeatureSet, n: int) -> dict:
+    from sklearn.cluster import KMeans
+
+    rng = np.random.default_rng(0)
+    n = min(n, len(train_feats.descriptors))
+    rows = rng.choice(len(train_feats.descriptors), n + 100_000, replace=False)
+    fit_rows, held = np.sort(rows[:n]), np.sort(rows[n:])
+    one = lambda r: FeatureSet(train_feats.descriptors[r], train_feats.xy[r], train_feats.scale[r],  # noqa: E731
+                               np.array([0, len(r)]), train_feats.kind)
+    big, held_out = one(fit_rows), one(held).float_descriptors()
+    book, t_ours, mem = measure(lambda: Codebook(n_clusters=1000, max_descriptors=None).fit(big))
+    sub = one(fit_rows[:100_000]).float_descriptors()
+    km, t_base, _ = measure(lambda: KMeans(n_clusters=1000, n_init=1, max_iter=10, random_state=0).fit(sub))
+
+    def inertia(c):
+        d2 = np.einsum("ij,ij->i", held_out, held_out)[:, None] - 2 * held_out @ c.T + np.einsum("ij,ij->i", c, c)
+        return float(np.maximum(d2.min(axis=1), 0).mean())
+    return {"descriptors": n, "K": 1000, "ours_s": t_ours, "ours_peak_mb": mem,
+            "ours_heldout_inertia": inertia(book.cluster_centers_), "baseline": "KMeans Lloyd, 100,000 descriptors, 10 iterations",
+            "baseline_s": t_base, "baseline_heldout_inertia": inertia(km.cluster_centers_.astype(np.float32))}
+
+
+def bench_train(Xtr, ytr, Xte, yte, sizes, exact_max: int) -> list[dict]:
+    rows = []
+    for n in sizes:
+        idx = balanced_subset(ytr, n) if 2 * n < len(ytr) else np.arange(len(ytr))
+        for name in ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn"):
+            if name == "hik_exact" and len(idx) > exact_max:
+                continue
+            clf = make_classifier(name)
+            _, t, mem = measure(lambda: clf.fit(Xtr[idx], ytr[idx]))
+            score = Score.of(yte, clf.predict(Xte))
+            rows.append({"classifier": name, "n_train": int(len(idx)), "fit_s": t, "peak_mb": mem,
+                         "mean_acc": score.mean, "car": score.car, "noncar": score.noncar})
+            print(f"  {name:10s} n={len(idx):6d} fit {t:8.1f} s  peak {mem:8.0f} MB  mean {100 * score.mean:.2f} %",
+                  flush=True)
+    return rows
+
+
+def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
+    crops = load_crops(train_dir)
+    times = {}
+    ex = cfg.extractor()
+    t0 = time.perf_counter()
+    feats = extract_cached(crops.paths, ex, n_jobs=2, use_cache=False).with_kind(cfg.descriptor)
+    labels = crops.labels
+    if cfg.mirror:
+        flipped = extract_cached(crops.paths, cfg.extractor(mirror=True), n_jobs=2, use_cache=False)
+        feats = FeatureSet.concatenate([feats, flipped.with_kind(cfg.descriptor)])
+        labels = np.concatenate([labels, labels])
+    keep = np.flatnonzero(feats.counts > 0)
+    feats, labels = feats.subset(keep), labels[keep]
+    times["descriptors_s"] = time.perf_counter() - t0
+    t = time.perf_counter()
+    book = Codebook(n_clusters=cfg.K, max_descriptors=cfg.codebook_descriptors, seed=cfg.seed).fit(feats)
+    times["codebook_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    X = PyramidCoder(coding=cfg.coding).transform(book.transform(feats))
+    times["coding_s"] = time.perf_counter() - t
+    clf = make_classifier(cfg.classifier, seed=cfg.seed, C=cfg.C)
+    _, times["classifier_s"], mem = measure(lambda: clf.fit(X, labels))
+    times["total_s"] = time.perf_counter() - t0
+    test = load_split(test_dir, cfg)
+    Xte = PyramidCoder(coding=cfg.coding).transform(book.transform(test.features))
+    score = Score.of(test.labels, clf.predict(Xte))
+    return {"config": cfg.label, "n_train": int(len(labels)), **times, "classifier_peak_mb": mem,
+            "target_s": 225.0, "thesis_s": 22528.5, "mean_acc": score.mean, "car": score.car, "noncar": score.noncar}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    ap.add_argument("--skip", default="", help="comma-separated sections to skip: encode,codebook,train,end_to_end")
+    args = ap.parse_args(argv)
+    skip = {s.strip() for s in args.skip.split(",") if s.strip()}
+    train_dir, test_dir = data_folders(shared_data_root())
+    if not train_dir.is_dir():
+        print(f"no crops at {train_dir}: set LEARN2DRIVE_DATA", file=sys.stderr)
+        return 1
+    cfg = PRESETS["best"]
+    results = {"machine": {"python": platform.python_version(), "cpus": 2, "note": "shared machine, other jobs running"},
+               "config": dataclasses.asdict(cfg)}
+    train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
+    if "encode" not in skip:
+        r = results["encode"] = bench_encode(train.features, 300 if args.quick else 2000)
+        print(f"encode (triangle, K=1000, 1 core): ours {r['ours_per_s']:,.0f} descriptors/s, "
+              f"baseline {r['baseline_per_s']:,.0f}/s, x{r['speedup']:.1f}; max |difference| {r['max_abs_difference']:.1e}",
+              flush=True)
+    if "codebook" not in skip:
+        r = results["codebook"] = bench_codebook(train.features, 200_000 if args.quick else 1_000_000)
+        print(f"codebook K=1000 on {r['descriptors']:,} descriptors: {r['ours_s']:.1f} s (peak +{r['ours_peak_mb']:.0f} MB), "
+              f"held-out inertia {r['ours_heldout_inertia']:.4f}; baseline Lloyd on 100,000: {r['baseline_s']:.1f} s, "
+              f"inertia {r['baseline_heldout_inertia']:.4f}", flush=True)
+    if "train" not in skip:
+        full = load_split(train_dir, cfg, mirror=cfg.mirror)
+        test = load_split(test_dir, cfg)
+        Xtr, (Xte,), _ = encode(full, [test], cfg)
+        sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 100_000)
+        print("train (best configuration's image vectors, K=1000):", flush=True)
+        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000)
+    if "end_to_end" not in skip:
+        r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)
+        print(f"end to end ({r['config']}), {r['n_train']} windows: descriptors {r['descriptors_s']:.0f} s, "
+              f"codebook {r['codebook_s']:.0f} s, coding {r['coding_s']:.0f} s, classifier {r['classifier_s']:.0f} s, "
+              f"total {r['total_s']:.0f} s (target 225 s); test mean {100 * r['mean_acc']:.2f} %", flush=True)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=2, default=float))
+    print(f"-> {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""``learn2drive camera train`` / ``predict`` on a tiny synthetic crop folder; CLI errors."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from learn2drive.cli import main
+
+
+def _crop_folder(root, n=12, seed=0):
+    rng = np.random.default_rng(seed)
+    for cls in ("vehicles", "non-vehicles"):
+        d = root / cls / "synthetic"
+        d.mkdir(parents=True)
+        for i in range(n):
+            img = np.full((64, 64), 40, np.uint8) + rng.integers(0, 20, (64, 64)).astype(np.uint8)
+            if cls == "vehicles":
+                img[18 + i % 3:44, 10:54] = 210
+                img[28:33, 14:50] = 80
+            cv2.imwrite(str(d / f"{i:03d}.png"), img)
+    return root
+
+
+@pytest.mark.slow
+def test_train_then_predict(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
+    crops = _crop_folder(tmp_path / "crops")
+    model = tmp_path / "model.pkl"
+    assert main(["camera", "train", "--train-dir", str(crops), "--k", "8", "--classifier", "hik_exact",
+                 "--out", str(model)]) == 0
+    assert model.is_file()
+    flat = tmp_path / "flat.png"
+    cv2.imwrite(str(flat), np.full((64, 64), 90, np.uint8))
+    car = sorted((crops / "vehicles" / "synthetic").glob("*.png"))[0]
+    non = sorted((crops / "non-vehicles" / "synthetic").glob("*.png"))[0]
+    capsys.readouterr()
+    assert main(["camera", "predict", str(model), str(car), str(non), str(flat)]) == 0
+    lines = dict(line.split("\t") for line in capsys.readouterr().out.strip().splitlines())
+    assert lines[str(car)] == "car" and lines[str(non)] == "non-car"
+    # dense keypoints exist even on a flat window, but their descriptors are all zero: still classified
+    assert str(flat) in lines
+
+
+def test_errors_are_one_line(tmp_path, capsys):
+    assert main(["camera", "table", "--rows", "nonsense", "--out", str(tmp_path)]) == 2
+    assert "unknown preset" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    (empty / "vehicles" / "x").mkdir(parents=True)
+    assert main(["camera", "train", "--train-dir", str(empty), "--k", "8", "--out", str(tmp_path / "m.pkl")]) == 2
+    assert "no vehicles images" in capsys.readouterr().err
