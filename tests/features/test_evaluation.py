@@ -83,3 +83,12 @@ def test_graffiti_homography_and_matching(shared_data):
                              {"ours": sift.SiftParams()}, n_features=300)
     assert r["opencv"]["correct"] > 20
     assert r["ours"]["precision"] == pytest.approx(r["opencv"]["precision"], abs=0.15)
+
+
+def test_cars_task_same_source_split_is_disjoint(shared_data):
+    task = ev.cars_task(shared_data / "images" / "vehicles", per_class=5, test_per_class=5, n_trials=2,
+                        pool_per_class=10, test_from="train")
+    assert task.name == "cars (same-source test)"
+    flat = task.images.reshape(len(task.images), -1)
+    train_rows = {flat[i].tobytes() for i in range(20)}
+    assert not any(flat[i].tobytes() in train_rows for i in range(20, 40))

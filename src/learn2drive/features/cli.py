@@ -54,6 +54,11 @@ def register(sub) -> None:
     x.add_argument("--features", default="hog,sift")
     x.add_argument("--jobs", type=int, default=2)
     x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--cars-test", default="test",
+                   help="where task A's test crops come from: test (GTI, default), train (disjoint KITTI/Extras "
+                        "crops, same source as training), or both, comma-separated")
+    x.add_argument("--no-correspondence", action="store_true", help="skip task B")
+    x.add_argument("--reuse-searches", help="a previous results.json whose optimised parameters to reuse")
     x.set_defaults(func=_experiment)
 
 
@@ -112,8 +117,13 @@ def _experiment(args) -> int:
     feats = tuple(f.strip() for f in args.features.split(",") if f.strip())
     if not feats or set(feats) - {"hog", "sift"}:
         raise ParameterError(f"--features must name hog and/or sift (got {args.features!r})")
+    cars = tuple(c.strip() for c in args.cars_test.split(",") if c.strip())
+    if set(cars) - {"test", "train"}:
+        raise ParameterError(f"--cars-test must list test and/or train (got {args.cars_test!r})")
     cfg = experiment.ExperimentConfig(data_root=str(args.data or shared_data_root()), n_trials=args.trials,
-                                      features=feats, n_jobs=args.jobs, seed=args.seed,
+                                      features=feats, n_jobs=args.jobs, seed=args.seed, cars_test_from=cars,
+                                      correspondence=not args.no_correspondence,
+                                      reuse_searches=args.reuse_searches,
                                       cache_dir=str(Path(args.out) / "cache"))
     result = experiment.run(cfg, progress=lambda line: print(line, flush=True))
     out = Path(args.out)

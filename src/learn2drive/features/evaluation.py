@@ -82,37 +82,53 @@ def _read_images(files) -> np.ndarray:
 
 
 def cars_task(vehicles_root, *, per_class: int = 100, test_per_class: int = 100, n_trials: int = 10,
-              pool_per_class: int = 200, seed: int = 0) -> TaskData:
-    """Task A: a seeded pool of ``pool_per_class`` crops per class from train/ and from test/; each trial
-    draws ``per_class`` training crops per class from the train pool and ``test_per_class`` from the test pool.
+              pool_per_class: int = 200, test_from: str = "test", seed: int = 0) -> TaskData:
+    """Task A: a seeded pool of ``pool_per_class`` crops per class for training and one for testing; each
+    trial draws ``per_class`` training and ``test_per_class`` test crops per class from them.
 
-    The test crops (GTI) are consecutive video frames from another source; they are only ever test data.
+    ``test_from="test"``: training crops from train/ (KITTI cars, Extras background), test crops from
+    test/ (GTI: another source, consecutive video frames, only ever test data). ``test_from="train"``:
+    both pools from train/, disjoint (same source, as in the thesis's Street View experiment).
     """
+    if test_from not in ("test", "train"):
+        raise ParameterError(f"test_from must be 'test' or 'train' (got {test_from!r})")
     if pool_per_class < max(per_class, test_per_class):
         raise ParameterError(f"pool_per_class={pool_per_class} is smaller than the crops a trial draws")
     root = Path(vehicles_root)
-    groups = {
+    files = {
         ("train", 1): sorted((root / "train" / "vehicles").glob("*/*.png")),
         ("train", 0): sorted((root / "train" / "non-vehicles").glob("*/*.png")),
         ("test", 1): sorted((root / "test" / "vehicles").glob("*/*.png")),
         ("test", 0): sorted((root / "test" / "non-vehicles").glob("*/*.png")),
     }
-    for (split, cls), files in groups.items():
-        if len(files) < pool_per_class:
-            raise DataFormatError(root, f"{split} class {cls}: {len(files)} crops, need {pool_per_class}")
     rng = np.random.default_rng(seed)
+    chosen = {}
+    for cls in (1, 0):
+        if test_from == "test":
+            sources = {("train", cls): files[("train", cls)], ("test", cls): files[("test", cls)]}
+            for key, fl in sources.items():
+                if len(fl) < pool_per_class:
+                    raise DataFormatError(root, f"{key[0]} class {cls}: {len(fl)} crops, need {pool_per_class}")
+                chosen[key] = [fl[i] for i in rng.choice(len(fl), pool_per_class, replace=False)]
+        else:
+            fl = files[("train", cls)]
+            if len(fl) < 2 * pool_per_class:
+                raise DataFormatError(root, f"train class {cls}: {len(fl)} crops, need {2 * pool_per_class}")
+            pick = rng.choice(len(fl), 2 * pool_per_class, replace=False)
+            chosen[("train", cls)] = [fl[i] for i in pick[:pool_per_class]]
+            chosen[("test", cls)] = [fl[i] for i in pick[pool_per_class:]]
     images, labels, start = [], [], {}
-    for k, files in groups.items():
-        pick = rng.choice(len(files), pool_per_class, replace=False)
-        start[k] = sum(len(i) for i in images)
-        images.append(_read_images([files[i] for i in pick]))
-        labels.append(np.full(pool_per_class, k[1]))
+    for key in (("train", 1), ("train", 0), ("test", 1), ("test", 0)):
+        start[key] = sum(len(i) for i in images)
+        images.append(_read_images(chosen[key]))
+        labels.append(np.full(pool_per_class, key[1]))
     trials = []
     for _ in range(n_trials):
         tr = np.concatenate([start[("train", c)] + rng.choice(pool_per_class, per_class, replace=False) for c in (1, 0)])
         te = np.concatenate([start[("test", c)] + rng.choice(pool_per_class, test_per_class, replace=False) for c in (1, 0)])
         trials.append((tr[rng.permutation(len(tr))], te))
-    return TaskData("cars", np.concatenate(images), np.concatenate(labels), trials, per_class, 2)
+    name = "cars" if test_from == "test" else "cars (same-source test)"
+    return TaskData(name, np.concatenate(images), np.concatenate(labels), trials, per_class, 2)
 
 
 def correspondence_task(sets: PatchSets, set_ids, *, n_way: int = 20, per_set: int = 20, n_trials: int = 10,

@@ -38,6 +38,9 @@ class ExperimentConfig:
     passes: int = 2
     n_trials: int = 10
     cars_pool_per_class: int = 200
+    cars_test_from: tuple[str, ...] = ("test",)   # "test": GTI crops; "train": disjoint KITTI/Extras crops
+    correspondence: bool = True
+    reuse_searches: str | None = None   # a previous results.json: take its optimised parameters
     grids: tuple[int, ...] = (1, 2, 4, 6)
     best_search_trials: int = 3
     best_search_grid: int = 2
@@ -107,19 +110,28 @@ def run(cfg: ExperimentConfig, progress=print) -> dict:
                                                    set_ids=optimise)}
     optimised: dict = {}
     result["searches"] = {}
+    previous = json.loads(Path(cfg.reuse_searches).read_text())["searches"] if cfg.reuse_searches else {}
     for feature in cfg.features:
         for domain, data in objective.items():
+            if f"{feature}/{domain}" in previous:
+                optimised[(feature, domain)] = previous[f"{feature}/{domain}"]["best"]
+                result["searches"][f"{feature}/{domain}"] = {**previous[f"{feature}/{domain}"],
+                                                             "reused_from": cfg.reuse_searches}
+                say(f"search {feature} on {domain}: reused {optimised[(feature, domain)]}")
+                continue
             r = search(feature, data, passes=cfg.passes, n_jobs=cfg.n_jobs, seed=cfg.seed)
             optimised[(feature, domain)] = r.best
             result["searches"][f"{feature}/{domain}"] = {k: v for k, v in r.to_dict().items() if k != "history"}
             say(f"search {feature} on {domain}: {r.best} objective {r.start_score:.4f} -> {r.best_score:.4f}")
 
-    tasks = {"cars": (cars_task(paths["vehicles"], n_trials=cfg.n_trials, pool_per_class=cfg.cars_pool_per_class,
-                                seed=cfg.seed), "driving", "endoscopy"),
-             "correspondence": (correspondence_task(sets["endoscopy"], held, n_trials=cfg.n_trials, seed=cfg.seed),
-                                "endoscopy", "driving")}
+    tasks = [(cars_task(paths["vehicles"], n_trials=cfg.n_trials, pool_per_class=cfg.cars_pool_per_class,
+                        test_from=src, seed=cfg.seed), "driving", "endoscopy") for src in cfg.cars_test_from]
+    if cfg.correspondence:
+        tasks.append((correspondence_task(sets["endoscopy"], held, n_trials=cfg.n_trials, seed=cfg.seed),
+                      "endoscopy", "driving"))
     comparisons = []
-    for task_name, (task, own, other) in tasks.items():
+    for task, own, other in tasks:
+        task_name = task.name
         for feature in cfg.features:
             quick = (task.restrict(cfg.best_search_trials), cfg.best_search_grid)
             best = search(feature, quick, space=per_parameter(SPACES[feature]), passes=1, score=test_set_score,

@@ -45,13 +45,14 @@ def rotation_figure(rotation: dict):
 
 def save_all(result: dict, out_dir) -> list:
     """Write every figure of ``result`` as PNG into ``out_dir``; returns the paths."""
+    import re
     from pathlib import Path
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for c in result.get("comparisons", []):
         fig = comparison_figure(c)
-        paths.append(out / f"{c['task']}_{c['feature']}.png")
+        paths.append(out / (re.sub(r"[^a-z0-9]+", "_", f"{c['task']} {c['feature']}").strip("_") + ".png"))
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     if "rotation" in result:

@@ -188,12 +188,11 @@ def valid_region(shape, patch_size: int, mask: np.ndarray | None = None) -> np.n
 
 def crop_patches(image: np.ndarray, xy: np.ndarray, size: int) -> np.ndarray:
     """Square patches of ``size`` around rounded positions (all inside the image), as (K, S, S, C)."""
-    c = np.rint(xy).astype(np.intp) - size // 2
-    off = np.arange(size)
-    rows = c[:, 1, None] + off
-    cols = c[:, 0, None] + off
     img = image if image.ndim == 3 else image[..., None]
-    return img[rows[:, :, None], cols[:, None, :]]
+    corner = np.rint(xy).astype(np.intp) - size // 2
+    if not len(corner):
+        return np.empty((0, size, size, img.shape[2]), img.dtype)
+    return np.stack([img[y:y + size, x:x + size] for x, y in corner.tolist()])
 
 
 def _inside(valid: np.ndarray, xy: np.ndarray) -> np.ndarray:
