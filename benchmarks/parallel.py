@@ -8,7 +8,10 @@ Jobs (real data from ``$LEARN2DRIVE_DATA``, default ``../shared/data``):
   ``--images`` 64x64 crops from ``images/vehicles/train``, in shards of ``--shard`` images, against a
   K = ``--k`` codebook fitted (untimed) by :class:`DistributedKMeans` on the first shards;
 * **patch sets**: Shi-Tomasi + pyramidal LK patch sets (thesis 4.4) of ``video/driving/solidWhiteRight.mp4``
-  (221 frames, 960x540) in windows of ``--frames`` frames.
+  (221 frames, 960x540) in windows of ``--frames`` frames;
+* **k-means**: the codebook (K = ``--k``) by :class:`DistributedKMeans` over the descriptor shards of
+  the same images (extracted once, untimed), read by the workers from their files, ``--iters``
+  Lloyd iterations (tol 0, so every run does the same work).
 
 Every cluster is warmed first (imports, numba caches) on a scratch folder; then the 1- and 2-worker
 local clusters run alternately ``--repeat`` times, each run into a fresh folder; the table shows the
@@ -56,7 +59,7 @@ def load_average() -> list[float]:
 class Workload:
     """The shards of both jobs and the codebook, prepared once (untimed)."""
 
-    def __init__(self, root: Path, n_images: int, shard: int, k: int, frames: int):
+    def __init__(self, root: Path, n_images: int, shard: int, k: int, frames: int, iters: int, scratch: Path):
         from learn2drive.camera.dataset import load_crops, vehicles_root
 
         crops = load_crops(vehicles_root(root) / "train")
@@ -68,6 +71,12 @@ class Workload:
         self.centres = km.cluster_centers_.astype(np.float32)
         self.video_shards = jobs.patch_set_shards([root / VIDEO], frames_per_shard=frames)
         self.n_images = len(paths)
+        self.descriptor_files = jobs.extract_descriptors(self.image_shards, scratch / "descriptors")
+        self.k, self.iters = k, iters
+
+    def kmeans(self, out: Path, client) -> bytes:
+        book = jobs.fit_codebook(self.descriptor_files, self.k, client, seed=0, max_iter=self.iters, tol=0.0)
+        return book.cluster_centers_.tobytes()
 
     def encode(self, out: Path, client) -> bytes:
         res = map_shards(jobs.encode_shard, self.image_shards, out, client, kwargs={"centres": self.centres})
@@ -84,6 +93,7 @@ class Workload:
         small_video = [(f"w{i}", {**self.video_shards[0][1], "stop": 3}) for i in range(n)]
         map_shards(jobs.encode_shard, small_images, scratch / "enc", client, kwargs={"centres": self.centres})
         map_shards(jobs.patch_sets_window, small_video, scratch / "ps", client, fmt=jobs.PATCH_SETS_NPZ)
+        jobs.fit_codebook(self.descriptor_files[:n], 8, client, max_iter=1)
         shutil.rmtree(scratch)
 
 
@@ -159,6 +169,7 @@ def main(argv=None) -> int:
     parser.add_argument("--shard", type=int, default=100)
     parser.add_argument("--k", type=int, default=200)
     parser.add_argument("--frames", type=int, default=28)
+    parser.add_argument("--iters", type=int, default=5, help="Lloyd iterations of the k-means job")
     parser.add_argument("--no-external", action="store_true", help="skip the dask scheduler / dask worker part")
     args = parser.parse_args(argv)
 
@@ -167,9 +178,9 @@ def main(argv=None) -> int:
         print(f"real data not found under {root} (set LEARN2DRIVE_DATA)", file=sys.stderr)
         return 1
     load_before = load_average()
-    work = Workload(root, args.images, args.shard, args.k, args.frames)
     scratch = Path(tempfile.mkdtemp(prefix="l2d-bench-parallel-"))
-    jobs_ = {"encode": work.encode, "patch sets": work.patch_sets}
+    work = Workload(root, args.images, args.shard, args.k, args.frames, args.iters, scratch)
+    jobs_ = {"encode": work.encode, "patch sets": work.patch_sets, "k-means": work.kmeans}
     times: dict[str, dict[str, list[float]]] = {}
     reference: dict[str, bytes] = {}
     mismatches: list[str] = []
@@ -239,6 +250,7 @@ def main(argv=None) -> int:
                     "load_before": load_before, "load_after": load_after},
         "workload": {"images": work.n_images, "image_shards": len(work.image_shards), "k": args.k,
                      "video": VIDEO, "video_shards": len(work.video_shards), "frames_per_shard": args.frames,
+                     "kmeans_iterations": args.iters,
                      "repeat": args.repeat},
         "rows": rows, "times": times, "external": external, "mismatches": mismatches}, indent=1))
     return 0 if not mismatches and (external is None or external["kill_one_worker"]["same_result"]) else 1

@@ -46,6 +46,13 @@ def test_patch_set_windows_parallel_equal_serial(frames_folder, tmp_path, dask_c
         assert a.frame_ids.min() >= 8 * i and a.frame_ids.max() < 8 * (i + 1)  # each window keeps its frames
 
 
+def test_short_tail_joins_the_last_window(frames_folder):
+    windows = [(w["start"], w["stop"]) for _, w in jobs.patch_set_shards([frames_folder], frames_per_shard=10)]
+    assert windows == [(0, 10), (10, 24)]
+    windows = [(w["start"], w["stop"]) for _, w in jobs.patch_set_shards([frames_folder], frames_per_shard=9)]
+    assert windows == [(0, 9), (9, 18), (18, 24)]
+
+
 def test_patch_set_shards_validate():
     with pytest.raises(ParameterError, match="frames_per_shard"):
         jobs.patch_set_shards(["x.mp4"], frames_per_shard=1)

@@ -185,7 +185,8 @@ PATCH_SETS_NPZ = Codec(".npz", _write_patch_sets, _read_patch_sets)
 
 def patch_set_shards(videos, *, frames_per_shard: int | None = None, mask=None, pattern: str = "*") -> list:
     """``(key, window)`` shards of ``videos``: whole videos, or windows of ``frames_per_shard`` frames
-    (tracks then end at window edges, so each window gives its own sets)."""
+    (tracks then end at window edges, so each window gives its own sets; a tail shorter than half a
+    window joins the last window)."""
     if frames_per_shard is not None and (isinstance(frames_per_shard, bool) or int(frames_per_shard) != frames_per_shard
                                          or frames_per_shard < 2):
         raise ParameterError(f"frames_per_shard must be an integer >= 2, got {frames_per_shard!r}")
@@ -199,8 +200,10 @@ def patch_set_shards(videos, *, frames_per_shard: int | None = None, mask=None, 
         n = frame_count(video, pattern=pattern)
         if n < 1:
             raise DataFormatError(video, "no frames")
-        for start in range(0, n, int(frames_per_shard)):
-            stop = min(n, start + int(frames_per_shard))
+        starts = list(range(0, n, int(frames_per_shard)))
+        if len(starts) > 1 and n - starts[-1] < max(2, int(frames_per_shard) // 2):
+            starts.pop()  # a short tail joins the window before it (a 1-frame window has no tracks)
+        for start, stop in zip(starts, starts[1:] + [n]):
             names.append(f"{video.stem}-f{start:06d}-{stop:06d}")
             items.append({"source": str(video), "start": start, "stop": stop, "mask": mask})
     return list(zip(shard_keys(names), items))
