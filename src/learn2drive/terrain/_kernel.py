@@ -26,17 +26,27 @@ _MARGIN = 1e-12
 
 @njit(cache=True, inline="always")
 def _pow(x, e):
-    """``x ** e`` for x >= 0, without the libm call for the exponents the coordinate descent meets
-    most (it starts from 1 and moves in halving steps): 1, 2, 0.5, 1.5. Each fast path is monotone
-    in x, as the pruning needs, and within a few ulp of ``x ** e``."""
-    if e == 1.0:
-        return x
-    if e == 2.0:
-        return x * x
-    if e == 0.5:
-        return np.sqrt(x)
-    if e == 1.5:
-        return x * np.sqrt(x)
+    """``x ** e`` for x >= 0, without the libm call when e is a multiple of 1/8 up to 8 -- the exponents
+    the coordinate descent meets (it starts from 1 and moves in halving steps): whole powers by
+    multiplication, the eighths by nested square roots. Monotone in x, as the pruning needs, and
+    within a few ulp of ``x ** e``."""
+    m8 = e * 8.0
+    if m8 > 0.0 and m8 <= 64.0 and m8 == np.floor(m8):
+        m = int(m8)
+        r = 1.0
+        for _ in range(m >> 3):
+            r *= x
+        if m & 7:
+            s = np.sqrt(x)
+            if m & 4:
+                r *= s
+            if m & 3:
+                f = np.sqrt(s)
+                if m & 2:
+                    r *= f
+                if m & 1:
+                    r *= np.sqrt(f)
+        return r
     return x ** e
 
 
