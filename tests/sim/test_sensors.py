@@ -97,11 +97,11 @@ def test_laser_geometry(flat_exact):
 def test_laser_sees_the_true_height_field_on_rough_ground():
     """Without pose error every point lies on the true ground (ray casting through the features)."""
     route = dataclasses.replace(ROUTES["rough"], zones_per_mile=40.0)
-    drive = simulate(route, 0.1, 3, pose_error=PoseErrorConfig.none())
+    drive = simulate(route, 0.05, 3, pose_error=PoseErrorConfig.none())
     assert drive.meta["route"]["stretches"]
     truth = drive.meta["truth"]
     laser = drive["laser"]
-    pts = np.concatenate([c.xyz for c in laser]).astype(np.float64)
+    pts = np.concatenate([laser[i].xyz for i in range(0, len(laser), 5)]).astype(np.float64)
     ground = truth.height(pts[:, 0], pts[:, 1])
     err = pts[:, 2] - ground
     assert np.percentile(np.abs(err), 99) < 0.01

@@ -229,23 +229,26 @@ def raycast(o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound,
     """Distance along the unit ray to the first ground hit, or -1 when none within tmax; and the
     centre-line segment near the hit (the next beam's ``hint``; ``origin_hint`` is near the origin).
 
-    The smooth surface (elevation, side slopes, texture) is bracketed and solved by the Illinois
-    method; where rough features may lie (per-station bound) the band they can occupy is marched in
-    3 cm steps and the first crossing bisected.
+    The smooth surface (elevation, side slopes, texture) is bracketed (from half way to where the ray
+    meets the level of the ground below it, in strides of a quarter of the distance) and solved by the Illinois method; where
+    rough features may lie (per-station bound) the band they can occupy is marched in 3 cm steps and
+    the first crossing bisected. On grazing rays the root found may be a later crossing of the
+    millimetre texture than the first (the point still lies on the surface).
     """
     fa, _, _, _ = _smooth_f(o, dvec, 0.0, origin_hint, cl, tile, params)
     ha = hint
     if fa <= 0.0 or dvec[2] >= 0.0:
         return -1.0, hint
-    # bracket the smooth surface, starting from where the ray meets the level of the ground below it
+    # bracket the smooth surface: from half way to where the ray meets the level of the ground below
+    # it, stride out by a quarter of the distance (not to jump over a rise the ray only clips)
     a = 0.0
-    b = min(fa / -dvec[2], tmax)
+    b = min(0.5 * fa / -dvec[2], tmax)
     fb, _, _, hb = _smooth_f(o, dvec, b, ha, cl, tile, params)
     while fb > 0.0:
         if b >= tmax:
             return -1.0, hint
         a, fa, ha = b, fb, hb
-        b = min(b * 1.5, tmax)
+        b = min(b + max(1.0, 0.25 * b), tmax)
         fb, _, _, hb = _smooth_f(o, dvec, b, ha, cl, tile, params)
     side = 0
     hm = hb
@@ -271,11 +274,14 @@ def raycast(o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound,
     if bnd <= 0.0 or abs(d) > params[tr.P_HALFW] + 0.5:
         return t, hm
     # slope of f along the ray near the smooth hit, for the band the features can occupy
-    f1, _, _, _ = _smooth_f(o, dvec, t - 0.05, hm, cl, tile, params)
-    f2, _, _, _ = _smooth_f(o, dvec, t + 0.05, hm, cl, tile, params)
-    slope = max(abs(f2 - f1) / 0.1, 0.02)
+    # (over +-1 m: the texture must not fake a steep slope and so a narrow band)
+    t1 = max(t - 1.0, 0.0)
+    t2 = min(t + 1.0, tmax)
+    f1, _, _, _ = _smooth_f(o, dvec, t1, hm, cl, tile, params)
+    f2, _, _, _ = _smooth_f(o, dvec, t2, hm, cl, tile, params)
+    slope = max(abs(f2 - f1) / (t2 - t1), 0.02)
     lo = max(t - (bnd + 0.01) / slope, 0.0)
-    hi = min(t + (bnd + 0.01) / slope, tmax)
+    hi = min(t + 2.0 * (bnd + 0.01) / slope, tmax)
     step = 0.03
     f0, hm = _full_f(o, dvec, lo, hm, cl, tile, stretches, items, params)
     while f0 <= 0.0 and lo > 0.0:  # a feature reaches above the band's start: back off
