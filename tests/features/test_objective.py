@@ -56,3 +56,11 @@ def test_score_is_a_pure_function_of_setting_and_data():
 def test_sampling_rejects_too_few_sets():
     with pytest.raises(ParameterError, match="have 50 views"):
         ObjectiveData.sample(_sets(), per_set=50)
+
+
+def test_scale_invariant_objective_ignores_descriptor_scale():
+    desc = np.array([[[0, 0], [0, 2]], [[4, 4], [4, 6]]], float)
+    other = np.array([1, 0])
+    assert objective_value(10 * desc, other, 1.0) == pytest.approx(10 * objective_value(desc, other, 1.0))
+    assert objective_value(10 * desc, other, 1.0, True) == pytest.approx(objective_value(desc, other, 1.0, True))
+    assert objective_value(desc, other, 2.0, True) == pytest.approx((2.0 * 0.5 - 4.0) / 4.0)

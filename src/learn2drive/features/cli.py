@@ -32,6 +32,7 @@ def register(sub) -> None:
     s.add_argument("--sets", type=int, default=400)
     s.add_argument("--per-set", type=int, default=10)
     s.add_argument("--gamma", type=float, default=1.0)
+    s.add_argument("--scale-invariant", action="store_true", help="divide by the mean between-set distance")
     s.add_argument("--jobs", type=int, default=2)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", help="write the result (with every evaluated setting) as JSON")
@@ -58,6 +59,8 @@ def register(sub) -> None:
                    help="where task A's test crops come from: test (GTI, default), train (disjoint KITTI/Extras "
                         "crops, same source as training), or both, comma-separated")
     x.add_argument("--no-correspondence", action="store_true", help="skip task B")
+    x.add_argument("--scale-invariant", action="store_true",
+                   help="divide eq. 4.2 by the mean between-set distance (beyond the thesis)")
     x.add_argument("--reuse-searches", help="a previous results.json whose optimised parameters to reuse")
     x.set_defaults(func=_experiment)
 
@@ -78,7 +81,7 @@ def _search(args) -> int:
     from learn2drive.features.patchsets import PatchSets
     from learn2drive.features.search import search
     data = ObjectiveData.sample(PatchSets.load(args.patch_sets), n_sets=args.sets, per_set=args.per_set,
-                                gamma=args.gamma, seed=args.seed)
+                                gamma=args.gamma, seed=args.seed, scale_invariant=args.scale_invariant)
     with tqdm(desc="settings", unit="setting") as bar:
         r = search(args.feature, data, method=args.method, passes=args.passes, n_random=args.random,
                    n_jobs=args.jobs, seed=args.seed, progress=bar.update)
@@ -123,7 +126,7 @@ def _experiment(args) -> int:
     cfg = experiment.ExperimentConfig(data_root=str(args.data or shared_data_root()), n_trials=args.trials,
                                       features=feats, n_jobs=args.jobs, seed=args.seed, cars_test_from=cars,
                                       correspondence=not args.no_correspondence,
-                                      reuse_searches=args.reuse_searches,
+                                      reuse_searches=args.reuse_searches, scale_invariant=args.scale_invariant,
                                       cache_dir=str(Path(args.out) / "cache"))
     result = experiment.run(cfg, progress=lambda line: print(line, flush=True))
     out = Path(args.out)

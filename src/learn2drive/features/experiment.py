@@ -35,6 +35,7 @@ class ExperimentConfig:
     objective_sets: int = 400
     objective_per_set: int = 10
     gamma: float = 1.0
+    scale_invariant: bool = False       # divide eq. 4.2 by the mean between-set distance (beyond the thesis)
     passes: int = 2
     n_trials: int = 10
     cars_pool_per_class: int = 200
@@ -104,10 +105,11 @@ def run(cfg: ExperimentConfig, progress=print) -> dict:
     say(f"SfM agreement: {result['sfm']}")
 
     objective = {"driving": ObjectiveData.sample(sets["driving"], n_sets=cfg.objective_sets,
-                                                 per_set=cfg.objective_per_set, gamma=cfg.gamma, seed=cfg.seed),
+                                                 per_set=cfg.objective_per_set, gamma=cfg.gamma, seed=cfg.seed,
+                                                 scale_invariant=cfg.scale_invariant),
                  "endoscopy": ObjectiveData.sample(sets["endoscopy"], n_sets=cfg.objective_sets,
                                                    per_set=cfg.objective_per_set, gamma=cfg.gamma, seed=cfg.seed,
-                                                   set_ids=optimise)}
+                                                   set_ids=optimise, scale_invariant=cfg.scale_invariant)}
     optimised: dict = {}
     result["searches"] = {}
     previous = json.loads(Path(cfg.reuse_searches).read_text())["searches"] if cfg.reuse_searches else {}
