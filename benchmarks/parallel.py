@@ -50,6 +50,7 @@ from learn2drive.parallel.shards import map_shards  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "parallel.json"
 VIDEO = "video/driving/solidWhiteRight.mp4"
+TARGET = 1.6  # speed-up of 2 workers over 1 on a 2-core machine
 
 
 def load_average() -> list[float]:
@@ -240,6 +241,10 @@ def main(argv=None) -> int:
         k = external["kill_one_worker"]
         print(f"killed 1 of 2 dask workers after {k['written_before_kill']}/{k['shards']} shards: finished in "
               f"{k['seconds']:.1f} s on {k['workers_after']} worker, same result: {k['same_result']}")
+    two = {r["job"]: r["speedup_vs_1_worker"] for r in rows if r["cluster"] == "local 2 workers"}
+    met = {job: two[job] >= TARGET for job in ("encode", "patch sets")}
+    print(f"target: 2 local workers >= {TARGET}x 1 worker on encode and patch sets: "
+          + ", ".join(f"{job} {two[job]:.2f}x {'met' if ok else 'NOT met'}" for job, ok in met.items()))
     print(f"load average (1, 5, 15 min) before {load_before}, after {load_after} on {os.cpu_count()} cores; "
           f"results identical across runs: {not mismatches}")
 
@@ -252,7 +257,7 @@ def main(argv=None) -> int:
                      "video": VIDEO, "video_shards": len(work.video_shards), "frames_per_shard": args.frames,
                      "kmeans_iterations": args.iters,
                      "repeat": args.repeat},
-        "rows": rows, "times": times, "external": external, "mismatches": mismatches}, indent=1))
+        "rows": rows, "target_speedup": TARGET, "target_met": met, "times": times, "external": external, "mismatches": mismatches}, indent=1))
     return 0 if not mismatches and (external is None or external["kill_one_worker"]["same_result"]) else 1
 
 
