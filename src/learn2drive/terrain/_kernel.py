@@ -105,7 +105,7 @@ def point_penalty(points, a):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points."""
     n_patches = len(offsets) - 1
@@ -129,7 +129,7 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                 if prune and count == omega:
                     q = heap[0] + (pr + p_min)
                     if q > 0.0:
-                        limit = (q / a[0]) ** inv_a2 * (1.0 - _MARGIN)
+                        limit = _pow(q / a[0], inv_a2) * (1.0 - _MARGIN)
                 for jj in range(ii):  # partners in order of falling |dz|
                     c = start + order[jj]
                     dz = abs(zr - points[c, 2])
@@ -156,7 +156,7 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                         count = _push(heap, count, omega, delta)
                         if prune and count == omega:  # the heap's minimum rose: tighten the limit
                             q = heap[0] + (pr + p_min)
-                            limit = (q / a[0]) ** inv_a2 * (1.0 - _MARGIN) if q > 0.0 else -1.0
+                            limit = _pow(q / a[0], inv_a2) * (1.0 - _MARGIN) if q > 0.0 else -1.0
         out[k] = _weighted_sum(heap, count, upsilon, empty)
     return out
 
@@ -245,7 +245,7 @@ def powered(x, exponent):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def pair_scores(pair_offsets, u_dz, u_dt, u_dxy, rows, cols, offsets, penalty, a1, a3, a5, upsilon, omega, empty):
     """R (eq. 3.3) for every patch from pre-computed pairs (:func:`build_pairs`) whose three pair terms
     are already raised to their exponents (:func:`powered`): ``Delta = a1 u_dz - a3 u_dt - a5 u_dxy -
