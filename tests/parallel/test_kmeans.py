@@ -134,3 +134,31 @@ def test_small_block_budget_gives_the_same_partition(blobs, monkeypatch):
     small = DistributedKMeans(n_clusters=6, seed=1).fit(shards)
     np.testing.assert_allclose(small.cluster_centers_, ref.cluster_centers_, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(small.counts_, ref.counts_)
+
+
+@pytest.mark.slow
+def test_killing_a_worker_mid_fit_gives_the_same_centres(tmp_path, dask_client):
+    """Shards read from files: a killed worker's shards are reloaded elsewhere, the fit goes on."""
+    import os
+    import signal
+    import threading
+    import time
+
+    rng = np.random.default_rng(3)
+    paths = []
+    for i in range(8):
+        np.save(tmp_path / f"s{i}.npy", rng.normal(size=(8000, 16)) + rng.integers(0, 4, 16))
+        paths.append(str(tmp_path / f"s{i}.npy"))
+    model = dict(n_clusters=40, seed=2, max_iter=20, tol=0.0)
+    expected = DistributedKMeans(**model).fit(paths)
+    victim = dask_client.run(os.getpid)[sorted(dask_client.scheduler_info()["workers"])[0]]
+    box: dict = {}
+    runner = threading.Thread(target=lambda: box.setdefault("km", DistributedKMeans(**model).fit(paths, client=dask_client)))
+    runner.start()
+    time.sleep(1.0)
+    assert runner.is_alive()  # still fitting when the worker dies
+    os.kill(victim, signal.SIGKILL)
+    runner.join(120)
+    dask_client.wait_for_workers(2, timeout=30)
+    assert box["km"].cluster_centers_.tobytes() == expected.cluster_centers_.tobytes()
+    assert box["km"].n_iter_ == 20
