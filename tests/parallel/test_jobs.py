@@ -61,7 +61,7 @@ def test_patch_set_shards_validate():
 
 
 def test_shard_keys_are_safe_and_unique():
-    assert jobs.shard_keys(["a b", "a b", ".x", "ok-1.2"]) == ["a_b", "a_b-2", "x", "ok-1.2"]
+    assert jobs.shard_keys(["a b", "a b", ".x", "ok-1.2", "_y", "r|t"]) == ["a_b", "a_b-2", "x", "ok-1.2", "y", "r_t"]
 
 
 @pytest.fixture(scope="module")
@@ -168,3 +168,12 @@ def test_search_on_the_cluster_equals_serial(objective_data, dask_client):
     par = jobs.search_descriptor_params("sift", objective_data, dask_client, space=space, passes=1)
     assert par.best == serial.best and par.best_score == serial.best_score
     assert [s for _, s in par.history] == [s for _, s in serial.history] and len(par.history) == 5  # start, 3 ori_bins, 1 other magnification
+
+
+@pytest.mark.slow
+def test_label_logged_drives_parallel_equal_serial(tmp_path, dask_client):
+    paths = jobs.simulate_routes([("rough", 0.03, 4)], tmp_path / "drives", dask_client, lasers=2)
+    serial = jobs.label_drives(paths, tmp_path / "s")
+    par = jobs.label_drives(paths, tmp_path / "p", dask_client)
+    assert [p.name for p in (tmp_path / "p").iterdir()] == ["drives-rough-0.03mi-seed4.npz"]
+    assert len(serial[0]) > 0 and serial[0].points.tobytes() == par[0].points.tobytes()

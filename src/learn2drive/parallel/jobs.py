@@ -27,7 +27,7 @@ def shard_keys(names: Sequence[str]) -> list[str]:
     """File-name-safe, unique keys for ``names`` (a repeated name gets ``-2``, ``-3``, ...)."""
     keys, seen = [], {}
     for name in names:
-        key = re.sub(r"[^A-Za-z0-9_.\-]+", "_", str(name)).lstrip(".") or "shard"
+        key = re.sub(r"[^A-Za-z0-9_.\-]+", "_", str(name)).lstrip("._-") or "shard"
         n = seen.get(key, 0) + 1
         seen[key] = n
         keys.append(key if n == 1 else f"{key}-{n}")
@@ -127,7 +127,9 @@ def label_drive_file(path, *, config=None, format=None):
 
 def label_drives(paths, out_dir, client=None, *, config=None, format=None, progress: bool = False) -> list:
     """Labelled terrain patches of logged drives (any format the readers know), one ``.npz`` per drive."""
-    shards = _keyed([str(p) for p in paths] if not isinstance(paths, Mapping) else paths, lambda p: Path(p).stem)
+    # folder and name: comma2k19 segments are numbered folders, KITTI drives named ones
+    shards = _keyed([str(p) for p in paths] if not isinstance(paths, Mapping) else paths,
+                    lambda p: "-".join(Path(p).with_suffix("").parts[-2:]))
     return map_shards(label_drive_file, shards, out_dir, client, fmt=TERRAIN_NPZ,
                       kwargs={"config": config, "format": format}, progress=progress, desc="label")
 
