@@ -35,6 +35,7 @@ class StudentConfig:
 
     detector: str = "dense"
     descriptor: str = "rootsift"
+    sizes: tuple[float, ...] = (16.0, 24.0, 32.0)  # dense keypoint sizes in pixels (64 x 64 window)
     K: int = 1000
     coding: str = "triangle"
     classifier: str = "hik_map"
@@ -60,7 +61,7 @@ class StudentConfig:
         return f"{self.classifier}, K={self.K}, {self.coding}, {self.detector} {self.descriptor}{c}{m}"
 
     def extractor(self, **kw) -> DescriptorExtractor:
-        return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, **kw)
+        return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, sizes=tuple(self.sizes), **kw)
 
     def pipeline(self) -> Pipeline:
         """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""
@@ -73,7 +74,7 @@ class StudentConfig:
 #: Table 5.1's rows in the thesis's order, with this project's descriptors (the thesis used SURF at
 #: detected keypoints; "thesis" rows keep its classifiers and K, "best" is this project's choice).
 PRESETS: dict[str, StudentConfig] = {
-    "best": StudentConfig(classifier="hik_map", K=1000, mirror=True),
+    "best": StudentConfig(classifier="hik_map", K=1000),
     "cubic_5000": StudentConfig(classifier="cubic", K=5000),
     "cubic_1000": StudentConfig(classifier="cubic", K=1000),
     "forest_1000": StudentConfig(classifier="forest", K=1000),
@@ -253,7 +254,7 @@ def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=Non
     rows, dropped = [], (0, 0)
     cache_split: dict = {}
     for cfg in configs:
-        key = (cfg.detector, cfg.descriptor, cfg.mirror)
+        key = (cfg.detector, cfg.descriptor, tuple(cfg.sizes), cfg.mirror)
         if key not in cache_split:
             cache_split[key] = (load_split(train_dir, cfg, mirror=cfg.mirror, progress=progress),
                                 load_split(test_dir, cfg, progress=progress))
