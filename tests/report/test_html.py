@@ -58,7 +58,8 @@ def test_report_names_what_was_not_produced_and_why(tmp_path):
 def test_report_shows_machine_and_duration(tmp_path):
     report, text = build(tmp_path)
     r = report["experiments"][0]["result"]
-    assert f"Took {r['duration_s']:.1f} s on {r['machine']['node']}" in text
+    assert f"Took {r['duration_s']:.1f} s ({r['cpu_s']:.1f} s CPU in the main process; load average" in text
+    assert f"on {r['machine']['node']} (" in text and 0 <= r["cpu_s"] and len(r["load_average"]) == 2
     assert re.search(r"\d+ CPUs", text)
 
 

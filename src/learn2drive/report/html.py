@@ -93,6 +93,14 @@ def _status_class(status: str) -> str:
     return {"done": "produced", "resumed": "produced", "pending": "unsupported"}.get(status, status)
 
 
+def _cpu(result: dict) -> str:
+    """CPU time of the main process and the load the machine was under (older results lack them)."""
+    if "cpu_s" not in result:
+        return ""
+    lo, hi = result["load_average"]
+    return f" ({result['cpu_s']:.1f} s CPU in the main process; load average {lo:.1f} at the start, {hi:.1f} at the end)"
+
+
 def _experiment(entry: dict, out: Path) -> str:
     parts = [f'<h3 id="{_e(entry["name"])}">{_e(entry["title"])} '
              f'<span class="meta">({_e(entry["name"])}; thesis {_e(entry["thesis"])})</span></h3>']
@@ -124,7 +132,7 @@ def _experiment(entry: dict, out: Path) -> str:
     parts.append(
         f"<p class='meta'>Data: {_e('; '.join(outcome['data']) or 'simulator')} "
         f"(the thesis: {_e(entry.get('thesis_data') or '-')}). "
-        f"Took {result['duration_s']:.1f} s on {_e(m['node'])} ({_e(m['processor'])}, {m['cpu_count']} CPUs, "
+        f"Took {result['duration_s']:.1f} s{_cpu(result)} on {_e(m['node'])} ({_e(m['processor'])}, {m['cpu_count']} CPUs, "
         f"{_e(m['platform'])}, Python {_e(m['python'])}), started {_e(result['started_utc'])}"
         f"{'; kept from an earlier run' if status == 'resumed' else ''}.</p>")
     parts.append("<details><summary>Parameters</summary><pre>"

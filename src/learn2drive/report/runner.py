@@ -153,9 +153,10 @@ def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: boo
     folder.mkdir(parents=True)
     key = run_key(exp, data, seed, quick)
     started = _dt.datetime.now(_dt.timezone.utc)
-    t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
+    t0, cpu0 = time.perf_counter(), time.process_time()
     outcome = exp.run(data, folder, seed, quick)
-    duration = time.perf_counter() - t0
+    duration, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     for path, _ in outcome.figures:
         if not (folder / path).is_file():
             raise ParameterError(f"{exp.name}: figure {path} was not written")
@@ -164,7 +165,7 @@ def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: boo
         "references": {k: {"label": r.label, "value": r.value, "unit": r.unit, "where": r.where}
                        for k, r in exp.references.items()},
         "outcome": outcome.as_dict(), "started_utc": started.isoformat(timespec="seconds"),
-        "duration_s": duration, "machine": machine(),
+        "duration_s": duration, "cpu_s": cpu, "load_average": [load0, os.getloadavg()[0]], "machine": machine(),
     }
     write_json_atomic(folder / RESULT, result)
     return result

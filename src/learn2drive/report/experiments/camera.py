@@ -39,7 +39,10 @@ def _used(data) -> list[str]:
 
 
 def table_params(quick: bool) -> dict:
-    rows = ["linear_100", "best"] if quick else [*ROWS, "best"]
+    """The thesis's camera rows and this project's best; the K = 5000 row is left to
+    ``learn2drive camera table`` (its codebook and 25,000-value vectors do not fit the hour on 2
+    shared cores together with everything else)."""
+    rows = ["linear_100", "best"] if quick else [n for n in ROWS if n != "cubic_5000"] + ["best"]
     return {"rows": rows}
 
 
