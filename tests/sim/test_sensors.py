@@ -150,3 +150,24 @@ def test_estimated_pose_error_is_a_bounded_random_walk():
     var = {lag: np.var(err[lag:] - err[:-lag]) for lag in (10, 100)}
     assert 5.0 < var[100] / var[10] < 15.0
     assert np.allclose(drive["pose"]["rpy"][:, 1] - drive.meta["truth"].rpy[:, 1], err)
+
+
+def test_same_patch_seen_by_several_lasers_disagrees_more_the_later():
+    """Fig. 3.3 as the thesis measured it: pairs of points in the same 0.5 m cell of flat ground, seen
+    by lasers at different tilts, differ in z more the longer the time between their scans."""
+    drive = simulate("flat", 0.15, 4, lasers=3)
+    pts = np.concatenate([np.column_stack([c.xyz.astype(np.float64), c.t])
+                          for name in ("laser_0", "laser_1", "laser_2") for c in drive[name]])
+    cell = np.floor(pts[:, :2] / 0.5).astype(np.int64)
+    key = cell[:, 0] * 1_000_003 + cell[:, 1]
+    order = np.argsort(key, kind="stable")
+    pts, key = pts[order], key[order]
+    # pairs of points up to 24 places apart in the sorted order, when they share a cell
+    pairs = [(np.arange(len(key) - k), np.arange(k, len(key))) for k in range(1, 25)]
+    i = np.concatenate([a[key[a] == key[b]] for a, b in pairs])
+    j = np.concatenate([b[key[a] == key[b]] for a, b in pairs])
+    dt, dz = np.abs(pts[i, 3] - pts[j, 3]), np.abs(pts[i, 2] - pts[j, 2])
+    edges = [0.005, 0.05, 0.3, 0.5, 0.7]
+    means = [dz[(dt >= lo) & (dt < hi)].mean() for lo, hi in zip(edges[:-1], edges[1:])]
+    assert all(m1 < m2 for m1, m2 in zip(means, means[1:]))
+    assert means[-1] > 4 * means[0]

@@ -213,7 +213,6 @@ def _drive(world: tr.Route, config: SimConfig, plan, driver_fn, rng, report) -> 
     k, finished = 0, False
     noise = np.empty((0, vh.N_NOISE))
     noise_k0 = 0
-    accel_z = None
     while not finished:
         if k >= noise_k0 + len(noise):
             noise_k0 += len(noise)
@@ -232,6 +231,7 @@ def _drive(world: tr.Route, config: SimConfig, plan, driver_fn, rng, report) -> 
                     k, finished = k + 1, True
                     break
                 accel_z = rec[:k + 1, vh.R_AZ]
+                accel_z.flags.writeable = False  # a view of the record: the driver must not change it
                 here = drv.DriverState(t=rec[k, vh.R_T], distance=state[vh.S_S], speed=state[vh.S_V],
                                        speed_limit=float(world.speed_limit_at(state[vh.S_S])), accel_z=accel_z)
                 cmd = driver_fn(here)

@@ -288,7 +288,7 @@ def build_route(config: RouteConfig, miles: float, seed: int) -> Route:
     origin = -MARGIN_BEFORE
     for r in stretches:
         lo, hi = int((r[T_S0] - origin) // BOUND_BIN), int((r[T_S1] - origin) // BOUND_BIN) + 1
-        bound[lo:hi] = np.maximum(bound[lo:hi], _stretch_bound(r, items))
+        bound[lo:hi] = np.maximum(bound[lo:hi], _stretch_bound(r))
     bound = maximum_filter1d(bound, size=7, mode="nearest")
     bound[bound > 0] += 0.002
     rmax = float(items[:, 2].max()) if len(items) else 0.0
@@ -434,11 +434,9 @@ def _roughness(config: RouteConfig, length: float, rng):
     return st, it[np.argsort(it[:, 0], kind="stable")]
 
 
-def _stretch_bound(row, items) -> float:
-    kind = int(row[T_KIND])
-    if kind == RUTS:
-        return row[T_AMP] * 1.3
-    return row[T_AMP]
+def _stretch_bound(row) -> float:
+    """The largest |height| the features of a stretch reach (ruts vary +-30 % along the stretch)."""
+    return row[T_AMP] * 1.3 if int(row[T_KIND]) == RUTS else row[T_AMP]
 
 
 def _micro_tile(rng, rms: float) -> np.ndarray:

@@ -18,7 +18,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from learn2drive.errors import ParameterError
-from learn2drive.io.drive import G, MPH
+from learn2drive.io.drive import MPH
 from learn2drive.sim import terrain as tr
 
 
@@ -242,6 +242,8 @@ def step(state, cmd, cl, tile, stretches, items, params, qm, vp, nz, ip):
 
 @njit(cache=True)
 def record(rec, k, state, cl, params, vp, nz, ip):
+    """Row k of ``rec``: the true pose, rates and accelerations of the state, and the IMU's reading
+    of them (driveline vibration, bias, white noise ``nz``)."""
     dt = vp[V_DT]
     htrack = vp[V_HTRACK]
     wb = vp[V_WB]
