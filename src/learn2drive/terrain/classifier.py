@@ -19,6 +19,7 @@ Two choices the thesis leaves open, made here and kept in one place:
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import rankdata
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from learn2drive.errors import DataFormatError, ParameterError
@@ -49,11 +50,14 @@ def signed_power(x, zeta: float):
     return np.sign(x) * np.abs(x) ** zeta
 
 
-def best_threshold(scores, positive, lam: float) -> tuple[float, float, float, float]:
+def best_threshold(scores, positive, lam: float, *, best_cut: bool = False) -> tuple[float, ...]:
     """The cut of ``scores`` (rugged when score > mu) maximising ``TP_rate - lam * FP_rate``.
 
     Returns ``(objective, mu, tp_rate, fp_rate)``. Every distinct score is tried as a cut, plus "none
-    rugged"; mu lies half-way between the lowest score called rugged and the next lower one.
+    rugged"; mu lies half-way between the lowest score called rugged and the next lower one. With
+    ``best_cut`` a fifth value follows: the area under the ROC curve, which the fit uses to break ties
+    -- above all on the plateau at 0 where no cut is worth calling anything rugged and the objective
+    alone shows no way out.
     """
     scores = np.asarray(scores, dtype=np.float64)
     positive = np.asarray(positive, dtype=bool)
@@ -62,7 +66,7 @@ def best_threshold(scores, positive, lam: float) -> tuple[float, float, float, f
         raise DataFormatError("terrain labels", f"need both positive and negative events, got {n_pos} positive "
                               f"and {n_neg} negative (positive threshold too high or too low?)")
     if not np.isfinite(scores).all():
-        return -np.inf, np.inf, 0.0, 0.0
+        return (-np.inf, np.inf, 0.0, 0.0) + ((-np.inf,) if best_cut else ())
     order = np.argsort(-scores, kind="mergesort")
     s, p = scores[order], positive[order]
     tp = np.cumsum(p) / n_pos
@@ -70,10 +74,14 @@ def best_threshold(scores, positive, lam: float) -> tuple[float, float, float, f
     last_of_tie = np.r_[s[1:] != s[:-1], True]
     objective = np.where(last_of_tie, tp - lam * fp, -np.inf)
     k = int(np.argmax(objective))
+    extra = ()
+    if best_cut:  # Mann-Whitney: the chance a positive outscores a negative, ties half
+        ranks = rankdata(scores)
+        extra = (float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)),)
     if objective[k] <= 0.0:  # calling nothing rugged scores 0
-        return 0.0, float(s[0]) + 1.0, 0.0, 0.0
+        return (0.0, float(s[0]) + 1.0, 0.0, 0.0) + extra
     mu = 0.5 * (s[k] + s[k + 1]) if k + 1 < len(s) else s[k] - 1.0
-    return float(objective[k]), float(mu), float(tp[k]), float(fp[k])
+    return (float(objective[k]), float(mu), float(tp[k]), float(fp[k])) + extra
 
 
 def check_patches(dataset: TerrainDataset, *, min_points: int) -> None:
@@ -194,7 +202,8 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
                 cache[key] = pairs.scores(penalty, a, float(t[_UPSILON]), int(round(t[_OMEGA])),
                                           float(self._empty)).reshape(-1, 2)
             r = cache[key]
-            return best_threshold(signed_power(r[:, 0], t[_ZETA]) + signed_power(r[:, 1], t[_ZETA]), truth, self.lam)
+            combined = signed_power(r[:, 0], t[_ZETA]) + signed_power(r[:, 1], t[_ZETA])
+            return best_threshold(combined, truth, self.lam, best_cut=True)
 
         best = evaluate(theta)
         free = list(self._free)
@@ -209,7 +218,7 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
                     done += 1
                     if self._valid(trial):
                         result = evaluate(trial)
-                        if result[0] > best[0]:
+                        if (result[0], result[4]) > (best[0], best[4]):  # ties: the ROC area
                             theta, best = trial, result
                     if self.progress is not None:
                         self.progress(done, total, best[0])
