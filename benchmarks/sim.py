@@ -31,9 +31,7 @@ import numpy as np
 from numba import njit
 
 from learn2drive.io import MILE
-from learn2drive.sim.sensors import raycast as _raycast
-from learn2drive.sim.terrain import height as _height
-from learn2drive.sim.terrain import to_sd as _to_sd
+from learn2drive.sim import kernels as kn
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sim.json"
 
@@ -59,21 +57,21 @@ def _case_simulate(queue, miles, seed, lasers, driver):
                "points": int(points)})
 
 
-@njit(cache=True)
+@njit(cache=False)  # it calls the simulator's kernels: never a stale cache
 def _march(o, dvec, tmax, hint, cl, tile, stretches, items, params, step):
     """The direct ray cast: uniform steps from the origin, first sign change bisected."""
     prev = 0.0
     t = 0.0
     while t < tmax:
         t = min(t + step, tmax)
-        s, d, hint = _to_sd(o[0] + t * dvec[0], o[1] + t * dvec[1], hint, cl)
-        f = o[2] + t * dvec[2] - _height(s, d, cl, tile, stretches, items, params)
+        s, d, hint = kn.to_sd(o[0] + t * dvec[0], o[1] + t * dvec[1], hint, cl)
+        f = o[2] + t * dvec[2] - kn.height(s, d, cl, tile, stretches, items, params)
         if f <= 0.0:
             a, b = prev, t
             for _ in range(14):
                 m = 0.5 * (a + b)
-                s, d, hint = _to_sd(o[0] + m * dvec[0], o[1] + m * dvec[1], hint, cl)
-                if o[2] + m * dvec[2] - _height(s, d, cl, tile, stretches, items, params) > 0:
+                s, d, hint = kn.to_sd(o[0] + m * dvec[0], o[1] + m * dvec[1], hint, cl)
+                if o[2] + m * dvec[2] - kn.height(s, d, cl, tile, stretches, items, params) > 0:
                     a = m
                 else:
                     b = m
@@ -84,8 +82,6 @@ def _march(o, dvec, tmax, hint, cl, tile, stretches, items, params, step):
 
 def _case_caster(queue, seconds, seed):
     from learn2drive.sim import LaserConfig, PoseErrorConfig, simulate
-    from learn2drive.sim import sensors as sn
-    from learn2drive.sim import terrain as tr
 
     drive = simulate("mountain", 0.5, seed, lasers=0, pose_error=PoseErrorConfig.none())
     truth = drive.meta["truth"]
@@ -102,9 +98,9 @@ def _case_caster(queue, seconds, seed):
     rays = []
     for k in idx:
         rot = np.empty((3, 3))
-        sn._rot(*truth.rpy[k], rot)
+        kn._rot(*truth.rpy[k], rot)
         o = truth.position[k] + rot @ mount[:3, 3]
-        hint = tr.seg_index(truth.distance[k], params, len(cl))
+        hint = kn.seg_index(truth.distance[k], params, len(cl))
         rays += [(o, rot @ d, hint) for d in dirs]
     origins = np.array([r[0] for r in rays])
     dvecs = np.array([r[1] for r in rays])
@@ -130,11 +126,11 @@ def _case_caster(queue, seconds, seed):
                "max_height_residual_m": float(on_surface.max())})
 
 
-@njit(cache=True)
+@njit(cache=False)  # it calls the simulator's kernels: never a stale cache
 def _cast_all(kind, origins, dvecs, hints, tmax, cl, tile, stretches, items, bound, params, out):
     for i in range(origins.shape[0]):
         if kind == 0:
-            out[i], _ = _raycast(origins[i], dvecs[i], tmax, hints[i], hints[i], cl, tile, stretches, items, bound,
+            out[i], _ = kn.raycast(origins[i], dvecs[i], tmax, hints[i], hints[i], cl, tile, stretches, items, bound,
                                  params)
         else:
             out[i], _ = _march(origins[i], dvecs[i], tmax, hints[i], cl, tile, stretches, items, params, 0.02)

@@ -13,10 +13,10 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit
 
 from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MPH
+from learn2drive.sim import kernels as kn
 from learn2drive.sim import terrain as tr
 
 PLAN_DS = 0.5  # station spacing of a speed plan, m
@@ -93,27 +93,16 @@ def human_plan(route: tr.Route, config: DriverConfig, rng) -> np.ndarray:
     for i in range(1, len(s)):
         walk[i] = phi * walk[i - 1] + e[i]
     want = np.minimum(limit * (config.limit_fraction + walk), limit * (1 + config.max_over_limit))
-    curv = np.abs(np.interp(s, route.cl[:, tr.C_S], route.cl[:, tr.C_CURV]))
+    curv = np.abs(np.interp(s, route.cl[:, kn.C_S], route.cl[:, kn.C_CURV]))
     want = np.minimum(want, np.sqrt(config.lateral_accel / np.maximum(curv, 1e-9)))
     for row in route.stretches:
-        kind, sev = int(row[tr.T_KIND]), row[tr.T_SEV]
+        kind, sev = int(row[kn.T_KIND]), row[kn.T_SEV]
         # the full slow-down from severity 0.6 on, less on milder stretches; +-10 % judgement noise
         factor = 1.0 - (1.0 - config.slow_factor[kind - 1]) * min(sev / 0.6, 1.0) * (1.0 + 0.1 * rng.standard_normal())
         factor = float(np.clip(factor, 0.2, 1.0))
-        a = row[tr.T_S0] - config.lead_m - config.lead_noise_m * rng.standard_normal()
-        b = row[tr.T_S1] + abs(config.lead_noise_m * rng.standard_normal())
+        a = row[kn.T_S0] - config.lead_m - config.lead_noise_m * rng.standard_normal()
+        b = row[kn.T_S1] + abs(config.lead_noise_m * rng.standard_normal())
         inside = (s >= a) & (s <= b)
         want[inside] = np.minimum(want[inside], limit[inside] * factor)
     want = np.maximum(want, config.min_speed_mph * MPH)
-    return _anticipate(want, PLAN_DS, config.decel, config.accel)
-
-
-@njit(cache=True)
-def _anticipate(want, ds, decel, accel):
-    """Brake ahead of every slower stretch (backward pass), accelerate gently after (forward pass)."""
-    v = want.copy()
-    for i in range(v.shape[0] - 2, -1, -1):
-        v[i] = min(v[i], np.sqrt(v[i + 1] * v[i + 1] + 2.0 * decel * ds))
-    for i in range(1, v.shape[0]):
-        v[i] = min(v[i], np.sqrt(v[i - 1] * v[i - 1] + 2.0 * accel * ds))
-    return v
+    return kn._anticipate(want, PLAN_DS, config.decel, config.accel)

@@ -12,6 +12,7 @@ import numpy as np
 from learn2drive.errors import ParameterError
 from learn2drive.io.drive import Drive, FrameStream, PointCloud, TimeSeries, Transform
 from learn2drive.sim import driver as drv
+from learn2drive.sim import kernels as kn
 from learn2drive.sim import sensors as sn
 from learn2drive.sim import terrain as tr
 from learn2drive.sim import vehicle as vh
@@ -135,62 +136,62 @@ def simulate(route: str | tr.RouteConfig | SimConfig = "mountain", miles: float 
         plan = drv.limit_plan(world)
     rec = _drive(world, config, plan, driver if plan is None else None, rng(3),
                  lambda f: report((1 - laser_weight) * f, "driving"))
-    rec[:, vh.R_LIMIT] = world.speed_limit_at(rec[:, vh.R_S])
+    rec[:, kn.R_LIMIT] = world.speed_limit_at(rec[:, kn.R_S])
     n = len(rec)
     dt = config.vehicle.dt
 
     pos_err, rpy_err = sn.pose_errors(config.pose_error, n, dt, rng(4))
-    true_pos = np.ascontiguousarray(rec[:, [vh.R_X, vh.R_Y, vh.R_Z]])
-    true_rpy = np.ascontiguousarray(rec[:, [vh.R_ROLL, vh.R_PITCH, vh.R_YAW]])
+    true_pos = np.ascontiguousarray(rec[:, [kn.R_X, kn.R_Y, kn.R_Z]])
+    true_rpy = np.ascontiguousarray(rec[:, [kn.R_ROLL, kn.R_PITCH, kn.R_YAW]])
     est_pos = true_pos + pos_err
     est_rpy = true_rpy + rpy_err
     est_rpy[:, 2] = (est_rpy[:, 2] + np.pi) % (2 * np.pi) - np.pi
     v_world = _world_velocity(rec)
     wheel_rng = rng(5)
     scale = 1.0 + config.pose_error.speed_scale * wheel_rng.standard_normal()
-    wheel = np.maximum(rec[:, vh.R_V] * scale + config.pose_error.speed_noise * wheel_rng.standard_normal(n), 0.0)
-    est_speed = rec[:, vh.R_V] * scale
+    wheel = np.maximum(rec[:, kn.R_V] * scale + config.pose_error.speed_noise * wheel_rng.standard_normal(n), 0.0)
+    est_speed = rec[:, kn.R_V] * scale
     v_body = _to_body(v_world * scale, est_rpy)
 
-    t = rec[:, vh.R_T].copy()
+    t = rec[:, kn.R_T].copy()
     name = f"sim-{config.route.name}-{miles:g}mi-seed{seed}"
     src = f"learn2drive.sim:{config.route.name}"
     drive = Drive(name)
-    drive.add("imu", TimeSeries("imu", t, {"accel": rec[:, [vh.R_AX, vh.R_AY, vh.R_AZ]],
-                                           "gyro": rec[:, [vh.R_GX, vh.R_GY, vh.R_GZ]]},
+    drive.add("imu", TimeSeries("imu", t, {"accel": rec[:, [kn.R_AX, kn.R_AY, kn.R_AZ]],
+                                           "gyro": rec[:, [kn.R_GX, kn.R_GY, kn.R_GZ]]},
                                 source=f"{src}/imu", frame_id="base_link"))
     drive.add("pose", TimeSeries("odometry", t, {"position": est_pos, "rpy": est_rpy, "velocity": v_body,
-                                                 "speed": est_speed, "distance": rec[:, vh.R_S].copy()},
+                                                 "speed": est_speed, "distance": rec[:, kn.R_S].copy()},
                                  units={"distance": "m"}, source=f"{src}/pose", frame_id="odom"))
     drive.add("wheel_speed", TimeSeries("speed", t, {"speed": wheel}, source=f"{src}/wheel_speed"))
-    drive.add("speed_limit", TimeSeries("series", t, {"speed_limit": rec[:, vh.R_LIMIT].copy()},
+    drive.add("speed_limit", TimeSeries("series", t, {"speed_limit": rec[:, kn.R_LIMIT].copy()},
                                         units={"speed_limit": "m/s"}, source=f"{src}/speed_limit"))
     drive.transforms["imu"] = Transform("base_link", "imu", np.eye(4))
 
     names = ["laser"] if len(config.lasers) == 1 else [f"laser_{i}" for i in range(len(config.lasers))]
     for i, (lname, laser) in enumerate(zip(names, config.lasers)):
         done = lambda f, i=i: report(1 - laser_weight + laser_weight * (i + f) / len(config.lasers), lname)  # noqa: E731
-        drive.add(lname, _laser_stream(world, laser, t, true_pos, true_rpy, rec[:, vh.R_S], est_pos, est_rpy,
+        drive.add(lname, _laser_stream(world, laser, t, true_pos, true_rpy, rec[:, kn.R_S], est_pos, est_rpy,
                                        rng(10 + i), f"{src}/{lname}", done))
         drive.transforms[lname] = Transform("base_link", lname, laser.mount_matrix())
 
-    wheel_st = rec[:, [vh.R_SL, vh.R_SR]]
-    wheel_d = rec[:, [vh.R_DL, vh.R_DR]]
+    wheel_st = rec[:, [kn.R_SL, kn.R_SR]]
+    wheel_d = rec[:, [kn.R_DL, kn.R_DR]]
     contact = np.empty((n, 2, 3))
     contact[..., :2] = world.to_xy(wheel_st, wheel_d)
-    contact[..., 2] = world.elevation(wheel_st) + rec[:, [vh.R_UL, vh.R_UR]]
+    contact[..., 2] = world.elevation(wheel_st) + rec[:, [kn.R_UL, kn.R_UR]]
     drive.meta.update({
         "source": "learn2drive.sim",
         "seed": int(seed),
         "config": config,
         "route": world.as_dict(),
         "truth": Truth(route=world, t=t, position=true_pos, rpy=true_rpy, velocity=v_world,
-                       speed=rec[:, vh.R_V].copy(), distance=rec[:, vh.R_S].copy(),
-                       body_accel_z=rec[:, vh.R_BODY_ACC].copy(), shock=rec[:, vh.R_HEAVE_ACC].copy(),
-                       specific_force=rec[:, [vh.R_FX, vh.R_FY, vh.R_FZ]],
-                       angular_rate=rec[:, [vh.R_WX, vh.R_WY, vh.R_WZ]], wheel_contact=contact,
+                       speed=rec[:, kn.R_V].copy(), distance=rec[:, kn.R_S].copy(),
+                       body_accel_z=rec[:, kn.R_BODY_ACC].copy(), shock=rec[:, kn.R_HEAVE_ACC].copy(),
+                       specific_force=rec[:, [kn.R_FX, kn.R_FY, kn.R_FZ]],
+                       angular_rate=rec[:, [kn.R_WX, kn.R_WY, kn.R_WZ]], wheel_contact=contact,
                        wheel_station=wheel_st, wheel_labels=world.labels(wheel_st, wheel_d),
-                       pose_error_position=pos_err, pose_error_rpy=rpy_err, command=rec[:, vh.R_CMD].copy(),
+                       pose_error_position=pos_err, pose_error_rpy=rpy_err, command=rec[:, kn.R_CMD].copy(),
                        plan=plan),
     })
     report(1.0, "done")
@@ -209,31 +210,31 @@ def _drive(world: tr.Route, config: SimConfig, plan, driver_fn, rng, report) -> 
     cl, tile, stretches, items, _, params = arrays
     mean_limit = float(np.mean(world.limit))
     capacity = int(world.length / (0.5 * mean_limit) / vcfg.dt) + NOISE_CHUNK
-    rec = np.zeros((capacity, vh.N_REC))
+    rec = np.zeros((capacity, kn.N_REC))
     k, finished = 0, False
-    noise = np.empty((0, vh.N_NOISE))
+    noise = np.empty((0, kn.N_NOISE))
     noise_k0 = 0
     while not finished:
         if k >= noise_k0 + len(noise):
             noise_k0 += len(noise)
-            noise = rng.standard_normal((NOISE_CHUNK, vh.N_NOISE))
+            noise = rng.standard_normal((NOISE_CHUNK, kn.N_NOISE))
         if k + 1 >= len(rec):
             rec = np.concatenate([rec, np.zeros_like(rec)])
         kmax = min(noise_k0 + len(noise), len(rec) - 1)
         if driver_fn is None:
-            k, finished = vh.advance(rec, k, kmax, state, plan, drv.PLAN_DS, cl, tile, stretches, items, params,
+            k, finished = kn.advance(rec, k, kmax, state, plan, drv.PLAN_DS, cl, tile, stretches, items, params,
                                      qm, vp, noise, noise_k0, ip)
         else:
             while k < kmax:
                 nz = noise[k - noise_k0]
-                vh.record(rec, k, state, cl, params, vp, nz, ip)
-                if state[vh.S_S] >= world.length:
+                kn.record(rec, k, state, cl, params, vp, nz, ip)
+                if state[kn.S_S] >= world.length:
                     k, finished = k + 1, True
                     break
-                accel_z = rec[:k + 1, vh.R_AZ]
+                accel_z = rec[:k + 1, kn.R_AZ]
                 accel_z.flags.writeable = False  # a view of the record: the driver must not change it
-                here = drv.DriverState(t=rec[k, vh.R_T], distance=state[vh.S_S], speed=state[vh.S_V],
-                                       speed_limit=float(world.speed_limit_at(state[vh.S_S])), accel_z=accel_z)
+                here = drv.DriverState(t=rec[k, kn.R_T], distance=state[kn.S_S], speed=state[kn.S_V],
+                                       speed_limit=float(world.speed_limit_at(state[kn.S_S])), accel_z=accel_z)
                 cmd = driver_fn(here)
                 try:
                     cmd = float(cmd)
@@ -242,16 +243,16 @@ def _drive(world: tr.Route, config: SimConfig, plan, driver_fn, rng, report) -> 
                                          "it must return a speed in m/s") from None
                 if not np.isfinite(cmd):
                     raise ParameterError(f"driver returned a non-finite speed {cmd} at sample {k} (t={here.t:.2f} s)")
-                rec[k, vh.R_CMD] = vh.step(state, cmd, cl, tile, stretches, items, params, qm, vp, nz, ip)
+                rec[k, kn.R_CMD] = kn.step(state, cmd, cl, tile, stretches, items, params, qm, vp, nz, ip)
                 k += 1
-        report(min(state[vh.S_S] / world.length, 1.0))
+        report(min(state[kn.S_S] / world.length, 1.0))
     return rec[:k]
 
 
 def _world_velocity(rec: np.ndarray) -> np.ndarray:
-    yaw = rec[:, vh.R_YAW]
-    v = rec[:, vh.R_V]
-    return np.column_stack([v * np.cos(yaw), v * np.sin(yaw), rec[:, vh.R_VZ]])
+    yaw = rec[:, kn.R_YAW]
+    v = rec[:, kn.R_V]
+    return np.column_stack([v * np.cos(yaw), v * np.sin(yaw), rec[:, kn.R_VZ]])
 
 
 def _to_body(v_world: np.ndarray, rpy: np.ndarray) -> np.ndarray:
@@ -300,7 +301,7 @@ def _laser_stream(world, laser: sn.LaserConfig, t, true_pos, true_rpy, station, 
     for c0 in range(0, len(scan_t), SCAN_CHUNK):
         c1 = min(c0 + SCAN_CHUNK, len(scan_t))
         noise = rng.standard_normal((c1 - c0, nb), dtype=np.float32)
-        w += sn.cast_scans(scan_t[c0:c1], dirs, mount, beam_dt, laser.max_range_m, laser.range_noise_m, noise,
+        w += kn.cast_scans(scan_t[c0:c1], dirs, mount, beam_dt, laser.max_range_m, laser.range_noise_m, noise,
                            t[0], t[1] - t[0], true_pos, true_rpy, station, est_pos, est_rpy,
                            cl, tile, stretches, items, bound, params,
                            xyz[w:], pt[w:], beam[w:], rng_[w:], counts[c0:c1])

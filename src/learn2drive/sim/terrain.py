@@ -17,33 +17,27 @@ import dataclasses
 from typing import Any
 
 import numpy as np
-from numba import njit
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 from scipy.spatial import cKDTree
 
 from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MILE, MPH
+from learn2drive.sim.kernels import (
+    C_CURV, C_DGRADE, C_GRADE, C_LEFT, C_LEN, C_RIGHT, C_S, C_TX, C_TY, C_WANDER, C_X, C_Y, C_Z, N_COLS, POTHOLES,
+    RUT_HALF_GAUGE, RUTS, T_AMP, T_KIND, T_S0, T_S1, T_SEV, WASHBOARD, _height_many, _to_sd_many, _to_xy_many,
+)
 
 #: Roughness kinds; a feature's code is its index here.
 KINDS = ("smooth", "washboard", "potholes", "rocks", "ruts")
-WASHBOARD, POTHOLES, ROCKS, RUTS = 1, 2, 3, 4
 
 DS = 0.5  # centre-line spacing, m
 MARGIN_BEFORE = 100.0  # centre line extends before the start (m) ...
 MARGIN_AFTER = 300.0  # ... and after the end, so lasers see ground beyond both ends
 TILE_CELL = 0.05  # micro-roughness tile resolution, m
 TILE_SHAPE = (2048, 512)  # tile cells along s and d: 102.4 m x 25.6 m, periodic
-RUT_HALF_GAUGE = 0.82  # half the distance between the two ruts a typical vehicle wears, m
 MAX_HEADING = 1.3  # rad: the route's heading stays within this of its start (no loops)
 BOUND_BIN = 1.0  # bin of the per-station roughness bound used by the ray caster, m
 
-# centre-line table columns
-C_S, C_X, C_Y, C_Z, C_TX, C_TY, C_LEN, C_GRADE, C_DGRADE, C_CURV, C_LEFT, C_RIGHT, C_WANDER = range(13)
-N_COLS = 13
-# stretch table columns
-T_S0, T_S1, T_KIND, T_AMP, T_WAVE, T_PHASE, T_CENTRE, T_SEV = range(8)
-# road scalar parameters
-P_SMIN, P_DS, P_HALFW, P_OFFROAD, P_RMAX, P_TILE_CELL, P_BIN, P_LENGTH = range(8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -377,7 +371,7 @@ def _limits(config: RouteConfig, length: float, rng):
 
 #: Feature sizes at severity 1: (amplitude m, wavelength / radius range m, items per metre of stretch).
 WASHBOARD_AMP, WASHBOARD_WAVE = 0.025, (0.5, 0.9)
-RUT_DEPTH, RUT_WIDTH = 0.05, 0.25
+RUT_DEPTH = 0.05
 POTHOLE_DEPTH, POTHOLE_RADIUS, POTHOLE_DENSITY = (0.03, 0.10), (0.2, 0.6), 0.12
 ROCK_HEIGHT, ROCK_RADIUS, ROCK_DENSITY = (0.03, 0.10), (0.08, 0.3), 0.3
 
@@ -451,190 +445,3 @@ def _micro_tile(rng, rms: float) -> np.ndarray:
     spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
     tile = np.fft.irfft2(spec, s=(ns, nd))
     return (tile * (rms / tile.std())).astype(np.float32)
-
-
-# ---------------------------------------------------------------- numba kernels (shared by vehicle and lasers)
-
-@njit(cache=True, error_model="numpy")
-def seg_index(s, params, n):
-    """Centre-line segment holding station s."""
-    i = int((s - params[P_SMIN]) / params[P_DS])
-    return min(max(i, 0), n - 2)
-
-
-@njit(cache=True, error_model="numpy")
-def to_xy(s, d, cl, params):
-    i = seg_index(s, params, cl.shape[0])
-    u = s - cl[i, C_S]
-    return (cl[i, C_X] + u * cl[i, C_TX] - d * cl[i, C_TY],
-            cl[i, C_Y] + u * cl[i, C_TY] + d * cl[i, C_TX])
-
-
-@njit(cache=True, error_model="numpy")
-def to_sd(x, y, hint, cl):
-    """(s, d, segment) of a world point, from segment ``hint``: a few jumps by the along-track
-    offset (Newton-like on curves), then single steps until the point projects into its segment."""
-    n = cl.shape[0]
-    i = min(max(hint, 0), n - 2)
-    moved = 0
-    dx = x - cl[i, C_X]
-    dy = y - cl[i, C_Y]
-    u = dx * cl[i, C_TX] + dy * cl[i, C_TY]
-    for it in range(100000):
-        below = u < 0.0 and i > 0
-        above = u >= cl[i, C_LEN] and i < n - 2
-        if not (below or above):
-            break
-        jump = int(np.floor(u / cl[i, C_LEN]))
-        if it < 8 and (jump > 1 or jump < -1):
-            i = min(max(i + jump, 0), n - 2)
-        elif below and moved <= 0:
-            i -= 1
-            moved = -1
-        elif above and moved >= 0:
-            i += 1
-            moved = 1
-        else:
-            break
-        dx = x - cl[i, C_X]
-        dy = y - cl[i, C_Y]
-        u = dx * cl[i, C_TX] + dy * cl[i, C_TY]
-    d = -dx * cl[i, C_TY] + dy * cl[i, C_TX]
-    return cl[i, C_S] + u, d, i
-
-
-@njit(cache=True, error_model="numpy")
-def interp_col(s, cl, col, params):
-    i = seg_index(s, params, cl.shape[0])
-    w = (s - cl[i, C_S]) / params[P_DS]
-    w = min(max(w, 0.0), 1.0)
-    return cl[i, col] * (1.0 - w) + cl[i + 1, col] * w
-
-
-@njit(cache=True, error_model="numpy")
-def _tile_at(s, d, tile, cell):
-    """Bilinear lookup in the periodic tile (its sides are powers of two: wrap by bit mask)."""
-    ns, nd = tile.shape
-    fs = s / cell
-    fd = d / cell
-    i0 = int(np.floor(fs))
-    j0 = int(np.floor(fd))
-    a = fs - i0
-    b = fd - j0
-    i0 &= ns - 1
-    j0 &= nd - 1
-    i1 = (i0 + 1) & (ns - 1)
-    j1 = (j0 + 1) & (nd - 1)
-    return ((1 - a) * ((1 - b) * tile[i0, j0] + b * tile[i0, j1])
-            + a * ((1 - b) * tile[i1, j0] + b * tile[i1, j1]))
-
-
-@njit(cache=True, error_model="numpy")
-def smooth_relief(s, d, cl, tile, params):
-    """Terrain beside the road (side slope, C1 ramp over 1 m) and the micro texture, m."""
-    hw = params[P_HALFW]
-    ad = abs(d)
-    h = 0.0
-    if ad > hw:
-        u = ad - hw
-        slope = interp_col(s, cl, C_LEFT if d > 0 else C_RIGHT, params)
-        h += slope * (u * u / 2.0 if u < 1.0 else u - 0.5)
-    off = min(max(ad - hw, 0.0), 1.0)
-    h += _tile_at(s, d, tile, params[P_TILE_CELL]) * (1.0 + (params[P_OFFROAD] - 1.0) * off)
-    return h
-
-
-@njit(cache=True, error_model="numpy")
-def _taper(x, width):
-    if x >= width:
-        return 1.0
-    if x <= 0.0:
-        return 0.0
-    t = x / width
-    return t * t * (3.0 - 2.0 * t)
-
-
-@njit(cache=True, error_model="numpy")
-def feature_relief(s, d, stretches, items, params):
-    """Height of the rough features at (s, d), m (zero off the road and outside stretches)."""
-    hw = params[P_HALFW]
-    if abs(d) > hw or stretches.shape[0] == 0:
-        return 0.0
-    j = np.searchsorted(stretches[:, T_S0], s, side="right") - 1
-    if j < 0 or s >= stretches[j, T_S1]:
-        return 0.0
-    s0 = stretches[j, T_S0]
-    s1 = stretches[j, T_S1]
-    kind = int(stretches[j, T_KIND])
-    amp = stretches[j, T_AMP]
-    edge = _taper(hw - abs(d), 0.3)
-    if kind == WASHBOARD:
-        taper = _taper(s - s0, 2.0) * _taper(s1 - s, 2.0)
-        return amp * taper * edge * np.sin(2.0 * np.pi * (s - s0) / stretches[j, T_WAVE] + stretches[j, T_PHASE])
-    if kind == RUTS:
-        taper = _taper(s - s0, 3.0) * _taper(s1 - s, 3.0)
-        c = stretches[j, T_CENTRE]
-        gl = (d - c - RUT_HALF_GAUGE) / RUT_WIDTH
-        gr = (d - c + RUT_HALF_GAUGE) / RUT_WIDTH
-        depth = amp * (1.0 + 0.3 * np.sin(2.0 * np.pi * s / stretches[j, T_WAVE] + stretches[j, T_PHASE]))
-        return -depth * taper * (np.exp(-gl * gl) + np.exp(-gr * gr))
-    # potholes (flat bottom, steep walls) and rocks (domes)
-    rmax = params[P_RMAX]
-    k = np.searchsorted(items[:, 0], s - rmax)
-    h = 0.0
-    n = items.shape[0]
-    while k < n and items[k, 0] <= s + rmax:
-        ds = s - items[k, 0]
-        dd = d - items[k, 1]
-        r = items[k, 2]
-        rho2 = (ds * ds + dd * dd) / (r * r)
-        if rho2 < 1.0:
-            hk = items[k, 3]
-            if hk < 0.0:
-                q = np.sqrt(rho2)
-                h += hk * _taper(1.0 - q, 0.25)
-            else:
-                h += hk * (1.0 - rho2)
-        k += 1
-    return h
-
-
-@njit(cache=True, error_model="numpy")
-def relief(s, d, cl, tile, stretches, items, params):
-    """Height above the centre-line elevation at (s, d), m: what a tyre at (s, d) rides on."""
-    return smooth_relief(s, d, cl, tile, params) + feature_relief(s, d, stretches, items, params)
-
-
-@njit(cache=True, error_model="numpy")
-def height(s, d, cl, tile, stretches, items, params):
-    return interp_col(s, cl, C_Z, params) + relief(s, d, cl, tile, stretches, items, params)
-
-
-@njit(cache=True, error_model="numpy")
-def feature_bound(s, bound, params):
-    i = int((s - params[P_SMIN]) / params[P_BIN])
-    if i < 0 or i >= bound.shape[0]:
-        return 0.0
-    return bound[i]
-
-
-@njit(cache=True, error_model="numpy")
-def _height_many(s, d, cl, tile, stretches, items, bound, params, out):
-    for k in range(s.shape[0]):
-        out[k] = height(s[k], d[k], cl, tile, stretches, items, params)
-
-
-@njit(cache=True, error_model="numpy")
-def _to_xy_many(s, d, cl, params, out):
-    for k in range(s.shape[0]):
-        x, y = to_xy(s[k], d[k], cl, params)
-        out[k, 0] = x
-        out[k, 1] = y
-
-
-@njit(cache=True, error_model="numpy")
-def _to_sd_many(x, y, hint, cl, out):
-    for k in range(x.shape[0]):
-        s, d, _ = to_sd(x[k], y[k], hint[k], cl)
-        out[k, 0] = s
-        out[k, 1] = d
