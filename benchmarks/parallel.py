@@ -1,6 +1,6 @@
 """Scale-out on Dask: the same jobs on 1 and on 2 local worker processes, then on a separately started
-``dask scheduler`` with two ``dask worker`` processes on loopback, then once more there with one
-worker killed mid-run.
+``dask scheduler`` with one, then two ``dask worker`` processes on loopback, then once more there
+with one of the two workers killed mid-run.
 
 Jobs (real data from ``$LEARN2DRIVE_DATA``, default ``../shared/data``):
 
@@ -15,9 +15,12 @@ Jobs (real data from ``$LEARN2DRIVE_DATA``, default ``../shared/data``):
 
 Every cluster is warmed first (imports, numba caches) on a scratch folder; then the 1- and 2-worker
 local clusters run alternately ``--repeat`` times, each run into a fresh folder; the table shows the
-best and the median, and the speed-up is best(1 worker) / best(2 workers). Results of every run are
-compared byte for byte with the first. The load average is recorded before and after: the machine is
-shared, so the ratio is only as good as the quiet it was measured in.
+best and the median, and the speed-up is best(1 worker) / best(2 workers) of the same kind (local,
+or external). "cores used" is the workers' CPU seconds per wall second (median over runs). Results
+of every run are compared byte for byte with the first. The load average is recorded before and
+after: the machine is shared, so the ratio is only as good as the quiet it was measured in. On Linux with autogroup scheduling, a busy machine shares the CPU per *session*: the
+local workers share the benchmark's session, while each ``dask worker`` started from the shell has
+its own, so under contention the two kinds scale differently; on a quiet machine they do not.
 
 Run: ``.venv/bin/python benchmarks/parallel.py [--repeat N] [--no-external]``.
 Writes ``benchmarks/results/parallel.json``.
@@ -98,11 +101,19 @@ class Workload:
         shutil.rmtree(scratch)
 
 
-def timed(func, out: Path, client) -> tuple[float, bytes]:
+def workers_cpu_seconds(client) -> float:
+    """CPU time used so far by all worker processes together."""
+    return sum(client.run(time.process_time).values())
+
+
+def timed(func, out: Path, client) -> tuple[float, float, bytes]:
+    """Wall time, the workers' CPU time, and the result of one run into a fresh ``out``."""
     shutil.rmtree(out, ignore_errors=True)
+    cpu0 = workers_cpu_seconds(client)
     t0 = time.perf_counter()
     result = func(out, client)
-    return time.perf_counter() - t0, result
+    wall = time.perf_counter() - t0
+    return wall, workers_cpu_seconds(client) - cpu0, result
 
 
 def free_port() -> int:
@@ -112,20 +123,25 @@ def free_port() -> int:
 
 
 class ExternalCluster:
-    """``dask scheduler`` and two ``dask worker`` processes, started from the shell as a user would."""
+    """``dask scheduler`` and ``dask worker`` processes, started from the shell as a user would, each
+    in its own session (as from separate terminals)."""
 
     def __init__(self, log_dir: Path):
-        dask_cli = str(Path(sys.executable).with_name("dask"))
+        self.dask_cli = str(Path(sys.executable).with_name("dask"))
+        self.log_dir = log_dir
         self.address = f"tcp://127.0.0.1:{free_port()}"
-        port = self.address.rsplit(":", 1)[1]
-        self.logs = [open(log_dir / name, "w") for name in ("scheduler.log", "worker1.log", "worker2.log")]
-        self.scheduler = subprocess.Popen([dask_cli, "scheduler", "--host", "127.0.0.1", "--port", port,
-                                           "--no-dashboard"], stdout=self.logs[0], stderr=subprocess.STDOUT,
-                                          start_new_session=True)
-        self.workers = [subprocess.Popen([dask_cli, "worker", self.address, "--nthreads", "1", "--nworkers", "1",
-                                          "--no-dashboard", "--name", f"w{i}"], stdout=self.logs[i],
-                                         stderr=subprocess.STDOUT, start_new_session=True)
-                        for i in (1, 2)]
+        self.logs = [open(log_dir / "scheduler.log", "w")]
+        self.scheduler = subprocess.Popen([self.dask_cli, "scheduler", "--host", "127.0.0.1", "--port",
+                                           self.address.rsplit(":", 1)[1], "--no-dashboard"],
+                                          stdout=self.logs[0], stderr=subprocess.STDOUT, start_new_session=True)
+        self.workers: list[subprocess.Popen] = []
+
+    def add_worker(self) -> None:
+        i = len(self.workers) + 1
+        self.logs.append(open(self.log_dir / f"worker{i}.log", "w"))
+        self.workers.append(subprocess.Popen([self.dask_cli, "worker", self.address, "--nthreads", "1", "--nworkers", "1",
+                                              "--no-dashboard", "--name", f"w{i}"], stdout=self.logs[-1],
+                                             stderr=subprocess.STDOUT, start_new_session=True))
 
     def kill_worker(self, i: int) -> None:
         """SIGKILL one ``dask worker`` and its worker process (its own process group): a lost node."""
@@ -183,11 +199,13 @@ def main(argv=None) -> int:
     work = Workload(root, args.images, args.shard, args.k, args.frames, args.iters, scratch)
     jobs_ = {"encode": work.encode, "patch sets": work.patch_sets, "k-means": work.kmeans}
     times: dict[str, dict[str, list[float]]] = {}
+    cores: dict[str, dict[str, list[float]]] = {}  # workers' CPU seconds per wall second
     reference: dict[str, bytes] = {}
     mismatches: list[str] = []
 
-    def record(cluster: str, job: str, seconds: float, result: bytes) -> None:
+    def record(cluster: str, job: str, seconds: float, cpu: float, result: bytes) -> None:
         times.setdefault(cluster, {}).setdefault(job, []).append(seconds)
+        cores.setdefault(cluster, {}).setdefault(job, []).append(cpu / seconds)
         if reference.setdefault(job, result) != result:
             mismatches.append(f"{cluster}/{job}")
 
@@ -209,16 +227,20 @@ def main(argv=None) -> int:
     if not args.no_external:
         ext = ExternalCluster(scratch)
         try:
+            ext.add_worker()
             client = get_client(ext.address, timeout=60)
-            client.wait_for_workers(2, timeout=120)
-            limit_worker_threads(client)
-            name = "dask scheduler + 2 dask worker"
-            work.warm(client, scratch / "warm")
-            for r in range(args.repeat):
-                for job, func in jobs_.items():
-                    record(name, job, *timed(func, scratch / "out", client))
-                    print(f"  run {r + 1}/{args.repeat} {name} {job:10s} {times[name][job][-1]:7.2f} s",
-                          file=sys.stderr, flush=True)
+            for n in (1, 2):
+                if n == 2:
+                    ext.add_worker()
+                client.wait_for_workers(n, timeout=120)
+                limit_worker_threads(client)
+                name = f"dask scheduler + {n} dask worker"
+                work.warm(client, scratch / "warm")
+                for r in range(args.repeat):
+                    for job, func in jobs_.items():
+                        record(name, job, *timed(func, scratch / "out", client))
+                        print(f"  run {r + 1}/{args.repeat} {name} {job:10s} {times[name][job][-1]:7.2f} s",
+                              file=sys.stderr, flush=True)
             external = {"address": ext.address, "kill_one_worker": kill_mid_run(work, ext, client, scratch / "kill",
                                                                                  reference["patch sets"])}
             client.close()
@@ -230,13 +252,14 @@ def main(argv=None) -> int:
     rows = []
     for cluster, per_job in times.items():
         for job, ts in per_job.items():
-            base = min(times["local 1 worker"][job])
+            base = min(times["local 1 worker" if cluster.startswith("local") else
+                             "dask scheduler + 1 dask worker"][job])
             rows.append({"cluster": cluster, "job": job, "best_s": min(ts), "median_s": statistics.median(ts),
-                         "speedup_vs_1_worker": base / min(ts)})
-    print(f"{'cluster':32s} {'job':10s} {'best s':>8s} {'median s':>9s} {'speed-up':>9s}")
+                         "speedup_vs_1_worker": base / min(ts), "cores_used": statistics.median(cores[cluster][job])})
+    print(f"{'cluster':32s} {'job':10s} {'best s':>8s} {'median s':>9s} {'vs 1 worker':>12s} {'cores used':>11s}")
     for row in rows:
         print(f"{row['cluster']:32s} {row['job']:10s} {row['best_s']:8.2f} {row['median_s']:9.2f} "
-              f"{row['speedup_vs_1_worker']:8.2f}x")
+              f"{row['speedup_vs_1_worker']:11.2f}x {row['cores_used']:11.2f}")
     if external:
         k = external["kill_one_worker"]
         print(f"killed 1 of 2 dask workers after {k['written_before_kill']}/{k['shards']} shards: finished in "
@@ -257,7 +280,8 @@ def main(argv=None) -> int:
                      "video": VIDEO, "video_shards": len(work.video_shards), "frames_per_shard": args.frames,
                      "kmeans_iterations": args.iters,
                      "repeat": args.repeat},
-        "rows": rows, "target_speedup": TARGET, "target_met": met, "times": times, "external": external, "mismatches": mismatches}, indent=1))
+        "rows": rows, "target_speedup": TARGET, "target_met": met, "times": times, "cores_used": cores,
+        "external": external, "mismatches": mismatches}, indent=1))
     return 0 if not mismatches and (external is None or external["kill_one_worker"]["same_result"]) else 1
 
 
