@@ -141,3 +141,21 @@ def test_fingerprint_covers_the_part_packages():
     with_part = gaussian_experiment(modules=("learn2drive.report.html",))
     assert code_fingerprint(plain) != code_fingerprint(with_part)
     assert code_fingerprint(with_part) == code_fingerprint(gaussian_experiment(modules=("learn2drive.report.html",)))
+
+
+def test_stages_from_inside_an_experiment_are_shown_throttled(tmp_path):
+    from learn2drive.report import Experiment, Outcome
+    from learn2drive.report.runner import count_stage, fraction_stage, stage
+
+    def run(data, out, seed, quick):
+        for i in range(3):
+            fraction_stage("simulating")(i / 2, "laser")
+            count_stage("batches")(i + 1, 3)
+        return Outcome(metrics={})
+
+    stream = io.StringIO()
+    stage("outside any run: ignored")
+    reproduce(None, tmp_path, experiments=[Experiment("test.stages", "stages", "none", run)],
+              progress=Progress(stream, heartbeat=3600))
+    lines = [ln for ln in stream.getvalue().splitlines() if ln.startswith("    ... ")]
+    assert lines == ["    ... simulating: laser 0 %"]  # the first, then nothing within the hour
