@@ -64,6 +64,11 @@ def register(sub) -> None:
     x.add_argument("--reuse-searches", help="a previous results.json whose optimised parameters to reuse")
     x.set_defaults(func=_experiment)
 
+    r = fs.add_parser("verdict", help="re-read an experiment's results.json: cross-domain verdict and figures")
+    r.add_argument("results")
+    r.add_argument("--figures", help="also write the figures into this folder")
+    r.set_defaults(func=_verdict)
+
 
 def _extract(args) -> int:
     from learn2drive.features.patchsets import TrackerParams, patch_sets_from
@@ -136,4 +141,19 @@ def _experiment(args) -> int:
         print(f"figure: {p}")
     print("\n".join(result["verdict"]))
     print(f"results: {out / 'results.json'}")
+    return 0
+
+
+def _verdict(args) -> int:
+    from learn2drive.errors import DataFormatError
+    from learn2drive.features import experiment, figures
+    try:
+        result = json.loads(Path(args.results).read_text())
+        lines = experiment.verdict(result["comparisons"])
+    except (ValueError, KeyError, StopIteration) as exc:
+        raise DataFormatError(args.results, f"not an experiment result: {exc!r}") from exc
+    print("\n".join(lines))
+    if args.figures:
+        for p in figures.save_all(result, args.figures):
+            print(f"figure: {p}")
     return 0

@@ -169,21 +169,33 @@ def run(cfg: ExperimentConfig, progress=print) -> dict:
     return result
 
 
+def _curve_summary(curve: dict) -> tuple[float, float]:
+    """Mean accuracy over every point of both curves (grids and example counts), and the mean std."""
+    means = curve["acc_vs_grid_mean"] + curve["acc_vs_examples_mean"]
+    stds = curve["acc_vs_grid_std"] + curve["acc_vs_examples_std"]
+    return float(np.mean(means)), float(np.mean(stds))
+
+
 def verdict(comparisons: list[dict]) -> list[str]:
-    """Plain sentences: per task and feature, does own-domain beat other-domain and defaults?"""
+    """Plain sentences: per task and feature, does own-domain beat other-domain and defaults? Judged at
+    the finest grid with all examples (the tables) and over the whole curves (where the finest grid
+    saturates, the smaller grids and fewer examples still separate the choices)."""
     lines = []
     for c in comparisons:
         rows = {r["params"]: r for r in c["table"]}
-        own = next(r for k, r in rows.items() if k.endswith("(own)"))
-        other = next(r for k, r in rows.items() if k.endswith("(other)"))
-        default = rows["library defaults"]
-        for name, r in (("other-domain", other), ("defaults", default)):
-            diff = own["accuracy_mean"] - r["accuracy_mean"]
-            sep = "beyond" if diff > max(own["accuracy_std"], r["accuracy_std"]) else "within"
-            word = "beats" if diff > 0 else ("ties" if diff == 0 else "DOES NOT beat")
-            lines.append(f"{c['task']}/{c['feature']}: own-domain {own['accuracy_mean']:.3f}±{own['accuracy_std']:.3f} "
-                         f"{word} {name} {r['accuracy_mean']:.3f}±{r['accuracy_std']:.3f} "
-                         f"(difference {diff:+.3f}, {sep} one std)")
+        curves_by = {cv["label"]: cv for cv in c["curves"]}
+        own_key = next(k for k in rows if k.endswith("(own)"))
+        other_key = next(k for k in rows if k.endswith("(other)"))
+        for name, key in (("other-domain", other_key), ("defaults", "library defaults")):
+            for where, (om, os_), (rm, rs) in (
+                    (f"grid {rows[own_key]['grid']}", (rows[own_key]["accuracy_mean"], rows[own_key]["accuracy_std"]),
+                     (rows[key]["accuracy_mean"], rows[key]["accuracy_std"])),
+                    ("whole curves", _curve_summary(curves_by[own_key]), _curve_summary(curves_by[key]))):
+                diff = om - rm
+                sep = "beyond" if abs(diff) > max(os_, rs) else "within"
+                word = "beats" if diff > 0 else ("ties" if diff == 0 else "DOES NOT beat")
+                lines.append(f"{c['task']}/{c['feature']} ({where}): own-domain {om:.3f}±{os_:.3f} {word} {name} "
+                             f"{rm:.3f}±{rs:.3f} (difference {diff:+.3f}, {sep} one std)")
     return lines
 
 
