@@ -44,17 +44,21 @@ def _status_kb(field: str) -> int:
     return 0
 
 
-def measure(fn):
-    """(result, seconds, peak memory growth in MB) of ``fn()``: the kernel's peak-RSS mark is reset
-    first (Linux /proc/self/clear_refs), so allocations inside C libraries (libsvm) count too."""
+def measure(fn, cpu: dict | None = None):
+    """(result, wall seconds, peak memory growth in MB) of ``fn()``: the kernel's peak-RSS mark is reset
+    first (Linux /proc/self/clear_refs), so allocations inside C libraries (libsvm) count too. CPU
+    seconds (all threads of this process) go into ``cpu["s"]`` when given: on a machine shared with
+    other jobs, wall time overstates what the work costs, CPU time does not."""
     try:
         Path("/proc/self/clear_refs").write_text("5")
     except OSError:
         pass
     before = _status_kb("VmRSS")
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     out = fn()
     dt = time.perf_counter() - t
+    if cpu is not None:
+        cpu["s"] = time.process_time() - c
     return out, dt, max(0, _status_kb("VmHWM") - before) / 1024
 
 
@@ -81,12 +85,15 @@ def bench_encode(train_feats: FeatureSet, n_images: int) -> dict:
     small = feats.subset(np.arange(min(100, len(feats))))
     with threadpool_limits(1):
         coder.transform(CodebookView(small, centres))  # compile / warm up
-        ours, t_ours, _ = measure(lambda: coder.transform(view))
-        base, t_base, _ = measure(lambda: baseline_triangle(small, centres))
+        c_ours, c_base = {}, {}
+        ours, t_ours, _ = measure(lambda: coder.transform(view), c_ours)
+        base, t_base, _ = measure(lambda: baseline_triangle(small, centres), c_base)
     agree = float(np.abs(coder.transform(CodebookView(small, centres)) - base).max())
     n, nb = len(feats.descriptors), len(small.descriptors)
-    return {"descriptors": n, "ours_s": t_ours, "ours_per_s": n / t_ours, "baseline_descriptors": nb,
-            "baseline_s": t_base, "baseline_per_s": nb / t_base, "speedup": (n / t_ours) / (nb / t_base),
+    return {"descriptors": n, "ours_s": t_ours, "ours_cpu_s": c_ours["s"], "ours_per_s": n / t_ours,
+            "ours_per_cpu_s": n / c_ours["s"], "baseline_descriptors": nb, "baseline_s": t_base,
+            "baseline_cpu_s": c_base["s"], "baseline_per_s": nb / t_base, "baseline_per_cpu_s": nb / c_base["s"],
+            "speedup": (n / c_ours["s"]) / (nb / c_base["s"]),
             "max_abs_difference": agree, "target_per_s": 100_000}
 
 
@@ -100,14 +107,16 @@ def bench_codebook(train_feats: FeatureSet, n: int) -> dict:
     one = lambda r: FeatureSet(train_feats.descriptors[r], train_feats.xy[r], train_feats.scale[r],  # noqa: E731
                                np.array([0, len(r)]), train_feats.kind)
     big, held_out = one(fit_rows), one(held).float_descriptors()
-    book, t_ours, mem = measure(lambda: Codebook(n_clusters=1000, max_descriptors=None).fit(big))
+    c_ours, c_base = {}, {}
+    book, t_ours, mem = measure(lambda: Codebook(n_clusters=1000, max_descriptors=None).fit(big), c_ours)
     sub = one(fit_rows[:100_000]).float_descriptors()
-    km, t_base, _ = measure(lambda: KMeans(n_clusters=1000, n_init=1, max_iter=10, random_state=0).fit(sub))
+    km, t_base, _ = measure(lambda: KMeans(n_clusters=1000, n_init=1, max_iter=10, random_state=0).fit(sub), c_base)
 
     def inertia(c):
         d2 = np.einsum("ij,ij->i", held_out, held_out)[:, None] - 2 * held_out @ c.T + np.einsum("ij,ij->i", c, c)
         return float(np.maximum(d2.min(axis=1), 0).mean())
-    return {"descriptors": n, "K": 1000, "ours_s": t_ours, "ours_peak_mb": mem,
+    return {"descriptors": n, "K": 1000, "ours_s": t_ours, "ours_cpu_s": c_ours["s"], "baseline_cpu_s": c_base["s"],
+            "ours_peak_mb": mem,
             "ours_heldout_inertia": inertia(book.cluster_centers_), "baseline": "KMeans Lloyd, 100,000 descriptors, 10 iterations",
             "baseline_s": t_base, "baseline_heldout_inertia": inertia(km.cluster_centers_.astype(np.float32))}
 
@@ -120,11 +129,13 @@ def bench_train(Xtr, ytr, Xte, yte, sizes, exact_max: int) -> list[dict]:
             if name == "hik_exact" and len(idx) > exact_max:
                 continue
             clf = make_classifier(name)
-            _, t, mem = measure(lambda: clf.fit(Xtr[idx], ytr[idx]))
+            cpu = {}
+            _, t, mem = measure(lambda: clf.fit(Xtr[idx], ytr[idx]), cpu)
             score = Score.of(yte, clf.predict(Xte))
-            rows.append({"classifier": name, "n_train": int(len(idx)), "fit_s": t, "peak_mb": mem,
+            rows.append({"classifier": name, "n_train": int(len(idx)), "fit_s": t, "fit_cpu_s": cpu["s"], "peak_mb": mem,
                          "mean_acc": score.mean, "car": score.car, "noncar": score.noncar})
-            print(f"  {name:10s} n={len(idx):6d} fit {t:8.1f} s  peak {mem:8.0f} MB  mean {100 * score.mean:.2f} %",
+            print(f"  {name:10s} n={len(idx):6d} fit {t:8.1f} s (cpu {cpu['s']:8.1f} s)  peak {mem:8.0f} MB  "
+                  f"mean {100 * score.mean:.2f} %",
                   flush=True)
     return rows
 
@@ -133,11 +144,11 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     crops = load_crops(train_dir)
     times = {}
     ex = cfg.extractor()
-    t0 = time.perf_counter()
-    feats = extract_cached(crops.paths, ex, n_jobs=2, use_cache=False).with_kind(cfg.descriptor)
+    t0, c0 = time.perf_counter(), time.process_time()
+    feats = extract_cached(crops.paths, ex, use_cache=False).with_kind(cfg.descriptor)
     labels = crops.labels
     if cfg.mirror:
-        flipped = extract_cached(crops.paths, cfg.extractor(mirror=True), n_jobs=2, use_cache=False)
+        flipped = extract_cached(crops.paths, cfg.extractor(mirror=True), use_cache=False)
         feats = FeatureSet.concatenate([feats, flipped.with_kind(cfg.descriptor)])
         labels = np.concatenate([labels, labels])
     keep = np.flatnonzero(feats.counts > 0)
@@ -152,6 +163,7 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     clf = make_classifier(cfg.classifier, seed=cfg.seed, C=cfg.C)
     _, times["classifier_s"], mem = measure(lambda: clf.fit(X, labels))
     times["total_s"] = time.perf_counter() - t0
+    times["total_cpu_s"] = time.process_time() - c0
     test = load_split(test_dir, cfg)
     Xte = PyramidCoder(coding=cfg.coding).transform(book.transform(test.features))
     score = Score.of(test.labels, clf.predict(Xte))
@@ -175,12 +187,14 @@ def main(argv=None) -> int:
     train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
         r = results["encode"] = bench_encode(train.features, 300 if args.quick else 2000)
-        print(f"encode (triangle, K=1000, 1 core): ours {r['ours_per_s']:,.0f} descriptors/s, "
-              f"baseline {r['baseline_per_s']:,.0f}/s, x{r['speedup']:.1f}; max |difference| {r['max_abs_difference']:.1e}",
+        print(f"encode (triangle, K=1000, 1 core): ours {r['ours_per_cpu_s']:,.0f} descriptors per CPU s "
+              f"({r['ours_per_s']:,.0f}/s wall), baseline {r['baseline_per_cpu_s']:,.0f} per CPU s, x{r['speedup']:.1f}; "
+              f"max |difference| {r['max_abs_difference']:.1e}",
               flush=True)
     if "codebook" not in skip:
         r = results["codebook"] = bench_codebook(train.features, 200_000 if args.quick else 1_000_000)
-        print(f"codebook K=1000 on {r['descriptors']:,} descriptors: {r['ours_s']:.1f} s (peak +{r['ours_peak_mb']:.0f} MB), "
+        print(f"codebook K=1000 on {r['descriptors']:,} descriptors: {r['ours_s']:.1f} s wall, {r['ours_cpu_s']:.1f} s CPU "
+              f"(peak +{r['ours_peak_mb']:.0f} MB), "
               f"held-out inertia {r['ours_heldout_inertia']:.4f}; baseline Lloyd on 100,000: {r['baseline_s']:.1f} s, "
               f"inertia {r['baseline_heldout_inertia']:.4f}", flush=True)
     if "train" not in skip:
@@ -194,7 +208,8 @@ def main(argv=None) -> int:
         r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)
         print(f"end to end ({r['config']}), {r['n_train']} windows: descriptors {r['descriptors_s']:.0f} s, "
               f"codebook {r['codebook_s']:.0f} s, coding {r['coding_s']:.0f} s, classifier {r['classifier_s']:.0f} s, "
-              f"total {r['total_s']:.0f} s (target 225 s); test mean {100 * r['mean_acc']:.2f} %", flush=True)
+              f"total {r['total_s']:.0f} s wall, {r['total_cpu_s']:.0f} s CPU (target 225 s); "
+              f"test mean {100 * r['mean_acc']:.2f} %", flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2, default=float))
     print(f"-> {RESULTS}")

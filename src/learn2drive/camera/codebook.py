@@ -50,10 +50,12 @@ class Codebook(TransformerMixin, BaseEstimator):
             raise ParameterError(f"{n} descriptors cannot make a codebook of {k} centres")
         rng = np.random.default_rng(self.seed)
         rows = np.sort(rng.choice(n, int(self.max_descriptors), replace=False)) if self.max_descriptors and n > self.max_descriptors else slice(None)
-        data = np.ascontiguousarray(FeatureSet(X.descriptors[rows], X.xy[rows], X.scale[rows],
-                                               np.array([0, len(X.descriptors[rows])]), X.kind).float_descriptors())
+        # float64 on purpose: scikit-learn's k-means++ on float32 takes an "upcast" distance path that
+        # is orders of magnitude slower (minutes instead of seconds for K = 1000 here)
+        data = FeatureSet(X.descriptors[rows], X.xy[rows], X.scale[rows], np.array([0, len(X.descriptors[rows])]),
+                          X.kind).float_descriptors().astype(np.float64)
         km = MiniBatchKMeans(n_clusters=k, batch_size=max(int(self.batch_size), 3 * k // 2), max_iter=int(self.max_iter),
-                             n_init=1, init="random" if k > 2000 else "k-means++", init_size=min(len(data), 3 * k + 3 * int(self.batch_size)),
+                             n_init=1, init="k-means++", init_size=min(len(data), 3 * k + 3 * int(self.batch_size)),
                              random_state=int(self.seed), compute_labels=False, reassignment_ratio=0.01)
         km.fit(data)
         self.cluster_centers_ = km.cluster_centers_.astype(np.float32)

@@ -335,15 +335,14 @@ def label_noise_curve(train_dir, test_dir, config: StudentConfig, *, rates=(0.0,
 # -------------------------------------------------------------------------------------- fig. 5.8
 
 
-def segment_size_curve(train_dir, test_dir, config: StudentConfig, *, sizes=(8, 12, 16, 24, 32, 48, 64),
+def segment_size_curve(train_dir, test_dir, config: StudentConfig, *, sizes=(8, 16, 32, 64),
                        progress=None) -> CurveResult:
     """Accuracy vs segment size. The crops were all resized to 64 x 64 by their makers, so a smaller
     segment is simulated: each test crop is shrunk to s x s pixels and enlarged back before its
     descriptors are taken; the classifier is trained once on the full-size training crops."""
     train = load_split(train_dir, config, mirror=config.mirror)
-    book = fit_codebook(train, config)
     tests = [load_split(test_dir, config, source_size=s if s < 64 else None) for s in sizes]
-    Xtr, Xtests, _ = encode(train, tests, config, codebook=book)
+    Xtr, Xtests, _ = encode(train, tests, config)
     clf = make_classifier(config.classifier, seed=config.seed, C=config.C).fit(Xtr, train.labels)
     runs = []
     for i, (s, test, Xte) in enumerate(zip(sizes, tests, Xtests)):
