@@ -80,15 +80,18 @@ class ZDriftResult:
     dt_bins: np.ndarray  # bin centres, s
     mean_dz: np.ndarray  # m
     count: np.ndarray
-    slope: float  # m per s, least squares through the bins (weighted by count)
+    slope: float  # m per s, least squares through the bins up to fit_upto_s (weighted by count)
     intercept: float
     pairs: int
+    fit_upto_s: float
 
 
 def z_drift(data: TerrainDataset, *, max_dxy: float = 0.05, bin_s: float = 0.25, smooth_quantile: float = 0.5,
-            max_patches: int = 4000, seed: int = 0) -> ZDriftResult:
+            max_patches: int = 4000, fit_upto_s: float = 2.0, seed: int = 0) -> ZDriftResult:
     """Fig. 3.3 from labelled patches: pairs closer than ``max_dxy`` in x-y, in events whose
-    ruggedness is below the ``smooth_quantile`` (flat ground), |dz| against |dtau|."""
+    ruggedness is below the ``smooth_quantile`` (flat ground), |dz| against |dtau|. The line is fit up
+    to ``fit_upto_s``: beyond, a pose estimate held to the truth (the simulator's pull to zero,
+    Stanley's GPS) stops the error from growing."""
     if not (max_dxy > 0 and bin_s > 0 and 0 < smooth_quantile <= 1):
         raise ParameterError("max_dxy and bin_s must be > 0, smooth_quantile in (0, 1]")
     smooth = np.flatnonzero(data.ruggedness <= np.quantile(data.ruggedness, smooth_quantile))
@@ -114,8 +117,12 @@ def z_drift(data: TerrainDataset, *, max_dxy: float = 0.05, bin_s: float = 0.25,
     used = count > 0
     centres = (np.arange(len(count)) + 0.5) * bin_s
     mean = np.where(used, total / np.maximum(count, 1), np.nan)
-    slope, intercept = np.polyfit(centres[used], mean[used], 1, w=np.sqrt(count[used]))
-    return ZDriftResult(centres[used], mean[used], count[used], float(slope), float(intercept), int(len(dt)))
+    fit = used & (centres <= fit_upto_s)
+    if fit.sum() < 2:
+        fit = used
+    slope, intercept = np.polyfit(centres[fit], mean[fit], 1, w=np.sqrt(count[fit]))
+    return ZDriftResult(centres[used], mean[used], count[used], float(slope), float(intercept), int(len(dt)),
+                        float(fit_upto_s))
 
 
 # -- fig. 3.5: ROC of the self-supervised classifier against both baselines -----------------------

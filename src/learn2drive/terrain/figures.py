@@ -15,9 +15,9 @@ def fig_3_3(result: ZDriftResult):
     """Measured z difference of two scans of flat ground against the time between them."""
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ax.plot(result.dt_bins, 100 * result.mean_dz, "o", label="mean |dz| of close pairs")
-    x = np.linspace(0, result.dt_bins.max(), 50)
+    x = np.linspace(0, min(result.fit_upto_s, result.dt_bins.max()), 50)
     ax.plot(x, 100 * (result.intercept + result.slope * x), "-",
-            label=f"linear fit: {100 * result.slope:.2f} cm/s")
+            label=f"linear fit to {result.fit_upto_s:g} s: {100 * result.slope:.2f} cm/s")
     ax.set_xlabel("time between scans (s)")
     ax.set_ylabel("z difference (cm)")
     ax.set_title("Fig. 3.3: pose error grows with the time between scans")
