@@ -4,7 +4,7 @@ labelled events stream in.
 Each batch of events (a stretch just driven and labelled) is appended together with its pair cache
 (built once per batch, never again), and every ``update_every`` new events the coordinate descent runs
 again: a full search the first time there are positives and negatives to learn from, then short
-warm-started searches with smaller steps from the current parameters.
+warm-started searches (a quarter of the initial steps by default) from the current parameters.
 """
 
 from __future__ import annotations
@@ -38,16 +38,22 @@ class OnlineRoughnessLearner:
     ----------
     classifier : the model (its settings: lam, positive threshold, seed); a default one if None.
     first_sweeps, update_sweeps : sweeps of the first search and of each later warm-started one.
+    update_step : the later searches' first steps, as a fraction of the classifier's increments
+        (large enough to follow what new miles teach, smaller than a search from scratch).
     update_every : learn again once this many new events have arrived.
     min_positives : do not learn before this many positive events have been seen.
     """
 
     def __init__(self, classifier: RoughnessClassifier | None = None, *, first_sweeps: int = 4,
-                 update_sweeps: int = 1, update_every: int = 1000, min_positives: int = 3):
+                 update_sweeps: int = 1, update_every: int = 1000, min_positives: int = 3,
+                 update_step: float = 0.25):
         for name, v in (("first_sweeps", first_sweeps), ("update_sweeps", update_sweeps),
                         ("update_every", update_every), ("min_positives", min_positives)):
             if int(v) != v or v < 1:
                 raise ParameterError(f"{name} must be a whole number >= 1, got {v}")
+        if not 0 < update_step <= 1:
+            raise ParameterError(f"update_step must be in (0, 1], got {update_step}")
+        self.update_step = float(update_step)
         self.classifier = classifier if classifier is not None else RoughnessClassifier()
         self.first_sweeps = int(first_sweeps)
         self.update_sweeps = int(update_sweeps)
@@ -83,9 +89,8 @@ class OnlineRoughnessLearner:
             clf.set_params(n_sweeps=self.first_sweeps)
             clf._fit_pairs(seen, truth, pairs, warm_start=False)
         else:
-            steps = base * 0.5 ** (self.first_sweeps + self.n_updates_ * self.update_sweeps)
             saved = clf.increments
-            clf.set_params(n_sweeps=self.update_sweeps, increments=tuple(np.maximum(steps, base * 0.5 ** 8)))
+            clf.set_params(n_sweeps=self.update_sweeps, increments=tuple(base * self.update_step))
             clf._fit_pairs(seen, truth, pairs, warm_start=True)
             clf.set_params(increments=saved)
         self.n_updates_ += 1
