@@ -30,7 +30,8 @@ Closed loop: ``driver`` is ``"human"`` (a model that sees rough road ahead and s
 ``"limit"`` (speed limits alone) or a callable ``f(DriverState) -> speed (m/s)`` called every 10 ms
 with time, distance, speed, speed limit and the raw IMU z acceleration so far; the vehicle's speed
 controller limits changes to +0.02 / -0.09 mph per step. ``lasers=0`` skips the laser for fast
-planner sweeps. The vehicle and IMU run in numba kernels; the laser is ray cast in numba too.
+planner sweeps. The vehicle, IMU and laser ray casting run in numba kernels
+(:mod:`learn2drive.sim.kernels`).
 
 The CLI is ``learn2drive sim --route mountain --miles 10 --seed 1 -o drive.mcap``.
 """

@@ -199,7 +199,7 @@ def simulate(route: str | tr.RouteConfig | SimConfig = "mountain", miles: float 
 
 
 def _drive(world: tr.Route, config: SimConfig, plan, driver_fn, rng, report) -> np.ndarray:
-    """The vehicle kernel over the whole route; one row of ``vehicle.R_*`` columns per sample."""
+    """The vehicle kernel over the whole route; one row of ``kernels.R_*`` columns per sample."""
     vcfg = config.vehicle
     vp = vh.vehicle_params(vcfg, world.length)
     qm = vcfg.corner.discretize(vcfg.dt / vcfg.substeps)
