@@ -159,6 +159,6 @@ def test_killing_a_worker_mid_fit_gives_the_same_centres(tmp_path, dask_client):
     assert runner.is_alive()  # still fitting when the worker dies
     os.kill(victim, signal.SIGKILL)
     runner.join(120)
-    dask_client.wait_for_workers(2, timeout=30)
+    dask_client.wait_for_workers(2, timeout=120)
     assert box["km"].cluster_centers_.tobytes() == expected.cluster_centers_.tobytes()
     assert box["km"].n_iter_ == 20

@@ -160,7 +160,7 @@ def test_killing_a_worker_mid_run_gives_the_same_result(tmp_path, dask_client, m
     written_at_kill = len(list((tmp_path / "par").glob("*.npz")))
     runner.join(60)
     assert not runner.is_alive()
-    dask_client.wait_for_workers(2, timeout=30)  # the nanny restarts the worker for the next tests
+    dask_client.wait_for_workers(2, timeout=120)  # the nanny restarts the worker for the next tests
     assert 0 < written_at_kill < len(shards)
     assert len(out["r"]) == len(shards)
     for a, b in zip(expected, out["r"]):

@@ -145,10 +145,14 @@ def partial_sums(x: np.ndarray, centres: np.ndarray, chunk_rows: int) -> tuple[n
 
 
 class _Runner:
-    """The same calls, here (``client=None``) or as Dask tasks on data that stays on the workers."""
+    """The same calls, here (``client=None``) or as Dask tasks on data that stays on the workers.
+
+    Every future a later result depends on is held (``held``) until the stage ends, so that Dask can
+    recompute whatever a lost worker held: a key the client let go of cannot be rebuilt."""
 
     def __init__(self, client, shards, load):
         self.client = client
+        self.held: list = []
         if client is None:
             self.data = [load(s) for s in shards]
         else:
@@ -158,7 +162,13 @@ class _Runner:
 
     def each(self, func, *per_shard, **common):
         """``[func(x_s, *per_shard_s, **common) for every shard s]``, results fetched here."""
-        return self.fetch(self.each_kept(func, *per_shard, **common))
+        if self.client is None:
+            return self.each_kept(func, *per_shard, **common)
+        mark = len(self.held)
+        try:
+            return self.fetch(self.each_kept(func, *per_shard, **common))
+        finally:
+            del self.held[mark:]  # fetched: nothing needs them any more
 
     def each_kept(self, func, *per_shard, **common):
         """As :meth:`each`, but on a cluster the results stay where they were computed (futures).
@@ -168,7 +178,9 @@ class _Runner:
             return [func(*row, **common) for row in rows]
         sent = {k: self.client.scatter(v, broadcast=True, hash=False) if isinstance(v, np.ndarray) else v
                 for k, v in common.items()}
-        return [self.client.submit(func, *row, **sent, pure=False) for row in rows]
+        futures = [self.client.submit(func, *row, **sent, pure=False) for row in rows]
+        self.held.extend([*sent.values(), *futures])
+        return futures
 
     def one(self, func, *args):
         """``func(*args)``: here, or as one task next to its inputs."""
@@ -242,6 +254,7 @@ class DistributedKMeans(ClusterMixin, BaseEstimator):
         variance = float((sum(s["sumsq"] for s in stats) / n - mean ** 2).sum())
 
         centres = self._init(run, stats, n, k, rows)
+        run.held.clear()  # the k-means|| distances are no longer needed
         tol = float(self.tol) * max(variance, 0.0)
         for n_iter in range(1, int(self.max_iter) + 1):
             sums, counts, _ = self._reduce(run.each(partial_sums, centres=centres, chunk_rows=rows))
