@@ -159,3 +159,15 @@ def test_stages_from_inside_an_experiment_are_shown_throttled(tmp_path):
               progress=Progress(stream, heartbeat=3600))
     lines = [ln for ln in stream.getvalue().splitlines() if ln.startswith("    ... ")]
     assert lines == ["    ... simulating: laser 0 %"]  # the first, then nothing within the hour
+
+
+def test_report_only_runs_nothing_and_marks_stale_results(tmp_path):
+    calls = []
+    a, b = gaussian_experiment("test.a", calls), gaussian_experiment("test.b", calls)
+    reproduce(None, tmp_path, seed=1, experiments=[a], progress=quiet())
+    report = reproduce(None, tmp_path, seed=2, experiments=[a, b], progress=quiet(), run=False)
+    assert calls == ["test.a"]
+    first, second = report["experiments"]
+    assert first["status"] == "resumed" and "seed differ" in first["reason"]
+    assert first["result"]["key"]["seed"] == 1
+    assert second["status"] == "pending" and "not run" in second["reason"]

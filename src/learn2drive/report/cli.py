@@ -26,6 +26,9 @@ def register(sub) -> None:
                    help="after the run, regenerate the results table in this README from the report")
     p.add_argument("--readme-only", action="store_true",
                    help="with --update-readme: do not run, take the table from an existing --out/report.json")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: assemble the report from the results already in --out (those made with "
+                        "other parameters or code are kept and marked)")
     p.set_defaults(func=run_reproduce)
 
     d = sub.add_parser("demo", help="simulate a drive, run the parts on it, write the report (a few minutes)",
@@ -52,7 +55,8 @@ def run_reproduce(args) -> int:
             return 2
         report = load_report(args.out / REPORT_JSON)
     else:
-        report = reproduce(args.data, args.out, seed=args.seed, quick=args.quick, only=args.only)
+        report = reproduce(args.data, args.out, seed=args.seed, quick=args.quick, only=args.only,
+                           run=not args.report_only)
         print(args.out / REPORT_HTML)
     if args.update_readme is not None:
         update_readme(args.update_readme, report)

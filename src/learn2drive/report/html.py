@@ -112,6 +112,8 @@ def _experiment(entry: dict, out: Path) -> str:
         return "\n".join(parts)
     result = entry["result"]
     outcome = result["outcome"]
+    if entry.get("reason"):
+        parts.append(f"<p class='unsupported'>{_e(entry['reason'])}</p>")
     rows = comparison_rows(result)
     if rows:
         parts.append(_table(["quantity", "thesis", "learn2drive", "difference", "relative", "unit", "thesis source"],

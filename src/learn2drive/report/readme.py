@@ -41,6 +41,8 @@ def results_table(report: dict) -> str:
             missing.append(e)
             continue
         ours_data = "; ".join(r["outcome"]["data"]) or "simulator"
+        if e.get("reason"):  # a result kept from a run with other parameters or code
+            ours_data += f" ({e['reason']})"
         metrics = r["outcome"]["metrics"]
         for key, ref in r["references"].items():
             ours = metrics.get(key)

@@ -173,12 +173,13 @@ def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: boo
 
 def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = False, only: list[str] | None = None,
               experiments: list[Experiment] | None = None, progress: Progress | None = None,
-              title: str = "learn2drive: the thesis, reproduced") -> dict:
+              title: str = "learn2drive: the thesis, reproduced", run: bool = True) -> dict:
     """Run every selected experiment the data supports (resuming), write ``report.json`` and
     ``report.html`` in ``out`` and return the report as a dict.
 
     ``only``: glob patterns over the registry's names; ``experiments``: run these instead of the
-    registry's (tests, embedding).
+    registry's (tests, embedding). ``run=False`` runs nothing: the report is assembled from the
+    results already in ``out``, those made with other parameters or code marked as such.
     """
     from learn2drive.report.html import write_html
 
@@ -222,6 +223,16 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
         if previous is not None and previous.get("key") == key:
             entry.update(status="resumed", reason=None, result=previous)
             progress.say(f"{head}: already done ({previous['duration_s']:.1f} s earlier), kept")
+            continue
+        if not run:
+            if previous is not None:
+                differ = sorted(k for k in key if previous.get("key", {}).get(k) != key[k])
+                entry.update(status="resumed", result=previous,
+                             reason=f"kept from an earlier run whose {', '.join(differ)} differ from now")
+                progress.say(f"{head}: kept, made with other {', '.join(differ)}")
+            else:
+                entry.update(reason="not run (report assembled from finished results only)")
+                progress.say(f"{head}: no finished result")
             continue
         progress.say(f"{head}: running ({exp.title})")
         stop = progress.running(exp.name)
