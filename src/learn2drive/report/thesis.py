@@ -70,7 +70,6 @@ FEATURES_HOG = {f"{domain}_{k}": R(f"{domain}: {k.replace('_', ' ')}", v, "", "T
 FEATURES_TASKS = {
     "correspondence_chance": R("20-way correspondence, chance", 0.05, "accuracy", "sec. 4.6.3"),
     "cars_chance": R("car / non-car, chance", 0.5, "accuracy", "sec. 4.6.3"),
-    "examples_per_class": R("training examples per class (cars)", 100, "", "sec. 4.6.1"),
     "trials": R("random trials per point", 10, "", "sec. 4.6.1"),
 }
 

@@ -237,7 +237,8 @@ def run_slowdown(data, out: Path, seed: int, quick: bool) -> Outcome:
     metrics = {"planner_fraction_pct": 100 * res.planner_fraction,
                "shock_reduction_pct": 100 * (1 - run.l4 / base.l4),
                "time_increase_pct": 100 * (run.completion_time / base.completion_time - 1),
-               "largest_cut_mph": float(res.max_cut_mph.max())}
+               "largest_cut_mph": float(res.max_cut_mph.max()),
+               "above_alpha_pct": 100 * float(np.mean(np.abs(base.shock) > p["alpha_g"] * G))}
     return Outcome(metrics=metrics,
                    figures=[(save(figures.where_slowed(res), out, "where_slowed"),
                              "Fig. 2.6 counterpart: largest speed cut per 1/10 mile above the road's ruggedness.")],
@@ -250,7 +251,7 @@ def run_slowdown(data, out: Path, seed: int, quick: bool) -> Outcome:
 register(Experiment(
     name="speed.fig2_6_slowdown", title="Where the planner slowed", thesis="Fig. 2.6",
     thesis_data="the 2005 Grand Challenge race log", run=run_slowdown, modules=_modules("where_slowed"),
-    references=thesis.SPEED_RACE, params=slowdown_params))
+    references={**thesis.SPEED_RACE, **thesis.SPEED_ABOVE_ALPHA}, params=slowdown_params))
 
 
 # -- fig. 2.7: time vs shock ---------------------------------------------------------------------------
