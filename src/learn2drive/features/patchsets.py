@@ -33,9 +33,9 @@ class TrackerParams:
     quality_level: float = 0.01     # Shi-Tomasi: fraction of the best corner's score
     min_distance: float = 10.0      # between corners, and between a new corner and a track
     corner_block_size: int = 7
-    lk_window: int = 21
+    lk_window: int = 15
     lk_levels: int = 3
-    fb_threshold: float = 1.0       # forward-backward error that ends a track
+    fb_threshold: float = 0.15      # forward-backward error (px) that ends a track: 1.0 let drift through (SfM check)
     outlier_k: float = 5.0          # robust sigmas from the frame's median motion
     outlier_min: float = 3.0        # ... but never closer than this to the median
     discard_outliers: bool = False  # True: drop an outlier track's earlier views too; False: end it there
