@@ -144,3 +144,13 @@ def test_real_endoscopy_frames_with_mask_agree_with_sfm(shared_data):
     a = check_patch_sets(sets, load_reconstruction(seq), tolerance=3.0, min_views=5)
     assert a.fraction(min_parallax=0.0) > 0.6  # measured 0.76 on these 8 frames
     assert np.median(a.max_error) < 3.0
+
+
+@pytest.mark.slow
+def test_full_endoscopy_sequence_agrees_with_sfm(shared_data):
+    from learn2drive.features.sfm import check_patch_sets, load_reconstruction
+    seq = shared_data / "video" / "endoscopy" / "seq1"
+    sets = patch_sets_from(seq, pattern="*.jpg", mask_path=seq / "undistorted_mask.png")
+    a = check_patch_sets(sets, load_reconstruction(seq), tolerance=3.0, min_views=5)
+    assert a.fraction(min_parallax=0.0) > 0.8  # measured 0.88 (1,760 sets with >= 5 views)
+    assert a.fraction() > 0.75                 # sets with >= 2 degrees of parallax: measured 0.83

@@ -6,7 +6,9 @@ region (the image less half a patch, intersected with an optional mask such as t
 circle). A track whose motion is far from the frame's median motion (robust sigmas) is rejected:
 it ends there, or with ``discard_outliers`` its earlier views are dropped too (the thesis's wording;
 on the driving video that throws away lane-marking tracks that pass the forward-backward check,
-so ending is the default). The patch
+so ending is the default). The forward-backward threshold is strict (0.15 px) because the SfM
+check showed that 1 px let LK drift through: on the endoscopy sequence the fraction of sets whose
+views fit one 3-D point within 3 px rose from 0.37 to 0.88. The patch
 around the corner is saved in every frame: one set = views of one physical spot.
 """
 
