@@ -12,7 +12,7 @@ from learn2drive.cli import main
 from learn2drive.errors import ParameterError
 from learn2drive.io import G, MPH
 from learn2drive.shock import RoughnessMap
-from learn2drive.speed import Vehicle, VelocityPlanner, replay
+from learn2drive.speed import VelocityPlanner, replay
 from learn2drive.terrain import RoughnessClassifier, TerrainDataset
 from learn2drive.terrain import experiments as ex
 from learn2drive.terrain.classifier import load_model, save_model

@@ -115,9 +115,11 @@ def register(sub) -> None:
     sc.set_defaults(func=run_score)
 
     exp = tsub.add_parser("experiment", help="thesis 3.8: figs 3.3, 3.5, 3.6 and online learning, with tables")
-    exp.add_argument("--train", default="rough:10:11", help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
-    exp.add_argument("--test", default="mountain:10:12", help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
-    exp.add_argument("--lasers", type=int, default=2)
+    default = {k: ":".join(f"{v:g}" if isinstance(v, float) else str(v) for v in ex.THESIS_EXPERIMENT[k])
+               for k in ("train", "test")}
+    exp.add_argument("--train", default=default["train"], help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
+    exp.add_argument("--test", default=default["test"], help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
+    exp.add_argument("--lasers", type=int, default=ex.THESIS_EXPERIMENT["lasers"])
     exp.add_argument("--threshold", type=float, default=0.02)
     exp.add_argument("--sweeps", type=int, default=6)
     exp.add_argument("--seed", type=int, default=0)
