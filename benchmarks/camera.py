@@ -109,7 +109,7 @@ def bench_codebook(train_feats: FeatureSet, n: int) -> dict:
     big, held_out = one(fit_rows), one(held).float_descriptors()
     c_ours, c_base = {}, {}
     book, t_ours, mem = measure(lambda: Codebook(n_clusters=1000, max_descriptors=None).fit(big), c_ours)
-    sub = one(fit_rows[:100_000]).float_descriptors()
+    sub = one(fit_rows[:100_000]).float_descriptors().astype(np.float64)  # float32 k-means++ is very slow
     km, t_base, _ = measure(lambda: KMeans(n_clusters=1000, n_init=1, max_iter=10, random_state=0).fit(sub), c_base)
 
     def inertia(c):
@@ -121,12 +121,12 @@ def bench_codebook(train_feats: FeatureSet, n: int) -> dict:
             "baseline_s": t_base, "baseline_heldout_inertia": inertia(km.cluster_centers_.astype(np.float32))}
 
 
-def bench_train(Xtr, ytr, Xte, yte, sizes, exact_max: int) -> list[dict]:
+def bench_train(Xtr, ytr, Xte, yte, sizes, exact_max: int, map_max: int) -> list[dict]:
     rows = []
     for n in sizes:
         idx = balanced_subset(ytr, n) if 2 * n < len(ytr) else np.arange(len(ytr))
         for name in ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn"):
-            if name == "hik_exact" and len(idx) > exact_max:
+            if (name == "hik_exact" and len(idx) > exact_max) or (name == "hik_map" and len(idx) > map_max):
                 continue
             clf = make_classifier(name)
             cpu = {}
@@ -203,7 +203,7 @@ def main(argv=None) -> int:
         Xtr, (Xte,), _ = encode(full, [test], cfg)
         sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 100_000)
         print("train (best configuration's image vectors, K=1000):", flush=True)
-        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000)
+        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000, map_max=4000)
     if "end_to_end" not in skip:
         r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)
         print(f"end to end ({r['config']}), {r['n_train']} windows: descriptors {r['descriptors_s']:.0f} s, "

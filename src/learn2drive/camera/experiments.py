@@ -71,10 +71,11 @@ class StudentConfig:
                          ("classifier", make_classifier(self.classifier, seed=self.seed, C=self.C))])
 
 
-#: Table 5.1's rows in the thesis's order, with this project's descriptors (the thesis used SURF at
-#: detected keypoints; "thesis" rows keep its classifiers and K, "best" is this project's choice).
+#: Table 5.1's rows in the thesis's order, with this project's descriptors (dense RootSIFT instead of
+#: SURF at detected keypoints). "best" is the configuration reported as this project's: the thesis's
+#: cubic SVM at K = 1000 (as accurate as the intersection-kernel SVM here, and the fastest to train).
 PRESETS: dict[str, StudentConfig] = {
-    "best": StudentConfig(classifier="hik_map", K=1000),
+    "best": StudentConfig(classifier="cubic", K=1000),
     "cubic_5000": StudentConfig(classifier="cubic", K=5000),
     "cubic_1000": StudentConfig(classifier="cubic", K=1000),
     "forest_1000": StudentConfig(classifier="forest", K=1000),
