@@ -231,7 +231,8 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
                              reason=f"kept from an earlier run whose {', '.join(differ)} differ from now")
                 progress.say(f"{head}: kept, made with other {', '.join(differ)}")
             else:
-                entry.update(reason="not run (report assembled from finished results only)")
+                entry.update(reason=f"no finished result in {out} when this report was assembled (report only: "
+                                    "not run yet, or still running)")
                 progress.say(f"{head}: no finished result")
             continue
         progress.say(f"{head}: running ({exp.title})")
