@@ -124,7 +124,9 @@ def initial_state(route: tr.Route, config: VehicleConfig, imu_bias: np.ndarray) 
     arrays = route.arrays
     for c in range(4):
         s_w, d_w = kn._corner_place(0.0, c, route.cl, route.params, config.track_m / 2, config.wheelbase_m)
-        u = kn.relief(s_w, d_w, arrays[0], arrays[1], arrays[2], arrays[3], arrays[5])
+        u = kn.tyre_relief(s_w, d_w, arrays[0], arrays[1], arrays[2], arrays[3], arrays[5])
         state[kn.S_Q + 4 * c] = state[kn.S_Q + 4 * c + 2] = state[kn.S_U + c] = u
+        if c < 2:
+            state[kn.S_GROUND + c] = kn.relief(s_w, d_w, arrays[0], arrays[1], arrays[2], arrays[3], arrays[5])
     state[kn.S_BIAS:kn.S_BIAS + 6] = imu_bias
     return state
