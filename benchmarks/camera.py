@@ -182,8 +182,16 @@ def main(argv=None) -> int:
         print(f"no crops at {train_dir}: set LEARN2DRIVE_DATA", file=sys.stderr)
         return 1
     cfg = PRESETS["best"]
-    results = {"machine": {"python": platform.python_version(), "cpus": 2, "note": "shared machine, other jobs running"},
-               "config": dataclasses.asdict(cfg)}
+    # sections update the results file in place, so they can be run separately (--skip)
+    results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
+    results.update({"machine": {"python": platform.python_version(), "cpus": 2, "note": "shared machine, other jobs running"},
+                    "config": dataclasses.asdict(cfg)})
+
+    def save():
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        fresh = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
+        fresh.update(results)
+        RESULTS.write_text(json.dumps(fresh, indent=2, default=float))
     train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
         r = results["encode"] = bench_encode(train.features, 300 if args.quick else 2000)
@@ -191,12 +199,14 @@ def main(argv=None) -> int:
               f"({r['ours_per_s']:,.0f}/s wall), baseline {r['baseline_per_cpu_s']:,.0f} per CPU s, x{r['speedup']:.1f}; "
               f"max |difference| {r['max_abs_difference']:.1e}",
               flush=True)
+        save()
     if "codebook" not in skip:
         r = results["codebook"] = bench_codebook(train.features, 200_000 if args.quick else 1_000_000)
         print(f"codebook K=1000 on {r['descriptors']:,} descriptors: {r['ours_s']:.1f} s wall, {r['ours_cpu_s']:.1f} s CPU "
               f"(peak +{r['ours_peak_mb']:.0f} MB), "
               f"held-out inertia {r['ours_heldout_inertia']:.4f}; baseline Lloyd on 100,000: {r['baseline_s']:.1f} s, "
               f"inertia {r['baseline_heldout_inertia']:.4f}", flush=True)
+        save()
     if "train" not in skip:
         full = load_split(train_dir, cfg, mirror=cfg.mirror)
         test = load_split(test_dir, cfg)
@@ -204,14 +214,14 @@ def main(argv=None) -> int:
         sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 100_000)
         print("train (best configuration's image vectors, K=1000):", flush=True)
         results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000, map_max=4000)
+        save()
     if "end_to_end" not in skip:
         r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)
         print(f"end to end ({r['config']}), {r['n_train']} windows: descriptors {r['descriptors_s']:.0f} s, "
               f"codebook {r['codebook_s']:.0f} s, coding {r['coding_s']:.0f} s, classifier {r['classifier_s']:.0f} s, "
               f"total {r['total_s']:.0f} s wall, {r['total_cpu_s']:.0f} s CPU (target 225 s); "
               f"test mean {100 * r['mean_acc']:.2f} %", flush=True)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2, default=float))
+        save()
     print(f"-> {RESULTS}")
     return 0
 

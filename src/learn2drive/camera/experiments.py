@@ -61,7 +61,9 @@ class StudentConfig:
         return f"{self.classifier}, K={self.K}, {self.coding}, {self.detector} {self.descriptor}{c}{m}"
 
     def extractor(self, **kw) -> DescriptorExtractor:
-        return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, sizes=tuple(self.sizes), **kw)
+        if self.detector == "dense":  # keypoint sizes only matter on the dense grid
+            kw.setdefault("sizes", tuple(self.sizes))
+        return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, **kw)
 
     def pipeline(self) -> Pipeline:
         """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""
