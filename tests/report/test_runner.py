@@ -171,3 +171,28 @@ def test_report_only_runs_nothing_and_marks_stale_results(tmp_path):
     assert first["status"] == "resumed" and "seed differ" in first["reason"]
     assert first["result"]["key"]["seed"] == 1
     assert second["status"] == "pending" and "not run" in second["reason"]
+
+
+def test_one_run_per_output_folder(tmp_path):
+    import os
+
+    from learn2drive.report.runner import OutputLock
+
+    with OutputLock(tmp_path):
+        with pytest.raises(ParameterError, match=f"pid {os.getpid()}"):
+            reproduce(None, tmp_path, experiments=[gaussian_experiment()], progress=quiet())
+    (tmp_path / ".lock").write_text("999999999")  # left by a killed run: taken over
+    assert reproduce(None, tmp_path, experiments=[gaussian_experiment()], progress=quiet())["experiments"]
+    assert not (tmp_path / ".lock").exists()
+
+
+def test_missing_figure_is_redone_or_reported(tmp_path):
+    calls = []
+    exp = gaussian_experiment(calls=calls)
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    (tmp_path / "test.gauss" / "hist.png").unlink()
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet(), run=False)
+    assert "figure hist.png is missing" in (tmp_path / "report.html").read_text()
+    report = reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    assert report["experiments"][0]["status"] == "done" and len(calls) == 2
+    assert (tmp_path / "test.gauss" / "hist.png").is_file()

@@ -84,6 +84,8 @@ def _table(columns, rows, numeric_from: int = 1) -> str:
 
 
 def _image(path: Path, caption: str) -> str:
+    if not path.is_file():  # deleted since the result was written: say so rather than fail the report
+        return f"<p class='failed'>figure {_e(path.name)} is missing from {_e(path.parent)} ({_e(caption)})</p>"
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     return (f'<figure><img src="data:image/png;base64,{data}" alt="{_e(caption)}">'
             f"<figcaption>{_e(caption)}</figcaption></figure>")

@@ -145,6 +145,46 @@ def count_stage(what: str):
     return lambda done, total, *_: stage(f"{what}: {done}/{total}")
 
 
+class OutputLock:
+    """One reproduce at a time per output folder: ``out/.lock`` holds the owner's pid; a lock whose
+    process is gone (a killed run) is taken over."""
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / ".lock"
+
+    def __enter__(self):
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                except (OSError, ValueError):
+                    pid = 0
+                if pid and _alive(pid):
+                    raise ParameterError(f"{self.path.parent} is in use by another reproduce (pid {pid}); "
+                                         "use another --out or wait") from None
+                self.path.unlink(missing_ok=True)  # left by a killed run
+                continue
+            with os.fdopen(fd, "w") as fh:
+                fh.write(str(os.getpid()))
+            return self
+        raise ParameterError(f"could not lock {self.path}")
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: bool) -> dict:
     """Run ``exp`` now and write its ``result.json``; returns what was written."""
     folder = out / exp.name
@@ -181,8 +221,6 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
     registry's (tests, embedding). ``run=False`` runs nothing: the report is assembled from the
     results already in ``out``, those made with other parameters or code marked as such.
     """
-    from learn2drive.report.html import write_html
-
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
     data = None if data is None else Path(data)
@@ -190,7 +228,13 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
         raise ParameterError(f"data folder {data} does not exist")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    progress = progress or Progress()
+    with OutputLock(out):
+        return _reproduce(data, out, seed, quick, only, experiments, progress or Progress(), title, run)
+
+
+def _reproduce(data, out, seed, quick, only, experiments, progress, title, run) -> dict:
+    from learn2drive.report.html import write_html
+
     chosen = select(only) if experiments is None else list(experiments)
     t_start = time.perf_counter()
     where = "the simulator alone" if data is None else str(data)
@@ -220,7 +264,8 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
             continue
         key = run_key(exp, data, seed, quick)
         previous = load_result(out / exp.name)
-        if previous is not None and previous.get("key") == key:
+        whole = previous is not None and all((out / exp.name / f).is_file() for f, _ in previous["outcome"]["figures"])
+        if whole and previous.get("key") == key:
             entry.update(status="resumed", reason=None, result=previous)
             progress.say(f"{head}: already done ({previous['duration_s']:.1f} s earlier), kept")
             continue
