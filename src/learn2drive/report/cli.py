@@ -67,5 +67,9 @@ def run_reproduce(args) -> int:
 
 def run_demo(args) -> int:
     report = reproduce(None, args.out, seed=args.seed, quick=True, title="learn2drive demo: the thesis on a simulated drive")
+    failed = [e["name"] for e in report["experiments"] if e["status"] == "failed"]
+    if failed:  # the tour still ends with its report; the failures are in it, with their errors
+        print(f"learn2drive demo: {len(failed)} experiment(s) failed ({', '.join(failed)}): see the report",
+              file=sys.stderr)
     print(f"report: {(args.out / REPORT_HTML).resolve()}")
-    return 1 if any(e["status"] == "failed" for e in report["experiments"]) else 0
+    return 0
