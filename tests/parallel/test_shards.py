@@ -21,7 +21,9 @@ SHARDS = {f"drive-{i:02d}": (100 + i, 50 + 7 * i) for i in range(8)}
 
 
 def _file_bytes(folder: Path) -> dict[str, bytes]:
-    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+    """The shard files of a folder; a worker killed mid-write may leave its hidden .tmp file behind,
+    which never counts as a result."""
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if not p.name.startswith(".")}
 
 
 def test_parallel_results_and_files_equal_serial(tmp_path, dask_client):
