@@ -7,8 +7,10 @@ field in route coordinates (station ``s`` along the centre line, lateral offset 
 
 Rough features come in clustered zones (thesis ch. 2: "rough terrain tends to be clustered"): a
 Poisson process of zones along the route, each a run of stretches of washboard, potholes, rocks or
-ruts of a few centimetres. Everything is evaluated on demand by numba kernels, never as a grid of the
-whole route; only the micro-roughness is a small periodic tile (bilinear lookup).
+ruts of a few centimetres over a broadband relief whose energy lies in metre-scale waves (so that, as
+eq. 2.1 assumes, shock grows about linearly with speed). Everything is evaluated on demand by numba
+kernels, never as a grid of the whole route; only the two textures (micro-roughness, rough-stretch
+relief) are small periodic tiles (bilinear lookup).
 """
 
 from __future__ import annotations
@@ -140,8 +142,9 @@ class Route:
     """A generated route: centre line, speed-limit segments, rough stretches and features.
 
     ``cl`` is the centre-line table (columns ``C_*``), ``stretches`` the rough stretches (columns
-    ``T_*``), ``items`` the discrete potholes / rocks (s, d, radius, signed height), ``tile`` the
-    textures (micro-roughness, rough-stretch relief), ``bound`` the largest feature height per metre of station (for the ray caster).
+    ``T_*``), ``items`` the discrete potholes / rocks (s, d, radius, signed height), ``tile`` the two
+    textures (micro-roughness, rough-stretch relief), ``bound`` the largest feature height per metre
+    of station (for the ray caster).
     """
 
     config: RouteConfig
