@@ -1,6 +1,7 @@
 """Feature-optimisation speed (thesis ch. 4), each against a baseline measured in the same run.
 
-1. Patch-set extraction, frames/s on the driving video (frames decoded once, up front, for both):
+1. Patch-set extraction, frames/s on the driving video (frames decoded once, up front, for both;
+   one OpenCV thread; wall and CPU time, the CPU-time ratio being the steadier on a shared machine):
    ours (tracking + forward-backward check + outliers + patch cutting + bookkeeping) against a bare
    OpenCV loop making the same calls (cvtColor, goodFeaturesToTrack, calcOpticalFlowPyrLK forward and
    backward) and nothing else. Target: ratio >= 0.8. A forward-only bare loop is reported too.
@@ -74,21 +75,29 @@ def main() -> None:
 
     frames = list(iter_frames(video))
     p = TrackerParams()
+    cv2.setNumThreads(1)  # one OpenCV thread each: on a shared machine, threads only thrash
     extract_patch_sets(frames[:5], p)  # warm-up
-    ours_t = bare_t = bare_fwd_t = 0.0
-    for _ in range(args.repeat):  # alternate, keep the best of each
-        t = time.perf_counter(); sets = extract_patch_sets(frames, p); t1 = time.perf_counter() - t
-        t = time.perf_counter(); bare_loop(frames, p); t2 = time.perf_counter() - t
-        t = time.perf_counter(); bare_loop(frames, p, backward=False); t3 = time.perf_counter() - t
-        ours_t = t1 if not ours_t else min(ours_t, t1)
-        bare_t = t2 if not bare_t else min(bare_t, t2)
-        bare_fwd_t = t3 if not bare_fwd_t else min(bare_fwd_t, t3)
+    best = {}
+    runs = {"ours": lambda: extract_patch_sets(frames, p), "bare": lambda: bare_loop(frames, p),
+            "bare_fwd": lambda: bare_loop(frames, p, backward=False)}
+    for _ in range(args.repeat):  # alternate, keep the best wall and CPU time of each
+        for name, fn in runs.items():
+            w, c = time.perf_counter(), time.process_time()
+            out = fn()
+            w, c = time.perf_counter() - w, time.process_time() - c
+            if name == "ours":
+                sets = out
+            bw, bc = best.get(name, (w, c))
+            best[name] = (min(bw, w), min(bc, c))
     n = len(frames)
     rows["extraction"] = {"frames": n, "sets": sets.n_sets, "patches": int(len(sets.set_ids)),
-                          "ours_fps": n / ours_t, "bare_fb_fps": n / bare_t, "bare_forward_only_fps": n / bare_fwd_t,
-                          "ratio_vs_bare_fb": bare_t / ours_t, "ratio_vs_bare_forward_only": bare_fwd_t / ours_t}
+                          "ours_fps": n / best["ours"][0], "bare_fb_fps": n / best["bare"][0],
+                          "bare_forward_only_fps": n / best["bare_fwd"][0],
+                          "ratio_vs_bare_fb": best["bare"][0] / best["ours"][0],
+                          "ratio_vs_bare_forward_only": best["bare_fwd"][0] / best["ours"][0],
+                          "cpu_ratio_vs_bare_fb": best["bare"][1] / best["ours"][1],
+                          "cpu_ratio_vs_bare_forward_only": best["bare_fwd"][1] / best["ours"][1]}
 
-    cv2.setNumThreads(1)
     os.environ["NUMBA_NUM_THREADS"] = "1"
     rng = np.random.default_rng(0)
     src = frames[50][1]
@@ -129,6 +138,7 @@ def main() -> None:
     print(f"{'measurement':44s} {'ours':>12s} {'baseline':>12s} {'ratio':>7s}")
     print(f"{'extraction frames/s (vs bare fwd+bwd LK)':44s} {e['ours_fps']:12.1f} {e['bare_fb_fps']:12.1f} {e['ratio_vs_bare_fb']:7.2f}")
     print(f"{'extraction frames/s (vs bare fwd-only LK)':44s} {e['ours_fps']:12.1f} {e['bare_forward_only_fps']:12.1f} {e['ratio_vs_bare_forward_only']:7.2f}")
+    print(f"{'extraction CPU-time ratio (vs bare fwd+bwd)':44s} {'':12s} {'':12s} {e['cpu_ratio_vs_bare_fb']:7.2f}")
     print(f"{'HOG 32x32 descriptors/s, 1 core':44s} {h['ours_per_s']:12.0f} {h['cv2_loop_per_s']:12.0f} {h['ratio']:7.2f}")
     print(f"{'SIFT 32x32 descriptors/s, 1 core (vs cv2)':44s} {s['ours_per_s']:12.0f} {s['cv2_compute_loop_per_s']:12.0f} {s['ratio']:7.2f}")
     if "search_endoscopy" in rows:
