@@ -4,9 +4,7 @@ printing its table."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -15,6 +13,7 @@ import numpy as np
 
 from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
+from learn2drive.jsonable import to_jsonable
 from learn2drive.shock import PRESETS as FILTER_PRESETS
 from learn2drive.speed import experiments as ex
 from learn2drive.speed import figures
@@ -27,25 +26,9 @@ def _progress(msg: str) -> None:
     print(f"[speed] {msg}", file=sys.stderr, flush=True)
 
 
-def _jsonable(x):
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {k: _jsonable(v) for k, v in dataclasses.asdict(x).items()}
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def _write(out: Path, name: str, payload, fig=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps(_jsonable(payload), indent=1))
+    (out / f"{name}.json").write_text(json.dumps(to_jsonable(payload), indent=1))
     if fig is not None:
         figures.save(fig, out / f"{name}.png")
     _progress(f"wrote {out / name}.json" + (" and .png" if fig is not None else ""))

@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from learn2drive.errors import ParameterError
+from learn2drive.jsonable import to_jsonable
 from learn2drive.io import G, MPH, open_drive
 from learn2drive.terrain import experiments as ex
 from learn2drive.terrain.baseline import ZDifferenceClassifier
@@ -43,20 +43,6 @@ class _Bar:
         tail = "" if extra is None else f"  best {extra:.4f}"
         print(f"\r{self.what}: {done}/{total}{tail}  ({now - self.t0:.0f} s)", end="\n" if done >= total else "",
               file=sys.stderr, flush=True)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not np.isfinite(x) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
 
 
 def _table(rows: list[dict]) -> str:
@@ -180,7 +166,7 @@ def run_score(args) -> int:
            "tp_rate": float(pred[truth].mean()) if truth.any() else float("nan"),
            "fp_rate": float(pred[~truth].mean()) if (~truth).any() else float("nan")}
     row["tp_minus_5fp"] = row["tp_rate"] - model.lam * row["fp_rate"]
-    print(json.dumps(_jsonable(row), indent=2) if args.json else _table([row]))
+    print(json.dumps(to_jsonable(row), indent=2) if args.json else _table([row]))
     return 0
 
 
@@ -259,6 +245,6 @@ def run_experiment(args) -> int:
         print("\nOnline learning: held-out score against miles driven")
         print(_table([{"miles": float(m), "auroc": float(a), "tp_minus_5fp": float(t), "positives_seen": int(p)}
                       for m, a, t, p in zip(online.miles, online.auroc, online.tp_minus_5fp, online.positives_seen)]))
-    (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))
+    (out / "results.json").write_text(json.dumps(to_jsonable(results), indent=2))
     _say(f"wrote {out}/results.json and figures")
     return 0

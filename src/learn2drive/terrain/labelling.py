@@ -144,7 +144,6 @@ def label_drive(drive: Drive, config: LabelConfig = THESIS_LABELS, *, progress=N
     np.maximum.at(last, event_of_sample[idx], idx)
     first[last < 0] = -1
     t_start = np.where(first >= 0, shock.t[np.maximum(first, 0)], np.nan)
-    t_end = np.where(last >= 0, shock.t[np.maximum(last, 0)], np.nan)
     lag_n = int(round(config.lag * shock.fs))
     abs_shock = np.abs(shock.shock)
     peak = np.full(n_events, np.nan)
