@@ -31,7 +31,7 @@ from learn2drive.camera.codebook import Codebook
 from learn2drive.camera.coding import CodebookView, PyramidCoder, pyramid_cells
 from learn2drive.camera.dataset import extract_cached, load_crops
 from learn2drive.camera.descriptors import FeatureSet
-from learn2drive.camera.experiments import PRESETS, Score, balanced_subset, data_folders, encode, fit_codebook, load_split
+from learn2drive.camera.experiments import PRESETS, Score, balanced_subset, data_folders, encode, load_split
 from learn2drive.io import shared_data_root
 
 RESULTS = Path(__file__).parent / "results" / "camera.json"
