@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import math
 from collections.abc import Callable
 from fnmatch import fnmatchcase
 from pathlib import Path
 from typing import Any
 
 from learn2drive.errors import ParameterError
+from learn2drive.jsonable import to_jsonable
 
 #: ``needs`` token: the data root is itself one log (KITTI raw drive, ROS 1 / ROS 2 bag, MCAP, ...).
 DRIVE = "<drive log>"
@@ -43,7 +43,7 @@ class Table:
     rows: list[list[Any]]
 
     def as_dict(self) -> dict:
-        return {"title": self.title, "columns": list(self.columns), "rows": [_plain(list(r)) for r in self.rows]}
+        return {"title": self.title, "columns": list(self.columns), "rows": [to_jsonable(list(r)) for r in self.rows]}
 
 
 @dataclasses.dataclass
@@ -64,26 +64,13 @@ class Outcome:
 
     def as_dict(self) -> dict:
         return {
-            "metrics": {k: _plain(v) for k, v in self.metrics.items()},
+            "metrics": {k: to_jsonable(v) for k, v in self.metrics.items()},
             "figures": [[p, c] for p, c in self.figures],
             "tables": [t.as_dict() for t in self.tables],
             "data": list(self.data),
             "notes": list(self.notes),
-            "details": _plain(self.details),
+            "details": to_jsonable(self.details),
         }
-
-
-def _plain(value):
-    """``value`` as plain JSON: numpy scalars and arrays to Python, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if hasattr(value, "tolist"):
-        return _plain(value.tolist())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 RunFn = Callable[[Path | None, Path, int, bool], Outcome]
