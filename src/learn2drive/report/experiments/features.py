@@ -24,12 +24,13 @@ THESIS_DATA = "Street View driving video (cars task) and sinus endoscopy video (
 
 def params(quick: bool) -> dict:
     """Changes to the part's :class:`~learn2drive.features.experiment.ExperimentConfig` defaults: the
-    full setting keeps the thesis's 100 examples per class but runs 5 trials per point (the thesis:
-    10) and one search pass, to stay within the hour on 2 shared cores; quick is smaller still."""
+    full setting keeps the thesis's 100 examples per class and 10 trials per point, with one search
+    pass (of the default two) and 2 trials for the test-set best / worst search, to stay within the
+    hour on 2 cores; quick is smaller still."""
     if quick:
         return {"objective_sets": 100, "passes": 1, "n_trials": 3, "cars_pool_per_class": 100, "grids": [1, 2, 4],
                 "best_search_trials": 2}
-    return {"passes": 1, "n_trials": 5, "best_search_trials": 2}
+    return {"passes": 1, "n_trials": 10, "best_search_trials": 2}
 
 
 @functools.lru_cache(maxsize=2)
