@@ -9,6 +9,7 @@ from learn2drive.cli import main
 from learn2drive.errors import ParameterError
 from learn2drive.io import MPH, open_drive
 from learn2drive.io.drive import FrameStream, TimeSeries
+from learn2drive.shock.filters import design
 from learn2drive.sim import PRESETS, ROUTES, DriverState, LaserConfig, RouteConfig, SimConfig, simulate
 from learn2drive.sim import cli as sim_cli
 from learn2drive.sim import terrain
@@ -98,12 +99,13 @@ def test_human_driver_mostly_under_the_limit_and_slows_for_rough_road():
     assert np.max(truth.speed / limit) < 1.04
     ratio = truth.speed / limit
     rough = truth.wheel_labels.max(axis=1) > 0
-    assert ratio[moving & rough].mean() < 0.9 * ratio[moving & ~rough].mean()
+    # like the thesis's human: near the limit, moderately slower where the road is rough
+    assert ratio[moving & rough].mean() < 0.97 * ratio[moving & ~rough].mean()
     # slows before the stretch: on entering a rough stretch it is already slower than on clear road
     entry = np.flatnonzero(np.diff(rough.astype(int)) == 1)
     entry = entry[truth.t[entry] > 30.0]
     assert len(entry) > 3
-    assert np.median(ratio[entry]) < 0.9 * ratio[moving & ~rough].mean()
+    assert np.median(ratio[entry]) < 0.97 * ratio[moving & ~rough].mean()
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -169,3 +171,26 @@ def test_cli_writes_an_mcap_that_opens(tmp_path, capsys):
 
 def test_cli_route_choices_are_the_presets():
     assert sim_cli.ROUTE_CHOICES == tuple(PRESETS)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["mountain", "rough"])
+def test_shock_on_rough_road_grows_close_to_linearly_with_speed(preset):
+    """The thesis's premise (eq. 2.1, figs 2.1 / 3.4): at constant speed, band-passed shock RMS on
+    rough stretches grows about linearly with speed over 5-40 mph (one speed limit: the limit driver
+    holds it)."""
+    bandpass = design("thesis")
+    mph = np.array([5.0, 10.0, 15.0, 20.0, 30.0, 40.0])
+    rms = []
+    for v in mph:
+        route = dataclasses.replace(ROUTES[preset], zones_per_mile=12.0, speed_limits_mph=(v,))
+        truth = simulate(route, 0.5, 4, driver="limit", lasers=0).meta["truth"]
+        shock = bandpass.apply(truth.shock)
+        rough = (truth.wheel_labels.max(axis=1) > 0) & (truth.distance > 250.0)  # at speed, on rough road
+        assert rough.sum() > 1000
+        rms.append(np.sqrt(np.mean(shock[rough] ** 2)))
+    rms = np.array(rms)
+    fit = np.polyfit(mph, rms, 1)
+    r2 = 1 - np.sum((rms - np.polyval(fit, mph)) ** 2) / np.sum((rms - rms.mean()) ** 2)
+    assert r2 > 0.9
+    assert 2.0 < rms[4] / rms[1] < 4.0

@@ -1,10 +1,12 @@
 """Who commands the speed: a human-driver model, the speed limit alone, or any callable.
 
 The human sees the road ahead: before each rough stretch (known from the terrain, as a driver sees
-it) the human slows to a speed that depends on the kind and severity of the roughness, starting a
-noisy distance early (reaction noise), and resumes after it; curves are taken within a comfortable
-lateral acceleration; otherwise the human holds a slowly varying fraction of the limit, mostly under
-it. The plan is a speed per station; the vehicle's speed controller tracks it.
+it) the human slows in proportion to the stretch's severity (by up to ~12 % for potholes and rocks,
+less for washboard and ruts), starting a noisy distance early (reaction noise), and resumes after it; curves are taken
+within a firm lateral acceleration; otherwise the human holds a slowly varying fraction of the limit,
+close under it. Like the thesis's driver (2005 race data) it drives near the limit and slows
+moderately, and only where the road is rough. The plan is a speed per station; the vehicle's speed
+controller tracks it.
 """
 
 from __future__ import annotations
@@ -43,16 +45,16 @@ DriverLike = str | Callable[[DriverState], float]
 class DriverConfig:
     """The human-driver model."""
 
-    limit_fraction: float = 0.92  # mean speed on clear road, relative to the limit
-    limit_variation: float = 0.04  # slow variation of that fraction (std) ...
+    limit_fraction: float = 0.98  # mean speed on clear road, relative to the limit
+    limit_variation: float = 0.008  # slow variation of that fraction (std) ...
     variation_m: float = 300.0  # ... over this distance
     max_over_limit: float = 0.03  # never more than 3 % over the limit
-    lateral_accel: float = 2.0  # comfortable in curves, m/s^2
-    decel: float = 2.0  # comfortable braking, m/s^2
-    accel: float = 0.8  # comfortable acceleration, m/s^2
-    slow_factor: tuple[float, float, float, float] = (0.5, 0.45, 0.5, 0.65)  # speed / limit at severity 1: washboard, potholes, rocks, ruts
-    lead_m: float = 6.0  # starts being slow this far before a rough stretch, on average ...
-    lead_noise_m: float = 5.0  # ... with this reaction noise (std; negative lead = late)
+    lateral_accel: float = 3.5  # firm but comfortable in curves, m/s^2
+    decel: float = 3.0  # firm braking, m/s^2
+    accel: float = 0.89  # full acceleration (what the speed controller allows), m/s^2
+    slow_factor: tuple[float, float, float, float] = (0.95, 0.88, 0.88, 0.97)  # speed / limit at severity 1: washboard, potholes, rocks, ruts
+    lead_m: float = 3.0  # starts being slow this far before a rough stretch, on average ...
+    lead_noise_m: float = 2.0  # ... with this reaction noise (std; negative lead = late)
     min_speed_mph: float = 5.0
 
     def validate(self) -> None:
@@ -97,9 +99,10 @@ def human_plan(route: tr.Route, config: DriverConfig, rng) -> np.ndarray:
     want = np.minimum(want, np.sqrt(config.lateral_accel / np.maximum(curv, 1e-9)))
     for row in route.stretches:
         kind, sev = int(row[kn.T_KIND]), row[kn.T_SEV]
-        # the full slow-down from severity 0.6 on, less on milder stretches; +-10 % judgement noise
-        factor = 1.0 - (1.0 - config.slow_factor[kind - 1]) * min(sev / 0.6, 1.0) * (1.0 + 0.1 * rng.standard_normal())
-        factor = float(np.clip(factor, 0.2, 1.0))
+        # half the slow-down for any rough stretch, half growing with its severity (shock grows with
+        # speed and roughness alike); +-10 % judgement noise
+        factor = 1.0 - (1.0 - config.slow_factor[kind - 1]) * 0.5 * (1.0 + sev) * (1.0 + 0.1 * rng.standard_normal())
+        factor = float(np.clip(factor, 0.4, 1.0))
         a = row[kn.T_S0] - config.lead_m - config.lead_noise_m * rng.standard_normal()
         b = row[kn.T_S1] + abs(config.lead_noise_m * rng.standard_normal())
         inside = (s >= a) & (s <= b)

@@ -19,6 +19,9 @@ from numba import njit
 WASHBOARD, POTHOLES, ROCKS, RUTS = 1, 2, 3, 4
 RUT_HALF_GAUGE = 0.82  # half the distance between the two ruts a typical vehicle wears, m
 RUT_WIDTH = 0.25  # width scale of a rut (Gaussian), m
+TEXTURE_RMS = 0.02  # rms of the broadband relief of a rough stretch at severity 1, m
+CONTACT_M = 0.12  # tyre contact length over which the tyre envelops the road (an SUV tyre's patch, ~12 cm), m
+N_CONTACT = 5  # road heights averaged over the contact length
 
 # centre-line table columns
 C_S, C_X, C_Y, C_Z, C_TX, C_TY, C_LEN, C_GRADE, C_DGRADE, C_CURV, C_LEFT, C_RIGHT, C_WANDER = range(13)
@@ -38,7 +41,8 @@ S_S, S_V, S_A, S_PHASE = 0, 1, 2, 3
 S_Q = 4  # 4 corners x (body z, body z', axle z, axle z'): RL, RR, FL, FR
 S_U = 20  # road input per corner at the current time
 S_BIAS = 24  # accel bias (3), gyro bias (3)
-N_STATE = 30
+S_GROUND = 30  # the road height right under the rear left and right wheel centres
+N_STATE = 32
 # vehicle parameter vector
 (V_DT, V_NSUB, V_HTRACK, V_WB, V_UP, V_DOWN, V_VMIN, V_KS_MS, V_CS_MS, V_LENGTH) = range(10)
 # imu parameter vector
@@ -106,7 +110,7 @@ def interp_col(s, cl, col, params):
 
 @njit(cache=True, error_model="numpy")
 def _tile_at(s, d, tile, cell):
-    """Bilinear lookup in the periodic tile (its sides are powers of two: wrap by bit mask)."""
+    """Bilinear lookup in a periodic tile (its sides are powers of two: wrap by bit mask)."""
     ns, nd = tile.shape
     fs = s / cell
     fd = d / cell
@@ -124,7 +128,7 @@ def _tile_at(s, d, tile, cell):
 
 @njit(cache=True, error_model="numpy")
 def smooth_relief(s, d, cl, tile, params):
-    """Terrain beside the road (side slope, C1 ramp over 1 m) and the micro texture, m."""
+    """Terrain beside the road (side slope, C1 ramp over 1 m) and the micro texture (``tile[0]``), m."""
     hw = params[P_HALFW]
     ad = abs(d)
     h = 0.0
@@ -133,7 +137,7 @@ def smooth_relief(s, d, cl, tile, params):
         slope = interp_col(s, cl, C_LEFT if d > 0 else C_RIGHT, params)
         h += slope * (u * u / 2.0 if u < 1.0 else u - 0.5)
     off = min(max(ad - hw, 0.0), 1.0)
-    h += _tile_at(s, d, tile, params[P_TILE_CELL]) * (1.0 + (params[P_OFFROAD] - 1.0) * off)
+    h += _tile_at(s, d, tile[0], params[P_TILE_CELL]) * (1.0 + (params[P_OFFROAD] - 1.0) * off)
     return h
 
 
@@ -148,8 +152,9 @@ def _taper(x, width):
 
 
 @njit(cache=True, error_model="numpy")
-def feature_relief(s, d, stretches, items, params):
-    """Height of the rough features at (s, d), m (zero off the road and outside stretches)."""
+def feature_relief(s, d, tile, stretches, items, params):
+    """Height of the rough features at (s, d), m (zero off the road and outside stretches): the
+    stretch's broadband relief (``tile[1]``, unit rms, scaled by severity) plus its kind's features."""
     hw = params[P_HALFW]
     if abs(d) > hw or stretches.shape[0] == 0:
         return 0.0
@@ -161,20 +166,22 @@ def feature_relief(s, d, stretches, items, params):
     kind = int(stretches[j, T_KIND])
     amp = stretches[j, T_AMP]
     edge = _taper(hw - abs(d), 0.3)
+    texture = (TEXTURE_RMS * stretches[j, T_SEV] * edge * _taper(s - s0, 3.0) * _taper(s1 - s, 3.0)
+               * _tile_at(s, d, tile[1], params[P_TILE_CELL]))
     if kind == WASHBOARD:
         taper = _taper(s - s0, 2.0) * _taper(s1 - s, 2.0)
-        return amp * taper * edge * np.sin(2.0 * np.pi * (s - s0) / stretches[j, T_WAVE] + stretches[j, T_PHASE])
+        return texture + amp * taper * edge * np.sin(2.0 * np.pi * (s - s0) / stretches[j, T_WAVE] + stretches[j, T_PHASE])
     if kind == RUTS:
         taper = _taper(s - s0, 3.0) * _taper(s1 - s, 3.0)
         c = stretches[j, T_CENTRE]
         gl = (d - c - RUT_HALF_GAUGE) / RUT_WIDTH
         gr = (d - c + RUT_HALF_GAUGE) / RUT_WIDTH
         depth = amp * (1.0 + 0.3 * np.sin(2.0 * np.pi * s / stretches[j, T_WAVE] + stretches[j, T_PHASE]))
-        return -depth * taper * (np.exp(-gl * gl) + np.exp(-gr * gr))
+        return texture - depth * taper * (np.exp(-gl * gl) + np.exp(-gr * gr))
     # potholes (flat bottom, steep walls) and rocks (domes)
     rmax = params[P_RMAX]
     k = np.searchsorted(items[:, 0], s - rmax)
-    h = 0.0
+    h = texture
     n = items.shape[0]
     while k < n and items[k, 0] <= s + rmax:
         ds = s - items[k, 0]
@@ -195,7 +202,17 @@ def feature_relief(s, d, stretches, items, params):
 @njit(cache=True, error_model="numpy")
 def relief(s, d, cl, tile, stretches, items, params):
     """Height above the centre-line elevation at (s, d), m: what a tyre at (s, d) rides on."""
-    return smooth_relief(s, d, cl, tile, params) + feature_relief(s, d, stretches, items, params)
+    return smooth_relief(s, d, cl, tile, params) + feature_relief(s, d, tile, stretches, items, params)
+
+
+@njit(cache=True, error_model="numpy")
+def tyre_relief(s, d, cl, tile, stretches, items, params):
+    """What the tyre at (s, d) rides on: the relief averaged over its contact length. A tyre
+    envelops the road, so millimetre texture and sharp edges reach the axle smoothed over the patch."""
+    h = 0.0
+    for i in range(N_CONTACT):
+        h += relief(s + CONTACT_M * ((i + 0.5) / N_CONTACT - 0.5), d, cl, tile, stretches, items, params)
+    return h / N_CONTACT
 
 
 @njit(cache=True, error_model="numpy")
@@ -302,7 +319,7 @@ def step(state, cmd, cl, tile, stretches, items, params, qm, vp, nz, ip):
         sj = s + v * tau + 0.5 * a * tau * tau
         for c in range(4):
             sw, dw = _corner_place(sj, c, cl, params, htrack, wb)
-            u1 = relief(sw, dw, cl, tile, stretches, items, params)
+            u1 = tyre_relief(sw, dw, cl, tile, stretches, items, params)
             u0 = state[S_U + c]
             du = (u1 - u0) / h
             base = S_Q + 4 * c
@@ -316,6 +333,9 @@ def step(state, cmd, cl, tile, stretches, items, params, qm, vp, nz, ip):
             state[S_U + c] = u1
     state[S_S] = s + (v + 0.5 * dv) * dt
     state[S_V] = v + dv
+    for c in range(2):
+        sw, dw = _corner_place(state[S_S], c, cl, params, htrack, wb)
+        state[S_GROUND + c] = relief(sw, dw, cl, tile, stretches, items, params)
     state[S_A] = a
     # the driveline phase and the IMU biases advance with the clock
     f = min(ip[I_VF0] + ip[I_VF1] * state[S_V], ip[I_VFMAX])
@@ -398,8 +418,8 @@ def record(rec, k, state, cl, params, vp, nz, ip):
     rec[k, R_GX] = rec[k, R_WX] + state[S_BIAS + 3] + ip[I_GSIG] * nz[3]
     rec[k, R_GY] = rec[k, R_WY] + state[S_BIAS + 4] + ip[I_GSIG] * nz[4]
     rec[k, R_GZ] = rec[k, R_WZ] + state[S_BIAS + 5] + ip[I_GSIG] * nz[5]
-    rec[k, R_UL] = state[S_U + 0]
-    rec[k, R_UR] = state[S_U + 1]
+    rec[k, R_UL] = state[S_GROUND + 0]
+    rec[k, R_UR] = state[S_GROUND + 1]
     sl, dl = _corner_place(s, 0, cl, params, htrack, wb)
     sr_, dr = _corner_place(s, 1, cl, params, htrack, wb)
     rec[k, R_SL] = sl

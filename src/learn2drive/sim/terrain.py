@@ -7,8 +7,10 @@ field in route coordinates (station ``s`` along the centre line, lateral offset 
 
 Rough features come in clustered zones (thesis ch. 2: "rough terrain tends to be clustered"): a
 Poisson process of zones along the route, each a run of stretches of washboard, potholes, rocks or
-ruts of a few centimetres. Everything is evaluated on demand by numba kernels, never as a grid of the
-whole route; only the micro-roughness is a small periodic tile (bilinear lookup).
+ruts of a few centimetres over a broadband relief whose energy lies in metre-scale waves (so that, as
+eq. 2.1 assumes, shock grows about linearly with speed). Everything is evaluated on demand by numba
+kernels, never as a grid of the whole route; only the two textures (micro-roughness, rough-stretch
+relief) are small periodic tiles (bilinear lookup).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MILE, MPH
 from learn2drive.sim.kernels import (
     C_CURV, C_DGRADE, C_GRADE, C_LEFT, C_LEN, C_RIGHT, C_S, C_TX, C_TY, C_WANDER, C_X, C_Y, C_Z, N_COLS, POTHOLES,
-    RUT_HALF_GAUGE, RUTS, T_AMP, T_KIND, T_S0, T_S1, T_SEV, WASHBOARD, _height_many, _to_sd_many, _to_xy_many,
+    RUT_HALF_GAUGE, RUTS, T_AMP, TEXTURE_RMS, T_KIND, T_S0, T_S1, T_SEV, WASHBOARD, _height_many, _to_sd_many, _to_xy_many,
 )
 
 #: Roughness kinds; a feature's code is its index here.
@@ -37,6 +39,8 @@ TILE_CELL = 0.05  # micro-roughness tile resolution, m
 TILE_SHAPE = (2048, 512)  # tile cells along s and d: 102.4 m x 25.6 m, periodic
 MAX_HEADING = 1.3  # rad: the route's heading stays within this of its start (no loops)
 BOUND_BIN = 1.0  # bin of the per-station roughness bound used by the ray caster, m
+MICRO_W = 2.0  # ISO 8608 waviness of the road's micro texture
+TEXTURE_W = 3.0  # waviness of a rough stretch's broadband relief
 
 
 
@@ -112,20 +116,20 @@ ROUTES: dict[str, RouteConfig] = {
         name="easy", difficulty="easy plains", speed_limits_mph=(35.0, 40.0, 45.0), segment_miles=(0.5, 2.0),
         straight_m=(300.0, 1500.0), curve_m=(100.0, 400.0), radius_m=(400.0, 1500.0), grade_max=0.02,
         grade_m=(300.0, 1000.0), road_half_width_m=4.0, side_slope_max=0.03, micro_rms_m=0.002,
-        zones_per_mile=1.0, stretches_per_zone=(1, 3), stretch_m=(10.0, 40.0), severity=(0.2, 0.6),
-        kind_weights=(0.4, 0.3, 0.1, 0.2)),
+        zones_per_mile=1.0, stretches_per_zone=(1, 3), stretch_m=(10.0, 40.0), severity=(0.15, 0.45),
+        kind_weights=(0.45, 0.15, 0.1, 0.3)),
     "mountain": RouteConfig(
         name="mountain", difficulty="mountain road", speed_limits_mph=(20.0, 25.0, 30.0, 35.0),
         segment_miles=(0.3, 1.5), straight_m=(30.0, 200.0), curve_m=(60.0, 250.0), radius_m=(80.0, 300.0),
         grade_max=0.08, grade_m=(150.0, 600.0), road_half_width_m=3.5, side_slope_max=0.6, micro_rms_m=0.003,
-        zones_per_mile=3.0, stretches_per_zone=(2, 5), stretch_m=(10.0, 60.0), severity=(0.3, 1.0),
+        zones_per_mile=1.5, stretches_per_zone=(2, 5), stretch_m=(10.0, 60.0), severity=(0.3, 1.0),
         kind_weights=(0.25, 0.2, 0.35, 0.2)),
     "rough": RouteConfig(
         name="rough", difficulty="extremely rough", speed_limits_mph=(15.0, 20.0, 25.0, 30.0),
         segment_miles=(0.2, 1.0), straight_m=(50.0, 400.0), curve_m=(50.0, 200.0), radius_m=(150.0, 600.0),
         grade_max=0.04, grade_m=(200.0, 600.0), road_half_width_m=3.0, side_slope_max=0.3, micro_rms_m=0.005,
-        zones_per_mile=8.0, stretches_per_zone=(3, 8), stretch_m=(20.0, 100.0), gap_m=(5.0, 30.0),
-        severity=(0.6, 1.5), kind_weights=(0.25, 0.25, 0.25, 0.25)),
+        zones_per_mile=1.7, stretches_per_zone=(2, 5), stretch_m=(20.0, 70.0), gap_m=(5.0, 30.0),
+        severity=(0.4, 1.1), kind_weights=(0.25, 0.25, 0.25, 0.25)),
     "flat": RouteConfig(
         name="flat", difficulty="flat test road", speed_limits_mph=(25.0,), segment_miles=(100.0, 100.0),
         radius_m=None, grade_max=0.0, side_slope_max=0.0, micro_rms_m=0.0, offroad_roughness=0.0,
@@ -138,8 +142,9 @@ class Route:
     """A generated route: centre line, speed-limit segments, rough stretches and features.
 
     ``cl`` is the centre-line table (columns ``C_*``), ``stretches`` the rough stretches (columns
-    ``T_*``), ``items`` the discrete potholes / rocks (s, d, radius, signed height), ``tile`` the
-    micro-roughness, ``bound`` the largest feature height per metre of station (for the ray caster).
+    ``T_*``), ``items`` the discrete potholes / rocks (s, d, radius, signed height), ``tile`` the two
+    textures (micro-roughness, rough-stretch relief), ``bound`` the largest feature height per metre
+    of station (for the ray caster).
     """
 
     config: RouteConfig
@@ -276,13 +281,14 @@ def build_route(config: RouteConfig, miles: float, seed: int) -> Route:
 
     starts, ends, limits = _limits(config, length, rng(4))
     stretches, items = _roughness(config, length, rng(5))
-    tile = _micro_tile(rng(6), config.micro_rms_m)
+    tile = _tiles(rng(6), config.micro_rms_m)
 
     bound = np.zeros(int(np.ceil((length + MARGIN_AFTER + MARGIN_BEFORE) / BOUND_BIN)) + 1)
     origin = -MARGIN_BEFORE
+    texture_max = float(np.abs(tile[1]).max())
     for r in stretches:
         lo, hi = int((r[T_S0] - origin) // BOUND_BIN), int((r[T_S1] - origin) // BOUND_BIN) + 1
-        bound[lo:hi] = np.maximum(bound[lo:hi], _stretch_bound(r))
+        bound[lo:hi] = np.maximum(bound[lo:hi], _stretch_bound(r) + TEXTURE_RMS * r[T_SEV] * texture_max)
     bound = maximum_filter1d(bound, size=7, mode="nearest")
     bound[bound > 0] += 0.002
     rmax = float(items[:, 2].max()) if len(items) else 0.0
@@ -370,10 +376,15 @@ def _limits(config: RouteConfig, length: float, rng):
 
 
 #: Feature sizes at severity 1: (amplitude m, wavelength / radius range m, items per metre of stretch).
-WASHBOARD_AMP, WASHBOARD_WAVE = 0.025, (0.5, 0.9)
+#: Potholes are 5-12 cm deep and 30-70 cm across with steep walls, rocks 5-12 cm high and 12-30 cm
+#: across, both dense within their stretches (one every 2-3 m): the sharp edges give the rare hard
+#: hits above 10 Hz that ch. 3 labels as rugged (about 0.4 % of 1.5 m events on the 'rough' route,
+#: like the thesis's 0.36-0.44 %), and a pothole field hits again and again, so slowing after the
+#: first hit pays (ch. 2). Washboard and ruts are long, gentle waves the body rides.
+WASHBOARD_AMP, WASHBOARD_WAVE = 0.003, (0.7, 1.4)
 RUT_DEPTH = 0.05
-POTHOLE_DEPTH, POTHOLE_RADIUS, POTHOLE_DENSITY = (0.03, 0.10), (0.2, 0.6), 0.12
-ROCK_HEIGHT, ROCK_RADIUS, ROCK_DENSITY = (0.03, 0.10), (0.08, 0.3), 0.3
+POTHOLE_DEPTH, POTHOLE_RADIUS, POTHOLE_DENSITY = (0.05, 0.12), (0.15, 0.35), 0.5
+ROCK_HEIGHT, ROCK_RADIUS, ROCK_DENSITY = (0.05, 0.12), (0.06, 0.15), 0.3
 
 
 def _roughness(config: RouteConfig, length: float, rng):
@@ -433,15 +444,24 @@ def _stretch_bound(row) -> float:
     return row[T_AMP] * 1.3 if int(row[T_KIND]) == RUTS else row[T_AMP]
 
 
-def _micro_tile(rng, rms: float) -> np.ndarray:
-    """A periodic texture with a 1/f amplitude spectrum (roughly ISO 8608's slope), of given rms."""
+def _tiles(rng, micro_rms: float) -> np.ndarray:
+    """The two periodic textures, (2, *TILE_SHAPE): the road's micro texture of rms ``micro_rms``, and
+    the unit-rms broadband relief of rough stretches. Both are isotropic with a power spectrum falling
+    as (spatial frequency)^-(w + 1) in 2-D, so that a wheel track through them (a 1-D cut) has the
+    (spatial frequency)^-w displacement spectrum of ISO 8608 (w = 2 for the road, steeper for rough
+    stretches, whose energy sits in the longer, metre-scale waves that a body feels more the faster
+    it goes)."""
+    return np.stack([_texture(rng, micro_rms, MICRO_W), _texture(rng, 1.0, TEXTURE_W)])
+
+
+def _texture(rng, rms: float, w: float) -> np.ndarray:
     ns, nd = TILE_SHAPE
     if rms <= 0:
         return np.zeros((ns, nd), dtype=np.float32)
     fs = np.fft.fftfreq(ns, TILE_CELL)[:, None]
     fd = np.fft.rfftfreq(nd, TILE_CELL)[None, :]
     f = np.hypot(fs, fd)
-    amp = np.where((f > 0.05) & (f < 8.0), 1.0 / np.maximum(f, 1e-9), 0.0)
+    amp = np.where((f > 0.05) & (f < 8.0), np.maximum(f, 1e-9) ** (-(w + 1) / 2), 0.0)
     spec = amp * (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape))
     tile = np.fft.irfft2(spec, s=(ns, nd))
     return (tile * (rms / tile.std())).astype(np.float32)

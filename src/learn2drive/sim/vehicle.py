@@ -1,9 +1,10 @@
 """The vehicle: four quarter cars (thesis eq. 2.1) under a rigid body, and a speed controller.
 
 Each corner is the two-mass quarter car of the thesis: a quarter of the body (sprung mass) on a spring
-``ks`` and damper ``cs``, above an axle (unsprung mass) on a tyre spring ``kt``. The equations are
-linear, so they are integrated exactly for an input that is linear between 1 ms sub-steps (first-order
-hold, from the matrix exponential). Body heave at the IMU (above the rear axle) is the mean of the rear
+``ks`` and damper ``cs``, above an axle (unsprung mass) on a tyre spring ``kt``. The tyre rides on the
+road averaged over its contact length (enveloping, :func:`~learn2drive.sim.kernels.tyre_relief`), not
+on a point. The equations are linear, so they are integrated exactly for an input that is linear
+between 1 ms sub-steps (first-order hold, from the matrix exponential). Body heave at the IMU (above the rear axle) is the mean of the rear
 corners, pitch comes from front against rear over the wheelbase, roll from left against right over
 the track. The speed controller follows a commanded speed, changing by at most +0.02 / -0.09 mph per
 10 ms step (thesis 2.5).
@@ -124,7 +125,9 @@ def initial_state(route: tr.Route, config: VehicleConfig, imu_bias: np.ndarray) 
     arrays = route.arrays
     for c in range(4):
         s_w, d_w = kn._corner_place(0.0, c, route.cl, route.params, config.track_m / 2, config.wheelbase_m)
-        u = kn.relief(s_w, d_w, arrays[0], arrays[1], arrays[2], arrays[3], arrays[5])
+        u = kn.tyre_relief(s_w, d_w, arrays[0], arrays[1], arrays[2], arrays[3], arrays[5])
         state[kn.S_Q + 4 * c] = state[kn.S_Q + 4 * c + 2] = state[kn.S_U + c] = u
+        if c < 2:
+            state[kn.S_GROUND + c] = kn.relief(s_w, d_w, arrays[0], arrays[1], arrays[2], arrays[3], arrays[5])
     state[kn.S_BIAS:kn.S_BIAS + 6] = imu_bias
     return state
