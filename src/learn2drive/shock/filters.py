@@ -21,7 +21,6 @@ import math
 import warnings
 
 import numpy as np
-from scipy import signal
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import G
@@ -95,6 +94,8 @@ class BandPass:
         """Filter one gap-free segment ``x`` (1-D). The FIR's delay is removed (to half a sample for an
         even length) and both ends are padded by odd reflection, so a constant offset such as gravity
         leaves no edge transient."""
+        from scipy import signal  # lazy: scipy.signal takes ~1 s to import, every CLI call would pay it
+
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 1:
             raise ParameterError(f"{source}: filter input must be 1-D, got shape {x.shape}")
@@ -112,6 +113,8 @@ class BandPass:
     def response(self, freqs_hz) -> np.ndarray:
         """The magnitude of the response :meth:`apply` really has at ``freqs_hz`` (squared for the
         forward-backward IIR)."""
+        from scipy import signal
+
         f = np.asarray(freqs_hz, dtype=np.float64)
         if self.taps is not None:
             _, h = signal.freqz(self.taps, 1, worN=f, fs=self.fs)
@@ -138,6 +141,8 @@ def design(preset: str | FilterSpec = "thesis", fs: float = 100.0) -> BandPass:
 
     A high edge at or above 0.9 x Nyquist is clipped there, with a :class:`BandClippedWarning`.
     """
+    from scipy import signal
+
     spec = PRESETS.get(preset) if isinstance(preset, str) else preset
     if spec is None:
         raise ParameterError(f"unknown shock filter preset {preset!r}; presets: {', '.join(PRESETS)}")

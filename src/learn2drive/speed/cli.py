@@ -16,10 +16,16 @@ from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
 from learn2drive.shock import PRESETS as FILTER_PRESETS
 from learn2drive.speed import experiments as ex
-from learn2drive.speed import figures
 from learn2drive.speed.model import VelocityPlanner
 
 ROUTES = ("easy", "mountain", "rough")
+
+
+def _figures():
+    """The figure module, imported on first use: matplotlib costs every CLI call ~1 s otherwise."""
+    from learn2drive.speed import figures
+
+    return figures
 
 
 def _progress(msg: str) -> None:
@@ -30,7 +36,7 @@ def _write(out: Path, name: str, payload, fig=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{name}.json").write_text(json.dumps(to_jsonable(payload), indent=1))
     if fig is not None:
-        figures.save(fig, out / f"{name}.png")
+        _figures().save(fig, out / f"{name}.png")
     _progress(f"wrote {out / name}.json" + (" and .png" if fig is not None else ""))
 
 
@@ -72,7 +78,7 @@ def _need_map(road: ex.Road):
 def run_filter_response(args) -> int:
     res = ex.filter_response(rates=args.rates)
     _print("shock filters: measured response", res.rows())
-    _write(args.out, "filter_response", {"filters": res.rows()}, figures.filter_response(res))
+    _write(args.out, "filter_response", {"filters": res.rows()}, _figures().filter_response(res))
     return 0
 
 
@@ -82,7 +88,7 @@ def run_map(args) -> int:
     summary = road.shock.summary()
     _print(f"{road.name}: shock and ruggedness", [{k: v for k, v in summary.items() if not isinstance(v, list)}])
     _write(args.out, "roughness_map", {"shock": summary, "map": {"position_m": m.position, "g_per_mph": m.g_per_mph}},
-           figures.roughness_map(m, name=road.name))
+           _figures().roughness_map(m, name=road.name))
     return 0
 
 
@@ -91,7 +97,7 @@ def run_fit(args) -> int:
     _progress("coordinate descent on (alpha, beta)")
     res = ex.fit_experiment(road, train_fraction=args.train_fraction)
     _print(f"fit to the human of {road.name} (loss eq. 2.4: mph + alpha/beta)", res.rows())
-    _write(args.out, "fig_2_3_fit", {"fit": res.fit.summary(), "rows": res.rows()}, figures.fit(res))
+    _write(args.out, "fig_2_3_fit", {"fit": res.fit.summary(), "rows": res.rows()}, _figures().fit(res))
     return 0
 
 
@@ -103,7 +109,7 @@ def run_events(args) -> int:
         results.append(ex.events(_need_map(road), planner, miles=(0.0, args.miles), name=route))
     _print("per-event shock, velocity controller vs speed limits alone", [r.row() for r in results])
     _write(args.out, "fig_2_4_2_5_events", {"rows": [r.row() for r in results], "events": results},
-           figures.events(results))
+           _figures().events(results))
     return 0
 
 
@@ -111,7 +117,7 @@ def run_slowdown(args) -> int:
     road = _road(f"sim:{args.route}", args)
     res = ex.where_slowed(_need_map(road), _planner(args), name=args.route)
     _print("where the planner slowed", [res.row()])
-    _write(args.out, "fig_2_6_slowdown", {"row": res.row(), "result": res}, figures.where_slowed(res))
+    _write(args.out, "fig_2_6_slowdown", {"row": res.row(), "result": res}, _figures().where_slowed(res))
     return 0
 
 
@@ -143,7 +149,7 @@ def run_tradeoff(args) -> int:
           f"(whole command {time.perf_counter() - t0:.1f} s)")
     _write(args.out, "fig_2_7_tradeoff", {"rows": rows, "scores": table, "learned": learned_fit.summary(),
                                           "tradeoff": res, "sweep_seconds": sweep_s, "miles": args.miles,
-                                          "seed": args.seed}, figures.tradeoff(res))
+                                          "seed": args.seed}, _figures().tradeoff(res))
     return 0
 
 
@@ -178,7 +184,7 @@ def run_real(args) -> int:
         _print("fit to the KITTI human over all drives (train: first half of each drive's route)", res.fit.rows())
     payload = {"comma2k19": res.comma, "kitti": res.kitti, "skipped": res.skipped,
                "fit": res.fit.fit.summary() if res.fit else None, "fit_rows": res.fit.rows() if res.fit else None}
-    _write(args.out, "real_data", payload, figures.real(res))
+    _write(args.out, "real_data", payload, _figures().real(res))
     return 0
 
 
