@@ -5,10 +5,11 @@ omega values kept in a min-heap of size omega (partial selection, no full sort),
 ``R = sum_i W_i * upsilon^i`` over W sorted ascending (eq. 3.3).
 
 Pruning keeps results exact: with the coefficients non-negative (the signs of eq. 3.4 are written out),
-``Delta(r, c) <= a1 |dz|^a2 - (P_r + P_min)`` where ``P = a7 |roll|^a8 + a9 |pitch|^a10`` per point.
-Once the heap is full, pairs whose bound cannot beat the heap's minimum are skipped: the scoring kernel
-visits each row's partners in order of falling |dz| (points sorted by z) and stops at the first that
-cannot enter; the fitting kernel walks pairs pre-sorted by falling |dz| and stops the whole patch.
+each term of Delta can be replaced by a bound in the safe direction and the result bounds Delta from
+above. The scoring kernel bounds every power ``x^e`` by ``x^floor(e)`` and ``x^ceil(e)`` (products and
+selects only, so the loop over a row vectorizes) and scores a pair exactly only when its bound beats
+the heap's minimum; the fitting kernel walks pairs pre-sorted by falling |dz| and stops the whole patch
+at the first whose ``a1 |dz|^a2 - 2 P_min`` cannot enter (``P = a7 |roll|^a8 + a9 |pitch|^a10`` per point).
 
 ``max_dxy`` drops pairs farther apart in x-y (``inf`` for the self-supervised score; the Stanley
 baseline uses a finite radius). A patch without pairs scores ``empty`` (0 for the baseline, NaN
@@ -105,59 +106,89 @@ def point_penalty(points, a):
     return out
 
 
+@njit(cache=True, inline="always")
+def _int_pow(x, x2, x4, x8, m):
+    """``x ** m`` for a whole ``0 <= m < 16`` from the given x, x^2, x^4, x^8: selects and products only,
+    so a loop calling it still vectorizes."""
+    return (x if m & 1 else 1.0) * (x2 if m & 2 else 1.0) * (x4 if m & 4 else 1.0) * (x8 if m & 8 else 1.0)
+
+
+@njit(cache=True, inline="always")
+def _pow_below(x, lo, hi):
+    """A lower bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole: the smaller of the two powers."""
+    x2 = x * x
+    x4 = x2 * x2
+    return min(_int_pow(x, x2, x4, x4 * x4, lo), _int_pow(x, x2, x4, x4 * x4, hi))
+
+
+@njit(cache=True, inline="always")
+def _pow_above(x, lo, hi):
+    """An upper bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole: the larger of the two powers."""
+    x2 = x * x
+    x4 = x2 * x2
+    return max(_int_pow(x, x2, x4, x4 * x4, lo), _int_pow(x, x2, x4, x4 * x4, hi))
+
+
+@njit(cache=True, inline="always")
+def _delta(points, penalty, r, c, a):
+    """Eq. 3.4 for the pair (r, c), term by term in a fixed order (the same rounding everywhere)."""
+    dx = points[r, 0] - points[c, 0]
+    dy = points[r, 1] - points[c, 1]
+    gain = a[0] * _pow(abs(points[r, 2] - points[c, 2]), a[1])
+    t_term = a[2] * _pow(abs(points[r, 3] - points[c, 3]), a[3])
+    return ((gain - t_term) - a[4] * _pow(np.sqrt(dx * dx + dy * dy), a[5])) - (penalty[r] + penalty[c])
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
-    """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points."""
+    """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points.
+
+    Row by row of the strict lower triangle: first a cheap upper bound U >= Delta of every pair of the
+    row (each power bounded by the powers of the whole exponents around it: a branch-free loop that
+    vectorizes), then only the pairs whose U beats the heap's minimum are scored exactly
+    (:func:`_delta`). Every kept value is an exact Delta, so the scores do not depend on the pruning.
+    Patches are handed out in chunks, each with its scratch arrays allocated once."""
     n_patches = len(offsets) - 1
     penalty = point_penalty(points, a)
     out = np.empty(n_patches)
-    prune = a[0] > 0.0 and a[1] > 0.0
-    inv_a2 = 1.0 / a[1] if a[1] > 0.0 else 0.0
-    for k in prange(n_patches):
-        start, stop = offsets[k], offsets[k + 1]
-        n = stop - start
+    lo2, hi2 = int(np.floor(a[1])), int(np.ceil(a[1]))
+    lo4, hi4 = int(np.floor(a[3])), int(np.ceil(a[3]))
+    lo6, hi6 = int(np.floor(a[5])), int(np.ceil(a[5]))
+    # margins so the rounding of the bounds can never put U under the exact Delta
+    a1_up, a3_down, a5_down = a[0] * (1.0 + _MARGIN), a[2] * (1.0 - _MARGIN), a[4] * (1.0 - _MARGIN)
+    max_n = 1
+    for k in range(n_patches):
+        max_n = max(max_n, offsets[k + 1] - offsets[k])
+    n_chunks = min(n_patches, 256)  # enough for the threads to balance
+    for chunk in prange(n_chunks):
         heap = np.empty(max(omega, 1))
-        count = 0
-        if n >= 2:
-            z = points[start:stop, 2]
-            order = np.argsort(z, kind="mergesort")
-            p_min = penalty[start:stop].min()
-            for ii in range(n - 1, 0, -1):  # highest points first: the heap fills with large values early
-                r = start + order[ii]
-                zr, xr, yr, tr, pr = points[r, 2], points[r, 0], points[r, 1], points[r, 3], penalty[r]
-                limit = -1.0  # |dz| at or below which no partner of r can enter the heap
-                if prune and count == omega:
-                    q = heap[0] + (pr + p_min)
-                    if q > 0.0:
-                        limit = _pow(q / a[0], inv_a2) * (1.0 - _MARGIN)
-                for jj in range(ii):  # partners in order of falling |dz|
-                    c = start + order[jj]
-                    dz = abs(zr - points[c, 2])
-                    if dz <= limit:
-                        break
-                    # Delta = ((gain - t_term) - xy_term) - pen, built term by term; each partial
-                    # value is an exact upper bound (the terms are >= 0 and rounding is monotone), so
-                    # a pair stops as soon as one cannot beat the heap's minimum
-                    gain = a[0] * _pow(dz, a[1])
-                    pen = pr + penalty[c]
-                    full = count == omega
-                    if full and gain - pen <= heap[0]:
-                        continue
-                    partial = gain - a[2] * _pow(abs(tr - points[c, 3]), a[3])
-                    if full and partial - pen <= heap[0]:
-                        continue
-                    dx = xr - points[c, 0]
-                    dy = yr - points[c, 1]
+        bound = np.empty(max_n)
+        soa = np.empty((5, max_n))  # the patch's columns, contiguous so the bound loop vectorizes
+        xs, ys, zs, ts, ps = soa[0], soa[1], soa[2], soa[3], soa[4]
+        for k in range(chunk * n_patches // n_chunks, (chunk + 1) * n_patches // n_chunks):
+            start, n = offsets[k], offsets[k + 1] - offsets[k]
+            for i in range(n):
+                o = start + i
+                xs[i], ys[i], zs[i], ts[i] = points[o, 0], points[o, 1], points[o, 2], points[o, 3]
+                ps[i] = penalty[o]
+            count = 0
+            floor = -np.inf  # what a pair must beat to enter: the heap's minimum once it is full
+            for r in range(1, n):
+                xr, yr, zr, tr, pr = xs[r], ys[r], zs[r], ts[r], ps[r]
+                for c in range(r):
+                    dx = xr - xs[c]
+                    dy = yr - ys[c]
                     dxy = np.sqrt(dx * dx + dy * dy)
-                    if dxy > max_dxy:
-                        continue
-                    delta = partial - a[4] * _pow(dxy, a[5]) - pen
-                    if count < omega or delta > heap[0]:
-                        count = _push(heap, count, omega, delta)
-                        if prune and count == omega:  # the heap's minimum rose: tighten the limit
-                            q = heap[0] + (pr + p_min)
-                            limit = _pow(q / a[0], inv_a2) * (1.0 - _MARGIN) if q > 0.0 else -1.0
-        out[k] = _weighted_sum(heap, count, upsilon, empty)
+                    u = (((a1_up * _pow_above(abs(zr - zs[c]), lo2, hi2)
+                           - a3_down * _pow_below(abs(tr - ts[c]), lo4, hi4))
+                          - a5_down * _pow_below(dxy, lo6, hi6)) - (pr + ps[c]))
+                    bound[c] = u if dxy <= max_dxy else -np.inf
+                for c in range(r):
+                    if bound[c] > floor:
+                        count = _push(heap, count, omega, _delta(points, penalty, start + r, start + c, a))
+                        if count == omega:
+                            floor = heap[0]
+            out[k] = _weighted_sum(heap, count, upsilon, empty)
     return out
 
 
