@@ -10,8 +10,13 @@ linear SVM, random forest, k-nearest neighbours.
   class offers the intersection kernel's spectrum 2 / (pi * (1 + 4 lambda^2)), so it is implemented
   here. That spectrum decays only as 1/lambda^2, so the map needs more terms than chi2 for the same
   error; :func:`intersection_map_error` measures it.
-* :class:`PolynomialSVC` -- the cubic SVM, with its Gram matrix from one BLAS product (much faster
-  than libsvm evaluating the kernel one pair at a time).
+* :class:`PolynomialSVC` -- the cubic SVM, with its Gram matrix from BLAS products in row blocks,
+  written straight into the one float64 matrix libsvm reads (much faster than libsvm evaluating the
+  kernel pair by pair, and n^2 * 8 bytes of memory, no temporaries of that size).
+* The linear SVMs (plain, and on the intersection map) are trained by averaged stochastic gradient
+  descent on the hinge loss (scikit-learn ``SGDClassifier``) on the float32 vectors as they are:
+  liblinear (``LinearSVC``) first copies a dense matrix into its own (index, float64) pairs, 16 bytes a
+  value, which for the 25,000-value intersection map of 11,000 windows is 4.4 GB.
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.pipeline import Pipeline
-from sklearn.svm import SVC, LinearSVC
+from sklearn.linear_model import SGDClassifier
+from sklearn.svm import SVC
 from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
 
 from learn2drive.errors import ParameterError
@@ -67,7 +73,7 @@ class _KernelSVC(ClassifierMixin, BaseEstimator):
         if len(self.classes_) != 2:
             raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
         self._prepare(X)
-        svc = SVC(kernel="precomputed", C=self.C, class_weight=self.class_weight, cache_size=500)
+        svc = SVC(kernel="precomputed", C=self.C, class_weight=self.class_weight, cache_size=200)
         svc.fit(self._kernel(X, X), y)
         self.support_vectors_ = X[svc.support_]
         self.dual_coef_ = svc.dual_coef_[0].astype(np.float64)
@@ -123,8 +129,15 @@ class PolynomialSVC(_KernelSVC):
         self.gamma_ = float(self.gamma) if self.gamma is not None else 1.0 / (X.shape[1] * var if var > 0 else 1.0)
 
     def _kernel(self, A, B):
-        g = A.astype(np.float32) @ B.astype(np.float32).T
-        return (self.gamma_ * g.astype(np.float64) + self.coef0) ** int(self.degree)
+        A, B = np.ascontiguousarray(A, np.float32), np.ascontiguousarray(B, np.float32)
+        out = np.empty((len(A), len(B)), np.float64)
+        for s in range(0, len(A), 1024):  # float32 BLAS per block of rows, then in place in float64
+            blk = out[s:s + 1024]
+            blk[...] = A[s:s + 1024] @ B.T
+            blk *= self.gamma_
+            blk += self.coef0
+            np.power(blk, int(self.degree), out=blk)
+        return out
 
 
 def _intersection_spectrum(lam):
@@ -194,19 +207,45 @@ def intersection_map_error(X, *, sample_steps: int = 3, sample_interval: float =
 CLASSIFIERS = ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn")
 
 
+class LinearSVM(ClassifierMixin, BaseEstimator):
+    """A linear SVM (hinge loss, L2 penalty, averaged SGD, 30 epochs) on float32 data without copying
+    it. ``C`` is the usual SVM constant: SGD's penalty is alpha = 1 / (C * n) for n training examples."""
+
+    def __init__(self, *, C: float = 1.0, seed: int = 0):
+        self.C = C
+        self.seed = seed
+
+    def fit(self, X, y):
+        if not self.C > 0:
+            raise ParameterError(f"C must be positive, got {self.C}")
+        X, y = check_X_y(X, y, dtype=[np.float32, np.float64])
+        self.svm_ = SGDClassifier(loss="hinge", alpha=1.0 / (self.C * len(X)), average=True, max_iter=30, tol=None,
+                                  class_weight="balanced", random_state=self.seed).fit(X, y)
+        self.classes_ = self.svm_.classes_
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def decision_function(self, X):
+        check_is_fitted(self, "svm_")
+        return self.svm_.decision_function(check_array(X, dtype=[np.float32, np.float64]))
+
+    def predict(self, X):
+        check_is_fitted(self, "svm_")
+        return self.svm_.predict(check_array(X, dtype=[np.float32, np.float64]))
+
+
 def make_classifier(name: str, *, seed: int = 0, C: float | None = None):
     """A fresh classifier of one of :data:`CLASSIFIERS` (the feature vectors are pyramids of histograms)."""
     if name == "hik_map":
-        return Pipeline([("map", AdditiveIntersectionMap()),
-                         ("svm", LinearSVC(C=C or 1.0, class_weight="balanced", max_iter=5000, random_state=seed))])
+        return Pipeline([("map", AdditiveIntersectionMap()), ("svm", LinearSVM(C=C or 1.0, seed=seed))])
     if name == "hik_exact":
         return IntersectionSVC(C=C or 1.0, class_weight="balanced")
     if name == "cubic":
         return PolynomialSVC(degree=3, C=C or 1.0, class_weight="balanced")
     if name == "linear":
-        return LinearSVC(C=C or 1.0, class_weight="balanced", max_iter=5000, random_state=seed)
+        return LinearSVM(C=C or 1.0, seed=seed)
     if name == "forest":
-        return RandomForestClassifier(n_estimators=200, n_jobs=2, class_weight="balanced", random_state=seed)
+        return RandomForestClassifier(n_estimators=100, n_jobs=2, class_weight="balanced", random_state=seed)
     if name == "knn":
         return KNeighborsClassifier(n_neighbors=5, n_jobs=2)
     raise ParameterError(f"classifier must be one of {CLASSIFIERS}, not {name!r}")

@@ -102,14 +102,17 @@ class PyramidCoder(TransformerMixin, BaseEstimator):
     ``grids=(1, 2)`` is the thesis's pyramid (5K values). Every cell's z is normalised to sum 1; a cell
     (or a whole window) without descriptors stays all zero (windows without keypoints are dropped
     before coding: :func:`learn2drive.camera.windows.drop_empty`).
+    ``power`` < 1 raises every normalised value to that power afterwards (0.5: the Hellinger /
+    "square-rooted" histogram, which evens out the bins that many descriptors fall in).
     ``chunk`` descriptors are coded at a time (bounds memory at chunk * K floats).
     """
 
     def __init__(self, *, coding: str = "triangle", grids: tuple[int, ...] = (1, 2), beta: float = 1.0,
-                 chunk: int = 4096):
+                 power: float = 1.0, chunk: int = 4096):
         self.coding = coding
         self.grids = grids
         self.beta = beta
+        self.power = power
         self.chunk = chunk
 
     def _validate(self) -> None:
@@ -118,6 +121,8 @@ class PyramidCoder(TransformerMixin, BaseEstimator):
             raise ParameterError(f"grids must be positive grid sides such as (1, 2), got {self.grids}")
         if int(self.chunk) < 1:
             raise ParameterError(f"chunk must be >= 1, got {self.chunk}")
+        if not 0 < self.power <= 1:
+            raise ParameterError(f"power must be in (0, 1], got {self.power}")
 
     def fit(self, X=None, y=None):
         self._validate()
@@ -142,4 +147,6 @@ class PyramidCoder(TransformerMixin, BaseEstimator):
             _pool_chunk(d @ centers.T, np.einsum("ij,ij->i", d, d), cc, cells[rows], out, triangle, float(self.beta))
         sums = out.sum(axis=1, keepdims=True)
         np.divide(out, sums, out=out, where=sums > 0)
+        if self.power != 1:
+            np.power(out, np.float32(self.power), out=out)
         return out.reshape(len(feats), per_image * k)

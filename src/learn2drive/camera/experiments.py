@@ -21,7 +21,7 @@ import numpy as np
 from sklearn.pipeline import Pipeline
 
 from learn2drive.camera.classifiers import CLASSIFIERS, make_classifier
-from learn2drive.camera.codebook import Codebook
+from learn2drive.camera.codebook import THESIS_K, Codebook
 from learn2drive.camera.coding import CODINGS, PyramidCoder
 from learn2drive.camera.dataset import CropSet, cache_dir, extract_cached, load_crops
 from learn2drive.camera.descriptors import DESCRIPTORS, DETECTORS, DescriptorExtractor, FeatureSet
@@ -38,10 +38,12 @@ class StudentConfig:
     sizes: tuple[float, ...] = (16.0, 24.0, 32.0)  # dense keypoint sizes in pixels (64 x 64 window)
     K: int = 1000
     coding: str = "triangle"
+    power: float = 1.0  # 0.5: square-rooted (Hellinger) histograms
     classifier: str = "hik_map"
     C: float | None = None
     mirror: bool = False  # add mirrored training crops (doubles the training set)
     codebook_descriptors: int = 300_000
+    codebook_epochs: int = 20  # MiniBatchKMeans passes over the codebook descriptors
     seed: int = 0
 
     def __post_init__(self):
@@ -58,32 +60,45 @@ class StudentConfig:
     def label(self) -> str:
         c = "" if self.C is None else f", C={self.C:g}"
         m = ", +mirror" if self.mirror else ""
-        return f"{self.classifier}, K={self.K}, {self.coding}, {self.detector} {self.descriptor}{c}{m}"
+        p = "" if self.power == 1 else f", power {self.power:g}"
+        return f"{self.classifier}, K={self.K}, {self.coding}{p}, {self.detector} {self.descriptor}{c}{m}"
 
     def extractor(self, **kw) -> DescriptorExtractor:
         if self.detector == "dense":  # keypoint sizes only matter on the dense grid
             kw.setdefault("sizes", tuple(self.sizes))
         return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, **kw)
 
+    def codebook(self) -> Codebook:
+        return Codebook(n_clusters=self.K, max_descriptors=self.codebook_descriptors, max_iter=self.codebook_epochs,
+                        seed=self.seed)
+
+    def encoding_key(self) -> tuple:
+        """Settings that decide the image vectors (configurations equal here share one encoding)."""
+        return (self.detector, self.descriptor, tuple(self.sizes), self.mirror, self.K, self.coding, self.power,
+                self.codebook_descriptors, self.codebook_epochs, self.seed)
+
     def pipeline(self) -> Pipeline:
         """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""
         return Pipeline([("descriptors", self.extractor()),
-                         ("codebook", Codebook(n_clusters=self.K, max_descriptors=self.codebook_descriptors, seed=self.seed)),
-                         ("coding", PyramidCoder(coding=self.coding)),
+                         ("codebook", self.codebook()),
+                         ("coding", PyramidCoder(coding=self.coding, power=self.power)),
                          ("classifier", make_classifier(self.classifier, seed=self.seed, C=self.C))])
 
 
-#: Table 5.1's rows in the thesis's order, with this project's descriptors (dense RootSIFT instead of
-#: SURF at detected keypoints). "best" is the configuration reported as this project's: the thesis's
-#: cubic SVM at K = 1000 (as accurate as the intersection-kernel SVM here, and the fastest to train).
+#: Table 5.1's classifiers, each at the thesis's three codebook sizes, all on one set of image vectors
+#: per K (dense RootSIFT 16 / 24 / 32 px instead of SURF at detected keypoints; triangle coding;
+#: square-rooted histograms), named "<classifier>_<K>". The intersection map at K = 5000 is left out:
+#: its 125,000 values per window would take 5.5 GB for the 11,034 training crops.
+TABLE_CLASSIFIERS = ("cubic", "hik_map", "linear", "forest", "knn")
 PRESETS: dict[str, StudentConfig] = {
-    "best": StudentConfig(classifier="cubic", K=1000),
-    "cubic_5000": StudentConfig(classifier="cubic", K=5000),
-    "cubic_1000": StudentConfig(classifier="cubic", K=1000),
-    "forest_1000": StudentConfig(classifier="forest", K=1000),
-    "knn_1000": StudentConfig(classifier="knn", K=1000),
-    "linear_100": StudentConfig(classifier="linear", K=100, coding="probabilistic"),
-}
+    f"{clf}_{k}": StudentConfig(classifier=clf, K=k, power=0.5, codebook_epochs=20 if k < 5000 else 5)
+    for k in THESIS_K for clf in TABLE_CLASSIFIERS if not (clf == "hik_map" and k == 5000)}
+#: "best": this project's reported configuration, chosen by 3-fold cross-validation on train/ only
+#: (contiguous blocks of each class, a crop and its mirror image always in the same fold; the test
+#: crops were not looked at): cubic SVM, K = 1000, square-rooted histograms, training crops plus their
+#: mirror images. CV mean per-class accuracy: 95.90 % plain, 96.07 % +mirror, 96.10 % square-rooted,
+#: 96.33 % both (linear SVM on the same vectors: 77-80 %).
+PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True)
 
 
 @dataclasses.dataclass
@@ -124,12 +139,18 @@ class SplitData:
         return self.crops.labels
 
 
+#: Processes for descriptor extraction (the machine the targets are set for has 2 cores).
+N_JOBS = 2
+
+
 def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=None, **extractor_kw) -> SplitData:
     """Descriptors (cached) of every crop under ``folder``, windows without keypoints dropped."""
     crops = load_crops(folder)
-    feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress).with_kind(config.descriptor)
+    feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress,
+                           n_jobs=N_JOBS).with_kind(config.descriptor)
     if mirror:
-        flipped = extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw), progress=progress)
+        flipped = extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw), progress=progress,
+                                 n_jobs=N_JOBS)
         feats = FeatureSet.concatenate([feats, flipped.with_kind(config.descriptor)])
         crops = CropSet(crops.paths * 2, np.concatenate([crops.labels] * 2), np.concatenate([crops.groups] * 2))
     feats, paths, labels, groups, dropped = drop_empty(feats, crops.paths, crops.labels, crops.groups)
@@ -157,7 +178,7 @@ def _fingerprint(data: SplitData) -> str:
 
 
 def fit_codebook(train: SplitData, config: StudentConfig) -> Codebook:
-    return Codebook(n_clusters=config.K, max_descriptors=config.codebook_descriptors, seed=config.seed).fit(train.features)
+    return config.codebook().fit(train.features)
 
 
 def encode(train: SplitData, others: list[SplitData], config: StudentConfig, *, codebook: Codebook | None = None,
@@ -165,7 +186,7 @@ def encode(train: SplitData, others: list[SplitData], config: StudentConfig, *, 
     """Image vectors (5K values each) of the training split and of ``others``, with the codebook fitted
     on ``train``. Returns (X_train, [X_other...], timings in s)."""
     timings = {}
-    coder = PyramidCoder(coding=config.coding)
+    coder = PyramidCoder(coding=config.coding, power=config.power)
     state = {}
 
     def book():
@@ -186,6 +207,10 @@ def encode(train: SplitData, others: list[SplitData], config: StudentConfig, *, 
             return run()
         tag = {"data": _fingerprint(data), "train": _fingerprint(train), "K": config.K, "coding": config.coding,
                "kind": config.descriptor, "cbn": config.codebook_descriptors, "seed": config.seed, "v": 1}
+        if config.power != 1:
+            tag["power"] = config.power
+        if config.codebook_epochs != 20:
+            tag["epochs"] = config.codebook_epochs
         return _array_cache(tag, run)
 
     return enc(train), [enc(o) for o in others], timings
@@ -253,21 +278,30 @@ class TableResult:
 
 
 def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=None) -> TableResult:
-    """Per-class and mean accuracy of each configuration, trained on all of ``train_dir``."""
-    rows, dropped = [], (0, 0)
+    """Per-class and mean accuracy of each configuration, trained on all of ``train_dir``. Rows that
+    share descriptors and image vectors reuse them; only one encoding is held at a time (rows are
+    run grouped by encoding, reported in the order given)."""
+    order = sorted(range(len(configs)), key=lambda i: [c.encoding_key() for c in configs].index(configs[i].encoding_key()))
+    rows: dict[int, RunResult] = {}
+    dropped = (0, 0)
     cache_split: dict = {}
-    for cfg in configs:
+    current, Xtr, Xte = None, None, None
+    for i in order:
+        cfg = configs[i]
         key = (cfg.detector, cfg.descriptor, tuple(cfg.sizes), cfg.mirror)
         if key not in cache_split:
             cache_split[key] = (load_split(train_dir, cfg, mirror=cfg.mirror, progress=progress),
                                 load_split(test_dir, cfg, progress=progress))
         train, test = cache_split[key]
         dropped = (train.n_dropped, test.n_dropped)
-        Xtr, (Xte,), _ = encode(train, [test], cfg)
-        rows.append(train_and_score(cfg, Xtr, train.labels, Xte, test))
+        if cfg.encoding_key() != current:
+            Xtr = Xte = None  # free the previous encoding before making the next
+            Xtr, (Xte,), _ = encode(train, [test], cfg)
+            current = cfg.encoding_key()
+        rows[i] = train_and_score(cfg, Xtr, train.labels, Xte, test)
         if progress is not None:
             progress(len(rows), len(configs))
-    return TableResult(rows, *dropped)
+    return TableResult([rows[i] for i in range(len(configs))], *dropped)
 
 
 # ---------------------------------------------------------------------------------- fig. 5.7, 5.9

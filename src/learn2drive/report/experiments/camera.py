@@ -39,10 +39,11 @@ def _used(data) -> list[str]:
 
 
 def table_params(quick: bool) -> dict:
-    """The thesis's camera rows and this project's best; the K = 5000 row is left to
-    ``learn2drive camera table`` (its codebook and 25,000-value vectors do not fit the hour on 2
-    shared cores together with everything else)."""
-    rows = ["linear_100", "best"] if quick else [n for n in ROWS if n != "cubic_5000"] + ["best"]
+    """Every classifier of the thesis at K = 100 / 1000 / 5000 (one encoding per K, shared by the
+    rows) and this project's best (the same vectors at K = 1000, with mirrored training crops)."""
+    from learn2drive.camera.experiments import PRESETS
+
+    rows = ["linear_100", "cubic_100"] if quick else list(PRESETS)
     return {"rows": rows}
 
 
@@ -52,7 +53,7 @@ def run_table(data, out: Path, seed: int, quick: bool) -> Outcome:
     p = table_params(quick)
     configs = [dataclasses.replace(PRESETS[n], seed=seed) for n in p["rows"]]
     train, test = _folders(data)
-    res = table_5_1(train, test, configs, progress=count_stage("Table 5.1 rows and descriptors"))
+    res = table_5_1(train, test, configs, progress=count_stage("Table 5.1 rows"))
     metrics = {}
     rows = []
     for name, r in zip(p["rows"], res.rows):
@@ -83,7 +84,9 @@ register(Experiment(
 
 
 def curve_params(quick: bool) -> dict:
-    return {"preset": "linear_100" if quick else "best"}
+    """The curves use the best configuration without the mirrored crops (half the training set: each
+    point is a full cubic SVM fit, and fig. 5.9 alone has six)."""
+    return {"preset": "linear_100" if quick else "cubic_1000"}
 
 
 def _curve_outcome(curve, fig, out: Path, name: str, caption: str, data, metrics: dict) -> Outcome:
@@ -148,7 +151,7 @@ register(Experiment(
 
 
 def codebook_params(quick: bool) -> dict:
-    return {"preset": "best", "K": 100 if quick else 400}
+    return {"preset": "cubic_1000", "K": 100 if quick else 400}
 
 
 def run_codebook(data, out: Path, seed: int, quick: bool) -> Outcome:
