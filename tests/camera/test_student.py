@@ -237,3 +237,56 @@ def test_a_class_with_no_examples_is_an_error(tmp_path):
     cv2.imwrite(str(tmp_path / "vehicles" / "a" / "x.png"), np.zeros((64, 64), np.uint8))
     with pytest.raises(DataFormatError, match="non-vehicles.*no non-vehicles images"):
         load_crops(tmp_path)
+
+
+def test_power_normalisation_is_the_root_of_the_sum_one_histogram():
+    rng = np.random.default_rng(2)
+    feats = FeatureSet(rng.integers(0, 255, (200, 128)).astype(np.uint8), rng.random((200, 2)).astype(np.float32),
+                       np.ones(200, np.float32), np.array([0, 80, 200]), "rootsift")
+    view = CodebookView(feats, rng.random((9, 128)).astype(np.float32))
+    plain = PyramidCoder().transform(view)
+    rooted = PyramidCoder(power=0.5).transform(view)
+    np.testing.assert_allclose(rooted, np.sqrt(plain), rtol=1e-6)
+    # each cell of the rooted histogram has unit L2 norm (the Hellinger map of a sum-1 histogram)
+    np.testing.assert_allclose(np.linalg.norm(rooted.reshape(2, 5, 9), axis=2), 1.0, rtol=1e-5)
+    with pytest.raises(ParameterError, match="power"):
+        PyramidCoder(power=0.0).transform(view)
+
+
+def test_cubic_gram_in_row_blocks_matches_the_formula():
+    rng = np.random.default_rng(3)
+    A, B = rng.random((2100, 20)).astype(np.float32), rng.random((30, 20)).astype(np.float32)
+    svc = PolynomialSVC(degree=3, gamma=0.05, coef0=1.0)
+    svc._prepare(A)
+    np.testing.assert_allclose(svc._kernel(A, B), (0.05 * A.astype(np.float64) @ B.T.astype(np.float64) + 1.0) ** 3,
+                               rtol=1e-5)
+
+
+def test_sgd_linear_svm_agrees_with_liblinear():
+    from sklearn.svm import LinearSVC
+
+    from learn2drive.camera.classifiers import LinearSVM
+
+    X, y = _two_blobs()
+    Xt, _ = _two_blobs(seed=1)
+    ours = LinearSVM(C=10.0).fit(X, y).predict(Xt)
+    ref = LinearSVC(C=10.0, class_weight="balanced").fit(X, y).predict(Xt)
+    assert (ours == ref).mean() > 0.95
+    with pytest.raises(ParameterError, match="C must be positive"):
+        LinearSVM(C=0.0).fit(X, y)
+
+
+def test_mirrored_features_equal_sift_of_the_mirrored_window():
+    import cv2
+
+    rng = np.random.default_rng(4)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (64, 64)).astype(np.uint8), (5, 5), 1.5)
+    img[20:44, 8:30] = 220  # an asymmetric bright block
+    ex = DescriptorExtractor(detector="dense", step=8, sizes=(16.0, 24.0, 32.0))
+    mirrored = ex.transform([img]).mirrored()
+    kps = [cv2.KeyPoint(63.0 - k.pt[0], k.pt[1], k.size, 0.0) for k in ex._grid()]
+    _, direct = cv2.SIFT_create().compute(np.ascontiguousarray(img[:, ::-1]), kps)
+    diff = np.abs(mirrored.descriptors.astype(int) - np.clip(np.rint(direct), 0, 255).astype(int))
+    assert diff.max() <= 1  # the same up to rounding of the stored values
+    np.testing.assert_allclose(mirrored.xy[:, 0] * 64, [k.pt[0] for k in kps], atol=1e-4)
+    assert not np.array_equal(mirrored.descriptors, ex.transform([img]).descriptors)

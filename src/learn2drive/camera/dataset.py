@@ -71,7 +71,7 @@ def cache_dir() -> Path:
 def _key(paths, extractor: DescriptorExtractor) -> str:
     """Cache key: the files (path, size, mtime) and the extractor's settings. Switches that are off
     (None / False) are left out, so adding an optional setting keeps existing caches valid."""
-    h = hashlib.sha256()
+    h = hashlib.sha256(b"upright grid")  # dense keypoints at angle 0 since this tag (older entries: -1)
     h.update(json.dumps({k: [float(x) for x in v] if isinstance(v, (tuple, list)) else v
                          for k, v in sorted(extractor.get_params().items())
                          if k != "descriptor" and v is not None and v is not False}, sort_keys=True).encode())

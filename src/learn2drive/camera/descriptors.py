@@ -22,6 +22,8 @@ from learn2drive.errors import DataFormatError, ParameterError
 
 DETECTORS = ("dense", "sift")
 DESCRIPTORS = ("sift", "rootsift")
+#: OpenCV's SIFT layout is (row * 4 + column) * 8 + orientation bin; the left-right mirror of each bin.
+MIRROR_BINS = np.array([(r * 4 + 3 - c) * 8 + (4 - o) % 8 for r in range(4) for c in range(4) for o in range(8)])
 
 
 @dataclasses.dataclass
@@ -69,6 +71,15 @@ class FeatureSet:
         rows = np.concatenate([np.arange(self.offsets[i], self.offsets[i + 1]) for i in idx]) if len(idx) else np.zeros(0, np.int64)
         return FeatureSet(self.descriptors[rows], self.xy[rows], self.scale[rows],
                           np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), self.kind)
+
+    def mirrored(self, window: int = 64) -> FeatureSet:
+        """The features of every window mirrored left-right, without extracting again: for upright
+        keypoints (the dense grid) SIFT of the mirrored window at the mirrored keypoint x' = w - 1 - x
+        is exactly this window's SIFT with the 4 x 4 cells mirrored (column c -> 3 - c) and each
+        gradient direction theta reflected to pi - theta (orientation bin o -> (4 - o) mod 8)."""
+        xy = self.xy.copy()
+        xy[:, 0] = np.clip((window - 1 - self.xy[:, 0] * window) / window, 0.0, np.nextafter(1.0, 0.0))
+        return FeatureSet(self.descriptors[:, MIRROR_BINS], xy, self.scale.copy(), self.offsets.copy(), self.kind)
 
     def with_kind(self, kind: str) -> FeatureSet:
         """The same descriptors read as ``kind`` (SIFT and RootSIFT share the stored SIFT values)."""
@@ -175,7 +186,9 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         w, s = int(self.window), int(self.step)
         margin = s // 2
         coords = np.arange(margin, w - margin + 1e-9, s, dtype=np.float32) if w > 2 * margin else np.array([w / 2], np.float32)
-        return [cv2.KeyPoint(float(x), float(y), float(size)) for size in self.sizes for y in coords for x in coords]
+        # angle 0: upright descriptors (OpenCV's default -1 turns them by 1 degree, which breaks the
+        # exact mirror symmetry used by FeatureSet.mirrored)
+        return [cv2.KeyPoint(float(x), float(y), float(size), 0.0) for size in self.sizes for y in coords for x in coords]
 
     def transform(self, X: Iterable) -> FeatureSet:
         """``X``: image arrays or paths (any size: each is resized to ``window`` x ``window``)."""

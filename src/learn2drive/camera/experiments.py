@@ -149,9 +149,10 @@ def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=
     feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress,
                            n_jobs=N_JOBS).with_kind(config.descriptor)
     if mirror:
-        flipped = extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw), progress=progress,
-                                 n_jobs=N_JOBS)
-        feats = FeatureSet.concatenate([feats, flipped.with_kind(config.descriptor)])
+        flipped = (feats.mirrored() if config.detector == "dense" else  # exact for the upright dense grid
+                   extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw), progress=progress,
+                                  n_jobs=N_JOBS).with_kind(config.descriptor))
+        feats = FeatureSet.concatenate([feats, flipped])
         crops = CropSet(crops.paths * 2, np.concatenate([crops.labels] * 2), np.concatenate([crops.groups] * 2))
     feats, paths, labels, groups, dropped = drop_empty(feats, crops.paths, crops.labels, crops.groups)
     return SplitData(feats, CropSet(paths, labels, groups), dropped)
@@ -432,11 +433,13 @@ def data_folders(data_root) -> tuple[Path, Path]:
     return base / "train", base / "test"
 
 
-def map_vs_exact(train_dir, test_dir, config: StudentConfig, *, n_per_class: int = 1000) -> tuple[RunResult, RunResult]:
-    """The explicit intersection map + linear SVM against the exact intersection-kernel SVM, both trained
-    on the same class-balanced subsample (the exact SVM's O(n^2) Gram matrix limits its size)."""
+def map_vs_exact(train_dir, test_dir, config: StudentConfig, *, n_per_class: int = 1000,
+                 names: tuple[str, ...] = ("hik_map", "hik_exact")) -> tuple[RunResult, ...]:
+    """The explicit intersection map + linear SVM against the exact intersection-kernel SVM (and any
+    other ``names``), all trained on the same class-balanced subsample (the exact SVM's O(n^2) Gram
+    matrix limits its size)."""
     train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
     Xtr, (Xte,), _ = encode(train, [test], config)
     idx = balanced_subset(train.labels, n_per_class, seed=config.seed)
     return tuple(train_and_score(dataclasses.replace(config, classifier=name), Xtr[idx], train.labels[idx], Xte, test)
-                 for name in ("hik_map", "hik_exact"))
+                 for name in names)

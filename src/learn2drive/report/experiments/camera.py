@@ -173,6 +173,37 @@ register(Experiment(
     modules=_modules("codebook_patches"), needs=NEEDS[:1], params=codebook_params))
 
 
+def exact_params(quick: bool) -> dict:
+    return {"preset": "cubic_1000", "n_per_class": 250 if quick else 1000}
+
+
+def run_map_vs_exact(data, out: Path, seed: int, quick: bool) -> Outcome:
+    """The scalable classifiers against the exact intersection-kernel SVM on one subsample."""
+    from learn2drive.camera.experiments import PRESETS, map_vs_exact
+
+    p = exact_params(quick)
+    cfg = dataclasses.replace(PRESETS[p["preset"]], seed=seed)
+    names = ("hik_exact", "hik_map", "cubic")
+    runs = dict(zip(names, map_vs_exact(*_folders(data), cfg, n_per_class=p["n_per_class"], names=names)))
+    exact = runs["hik_exact"].score.mean
+    metrics = {f"{n}_mean": 100 * r.score.mean for n, r in runs.items()}
+    metrics.update({f"{n}_fit_s": r.fit_s for n, r in runs.items()})
+    metrics.update({f"{n}_minus_exact_points": 100 * (r.score.mean - exact) for n, r in runs.items() if n != "hik_exact"})
+    rows = [[n, 100 * r.score.car, 100 * r.score.noncar, 100 * r.score.mean, r.n_train, r.fit_s] for n, r in runs.items()]
+    return Outcome(metrics=metrics,
+                   tables=[Table(f"same {2 * p['n_per_class']} training vectors ({cfg.label})",
+                                 ["classifier", "car %", "non-car %", "mean %", "n train", "fit s"], rows)],
+                   data=_used(data),
+                   notes=["target: the intersection map + linear SVM and the cubic SVM within 1 point of the exact "
+                          "intersection-kernel SVM"])
+
+
+register(Experiment(
+    name="camera.map_vs_exact", title="Scalable classifiers vs the exact kernel SVM on a subsample",
+    thesis="sec. 5.5.4", thesis_data=THESIS_DATA, run=run_map_vs_exact, modules=_modules("map_vs_exact"),
+    needs=NEEDS, params=exact_params))
+
+
 def run_teacher(data, out: Path, seed: int, quick: bool) -> Outcome:
     """The laser teacher on the KITTI object frames: segment, classify, project the car boxes into
     the camera; compared with KITTI's lidar-assisted 2-D car labels."""
