@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.features.patchsets import (PatchSets, TrackerParams, extract_patch_sets, iter_frames,
+from learn2drive.features.patchsets import (PatchSets, TrackerParams, crop_patches, extract_patch_sets, iter_frames,
                                             patch_sets_from, valid_region)
 
 from .conftest import SHIFT, moving_frames, texture
@@ -154,3 +154,16 @@ def test_full_endoscopy_sequence_agrees_with_sfm(shared_data):
     a = check_patch_sets(sets, load_reconstruction(seq), tolerance=3.0, min_views=5)
     assert a.fraction(min_parallax=0.0) > 0.8  # measured 0.88 (1,760 sets with >= 5 views)
     assert a.fraction() > 0.75                 # sets with >= 2 degrees of parallax: measured 0.83
+
+
+@pytest.mark.parametrize("channels", [None, 3])
+def test_crop_patches_cut_the_square_around_each_rounded_position(channels):
+    rng = np.random.default_rng(4)
+    shape = (40, 50) if channels is None else (40, 50, channels)
+    image = rng.integers(0, 256, shape, dtype=np.uint8)
+    xy = np.array([[8.0, 8.0], [41.6, 31.4], [20.5, 10.49], [8.4, 31.6]], np.float32)
+    got = crop_patches(image, xy, 16)
+    assert got.shape == (4, 16, 16, 1 if channels is None else channels)
+    for patch, (x, y) in zip(got, np.rint(xy).astype(int)):
+        want = image[y - 8:y + 8, x - 8:x + 8]
+        assert np.array_equal(patch, want if channels else want[..., None])

@@ -189,12 +189,12 @@ def valid_region(shape, patch_size: int, mask: np.ndarray | None = None) -> np.n
 
 
 def crop_patches(image: np.ndarray, xy: np.ndarray, size: int) -> np.ndarray:
-    """Square patches of ``size`` around rounded positions (all inside the image), as (K, S, S, C)."""
+    """Square patches of ``size`` around rounded positions (all inside the image), as (K, S, S, C): one
+    gather from a sliding-window view, no per-patch loop."""
     img = image if image.ndim == 3 else image[..., None]
     corner = np.rint(xy).astype(np.intp) - size // 2
-    if not len(corner):
-        return np.empty((0, size, size, img.shape[2]), img.dtype)
-    return np.stack([img[y:y + size, x:x + size] for x, y in corner.tolist()])
+    windows = np.lib.stride_tricks.sliding_window_view(img, (size, size), axis=(0, 1))  # (H', W', C, S, S)
+    return windows.transpose(0, 1, 3, 4, 2)[corner[:, 1], corner[:, 0]]
 
 
 def _inside(valid: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -230,6 +230,8 @@ def extract_patch_sets(frames, params: TrackerParams = TrackerParams(), *, mask:
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
         stats.frames += 1
         if len(pts):
+            # each call builds both pyramids again: OpenCV's Python binding refuses prebuilt ones
+            # (buildOpticalFlowPyramid output; opencv/opencv#4777), so they cannot be shared
             nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, gray, pts, None, **lk)
             back, st2, _ = cv2.calcOpticalFlowPyrLK(gray, prev, nxt, None, **lk)
             solved = (st.ravel() == 1) & (st2.ravel() == 1)
@@ -253,8 +255,9 @@ def extract_patch_sets(frames, params: TrackerParams = TrackerParams(), *, mask:
         room = params.max_corners - len(pts)
         if room > 0:
             m = detect_mask.copy()
-            for x, y in np.rint(pts).astype(int):
-                cv2.circle(m, (int(x), int(y)), int(params.min_distance), 0, -1)
+            radius = int(params.min_distance)
+            for x, y in np.rint(pts).astype(np.intp).tolist():  # no new corner near a track
+                cv2.circle(m, (x, y), radius, 0, -1)
             new = cv2.goodFeaturesToTrack(gray, room, params.quality_level, params.min_distance, mask=m,
                                           blockSize=params.corner_block_size)
             if new is not None:
@@ -282,13 +285,21 @@ def extract_patch_sets(frames, params: TrackerParams = TrackerParams(), *, mask:
     uniq, inverse, counts = np.unique(set_ids[keep], return_inverse=True, return_counts=True)
     long_enough = counts >= params.min_track_length
     stats.short_tracks = int((~long_enough).sum())
-    sel = np.flatnonzero(keep)[long_enough[inverse]]
-    if not len(sel):
+    keep[np.flatnonzero(keep)[~long_enough[inverse]]] = False
+    if not keep.any():
         raise DataFormatError(source or "frames", f"no track lasted {params.min_track_length} frames "
                                                   f"in {stats.frames} frames ({asdict(stats)})")
-    _, relabel = np.unique(set_ids[sel], return_inverse=True)
-    return PatchSets(np.concatenate(out_patches)[sel], relabel.astype(np.int32), np.concatenate(out_frames)[sel],
-                     np.concatenate(out_xy)[sel].astype(np.float32), source=str(source), params=asdict(params),
+    _, relabel = np.unique(set_ids[keep], return_inverse=True)
+    patches = np.empty((int(keep.sum()),) + out_patches[0].shape[1:], out_patches[0].dtype)
+    pos = start = 0
+    for frame_patches in out_patches:  # the kept patches straight into one array: a single copy
+        stop = start + len(frame_patches)
+        kept = keep[start:stop]
+        n = int(kept.sum())
+        patches[pos:pos + n] = frame_patches[kept]
+        pos, start = pos + n, stop
+    return PatchSets(patches, relabel.astype(np.int32), np.concatenate(out_frames)[keep],
+                     np.concatenate(out_xy)[keep].astype(np.float32), source=str(source), params=asdict(params),
                      stats=asdict(stats))
 
 
