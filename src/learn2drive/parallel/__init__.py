@@ -6,10 +6,20 @@ keeps each result in its own file; :class:`DistributedKMeans` clusters descripto
 them; :mod:`learn2drive.parallel.jobs` runs the heavy stages of the other parts through these.
 """
 
-from learn2drive.parallel.cluster import (SCHEDULER_ENV, client_for, describe, get_client, limit_worker_threads,
-                                         machine_cores, resolve_scheduler)
-from learn2drive.parallel.kmeans import DistributedKMeans
-from learn2drive.parallel.shards import CODECS, Codec, ShardError, map_shards, shard_path
+import importlib
+
+#: Where each public name lives; imported on first use (PEP 562), so importing this package -- as every
+#: ``learn2drive`` command does to build its parser -- does not import Dask.
+_HOMES = {**dict.fromkeys(("SCHEDULER_ENV", "client_for", "describe", "get_client", "limit_worker_threads",
+                           "machine_cores", "resolve_scheduler"), "cluster"),
+          "DistributedKMeans": "kmeans",
+          **dict.fromkeys(("CODECS", "Codec", "ShardError", "map_shards", "shard_path"), "shards")}
 
 __all__ = ["CODECS", "Codec", "DistributedKMeans", "SCHEDULER_ENV", "ShardError", "client_for", "describe",
            "get_client", "limit_worker_threads", "machine_cores", "map_shards", "resolve_scheduler", "shard_path"]
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"learn2drive.parallel.{_HOMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

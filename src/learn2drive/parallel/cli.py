@@ -3,7 +3,8 @@ per drive, video window or image batch, one result file per shard in ``--out`` (
 finished shards).
 
 Other parts' commands take the same ``--scheduler`` / ``--workers`` options through
-:func:`add_scheduler_option` and open the client with :func:`client_from_args`.
+:func:`add_scheduler_option` and open the client with :func:`client_from_args`. Dask is imported only
+when a command runs, not when the parser is built, so every ``learn2drive`` call stays quick.
 """
 
 from __future__ import annotations
@@ -16,9 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from learn2drive.errors import ParameterError
-from learn2drive.parallel import jobs
-from learn2drive.parallel.cluster import LOCAL_MODES, SCHEDULER_ENV, client_for, describe, resolve_scheduler
-from learn2drive.parallel.kmeans import DistributedKMeans
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -36,9 +34,10 @@ def _positive_int(text: str) -> int:
 def add_scheduler_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--scheduler ADDR`` and ``--workers N`` to ``parser`` (for any command that runs on Dask)."""
     group = parser.add_argument_group("where work runs")
+    # spelled out (cluster.LOCAL_MODES, cluster.SCHEDULER_ENV): importing cluster would import Dask
     group.add_argument("--scheduler", metavar="ADDR", default=None,
-                       help=f"a running Dask scheduler (tcp://host:8786), or {' / '.join(LOCAL_MODES)}; "
-                            f"default ${SCHEDULER_ENV}, else a local cluster of one process per core")
+                       help="a running Dask scheduler (tcp://host:8786), or local / threads; default "
+                            "$LEARN2DRIVE_SCHEDULER, else a local cluster of one process per core")
     group.add_argument("--workers", metavar="N", type=_positive_int, default=None,
                        help="workers of the local cluster (default: one per core); not with an address")
 
@@ -76,6 +75,8 @@ def image_paths(items: list[str]) -> list[str]:
 
 def client_from_args(args):
     """``with client_from_args(args) as client:`` for a parser given :func:`add_scheduler_option`."""
+    from learn2drive.parallel.cluster import client_for
+
     return client_for(args.scheduler, n_workers=args.workers)
 
 
@@ -166,6 +167,8 @@ def _runs(args) -> list[dict]:
 
 
 def run_simulate(args) -> int:
+    from learn2drive.parallel import jobs
+
     with client_from_args(args) as client:
         _say(f"simulating {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
         paths = jobs.simulate_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
@@ -174,6 +177,8 @@ def run_simulate(args) -> int:
 
 
 def run_label(args) -> int:
+    from learn2drive.parallel import jobs
+
     if bool(args.drives) == bool(args.route or args.seeds):
         raise ParameterError("give either logged drives or --route with --seeds, not both or neither")
     if not args.drives and not (args.route and args.seeds):
@@ -190,6 +195,8 @@ def run_label(args) -> int:
 
 
 def run_patch_sets(args) -> int:
+    from learn2drive.parallel import jobs
+
     videos = [str(Path(v).resolve()) for v in args.videos]
     mask = str(Path(args.mask).resolve()) if args.mask else None
     with client_from_args(args) as client:
@@ -208,6 +215,8 @@ def _extractor(descriptor: str):
 
 
 def run_descriptors(args) -> int:
+    from learn2drive.parallel import jobs
+
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
         _say(f"descriptors of {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on "
@@ -235,6 +244,8 @@ def _save_centres(path: Path, centres: np.ndarray, **extra) -> None:
 
 
 def run_codebook(args) -> int:
+    from learn2drive.parallel import jobs
+
     files = _shard_files(args.shards)
     with client_from_args(args) as client:
         _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
@@ -246,6 +257,7 @@ def run_codebook(args) -> int:
 
 def run_encode(args) -> int:
     from learn2drive.camera.coding import PyramidCoder
+    from learn2drive.parallel import jobs
 
     try:
         with np.load(args.codebook, allow_pickle=False) as z:
@@ -263,6 +275,8 @@ def run_encode(args) -> int:
 
 
 def run_info(args) -> int:
+    from learn2drive.parallel.cluster import describe, resolve_scheduler
+
     resolve_scheduler(args.scheduler)  # a bad address fails here, with a clear message
     with client_from_args(args) as client:
         info = describe(client)
@@ -277,6 +291,8 @@ def run_info(args) -> int:
 
 
 def run_kmeans(args) -> int:
+    from learn2drive.parallel.kmeans import DistributedKMeans
+
     missing = [s for s in args.shards if not Path(s).is_file()]
     if missing:
         raise ParameterError(f"shard file(s) not found: {', '.join(missing[:5])}")
