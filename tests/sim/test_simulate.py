@@ -90,7 +90,7 @@ def test_closed_loop_driver_sees_the_imu_and_the_limit():
 
 
 def test_human_driver_mostly_under_the_limit_and_slows_for_rough_road():
-    route = dataclasses.replace(ROUTES["mountain"], zones_per_mile=10.0)
+    route = dataclasses.replace(ROUTES["mountain"], zones_per_mile=3.0)
     drive = simulate(route, 1.0, 4, lasers=0)
     truth = drive.meta["truth"]
     limit = drive["speed_limit"]["speed_limit"]

@@ -1,7 +1,7 @@
 """The embedded default world: a physically grounded driving simulator.
 
 ``simulate(route="mountain", miles=10.0, seed=1, *, driver="human", lasers=None, pose_error=None,
-progress=None) -> Drive`` drives a named route (:data:`PRESETS`: ``easy``, ``mountain``, ``rough``,
+progress=None) -> Drive`` drives a named route (:data:`PRESETS`: ``easy``, ``mountain``, ``rough``, ``desert`` (the terrain part's),
 ``flat``; or a :class:`RouteConfig` / :class:`SimConfig`) and returns a Drive with these streams, all
 on one clock starting at t = 0:
 

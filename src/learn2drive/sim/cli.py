@@ -11,7 +11,7 @@ from learn2drive.io.drive import MILE
 
 
 #: The presets of :data:`learn2drive.sim.PRESETS`, named here so that building the parser stays light.
-ROUTE_CHOICES = ("easy", "mountain", "rough", "flat")
+ROUTE_CHOICES = ("easy", "mountain", "rough", "desert", "flat")
 
 
 def register(sub) -> None:

@@ -6,7 +6,7 @@ field in route coordinates (station ``s`` along the centre line, lateral offset 
     height(s, d) = elevation(s) + side slope off the road + micro-roughness + rough features
 
 Rough features come in clustered zones (thesis ch. 2: "rough terrain tends to be clustered"): a
-Poisson process of zones along the route, each a run of stretches of washboard, potholes, rocks or
+renewal process of zones along the route (gamma-distributed gaps), each a run of stretches of washboard, potholes, rocks or
 ruts of a few centimetres over a broadband relief whose energy lies in metre-scale waves (so that, as
 eq. 2.1 assumes, shock grows about linearly with speed). Everything is evaluated on demand by numba
 kernels, never as a grid of the whole route; only the two textures (micro-roughness, rough-stretch
@@ -130,6 +130,15 @@ ROUTES: dict[str, RouteConfig] = {
         grade_max=0.04, grade_m=(200.0, 600.0), road_half_width_m=3.0, side_slope_max=0.3, micro_rms_m=0.005,
         zones_per_mile=1.7, stretches_per_zone=(2, 5), stretch_m=(20.0, 70.0), gap_m=(5.0, 30.0),
         severity=(0.4, 1.1), kind_weights=(0.25, 0.25, 0.25, 0.25)),
+    # the terrain part's road (thesis ch. 3: miles 60-80 of the 2005 race): the 'rough' route's
+    # geometry with more, and more pothole- and rock-strewn, rough zones, so that a 3-mile stretch
+    # holds tens of rugged events (>= 0.02 G/mph) where the thesis's 10 miles held 42-58
+    "desert": RouteConfig(
+        name="desert", difficulty="rough desert track", speed_limits_mph=(15.0, 20.0, 25.0, 30.0),
+        segment_miles=(0.2, 1.0), straight_m=(50.0, 400.0), curve_m=(50.0, 200.0), radius_m=(150.0, 600.0),
+        grade_max=0.04, grade_m=(200.0, 600.0), road_half_width_m=3.0, side_slope_max=0.3, micro_rms_m=0.005,
+        zones_per_mile=3.0, stretches_per_zone=(2, 5), stretch_m=(20.0, 70.0), gap_m=(5.0, 30.0),
+        severity=(0.4, 1.1), kind_weights=(0.15, 0.35, 0.35, 0.15)),
     "flat": RouteConfig(
         name="flat", difficulty="flat test road", speed_limits_mph=(25.0,), segment_miles=(100.0, 100.0),
         radius_m=None, grade_max=0.0, side_slope_max=0.0, micro_rms_m=0.0, offroad_roughness=0.0,
@@ -387,16 +396,23 @@ POTHOLE_DEPTH, POTHOLE_RADIUS, POTHOLE_DENSITY = (0.05, 0.12), (0.15, 0.35), 0.5
 ROCK_HEIGHT, ROCK_RADIUS, ROCK_DENSITY = (0.05, 0.12), (0.06, 0.15), 0.3
 
 
+ZONE_REGULARITY = 4.0  # shape of the gamma-distributed gaps between rough zones
+
+
 def _roughness(config: RouteConfig, length: float, rng):
-    """Clustered rough stretches: a Poisson process of zones, each a run of stretches mostly of one
+    """Clustered rough stretches: a renewal process of zones, each a run of stretches mostly of one
     kind, with discrete potholes / rocks concentrated in the wheel paths."""
     stretches, items = [], []
     if config.zones_per_mile <= 0:
         return np.zeros((0, 8)), np.zeros((0, 4))
     weights = np.asarray(config.kind_weights, dtype=float)
     weights = weights / weights.sum()
-    n_zones = rng.poisson(config.zones_per_mile * length / MILE)
-    zone_starts = np.sort(rng.uniform(0.0, length, n_zones))
+    # zone starts: a renewal process whose gaps are gamma distributed (shape ZONE_REGULARITY; 1 would
+    # be Poisson), so every few miles of a route hold about their share of rough zones
+    mean_gap = MILE / config.zones_per_mile
+    gaps = rng.gamma(ZONE_REGULARITY, mean_gap / ZONE_REGULARITY, int(length / mean_gap * 3) + 10)
+    zone_starts = np.cumsum(gaps) - rng.uniform(0.0, mean_gap)
+    zone_starts = zone_starts[(zone_starts >= 0.0) & (zone_starts < length)]
     hw = config.road_half_width_m
     cursor = 0.0
     for z0 in zone_starts:
