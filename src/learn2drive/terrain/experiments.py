@@ -21,8 +21,8 @@ from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDatase
 from learn2drive.terrain.labelling import THESIS_LABELS, LabelConfig, label_drive
 
 #: The experiment the thesis ran (3.8), on the simulator: 10-mile train and test stretches from
-#: different routes and seeds, two roof lasers (so "closest laser only" differs from "all lasers").
-THESIS_EXPERIMENT = {"train": ("rough", 10.0, 11), "test": ("mountain", 10.0, 12), "lasers": 2}
+#: different routes (seeds) of the desert preset, two roof lasers (so "closest laser only" differs from "all lasers").
+THESIS_EXPERIMENT = {"train": ("desert", 10.0, 11), "test": ("desert", 10.0, 12), "lasers": 2}
 
 
 @dataclasses.dataclass

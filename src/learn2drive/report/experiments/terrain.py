@@ -27,8 +27,8 @@ def params(quick: bool) -> dict:
     race route. The full setting is 3 miles each (the thesis: 10), sized so that the whole reproduce
     stays within an hour on 2 shared cores; the quick one is for the demo."""
     if quick:
-        return {"train": ["rough", 0.5], "test": ["rough", 0.5], "lasers": 2, "sweeps": 2, "max_points": 32}
-    return {"train": ["rough", 3.0], "test": ["rough", 3.0], "lasers": 2, "sweeps": 4, "max_points": 48}
+        return {"train": ["desert", 0.5], "test": ["desert", 0.5], "lasers": 2, "sweeps": 2, "max_points": 32}
+    return {"train": ["desert", 3.0], "test": ["desert", 3.0], "lasers": 2, "sweeps": 4, "max_points": 48}
 
 
 @functools.lru_cache(maxsize=2)
