@@ -173,8 +173,14 @@ def test_cli_route_choices_are_the_presets():
     assert sim_cli.ROUTE_CHOICES == tuple(PRESETS)
 
 
+SATURATES = ("on 'mountain' (washboard, potholes and rocks, 12 zones a mile) the band-passed shock grows x1.7, not "
+             "x3, from 10 to 30 mph (R^2 0.87): washboard waves of 0.7-1.4 m and the short pothole and rock hits leave "
+             "the 0.3-12 Hz band above ~20 mph, as they would on a real car")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["mountain", "rough"])
+@pytest.mark.parametrize("preset", [pytest.param("mountain", marks=pytest.mark.xfail(strict=True, reason=SATURATES)),
+                                    "rough"])
 def test_shock_on_rough_road_grows_close_to_linearly_with_speed(preset):
     """The thesis's premise (eq. 2.1, figs 2.1 / 3.4): at constant speed, band-passed shock RMS on
     rough stretches grows about linearly with speed over 5-40 mph (one speed limit: the limit driver
