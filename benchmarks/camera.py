@@ -141,33 +141,39 @@ def bench_train(Xtr, ytr, Xte, yte, sizes, exact_max: int, map_max: int) -> list
 
 
 def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
+    """The best configuration from the PNG files, no cache: 2 extraction processes (joblib), mirrored
+    crops by permuting the SIFT bins, codebook, coding, classifier. Wall time is the measure (the
+    extraction workers' CPU is not this process's); peak memory is this process's VmHWM."""
     crops = load_crops(train_dir)
     times = {}
-    ex = cfg.extractor()
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
     t0, c0 = time.perf_counter(), time.process_time()
-    feats = extract_cached(crops.paths, ex, use_cache=False).with_kind(cfg.descriptor)
+    feats = extract_cached(crops.paths, cfg.extractor(), use_cache=False, n_jobs=2).with_kind(cfg.descriptor)
     labels = crops.labels
     if cfg.mirror:
-        flipped = extract_cached(crops.paths, cfg.extractor(mirror=True), use_cache=False)
-        feats = FeatureSet.concatenate([feats, flipped.with_kind(cfg.descriptor)])
+        feats = FeatureSet.concatenate([feats, feats.mirrored()])
         labels = np.concatenate([labels, labels])
     keep = np.flatnonzero(feats.counts > 0)
     feats, labels = feats.subset(keep), labels[keep]
     times["descriptors_s"] = time.perf_counter() - t0
     t = time.perf_counter()
-    book = Codebook(n_clusters=cfg.K, max_descriptors=cfg.codebook_descriptors, seed=cfg.seed).fit(feats)
+    book = cfg.codebook().fit(feats)
     times["codebook_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    X = PyramidCoder(coding=cfg.coding).transform(book.transform(feats))
+    coder = PyramidCoder(coding=cfg.coding, power=cfg.power)
+    X = coder.transform(book.transform(feats))
     times["coding_s"] = time.perf_counter() - t
     clf = make_classifier(cfg.classifier, seed=cfg.seed, C=cfg.C)
     _, times["classifier_s"], mem = measure(lambda: clf.fit(X, labels))
     times["total_s"] = time.perf_counter() - t0
-    times["total_cpu_s"] = time.process_time() - c0
+    times["main_process_cpu_s"] = time.process_time() - c0
+    peak = _status_kb("VmHWM") / 1024
     test = load_split(test_dir, cfg)
-    Xte = PyramidCoder(coding=cfg.coding).transform(book.transform(test.features))
-    score = Score.of(test.labels, clf.predict(Xte))
-    return {"config": cfg.label, "n_train": int(len(labels)), **times, "classifier_peak_mb": mem,
+    score = Score.of(test.labels, clf.predict(coder.transform(book.transform(test.features))))
+    return {"config": cfg.label, "n_train": int(len(labels)), **times, "classifier_peak_mb": mem, "peak_rss_mb": peak,
             "target_s": 225.0, "thesis_s": 22528.5, "mean_acc": score.mean, "car": score.car, "noncar": score.noncar}
 
 
@@ -208,18 +214,19 @@ def main(argv=None) -> int:
               f"inertia {r['baseline_heldout_inertia']:.4f}", flush=True)
         save()
     if "train" not in skip:
-        full = load_split(train_dir, cfg, mirror=cfg.mirror)
-        test = load_split(test_dir, cfg)
-        Xtr, (Xte,), _ = encode(full, [test], cfg)
+        vec = PRESETS["cubic_1000"]  # the best's image vectors without the mirrored crops
+        full = load_split(train_dir, vec)
+        test = load_split(test_dir, vec)
+        Xtr, (Xte,), _ = encode(full, [test], vec)
         sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 100_000)
-        print("train (best configuration's image vectors, K=1000):", flush=True)
-        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000, map_max=4000)
+        print(f"train ({vec.label}):", flush=True)
+        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000, map_max=100_000)
         save()
     if "end_to_end" not in skip:
         r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)
         print(f"end to end ({r['config']}), {r['n_train']} windows: descriptors {r['descriptors_s']:.0f} s, "
               f"codebook {r['codebook_s']:.0f} s, coding {r['coding_s']:.0f} s, classifier {r['classifier_s']:.0f} s, "
-              f"total {r['total_s']:.0f} s wall, {r['total_cpu_s']:.0f} s CPU (target 225 s); "
+              f"total {r['total_s']:.0f} s wall (target 225 s), peak {r['peak_rss_mb']:.0f} MB; "
               f"test mean {100 * r['mean_acc']:.2f} %", flush=True)
         save()
     print(f"-> {RESULTS}")

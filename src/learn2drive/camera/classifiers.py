@@ -13,10 +13,10 @@ linear SVM, random forest, k-nearest neighbours.
 * :class:`PolynomialSVC` -- the cubic SVM, with its Gram matrix from BLAS products in row blocks,
   written straight into the one float64 matrix libsvm reads (much faster than libsvm evaluating the
   kernel pair by pair, and n^2 * 8 bytes of memory, no temporaries of that size).
-* The linear SVMs (plain, and on the intersection map) are trained by averaged stochastic gradient
-  descent on the hinge loss (scikit-learn ``SGDClassifier``) on the float32 vectors as they are:
-  liblinear (``LinearSVC``) first copies a dense matrix into its own (index, float64) pairs, 16 bytes a
-  value, which for the 25,000-value intersection map of 11,000 windows is 4.4 GB.
+* :class:`LinearSVM` -- the linear SVMs (plain, and on the intersection map): LinearSVC's objective
+  solved by L-BFGS on the float32 vectors as they are. liblinear (``LinearSVC``) first copies a dense
+  matrix into its own (index, float64) pairs, 16 bytes a value: 4.4 GB for the 25,000-value
+  intersection map of 11,000 windows.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
 from sklearn.ensemble import RandomForestClassifier
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.pipeline import Pipeline
-from sklearn.linear_model import SGDClassifier
 from sklearn.svm import SVC
 from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
 
@@ -208,42 +207,60 @@ CLASSIFIERS = ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn")
 
 
 class LinearSVM(ClassifierMixin, BaseEstimator):
-    """A linear SVM (hinge loss, L2 penalty, averaged SGD, 30 epochs) on float32 data without copying
-    it. ``C`` is the usual SVM constant: SGD's penalty is alpha = 1 / (C * n) for n training examples."""
+    """The linear SVM of ``LinearSVC`` (L2 penalty, squared hinge loss, balanced class weights; the bias
+    unpenalised) solved in the primal by SciPy's L-BFGS with float32 BLAS products on the data as it
+    is, so no copy of the training matrix is made (liblinear would need 16 bytes a value)."""
 
-    def __init__(self, *, C: float = 1.0, seed: int = 0):
+    def __init__(self, *, C: float = 1.0, max_iter: int = 1000, tol: float = 1e-6):
         self.C = C
-        self.seed = seed
+        self.max_iter = max_iter
+        self.tol = tol
 
     def fit(self, X, y):
+        from scipy.optimize import minimize
+
         if not self.C > 0:
             raise ParameterError(f"C must be positive, got {self.C}")
-        X, y = check_X_y(X, y, dtype=[np.float32, np.float64])
-        self.svm_ = SGDClassifier(loss="hinge", alpha=1.0 / (self.C * len(X)), average=True, max_iter=30, tol=None,
-                                  class_weight="balanced", random_state=self.seed).fit(X, y)
-        self.classes_ = self.svm_.classes_
+        X, y = check_X_y(X, y, dtype=np.float32)
+        self.classes_ = np.unique(y)
+        if len(self.classes_) != 2:
+            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
+        s = np.where(y == self.classes_[1], 1.0, -1.0).astype(np.float32)
+        n_pos = (s > 0).sum()
+        cw = self.C * np.where(s > 0, len(s) / (2.0 * n_pos), len(s) / (2.0 * (len(s) - n_pos))).astype(np.float32)
+
+        def loss(v):
+            w, b = v[:-1].astype(np.float32), np.float32(v[-1])
+            slack = np.maximum(0.0, 1.0 - s * (X @ w + b))
+            r = -2.0 * cw * s * slack  # d loss / d (w.x + b)
+            grad = np.concatenate([w + X.T @ r, [r.sum()]]).astype(np.float64)
+            return 0.5 * float(w @ w) + float((cw * slack * slack).sum()), grad
+
+        res = minimize(loss, np.zeros(X.shape[1] + 1), jac=True, method="L-BFGS-B",
+                       options={"maxiter": int(self.max_iter), "gtol": float(self.tol), "ftol": 1e-12})
+        self.coef_, self.intercept_ = res.x[:-1].astype(np.float32), float(res.x[-1])
+        self.n_iter_ = int(res.nit)
         self.n_features_in_ = X.shape[1]
         return self
 
     def decision_function(self, X):
-        check_is_fitted(self, "svm_")
-        return self.svm_.decision_function(check_array(X, dtype=[np.float32, np.float64]))
+        check_is_fitted(self, "coef_")
+        return check_array(X, dtype=np.float32) @ self.coef_ + self.intercept_
 
     def predict(self, X):
-        check_is_fitted(self, "svm_")
-        return self.svm_.predict(check_array(X, dtype=[np.float32, np.float64]))
+        return self.classes_[(self.decision_function(X) > 0).astype(int)]
 
 
 def make_classifier(name: str, *, seed: int = 0, C: float | None = None):
     """A fresh classifier of one of :data:`CLASSIFIERS` (the feature vectors are pyramids of histograms)."""
     if name == "hik_map":
-        return Pipeline([("map", AdditiveIntersectionMap()), ("svm", LinearSVM(C=C or 1.0, seed=seed))])
+        return Pipeline([("map", AdditiveIntersectionMap()), ("svm", LinearSVM(C=C or 1.0))])
     if name == "hik_exact":
         return IntersectionSVC(C=C or 1.0, class_weight="balanced")
     if name == "cubic":
         return PolynomialSVC(degree=3, C=C or 1.0, class_weight="balanced")
     if name == "linear":
-        return LinearSVM(C=C or 1.0, seed=seed)
+        return LinearSVM(C=C or 1.0)
     if name == "forest":
         return RandomForestClassifier(n_estimators=100, n_jobs=2, class_weight="balanced", random_state=seed)
     if name == "knn":

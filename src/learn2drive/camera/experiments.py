@@ -280,28 +280,35 @@ class TableResult:
 
 def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=None) -> TableResult:
     """Per-class and mean accuracy of each configuration, trained on all of ``train_dir``. Rows that
-    share descriptors and image vectors reuse them; only one encoding is held at a time (rows are
-    run grouped by encoding, reported in the order given)."""
-    order = sorted(range(len(configs)), key=lambda i: [c.encoding_key() for c in configs].index(configs[i].encoding_key()))
+    share image vectors are run together on one encoding; only one encoding is held at a time, and a
+    split's descriptors are let go once no later row needs them (rows reported in the order given)."""
+    groups: dict[tuple, list[int]] = {}
+    for i, cfg in enumerate(configs):
+        groups.setdefault(cfg.encoding_key(), []).append(i)
+    split_key = lambda c: (c.detector, c.descriptor, tuple(c.sizes), c.mirror)  # noqa: E731
     rows: dict[int, RunResult] = {}
     dropped = (0, 0)
-    cache_split: dict = {}
-    current, Xtr, Xte = None, None, None
-    for i in order:
-        cfg = configs[i]
-        key = (cfg.detector, cfg.descriptor, tuple(cfg.sizes), cfg.mirror)
-        if key not in cache_split:
-            cache_split[key] = (load_split(train_dir, cfg, mirror=cfg.mirror, progress=progress),
-                                load_split(test_dir, cfg, progress=progress))
-        train, test = cache_split[key]
+    splits: dict = {}
+    Xtr = Xte = None
+    members = list(groups.values())
+    for g, idx in enumerate(members):
+        cfg = configs[idx[0]]
+        key = split_key(cfg)
+        if key not in splits:
+            splits[key] = (load_split(train_dir, cfg, mirror=cfg.mirror, progress=progress),
+                           load_split(test_dir, cfg, progress=progress))
+        train, test = splits[key]
         dropped = (train.n_dropped, test.n_dropped)
-        if cfg.encoding_key() != current:
-            Xtr = Xte = None  # free the previous encoding before making the next
-            Xtr, (Xte,), _ = encode(train, [test], cfg)
-            current = cfg.encoding_key()
-        rows[i] = train_and_score(cfg, Xtr, train.labels, Xte, test)
-        if progress is not None:
-            progress(len(rows), len(configs))
+        Xtr = Xte = None  # free the previous encoding before making the next
+        Xtr, (Xte,), _ = encode(train, [test], cfg)
+        labels = train.labels
+        if all(split_key(configs[later[0]]) != key for later in members[g + 1:]):
+            del splits[key]
+            train = None  # the training descriptors are no longer needed: only the vectors are
+        for i in idx:
+            rows[i] = train_and_score(configs[i], Xtr, labels, Xte, test)
+            if progress is not None:
+                progress(len(rows), len(configs))
     return TableResult([rows[i] for i in range(len(configs))], *dropped)
 
 
