@@ -262,16 +262,18 @@ def test_cubic_gram_in_row_blocks_matches_the_formula():
                                rtol=1e-5)
 
 
-def test_sgd_linear_svm_agrees_with_liblinear():
+def test_lbfgs_linear_svm_solves_liblinears_problem():
     from sklearn.svm import LinearSVC
 
     from learn2drive.camera.classifiers import LinearSVM
 
     X, y = _two_blobs()
     Xt, _ = _two_blobs(seed=1)
-    ours = LinearSVM(C=10.0).fit(X, y).predict(Xt)
-    ref = LinearSVC(C=10.0, class_weight="balanced").fit(X, y).predict(Xt)
-    assert (ours == ref).mean() > 0.95
+    ours = LinearSVM(C=10.0).fit(X, y)
+    # liblinear penalises the bias a little (intercept_scaling); a large scaling makes that negligible
+    ref = LinearSVC(C=10.0, class_weight="balanced", intercept_scaling=100.0, tol=1e-8, max_iter=100_000).fit(X, y)
+    assert (ours.predict(Xt) == ref.predict(Xt)).mean() > 0.99
+    np.testing.assert_allclose(ours.decision_function(Xt), ref.decision_function(Xt), atol=0.05)
     with pytest.raises(ParameterError, match="C must be positive"):
         LinearSVM(C=0.0).fit(X, y)
 
