@@ -25,9 +25,10 @@ MODULES = (f"{EXPERIMENTS}:prepare_stretch", f"{EXPERIMENTS}:fit_models", "learn
 def params(quick: bool) -> dict:
     """Train and test stretches of one kind of route, as the thesis took miles 60-70 and 70-80 of one
     race route. The full setting is 3 miles each (the thesis: 10), sized so that the whole reproduce
-    stays within an hour on 2 shared cores; the quick one is for the demo."""
+    stays within an hour on 2 shared cores; the quick one, for the demo, is a mile each (half a mile of
+    the test seed holds only 2 rugged events of 529)."""
     if quick:
-        return {"train": ["desert", 0.5], "test": ["desert", 0.5], "lasers": 2, "sweeps": 2, "max_points": 32}
+        return {"train": ["desert", 1.0], "test": ["desert", 1.0], "lasers": 2, "sweeps": 2, "max_points": 32}
     return {"train": ["desert", 3.0], "test": ["desert", 3.0], "lasers": 2, "sweeps": 4, "max_points": 48}
 
 
