@@ -130,20 +130,16 @@ ROUTES: dict[str, RouteConfig] = {
         grade_max=0.04, grade_m=(200.0, 600.0), road_half_width_m=3.0, side_slope_max=0.3, micro_rms_m=0.005,
         zones_per_mile=1.7, stretches_per_zone=(2, 5), stretch_m=(20.0, 70.0), gap_m=(5.0, 30.0),
         severity=(0.4, 1.1), kind_weights=(0.25, 0.25, 0.25, 0.25)),
-    # the terrain part's road (thesis ch. 3: miles 60-80 of the 2005 race): the 'rough' route's
-    # geometry with more, and more pothole- and rock-strewn, rough zones, so that a 3-mile stretch
-    # holds tens of rugged events (>= 0.02 G/mph) where the thesis's 10 miles held 42-58
-    "desert": RouteConfig(
-        name="desert", difficulty="rough desert track", speed_limits_mph=(15.0, 20.0, 25.0, 30.0),
-        segment_miles=(0.2, 1.0), straight_m=(50.0, 400.0), curve_m=(50.0, 200.0), radius_m=(150.0, 600.0),
-        grade_max=0.04, grade_m=(200.0, 600.0), road_half_width_m=3.0, side_slope_max=0.3, micro_rms_m=0.005,
-        zones_per_mile=3.0, stretches_per_zone=(2, 5), stretch_m=(20.0, 70.0), gap_m=(5.0, 30.0),
-        severity=(0.4, 1.1), kind_weights=(0.15, 0.35, 0.35, 0.15)),
-    "flat": RouteConfig(
-        name="flat", difficulty="flat test road", speed_limits_mph=(25.0,), segment_miles=(100.0, 100.0),
-        radius_m=None, grade_max=0.0, side_slope_max=0.0, micro_rms_m=0.0, offroad_roughness=0.0,
-        zones_per_mile=0.0, wander_m=0.0),
 }
+# the terrain part's road (thesis ch. 3: miles 60-80 of the 2005 race): the 'rough' route's
+# geometry with more, and more pothole- and rock-strewn, rough zones, so that a 3-mile stretch
+# holds tens of rugged events (>= 0.02 G/mph) where the thesis's 10 miles held 42-58
+ROUTES["desert"] = dataclasses.replace(ROUTES["rough"], name="desert", difficulty="rough desert track",
+                                       zones_per_mile=3.0, kind_weights=(0.15, 0.35, 0.35, 0.15))
+ROUTES["flat"] = RouteConfig(
+    name="flat", difficulty="flat test road", speed_limits_mph=(25.0,), segment_miles=(100.0, 100.0),
+    radius_m=None, grade_max=0.0, side_slope_max=0.0, micro_rms_m=0.0, offroad_roughness=0.0,
+    zones_per_mile=0.0, wander_m=0.0)
 
 
 @dataclasses.dataclass
