@@ -131,8 +131,7 @@ def _experiment(args) -> int:
     cfg = experiment.ExperimentConfig(data_root=str(args.data or shared_data_root()), n_trials=args.trials,
                                       features=feats, n_jobs=args.jobs, seed=args.seed, cars_test_from=cars,
                                       correspondence=not args.no_correspondence,
-                                      reuse_searches=args.reuse_searches, scale_invariant=args.scale_invariant,
-                                      cache_dir=str(Path(args.out) / "cache"))
+                                      reuse_searches=args.reuse_searches, scale_invariant=args.scale_invariant)
     result = experiment.run(cfg, progress=lambda line: print(line, flush=True))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

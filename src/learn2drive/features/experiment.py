@@ -1,7 +1,8 @@
 """The chapter-4 experiment end to end: patch sets, searches, both tasks, rotation, graffiti, SfM check.
 
 :func:`run` returns a plain dict (JSON-ready); figures and printing live elsewhere. Patch sets are
-cached under ``cache_dir`` (keyed by source and tracker settings), never in the repository.
+cached under ``cache_dir`` (keyed by source and tracker settings; by default
+:func:`learn2drive.cache.cache_dir` ``("features")``), never in the repository.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from learn2drive import cache
 from learn2drive.errors import DataFormatError
 from learn2drive.features import sift
 from learn2drive.features.evaluation import (Comparison, cars_task, correspondence_task, curves, graffiti_matching,
@@ -29,7 +31,7 @@ class ExperimentConfig:
     """Sizes of every stage; the defaults finish in minutes on 2 cores."""
 
     data_root: str
-    cache_dir: str = "out/features/cache"
+    cache_dir: str = field(default_factory=lambda: str(cache.cache_dir("features")))
     features: tuple[str, ...] = ("hog", "sift")
     tracker: TrackerParams = TrackerParams()
     objective_sets: int = 400

@@ -2,8 +2,8 @@
 
 One run of the part's experiment (patch sets from both videos, the searches, both tasks, rotation)
 feeds every figure of the chapter; it is memoised per (data, quick, seed, cache), so the figures of
-one reproduce share it. Patch sets are cached where the part caches them (``out/features/cache``
-under the working folder), so a second run skips the tracking.
+one reproduce share it. Patch sets are cached where the part caches them
+(:func:`learn2drive.cache.cache_dir` ``("features")``), so a second run skips the tracking.
 """
 
 from __future__ import annotations
