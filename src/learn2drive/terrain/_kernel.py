@@ -107,31 +107,32 @@ def point_penalty(points, a):
 
 
 @njit(cache=True, inline="always")
-def _int_pow(x, x2, x4, x8, m):
-    """``x ** m`` for a whole ``0 <= m < 16`` from the given x, x^2, x^4, x^8: selects and products only,
-    so a loop calling it still vectorizes."""
-    return (x if m & 1 else 1.0) * (x2 if m & 2 else 1.0) * (x4 if m & 4 else 1.0) * (x8 if m & 8 else 1.0)
+def _int_pow(x, x2, x4, x8, m, one):
+    """``x ** m`` for a whole ``0 <= m < 16`` from the given x, x^2, x^4, x^8 (``one`` of x's type):
+    selects and products only, so a loop calling it still vectorizes."""
+    return (x if m & 1 else one) * (x2 if m & 2 else one) * (x4 if m & 4 else one) * (x8 if m & 8 else one)
 
 
 @njit(cache=True, inline="always")
-def _pow_below(x, lo, hi):
+def _pow_below(x, lo, hi, one):
     """A lower bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole: the smaller of the two powers."""
     x2 = x * x
     x4 = x2 * x2
-    return min(_int_pow(x, x2, x4, x4 * x4, lo), _int_pow(x, x2, x4, x4 * x4, hi))
+    return min(_int_pow(x, x2, x4, x4 * x4, lo, one), _int_pow(x, x2, x4, x4 * x4, hi, one))
 
 
 @njit(cache=True, inline="always")
-def _pow_above(x, lo, hi):
+def _pow_above(x, lo, hi, one):
     """An upper bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole: the larger of the two powers."""
     x2 = x * x
     x4 = x2 * x2
-    return max(_int_pow(x, x2, x4, x4 * x4, lo), _int_pow(x, x2, x4, x4 * x4, hi))
+    return max(_int_pow(x, x2, x4, x4 * x4, lo, one), _int_pow(x, x2, x4, x4 * x4, hi, one))
 
 
 @njit(cache=True, inline="always")
 def _delta(points, penalty, r, c, a):
-    """Eq. 3.4 for the pair (r, c), term by term in a fixed order (the same rounding everywhere)."""
+    """Eq. 3.4 for the pair (r, c), term by term in a fixed order (the same rounding everywhere; the
+    same value for (c, r))."""
     dx = points[r, 0] - points[c, 0]
     dy = points[r, 1] - points[c, 1]
     gain = a[0] * _pow(abs(points[r, 2] - points[c, 2]), a[1])
@@ -139,53 +140,129 @@ def _delta(points, penalty, r, c, a):
     return ((gain - t_term) - a[4] * _pow(np.sqrt(dx * dx + dy * dy), a[5])) - (penalty[r] + penalty[c])
 
 
+#: Vector width the bands are padded to (float32 lanes of two AVX registers), so the bound loop has no
+#: scalar remainder.
+_LANES = 16
+_F32_ONE = np.float32(1.0)
+#: How far float32 rounding can move a bound, in units of the largest its terms can be in the patch:
+#: each difference is off by at most 3 float32 roundings of the patch's extent, a power of degree <= 8
+#: multiplies that by <= 8 and adds <= 7 roundings, and the four terms' sum adds a few more; 256 is
+#: several times that.
+_F32_SLACK = 256.0 * 2.0 ** -24
+#: ... plus what underflow can lose, per unit of the coefficients (100 times float32's smallest normal).
+_F32_TINY = 1e-36
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points.
 
-    Row by row of the strict lower triangle: first a cheap upper bound U >= Delta of every pair of the
-    row (each power bounded by the powers of the whole exponents around it: a branch-free loop that
-    vectorizes), then only the pairs whose U beats the heap's minimum are scored exactly
-    (:func:`_delta`). Every kept value is an exact Delta, so the scores do not depend on the pruning.
-    Patches are handed out in chunks, each with its scratch arrays allocated once."""
+    Every unordered pair once, as the pairs (i, i + d mod n) for d = 1 .. n // 2 (for even n the last
+    band takes i < n / 2 only): n // 2 bands of equal width, padded to the vector width, so the bound
+    loop is one long vector loop rather than short rows. Per patch: (1) an upper bound U >= Delta of
+    every pair in float32 (each power bounded by the whole powers around it; the coordinates taken
+    relative to the patch's first point; a slack covers the rounding, see ``_F32_SLACK``); (2) the
+    heap seeded with the exact Delta of the best pair of each of the omega points whose best U is
+    largest, so its minimum starts high; (3) the exact Delta (:func:`_delta`) of every other pair whose
+    U beats the heap's minimum, point by point in falling order of their best U. Every kept value is
+    an exact Delta, so the scores do not depend on the pruning (bit for bit). Patches are handed out
+    in chunks, each with its scratch arrays allocated once."""
     n_patches = len(offsets) - 1
     penalty = point_penalty(points, a)
     out = np.empty(n_patches)
     lo2, hi2 = int(np.floor(a[1])), int(np.ceil(a[1]))
     lo4, hi4 = int(np.floor(a[3])), int(np.ceil(a[3]))
     lo6, hi6 = int(np.floor(a[5])), int(np.ceil(a[5]))
-    # margins so the rounding of the bounds can never put U under the exact Delta
-    a1_up, a3_down, a5_down = a[0] * (1.0 + _MARGIN), a[2] * (1.0 - _MARGIN), a[4] * (1.0 - _MARGIN)
-    max_n = 1
+    a1, a3, a5 = np.float32(a[0]), np.float32(a[2]), np.float32(a[4])
+    one = _F32_ONE
+    max_n = 2
     for k in range(n_patches):
         max_n = max(max_n, offsets[k + 1] - offsets[k])
+    stride = (max_n + _LANES - 1) // _LANES * _LANES
     n_chunks = min(n_patches, 256)  # enough for the threads to balance
     for chunk in prange(n_chunks):
         heap = np.empty(max(omega, 1))
-        bound = np.empty(max_n)
-        soa = np.empty((5, max_n))  # the patch's columns, contiguous so the bound loop vectorizes
+        bound = np.empty((max_n // 2 + 1, stride), np.float32)  # bound[d, i]: the pair (i, i + d mod n)
+        best = np.empty(stride, np.float32)  # best[i]: the largest bound[d, i] over d
+        owners = np.empty(max_n, np.int64)
+        soa = np.empty((5, stride + max_n), np.float32)  # columns relative to the first point, wrapped
         xs, ys, zs, ts, ps = soa[0], soa[1], soa[2], soa[3], soa[4]
         for k in range(chunk * n_patches // n_chunks, (chunk + 1) * n_patches // n_chunks):
             start, n = offsets[k], offsets[k + 1] - offsets[k]
+            if n < 2:
+                out[k] = empty
+                continue
+            width = (n + _LANES - 1) // _LANES * _LANES
+            half = n // 2
+            x0, y0, z0, t0 = points[start, 0], points[start, 1], points[start, 2], points[start, 3]
+            ex = ey = ez = et = p_max = 0.0
             for i in range(n):
                 o = start + i
-                xs[i], ys[i], zs[i], ts[i] = points[o, 0], points[o, 1], points[o, 2], points[o, 3]
-                ps[i] = penalty[o]
+                dx, dy, dz, dt = points[o, 0] - x0, points[o, 1] - y0, points[o, 2] - z0, points[o, 3] - t0
+                ex, ey, ez, et = max(ex, abs(dx)), max(ey, abs(dy)), max(ez, abs(dz)), max(et, abs(dt))
+                p_max = max(p_max, penalty[o])
+                xs[i], ys[i], zs[i], ts[i], ps[i] = dx, dy, dz, dt, penalty[o]
+            for i in range(n, width + half):  # wrapped: column i + d is point (i + d) mod n
+                xs[i], ys[i], zs[i], ts[i], ps[i] = xs[i - n], ys[i - n], zs[i - n], ts[i - n], ps[i - n]
+            # the largest each term can be here (pair differences are at most twice the extents)
+            size = (a[0] * _pow_above(2.0 * ez, lo2, hi2, 1.0) + a[2] * _pow_above(2.0 * et, lo4, hi4, 1.0)
+                    + a[4] * _pow_above(2.0 * np.sqrt(ex * ex + ey * ey), lo6, hi6, 1.0) + 2.0 * p_max)
+            exact_only = not size < 1e30  # float32 could overflow: bound nothing, score every pair
+            slack = np.float32(_F32_SLACK * size + _F32_TINY * (1.0 + a[0] + a[2] + a[4])) if not exact_only else one
+            best[:width] = -np.inf
+            for d in range(1, half + 1):
+                row = bound[d]
+                if exact_only:
+                    row[:width] = np.inf
+                else:
+                    for i in range(width):
+                        c = i + d
+                        dx = xs[i] - xs[c]
+                        dy = ys[i] - ys[c]
+                        dxy = np.sqrt(dx * dx + dy * dy)
+                        row[i] = ((((a1 * _pow_above(abs(zs[i] - zs[c]), lo2, hi2, one)
+                                     - a3 * _pow_below(abs(ts[i] - ts[c]), lo4, hi4, one))
+                                    - a5 * _pow_below(dxy, lo6, hi6, one)) - (ps[i] + ps[c])) + slack)
+                if max_dxy < np.inf:  # the radius exactly as the exact version tests it
+                    for i in range(n):
+                        c = i + d if i + d < n else i + d - n
+                        dx = points[start + i, 0] - points[start + c, 0]
+                        dy = points[start + i, 1] - points[start + c, 1]
+                        if np.sqrt(dx * dx + dy * dy) > max_dxy:
+                            row[i] = -np.inf
+                if 2 * d == n:
+                    row[d:width] = -np.inf
+                for i in range(width):
+                    best[i] = max(best[i], row[i])
+            for i in range(n):  # the points in falling order of their best bound
+                j = i
+                while j > 0 and best[owners[j - 1]] < best[i]:
+                    owners[j] = owners[j - 1]
+                    j -= 1
+                owners[j] = i
             count = 0
             floor = -np.inf  # what a pair must beat to enter: the heap's minimum once it is full
-            for r in range(1, n):
-                xr, yr, zr, tr, pr = xs[r], ys[r], zs[r], ts[r], ps[r]
-                for c in range(r):
-                    dx = xr - xs[c]
-                    dy = yr - ys[c]
-                    dxy = np.sqrt(dx * dx + dy * dy)
-                    u = (((a1_up * _pow_above(abs(zr - zs[c]), lo2, hi2)
-                           - a3_down * _pow_below(abs(tr - ts[c]), lo4, hi4))
-                          - a5_down * _pow_below(dxy, lo6, hi6)) - (pr + ps[c]))
-                    bound[c] = u if dxy <= max_dxy else -np.inf
-                for c in range(r):
-                    if bound[c] > floor:
-                        count = _push(heap, count, omega, _delta(points, penalty, start + r, start + c, a))
+            for j in range(min(omega, n)):
+                i = owners[j]
+                m = best[i]
+                if not m > floor:
+                    break
+                d = 1
+                while bound[d, i] != m:
+                    d += 1
+                bound[d, i] = -np.inf  # scored: not again
+                c = i + d if i + d < n else i + d - n
+                count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
+                if count == omega:
+                    floor = heap[0]
+            for j in range(n):
+                i = owners[j]
+                if not best[i] > floor:
+                    break  # the later points' pairs cannot enter either
+                for d in range(1, half + 1):
+                    if bound[d, i] > floor:
+                        c = i + d if i + d < n else i + d - n
+                        count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
                         if count == omega:
                             floor = heap[0]
             out[k] = _weighted_sum(heap, count, upsilon, empty)
