@@ -84,10 +84,11 @@ def _push(heap, count, omega, value):
 
 @njit(cache=True, inline="always")
 def _weighted_sum(heap, count, upsilon, empty):
-    """Eq. 3.3: the kept values sorted ascending, weighted by upsilon^i."""
+    """Eq. 3.3: the kept values sorted ascending (in place: the heap is spent), weighted by upsilon^i."""
     if count == 0:
         return empty
-    w = np.sort(heap[:count])
+    w = heap[:count]
+    w.sort()
     total = 0.0
     weight = 1.0
     for i in range(count):
@@ -183,8 +184,10 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     for chunk in prange(n_chunks):
         heap = np.empty(max(omega, 1))
         bound = np.empty((max_n // 2 + 1, stride), np.float32)  # bound[d, i]: the pair (i, i + d mod n)
-        best = np.empty(stride, np.float32)  # best[i]: the largest bound[d, i] over d
+        best = np.empty(stride, np.float32)  # best[i]: the largest bound[d, i] over d, at d = best_d[i]
+        best_d = np.zeros(stride, np.int64)
         owners = np.empty(max_n, np.int64)
+        ranked = np.empty(max_n, np.float32)  # best[owners[j]]
         soa = np.empty((5, stride + max_n), np.float32)  # columns relative to the first point, wrapped
         xs, ys, zs, ts, ps = soa[0], soa[1], soa[2], soa[3], soa[4]
         for k in range(chunk * n_patches // n_chunks, (chunk + 1) * n_patches // n_chunks):
@@ -233,32 +236,35 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                 if 2 * d == n:
                     row[d:width] = -np.inf
                 for i in range(width):
-                    best[i] = max(best[i], row[i])
-            for i in range(n):  # the points in falling order of their best bound
+                    if row[i] > best[i]:
+                        best[i] = row[i]
+                        best_d[i] = d
+            for i in range(n):  # the points in falling order of their best bound (insertion sort)
+                v = best[i]
                 j = i
-                while j > 0 and best[owners[j - 1]] < best[i]:
+                while j > 0 and ranked[j - 1] < v:
+                    ranked[j] = ranked[j - 1]
                     owners[j] = owners[j - 1]
                     j -= 1
+                ranked[j] = v
                 owners[j] = i
             count = 0
             floor = -np.inf  # what a pair must beat to enter: the heap's minimum once it is full
             for j in range(min(omega, n)):
                 i = owners[j]
-                m = best[i]
+                m = ranked[j]
                 if not m > floor:
                     break
-                d = 1
-                while bound[d, i] != m:
-                    d += 1
+                d = best_d[i]
                 bound[d, i] = -np.inf  # scored: not again
                 c = i + d if i + d < n else i + d - n
                 count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
                 if count == omega:
                     floor = heap[0]
             for j in range(n):
-                i = owners[j]
-                if not best[i] > floor:
+                if not ranked[j] > floor:
                     break  # the later points' pairs cannot enter either
+                i = owners[j]
                 for d in range(1, half + 1):
                     if bound[d, i] > floor:
                         c = i + d if i + d < n else i + d - n
