@@ -5,7 +5,8 @@
 2. codebook -- MiniBatchKMeans codebook of K = 1000 on 1 million descriptors, against full-batch
                k-means (sklearn KMeans, Lloyd) on 100,000 of them; inertia on the same held-out sample.
 3. train    -- fit time, peak memory (VmHWM growth) and test accuracy per classifier at several
-               training sizes, against the exact histogram-intersection SVM where it can run.
+               training sizes up to all training crops, against the exact kernel SVMs (histogram
+               intersection; scikit-learn's own poly SVC for the cubic) where they can run.
 4. end_to_end -- the best configuration trained from the image files (no descriptor cache) on
                2 cores: extraction, codebook, coding, classifier; the target is 225 s (1 % of the
                thesis's 22,528 s cubic SVM on 20,000 examples).
@@ -121,22 +122,33 @@ def bench_codebook(train_feats: FeatureSet, n: int) -> dict:
             "baseline_s": t_base, "baseline_heldout_inertia": inertia(km.cluster_centers_.astype(np.float32))}
 
 
-def bench_train(Xtr, ytr, Xte, yte, sizes, exact_max: int, map_max: int) -> list[dict]:
+#: Classifiers of the training table and the largest training set each is run at (the exact kernel SVMs'
+#: kernels grow as n^2: at 11,034 the exact intersection SVM would take ~10 min and libsvm's own poly
+#: SVC longer, so those cells are recorded as skipped, with the reason, rather than left out).
+TRAIN_CLASSIFIERS = {"hik_exact": 4000, "hik_map": None, "cubic_libsvm": 4000, "cubic": None, "linear": None,
+                     "forest": None, "knn": None}
+
+
+def bench_train(Xtr, ytr, Xte, yte, sizes) -> list[dict]:
     rows = []
     for n in sizes:
         idx = balanced_subset(ytr, n) if 2 * n < len(ytr) else np.arange(len(ytr))
-        for name in ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn"):
-            if (name == "hik_exact" and len(idx) > exact_max) or (name == "hik_map" and len(idx) > map_max):
+        for name, largest in TRAIN_CLASSIFIERS.items():
+            if largest is not None and len(idx) > largest:
+                rows.append({"classifier": name, "n_train": int(len(idx)),
+                             "skipped": f"exact kernel SVM run only up to {largest} examples (O(n^2) kernel)"})
+                print(f"  {name:12s} n={len(idx):6d} skipped (exact kernel, run up to {largest})", flush=True)
                 continue
             clf = make_classifier(name)
             cpu = {}
             _, t, mem = measure(lambda: clf.fit(Xtr[idx], ytr[idx]), cpu)
+            tp = time.perf_counter()
             score = Score.of(yte, clf.predict(Xte))
+            tp = time.perf_counter() - tp
             rows.append({"classifier": name, "n_train": int(len(idx)), "fit_s": t, "fit_cpu_s": cpu["s"], "peak_mb": mem,
-                         "mean_acc": score.mean, "car": score.car, "noncar": score.noncar})
-            print(f"  {name:10s} n={len(idx):6d} fit {t:8.1f} s (cpu {cpu['s']:8.1f} s)  peak {mem:8.0f} MB  "
-                  f"mean {100 * score.mean:.2f} %",
-                  flush=True)
+                         "predict_s": tp, "mean_acc": score.mean, "car": score.car, "noncar": score.noncar})
+            print(f"  {name:12s} n={len(idx):6d} fit {t:8.1f} s (cpu {cpu['s']:8.1f} s)  peak {mem:8.0f} MB  "
+                  f"predict {tp:6.1f} s  mean {100 * score.mean:.2f} %", flush=True)
     return rows
 
 
@@ -166,7 +178,7 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     coder = PyramidCoder(coding=cfg.coding, power=cfg.power)
     X = coder.transform(book.transform(feats))
     times["coding_s"] = time.perf_counter() - t
-    clf = make_classifier(cfg.classifier, seed=cfg.seed, C=cfg.C)
+    clf = cfg.make_classifier()
     _, times["classifier_s"], mem = measure(lambda: clf.fit(X, labels))
     times["total_s"] = time.perf_counter() - t0
     times["main_process_cpu_s"] = time.process_time() - c0
@@ -218,9 +230,9 @@ def main(argv=None) -> int:
         full = load_split(train_dir, vec)
         test = load_split(test_dir, vec)
         Xtr, (Xte,), _ = encode(full, [test], vec)
-        sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 100_000)
+        sizes = (125, 500) if args.quick else (250, 500, 1000, 2000, 100_000)  # per class; 100,000: all crops
         print(f"train ({vec.label}):", flush=True)
-        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes, exact_max=4000, map_max=100_000)
+        results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes)
         save()
     if "end_to_end" not in skip:
         r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)

@@ -137,7 +137,7 @@ def test_kernel_svcs_match_libsvm_with_the_same_kernel():
     assert (ours.predict(X) == y).mean() > 0.9
 
 
-@pytest.mark.parametrize("name", ["hik_map", "hik_exact", "cubic", "linear", "forest", "knn"])
+@pytest.mark.parametrize("name", ["hik_map", "hik_exact", "cubic", "cubic_libsvm", "linear", "forest", "knn"])
 def test_every_classifier_learns_two_blobs(name):
     X, y = _two_blobs()
     Xt, yt = _two_blobs(seed=1)
@@ -292,3 +292,92 @@ def test_mirrored_features_equal_sift_of_the_mirrored_window():
     assert diff.max() <= 1  # the same up to rounding of the stored values
     np.testing.assert_allclose(mirrored.xy[:, 0] * 64, [k.pt[0] for k in kps], atol=1e-4)
     assert not np.array_equal(mirrored.descriptors, ex.transform([img]).descriptors)
+
+
+def test_blocked_cubic_gram_and_sklearns_own_poly_svc_agree_with_gamma_scale():
+    from learn2drive.camera.classifiers import LibsvmCubicSVC
+
+    X, y = _two_blobs()
+    ours = make_classifier("cubic", gamma_scale=4.0, C=3.0).fit(X, y)
+    ref = make_classifier("cubic_libsvm", gamma_scale=4.0, C=3.0).fit(X, y)
+    assert isinstance(ref, LibsvmCubicSVC)
+    # gamma_scale multiplies scikit-learn's "scale" gamma, 1 / (n_features var X)
+    assert ours.gamma_ == pytest.approx(4.0 / (X.shape[1] * X.astype(np.float64).var()), rel=1e-5)
+    np.testing.assert_allclose(ours.decision_function(X[::3]), ref.decision_function(X[::3]), atol=1e-4)
+    with pytest.raises(ParameterError, match="gamma_scale"):
+        PolynomialSVC(gamma_scale=0.0).fit(X, y)
+
+
+def test_grouped_folds_keep_frames_and_mirrors_together():
+    from pathlib import Path
+
+    from learn2drive.camera.dataset import CropSet
+    from learn2drive.camera.experiments import grouped_folds
+
+    names = [f"{i}.png" for i in range(1, 13)]  # numbered frames: "10" must come after "9", not after "1"
+    paths = [Path("v/KITTI") / n for n in names] + [Path("n/Extras") / f"extra{i}.png" for i in range(1, 7)]
+    labels = np.r_[np.ones(12, int), np.zeros(6, int)]
+    groups = np.array(["KITTI"] * 12 + ["Extras"] * 6)
+    crops = CropSet(paths * 2, np.r_[labels, labels], np.r_[groups, groups])  # a crop and its mirror
+    folds = grouped_folds(crops, 3)
+    np.testing.assert_array_equal(folds[:18], folds[18:])
+    np.testing.assert_array_equal(folds[:12], [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2])
+    np.testing.assert_array_equal(folds[12:18], [0, 0, 1, 1, 2, 2])
+    with pytest.raises(ParameterError, match="folds"):
+        grouped_folds(crops, 1)
+
+
+def test_cv_cubic_equals_fitting_the_classifier_fold_by_fold():
+    from learn2drive.camera.experiments import Score, cv_cubic
+
+    X, y = _two_blobs(n=60)
+    folds = np.arange(len(y)) % 3
+    res = cv_cubic(X, y, folds, gamma_scales=(0.5, 2.0), Cs=(0.1, 10.0))
+    assert set(res) == {(0.5, 0.1), (0.5, 10.0), (2.0, 0.1), (2.0, 10.0)}
+    for (g, c), v in res.items():
+        per_fold = [Score.of(y[folds == f], make_classifier("cubic", gamma_scale=g, C=c)
+                             .fit(X[folds != f], y[folds != f]).predict(X[folds == f])).mean for f in range(3)]
+        assert v == pytest.approx(np.mean(per_fold), abs=1e-9)
+
+
+def test_descriptor_cache_keys_on_the_bytes_not_the_mtime(tmp_path):
+    import os
+
+    import cv2
+
+    from learn2drive.camera.dataset import _key
+
+    files = []
+    for i, img in enumerate(_synthetic_images(3)[0]):
+        f = tmp_path / f"{i}.png"
+        cv2.imwrite(str(f), img)
+        files.append(f)
+    ex = DescriptorExtractor()
+    key = _key(files, ex)
+    os.utime(files[0], (1e9, 1e9))  # touched or copied again: same images, same key
+    assert _key(files, ex) == key
+    cv2.imwrite(str(files[0]), np.zeros((64, 64), np.uint8))
+    assert _key(files, ex) != key
+    assert _key(files, DescriptorExtractor(step=4)) != _key(files, ex)
+
+
+def test_rootsift_barely_changes_under_brightness_and_contrast():
+    """Why photometric augmentation of the training crops is not used: SIFT normalises away an affine
+    change of the intensities, so brightened or contrast-scaled crops give (nearly) the same vectors."""
+    import cv2
+
+    def textured(seed, block):
+        img = cv2.GaussianBlur(np.random.default_rng(seed).integers(40, 200, (64, 64)).astype(np.uint8), (5, 5), 1.5)
+        img[block] = 180
+        return img
+
+    img = textured(5, np.s_[20:44, 8:30])
+    ex = DescriptorExtractor(detector="dense", step=8, sizes=(16.0, 24.0, 32.0))
+    base = ex.transform([img]).float_descriptors()
+
+    def median_cosine(other):
+        d = ex.transform([np.rint(other).astype(np.uint8)]).float_descriptors()
+        return float(np.median(np.einsum("ij,ij->i", base, d)))
+    assert median_cosine(np.clip(img * 1.3, 0, 255)) > 0.999
+    assert median_cosine(np.clip(img * 0.7 + 30, 0, 255)) > 0.999
+    assert median_cosine(textured(6, np.s_[6:30, 30:60])) < 0.99  # other content does change them

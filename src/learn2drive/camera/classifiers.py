@@ -108,24 +108,28 @@ class IntersectionSVC(_KernelSVC):
 
 class PolynomialSVC(_KernelSVC):
     """Polynomial kernel SVM, k(a, b) = (gamma * a.b + coef0) ** degree; degree 3 is the thesis's cubic
-    SVM. ``gamma=None`` means 1 / (n_features * var(X)) (scikit-learn's "scale")."""
+    SVM. ``gamma=None`` means ``gamma_scale`` / (n_features * var(X)) (scikit-learn's "scale" times a
+    factor). Only gamma / coef0 shapes the kernel: (g a.b + c)^3 = c^3 ((g / c) a.b + 1)^3, and a kernel
+    scaled by c^3 is the same SVM with C scaled by c^3, so tuning gamma and C covers coef0 too."""
 
-    def __init__(self, *, degree: int = 3, gamma: float | None = None, coef0: float = 1.0, C: float = 1.0,
-                 class_weight=None):
+    def __init__(self, *, degree: int = 3, gamma: float | None = None, gamma_scale: float = 1.0, coef0: float = 1.0,
+                 C: float = 1.0, class_weight=None):
         self.degree = degree
         self.gamma = gamma
+        self.gamma_scale = gamma_scale
         self.coef0 = coef0
         self.C = C
         self.class_weight = class_weight
 
     def _check_params(self) -> None:
         super()._check_params()
-        if int(self.degree) < 1 or (self.gamma is not None and not self.gamma > 0):
-            raise ParameterError("degree must be >= 1 and gamma positive (or None)")
+        if int(self.degree) < 1 or (self.gamma is not None and not self.gamma > 0) or not self.gamma_scale > 0:
+            raise ParameterError("degree must be >= 1, gamma positive (or None) and gamma_scale positive")
 
     def _prepare(self, X) -> None:
         var = float(X.var())
-        self.gamma_ = float(self.gamma) if self.gamma is not None else 1.0 / (X.shape[1] * var if var > 0 else 1.0)
+        self.gamma_ = (float(self.gamma) if self.gamma is not None else
+                       float(self.gamma_scale) / (X.shape[1] * var if var > 0 else 1.0))
 
     def _kernel(self, A, B):
         A, B = np.ascontiguousarray(A, np.float32), np.ascontiguousarray(B, np.float32)
@@ -137,6 +141,28 @@ class PolynomialSVC(_KernelSVC):
             blk += self.coef0
             np.power(blk, int(self.degree), out=blk)
         return out
+
+
+class LibsvmCubicSVC(PolynomialSVC):
+    """The same polynomial kernel SVM, but scikit-learn's own ``SVC(kernel="poly")``: libsvm evaluates
+    the kernel pair by pair on the float64 vectors. Slow and memory-hungry at scale; the reference that
+    :class:`PolynomialSVC`'s precomputed float32-BLAS Gram is checked against on a subsample."""
+
+    def fit(self, X, y):
+        self._check_params()
+        X, y = check_X_y(X, y, dtype=np.float64)
+        self.classes_ = np.unique(y)
+        if len(self.classes_) != 2:
+            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
+        self._prepare(X)
+        self.svc_ = SVC(kernel="poly", degree=int(self.degree), gamma=self.gamma_, coef0=float(self.coef0), C=self.C,
+                        class_weight=self.class_weight, cache_size=500).fit(X, y)
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def decision_function(self, X) -> np.ndarray:
+        check_is_fitted(self, "svc_")
+        return self.svc_.decision_function(check_array(X, dtype=np.float64))
 
 
 def _intersection_spectrum(lam):
@@ -203,7 +229,7 @@ def intersection_map_error(X, *, sample_steps: int = 3, sample_interval: float =
 
 #: Named classifier presets (the thesis's five families). ``C`` values chosen on a held-out block of the
 #: training crops, never on the test crops.
-CLASSIFIERS = ("hik_map", "hik_exact", "cubic", "linear", "forest", "knn")
+CLASSIFIERS = ("hik_map", "hik_exact", "cubic", "cubic_libsvm", "linear", "forest", "knn")
 
 
 class LinearSVM(ClassifierMixin, BaseEstimator):
@@ -251,14 +277,17 @@ class LinearSVM(ClassifierMixin, BaseEstimator):
         return self.classes_[(self.decision_function(X) > 0).astype(int)]
 
 
-def make_classifier(name: str, *, seed: int = 0, C: float | None = None):
-    """A fresh classifier of one of :data:`CLASSIFIERS` (the feature vectors are pyramids of histograms)."""
+def make_classifier(name: str, *, seed: int = 0, C: float | None = None, gamma_scale: float = 1.0):
+    """A fresh classifier of one of :data:`CLASSIFIERS` (the feature vectors are pyramids of histograms);
+    ``gamma_scale`` multiplies the cubic SVM's default gamma (the other classifiers have none)."""
     if name == "hik_map":
         return Pipeline([("map", AdditiveIntersectionMap()), ("svm", LinearSVM(C=C or 1.0))])
     if name == "hik_exact":
         return IntersectionSVC(C=C or 1.0, class_weight="balanced")
     if name == "cubic":
-        return PolynomialSVC(degree=3, C=C or 1.0, class_weight="balanced")
+        return PolynomialSVC(degree=3, gamma_scale=gamma_scale, C=C or 1.0, class_weight="balanced")
+    if name == "cubic_libsvm":
+        return LibsvmCubicSVC(degree=3, gamma_scale=gamma_scale, C=C or 1.0, class_weight="balanced")
     if name == "linear":
         return LinearSVM(C=C or 1.0)
     if name == "forest":

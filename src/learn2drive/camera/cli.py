@@ -180,7 +180,6 @@ def run_figures(args) -> int:
 def run_train(args) -> int:
     from sklearn.pipeline import Pipeline
 
-    from learn2drive.camera.classifiers import make_classifier
     from learn2drive.camera.coding import PyramidCoder
     from learn2drive.camera.experiments import data_folders, encode, fit_codebook, load_split
 
@@ -190,8 +189,8 @@ def run_train(args) -> int:
     train = load_split(train_dir, cfg, mirror=cfg.mirror, progress=_progress("descriptors"))
     book = fit_codebook(train, cfg)
     X, _, _ = encode(train, [], cfg, codebook=book, cache=False)
-    clf = make_classifier(cfg.classifier, seed=cfg.seed, C=cfg.C).fit(X, train.labels)
-    pipe = Pipeline([("descriptors", cfg.extractor()), ("codebook", book), ("coding", PyramidCoder(coding=cfg.coding)),
+    clf = cfg.make_classifier().fit(X, train.labels)
+    pipe = Pipeline([("descriptors", cfg.extractor()), ("codebook", book), ("coding", PyramidCoder(coding=cfg.coding, power=cfg.power)),
                      ("classifier", clf)])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

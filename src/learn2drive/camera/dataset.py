@@ -69,15 +69,19 @@ def cache_dir() -> Path:
 
 
 def _key(paths, extractor: DescriptorExtractor) -> str:
-    """Cache key: the files (path, size, mtime) and the extractor's settings. Switches that are off
-    (None / False) are left out, so adding an optional setting keeps existing caches valid."""
+    """Cache key: the files (name and a digest of the bytes, in order) and the extractor's settings.
+    The bytes, not the modification times, so a data folder copied or unpacked again (same images,
+    new mtimes) keeps its cache; reading ~15,000 small crops for the digest takes well under a second.
+    Switches that are off (None / False) are left out, so adding an optional setting keeps existing
+    caches valid."""
     h = hashlib.sha256(b"upright grid")  # dense keypoints at angle 0 since this tag (older entries: -1)
     h.update(json.dumps({k: [float(x) for x in v] if isinstance(v, (tuple, list)) else v
                          for k, v in sorted(extractor.get_params().items())
                          if k != "descriptor" and v is not None and v is not False}, sort_keys=True).encode())
     for p in paths:
-        st = os.stat(p)
-        h.update(f"{os.path.realpath(p)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+        p = Path(p)  # a missing file is left to the extractor, which names it in its error
+        digest = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "missing"
+        h.update(f"{p.parent.name}/{p.name}\0{digest}\n".encode())
     return h.hexdigest()[:24]
 
 

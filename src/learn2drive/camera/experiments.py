@@ -41,6 +41,7 @@ class StudentConfig:
     power: float = 1.0  # 0.5: square-rooted (Hellinger) histograms
     classifier: str = "hik_map"
     C: float | None = None
+    gamma_scale: float = 1.0  # the cubic SVM's gamma is this times 1 / (5K * var X)
     mirror: bool = False  # add mirrored training crops (doubles the training set)
     codebook_descriptors: int = 300_000
     codebook_epochs: int = 20  # MiniBatchKMeans passes over the codebook descriptors
@@ -59,6 +60,7 @@ class StudentConfig:
     @property
     def label(self) -> str:
         c = "" if self.C is None else f", C={self.C:g}"
+        c += "" if self.gamma_scale == 1 else f", gamma x{self.gamma_scale:g}"
         m = ", +mirror" if self.mirror else ""
         p = "" if self.power == 1 else f", power {self.power:g}"
         return f"{self.classifier}, K={self.K}, {self.coding}{p}, {self.detector} {self.descriptor}{c}{m}"
@@ -77,12 +79,16 @@ class StudentConfig:
         return (self.detector, self.descriptor, tuple(self.sizes), self.mirror, self.K, self.coding, self.power,
                 self.codebook_descriptors, self.codebook_epochs, self.seed)
 
+    def make_classifier(self):
+        """A fresh, unfitted classifier of this configuration."""
+        return make_classifier(self.classifier, seed=self.seed, C=self.C, gamma_scale=self.gamma_scale)
+
     def pipeline(self) -> Pipeline:
         """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""
         return Pipeline([("descriptors", self.extractor()),
                          ("codebook", self.codebook()),
                          ("coding", PyramidCoder(coding=self.coding, power=self.power)),
-                         ("classifier", make_classifier(self.classifier, seed=self.seed, C=self.C))])
+                         ("classifier", self.make_classifier())])
 
 
 #: Table 5.1's classifiers, each at the thesis's three codebook sizes, all on one set of image vectors
@@ -93,12 +99,16 @@ TABLE_CLASSIFIERS = ("cubic", "hik_map", "linear", "forest", "knn")
 PRESETS: dict[str, StudentConfig] = {
     f"{clf}_{k}": StudentConfig(classifier=clf, K=k, power=0.5, codebook_epochs=20 if k < 5000 else 5)
     for k in THESIS_K for clf in TABLE_CLASSIFIERS if not (clf == "hik_map" and k == 5000)}
-#: "best": this project's reported configuration, chosen by 3-fold cross-validation on train/ only
-#: (contiguous blocks of each class, a crop and its mirror image always in the same fold; the test
-#: crops were not looked at): cubic SVM, K = 1000, square-rooted histograms, training crops plus their
-#: mirror images. CV mean per-class accuracy: 95.90 % plain, 96.07 % +mirror, 96.10 % square-rooted,
-#: 96.33 % both (linear SVM on the same vectors: 77-80 %).
-PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True)
+#: "best": this project's reported configuration, every choice by 3-fold cross-validation on train/
+#: only (:func:`grouped_folds`: contiguous blocks of numbered frames per class, a crop and its mirror
+#: image in the same fold; :func:`cv_cubic`; the test crops not looked at): cubic SVM, K = 1000,
+#: triangle coding, square-rooted histograms, training crops plus their mirror images, gamma 4 x the
+#: "scale" default, C = 1. CV mean per-class accuracy 96.40 % at gamma x1, C = 1; 97.41 % at gamma x4,
+#: C = 1 (the best of gamma x0.5-32, C = 0.03-10); power 0.3 / 0.7 / 1: 96.94 / 97.34 / 97.20 %;
+#: probabilistic coding 94.96 %; K = 2000 97.60 % at C = 3 (left out: it would break the end-to-end
+#: time and 6 GB memory budgets). On the test crops the tuned SVM scores *lower* (90.65 % vs 91.62 %
+#: at the defaults, seed 0): the GTI domain shift, reported as measured (benchmarks/README.md).
+PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, C=1.0, gamma_scale=4.0)
 
 
 @dataclasses.dataclass
@@ -237,7 +247,7 @@ class RunResult:
 
 def train_and_score(config: StudentConfig, X_train, y_train, X_test, test: SplitData) -> RunResult:
     """Fit ``config``'s classifier on image vectors and score it on the test split."""
-    clf = make_classifier(config.classifier, seed=config.seed, C=config.C)
+    clf = config.make_classifier()
     t = time.perf_counter()
     clf.fit(X_train, y_train)
     fit_s = time.perf_counter() - t
@@ -262,6 +272,63 @@ def balanced_subset(labels, n_per_class: int, *, seed: int = 0) -> np.ndarray:
             raise ParameterError(f"asked for {n_per_class} examples of class {c}, only {len(idx)} exist")
         out.append(rng.choice(idx, n_per_class, replace=False))
     return np.sort(np.concatenate(out))
+
+
+# ------------------------------------------------------------------------------ model selection (CV)
+
+
+def _natural_key(path) -> tuple:
+    """File names ordered as people count: "2.png" before "10.png" (the crops are numbered video frames)."""
+    import re
+
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", Path(path).name))
+
+
+def grouped_folds(crops: CropSet, n_folds: int = 3) -> np.ndarray:
+    """Fold index of every crop for cross-validation on ``train/`` alone: within each class and source
+    folder the distinct files, in numeric name order, are cut into ``n_folds`` contiguous blocks, so
+    neighbouring (near-duplicate) video frames share a fold, and a repeated path (a crop and its mirror
+    image) always lands in the fold of its original."""
+    if int(n_folds) < 2:
+        raise ParameterError(f"n_folds must be >= 2, got {n_folds}")
+    fold_of: dict[str, int] = {}
+    for label in np.unique(crops.labels):
+        for group in np.unique(crops.groups[crops.labels == label]):
+            names = sorted({str(p) for p, l, g in zip(crops.paths, crops.labels, crops.groups)
+                            if l == label and g == group}, key=_natural_key)
+            if len(names) < n_folds:
+                raise ParameterError(f"{group}: {len(names)} crops cannot fill {n_folds} folds")
+            fold_of.update({n: i * int(n_folds) // len(names) for i, n in enumerate(names)})
+    return np.array([fold_of[str(p)] for p in crops.paths], np.int64)
+
+
+def cv_cubic(X, y, folds, *, gamma_scales=(1.0,), Cs=(1.0,), score_rows=None) -> dict[tuple[float, float], float]:
+    """Mean per-class accuracy of the cubic SVM (:class:`PolynomialSVC` as :func:`make_classifier`
+    builds it), averaged over the folds, for every (gamma_scale, C): each fold's dot products are
+    computed once and shared by the whole grid. ``score_rows`` (bool per row): which held-out rows are
+    scored (e.g. the originals, not their mirror images); all held-out rows when None."""
+    from sklearn.svm import SVC
+
+    X, y, folds = np.ascontiguousarray(X, np.float32), np.asarray(y), np.asarray(folds)
+    score_rows = np.ones(len(y), bool) if score_rows is None else np.asarray(score_rows, bool)
+    sums = {(float(g), float(c)): 0.0 for g in gamma_scales for c in Cs}
+    fold_ids = np.unique(folds)
+    for f in fold_ids:
+        tr, va = np.flatnonzero(folds != f), np.flatnonzero((folds == f) & score_rows)
+        Xtr = X[tr]
+        base = 1.0 / (X.shape[1] * float(Xtr.var()))
+        dots_tr, dots_va = Xtr @ Xtr.T, X[va] @ Xtr.T
+        for g in gamma_scales:
+            K_tr, K_va = dots_tr.astype(np.float64), dots_va.astype(np.float64)
+            for K in (K_tr, K_va):  # in place: one float64 matrix per part
+                K *= g * base
+                K += 1.0
+                np.power(K, 3, out=K)
+            for c in Cs:
+                svc = SVC(kernel="precomputed", C=float(c), class_weight="balanced", cache_size=200).fit(K_tr, y[tr])
+                sums[(float(g), float(c))] += Score.of(y[va], svc.predict(K_va)).mean
+            del K_tr, K_va
+    return {k: v / len(fold_ids) for k, v in sums.items()}
 
 
 # ----------------------------------------------------------------------------------------- Table 5.1
@@ -388,7 +455,7 @@ def segment_size_curve(train_dir, test_dir, config: StudentConfig, *, sizes=(8, 
     train = load_split(train_dir, config, mirror=config.mirror)
     tests = [load_split(test_dir, config, source_size=s if s < 64 else None) for s in sizes]
     Xtr, Xtests, _ = encode(train, tests, config)
-    clf = make_classifier(config.classifier, seed=config.seed, C=config.C).fit(Xtr, train.labels)
+    clf = config.make_classifier().fit(Xtr, train.labels)
     runs = []
     for i, (s, test, Xte) in enumerate(zip(sizes, tests, Xtests)):
         t = time.perf_counter()
@@ -442,11 +509,15 @@ def data_folders(data_root) -> tuple[Path, Path]:
 
 def map_vs_exact(train_dir, test_dir, config: StudentConfig, *, n_per_class: int = 1000,
                  names: tuple[str, ...] = ("hik_map", "hik_exact")) -> tuple[RunResult, ...]:
-    """The explicit intersection map + linear SVM against the exact intersection-kernel SVM (and any
-    other ``names``), all trained on the same class-balanced subsample (the exact SVM's O(n^2) Gram
-    matrix limits its size)."""
+    """Scalable classifiers against exact kernel SVMs (the explicit intersection map + linear SVM vs the
+    exact intersection-kernel SVM; the blocked-Gram cubic SVM vs scikit-learn's ``SVC(kernel="poly")``,
+    "cubic_libsvm"), all trained on the same class-balanced subsample of ``config``'s vectors (the exact
+    SVMs' O(n^2) kernels limit its size). ``config``'s C and gamma apply to the cubic SVMs; the
+    intersection-kernel ones keep their default C."""
     train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
     Xtr, (Xte,), _ = encode(train, [test], config)
     idx = balanced_subset(train.labels, n_per_class, seed=config.seed)
-    return tuple(train_and_score(dataclasses.replace(config, classifier=name), Xtr[idx], train.labels[idx], Xte, test)
-                 for name in names)
+
+    def variant(name: str) -> StudentConfig:
+        return dataclasses.replace(config, classifier=name, **({} if name.startswith("cubic") else {"C": None}))
+    return tuple(train_and_score(variant(name), Xtr[idx], train.labels[idx], Xte, test) for name in names)

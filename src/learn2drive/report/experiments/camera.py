@@ -174,28 +174,38 @@ register(Experiment(
 
 
 def exact_params(quick: bool) -> dict:
-    return {"preset": "cubic_1000", "n_per_class": 250 if quick else 1000}
+    """The best configuration's vectors (and its C and gamma) on a class-balanced subsample."""
+    return {"preset": "linear_100" if quick else "best", "n_per_class": 250 if quick else 1000}
+
+
+#: (scalable classifier, the exact kernel SVM it stands in for) on the same subsample.
+EXACT_PAIRS = (("cubic", "cubic_libsvm"), ("hik_map", "hik_exact"))
 
 
 def run_map_vs_exact(data, out: Path, seed: int, quick: bool) -> Outcome:
-    """The scalable classifiers against the exact intersection-kernel SVM on one subsample."""
+    """The scalable classifiers against exact kernel SVMs on one subsample: our cubic SVM (libsvm on a
+    precomputed Gram from float32 BLAS blocks) against scikit-learn's own ``SVC(kernel="poly")``
+    evaluating the same kernel itself, and the explicit intersection map + linear SVM against the
+    exact intersection-kernel SVM."""
     from learn2drive.camera.experiments import PRESETS, map_vs_exact
 
     p = exact_params(quick)
     cfg = dataclasses.replace(PRESETS[p["preset"]], seed=seed)
-    names = ("hik_exact", "hik_map", "cubic")
+    names = tuple(n for pair in EXACT_PAIRS for n in pair)
     runs = dict(zip(names, map_vs_exact(*_folders(data), cfg, n_per_class=p["n_per_class"], names=names)))
-    exact = runs["hik_exact"].score.mean
     metrics = {f"{n}_mean": 100 * r.score.mean for n, r in runs.items()}
     metrics.update({f"{n}_fit_s": r.fit_s for n, r in runs.items()})
-    metrics.update({f"{n}_minus_exact_points": 100 * (r.score.mean - exact) for n, r in runs.items() if n != "hik_exact"})
-    rows = [[n, 100 * r.score.car, 100 * r.score.noncar, 100 * r.score.mean, r.n_train, r.fit_s] for n, r in runs.items()]
+    metrics.update({f"{fast}_minus_{exact}_points": 100 * (runs[fast].score.mean - runs[exact].score.mean)
+                    for fast, exact in EXACT_PAIRS})
+    rows = [[n, 100 * r.score.car, 100 * r.score.noncar, 100 * r.score.mean, r.n_train, r.fit_s, r.predict_s]
+            for n, r in runs.items()]
     return Outcome(metrics=metrics,
                    tables=[Table(f"same {2 * p['n_per_class']} training vectors ({cfg.label})",
-                                 ["classifier", "car %", "non-car %", "mean %", "n train", "fit s"], rows)],
+                                 ["classifier", "car %", "non-car %", "mean %", "n train", "fit s", "predict s"], rows)],
                    data=_used(data),
-                   notes=["target: the intersection map + linear SVM and the cubic SVM within 1 point of the exact "
-                          "intersection-kernel SVM"])
+                   notes=["target: each scalable classifier within 1 point of its exact kernel SVM "
+                          "(cubic vs scikit-learn's SVC(kernel='poly') with the same degree, gamma, coef0 and C; "
+                          "intersection map + linear SVM vs the exact intersection-kernel SVM)"])
 
 
 register(Experiment(
