@@ -116,18 +116,20 @@ def _int_pow(x, x2, x4, x8, m, one):
 
 @njit(cache=True, inline="always")
 def _pow_below(x, lo, hi, one):
-    """A lower bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole: the smaller of the two powers."""
+    """A lower bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole, ``hi - lo <= 1``: the smaller of
+    the two powers, ``x^lo min(1, x)``."""
     x2 = x * x
     x4 = x2 * x2
-    return min(_int_pow(x, x2, x4, x4 * x4, lo, one), _int_pow(x, x2, x4, x4 * x4, hi, one))
+    return _int_pow(x, x2, x4, x4 * x4, lo, one) * (min(one, x) if hi > lo else one)
 
 
 @njit(cache=True, inline="always")
 def _pow_above(x, lo, hi, one):
-    """An upper bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole: the larger of the two powers."""
+    """An upper bound of ``x ** e`` (x >= 0) for ``lo <= e <= hi`` whole, ``hi - lo <= 1``: the larger of
+    the two powers, ``x^lo max(1, x)``."""
     x2 = x * x
     x4 = x2 * x2
-    return max(_int_pow(x, x2, x4, x4 * x4, lo, one), _int_pow(x, x2, x4, x4 * x4, hi, one))
+    return _int_pow(x, x2, x4, x4 * x4, lo, one) * (max(one, x) if hi > lo else one)
 
 
 @njit(cache=True, inline="always")
