@@ -110,6 +110,21 @@ def test_patches_without_pairs_score_empty():
     assert np.isnan(got[[0, 1, 3]]).all() and np.isfinite(got[2])
 
 
+def test_vectorized_powers_equal_pow_bit_for_bit():
+    # point_penalty and powered take a branch-free path for exponents in eighths: same bits as _pow
+    rng = np.random.default_rng(18)
+    points = rng.normal(0, 0.3, (50, 6))
+    points[::4, 4:] = 0.0
+    points[::7, 4:] = rng.uniform(1, 40, (len(points[::7]), 2))
+    for e1, e2 in [(1 / 8, 8.0), (0.25, 0.625), (1.0, 3.875), (7 / 8, 2.0), (0.3, 1.5), (8.5 / 8, 0.97)]:
+        a = np.array([0, 1, 0, 1, 0, 1, 0.07, e1, 0.2, e2])
+        want = [0.07 * _kernel._pow(abs(r), e1) + 0.2 * _kernel._pow(abs(p), e2) for r, p in points[:, 4:]]
+        np.testing.assert_array_equal(_kernel.point_penalty(points, a), want)
+        x = np.abs(points[:, 4]).astype(np.float32)
+        want = np.array([_kernel._pow(float(v), e1) for v in x], dtype=np.float32)
+        np.testing.assert_array_equal(_kernel.powered(x, e1), want)
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_whole_exponent_bounds_bracket_the_power(dtype):
     one = dtype(1.0)

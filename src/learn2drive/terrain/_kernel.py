@@ -97,13 +97,37 @@ def _weighted_sum(heap, count, upsilon, empty):
     return total
 
 
+@njit(cache=True, inline="always")
+def _pow_eighths(x, whole, m4, m2, m1):
+    """:func:`_pow` bit for bit for an exponent of ``whole + (4 m4 + 2 m2 + m1) / 8``, without branches
+    on x (the same products in the same order; the ones skipped there are products by 1 here), so a
+    loop calling it vectorizes."""
+    r = 1.0
+    for k in range(8):
+        r *= x if whole > k else 1.0
+    s = np.sqrt(x)
+    f = np.sqrt(s)
+    r *= s if m4 else 1.0
+    r *= f if m2 else 1.0
+    r *= np.sqrt(f) if m1 else 1.0
+    return r
+
+
 @njit(cache=True, parallel=True)
 def point_penalty(points, a):
     """Per point ``a7 |roll_rate|^a8 + a9 |pitch_rate|^a10`` (the last two terms of eq. 3.4)."""
     n = points.shape[0]
     out = np.empty(n)
-    for i in prange(n):
-        out[i] = a[6] * _pow(abs(points[i, 4]), a[7]) + a[8] * _pow(abs(points[i, 5]), a[9])
+    e8, e10 = a[7] * 8.0, a[9] * 8.0
+    if 0.0 < e8 <= 64.0 and e8 == np.floor(e8) and 0.0 < e10 <= 64.0 and e10 == np.floor(e10):
+        m8, m10 = int(e8), int(e10)
+        w8, w10 = m8 >> 3, m10 >> 3
+        for i in prange(n):
+            out[i] = (a[6] * _pow_eighths(abs(points[i, 4]), w8, m8 & 4, m8 & 2, m8 & 1)
+                      + a[8] * _pow_eighths(abs(points[i, 5]), w10, m10 & 4, m10 & 2, m10 & 1))
+    else:
+        for i in prange(n):
+            out[i] = a[6] * _pow(abs(points[i, 4]), a[7]) + a[8] * _pow(abs(points[i, 5]), a[9])
     return out
 
 
@@ -356,8 +380,14 @@ def build_pairs(points, offsets, max_dxy=np.inf):
 def powered(x, exponent):
     """``x ** exponent`` element-wise into float32: one term of eq. 3.4 with a unit coefficient."""
     out = np.empty(len(x), np.float32)
-    for i in prange(len(x)):
-        out[i] = _pow(np.float64(x[i]), exponent)
+    e = exponent * 8.0
+    if 0.0 < e <= 64.0 and e == np.floor(e):
+        m = int(e)
+        for i in prange(len(x)):
+            out[i] = _pow_eighths(np.float64(x[i]), m >> 3, m & 4, m & 2, m & 1)
+    else:
+        for i in prange(len(x)):
+            out[i] = _pow(np.float64(x[i]), exponent)
     return out
 
 
