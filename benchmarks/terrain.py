@@ -4,7 +4,8 @@
    1,176,375) with the numba kernel (``decision_function``) on one thread and on all threads, against
    the plain numpy pairwise version (``_kernel.patch_scores_numpy``: full N x N matrices, full sort)
    and a leaner plain numpy version that computes the strict lower triangle only, on the same patches
-   in the same run; wall and CPU seconds. Targets: at least 30x faster, whole scoring < 10 s.
+   in the same run; wall and CPU seconds; with the fitted parameters and again with the thesis's
+   starting ones. Targets: at least 30x faster, whole scoring < 10 s.
 2. ``fit``: one full coordinate-descent fit (6 sweeps, all 13 parameters) on about 0.9 million
    training points (the thesis's 887,878). Target: under 5 minutes on 2 cores.
 
@@ -72,6 +73,43 @@ def patch_scores_numpy_triangle(points, offsets, a, upsilon, omega):
     return out
 
 
+def score_timings(label: str, clf, test: TerrainDataset, threads: int, repeat: int) -> dict:
+    """Score ``test`` with ``clf``'s parameters: numba on 1 and on all threads, both plain numpy
+    versions once; print the rows and the ratios, return them for the JSON."""
+    theta = clf.theta_ if hasattr(clf, "theta_") else np.r_[clf.a, clf.upsilon, clf.omega]
+    a, ups, omega = np.ascontiguousarray(theta[:10], dtype=np.float64), float(theta[10]), int(round(theta[11]))
+    clf.decision_function(test.take(slice(0, 10)))  # compiled outside the timings
+    numba.set_num_threads(1)
+    one_wall, one_cpu, _ = timed(lambda: clf.decision_function(test), repeat)
+    numba.set_num_threads(threads)
+    all_wall, all_cpu, _ = timed(lambda: clf.decision_function(test), repeat)
+    numpy_wall, numpy_cpu, ref = timed(lambda: _kernel.patch_scores_numpy(test.points, test.offsets, a, ups, omega), 1)
+    tri_wall, tri_cpu, tri = timed(lambda: patch_scores_numpy_triangle(test.points, test.offsets, a, ups, omega), 1)
+    got = _kernel.patch_scores(test.points, test.offsets, a, ups, omega, np.inf, np.nan)
+    same = bool(np.allclose(got, ref, rtol=1e-9, atol=1e-12) and np.allclose(got, tri, rtol=1e-9, atol=1e-12))
+    rows = [
+        ("score: numba kernel, 1 thread", one_wall, one_cpu),
+        (f"score: numba kernel, {threads} threads", all_wall, all_cpu),
+        ("score: plain numpy pairwise (N x N)", numpy_wall, numpy_cpu),
+        ("score: plain numpy, lower triangle only", tri_wall, tri_cpu),
+    ]
+    print(f"\n{label} parameters (omega {omega}; load average {os.getloadavg()[0]:.1f})")
+    print(f"{'step':44s} {'wall s':>8s} {'CPU s':>8s} {'points/s (wall)':>16s}")
+    for name, w, c in rows:
+        print(f"{name:44s} {w:8.3f} {c:8.3f} {test.n_points / w:16,.0f}")
+    ratios = {"1_thread_vs_numpy": numpy_wall / one_wall, f"{threads}_threads_vs_numpy": numpy_wall / all_wall,
+              "1_thread_vs_numpy_triangle": tri_wall / one_wall,
+              f"{threads}_threads_vs_numpy_triangle": tri_wall / all_wall,
+              "1_thread_vs_numpy_cpu": numpy_cpu / one_cpu}
+    print("numba vs numpy (wall): " + ", ".join(f"{k} {v:.1f}x" for k, v in ratios.items())
+          + f" (target >= 30x); same scores: {same}; scoring {'<' if all_wall < 10 else '>='} 10 s")
+    return {"numba_1_thread_s": one_wall, "numba_1_thread_cpu_s": one_cpu, "numba_all_threads_s": all_wall,
+            "numba_all_threads_cpu_s": all_cpu, "numpy_s": numpy_wall, "numpy_cpu_s": numpy_cpu,
+            "numpy_triangle_s": tri_wall, "numpy_triangle_cpu_s": tri_cpu, "ratios": ratios,
+            "numba_points_per_s": test.n_points / all_wall, "numpy_points_per_s": test.n_points / numpy_wall,
+            "same_scores": same, "load_average": os.getloadavg()[0]}
+
+
 def timed(fn, repeat):
     """Best wall and best CPU seconds of ``repeat`` calls, and the last result."""
     wall, cpu = [], []
@@ -112,39 +150,15 @@ def main() -> None:
     pairs = int(np.sum(train.patch_sizes * (train.patch_sizes - 1) // 2))
 
     # -- score ---------------------------------------------------------------------------------
-    theta = clf.theta_
-    a, ups, omega = np.ascontiguousarray(theta[:10]), float(theta[10]), clf.omega_
-    clf.decision_function(test.take(slice(0, 10)))
     threads = numba.config.NUMBA_NUM_THREADS
-    numba.set_num_threads(1)
-    one_wall, one_cpu, _ = timed(lambda: clf.decision_function(test), args.repeat)
-    numba.set_num_threads(threads)
-    all_wall, all_cpu, score = timed(lambda: clf.decision_function(test), args.repeat)
-    numpy_wall, numpy_cpu, ref = timed(lambda: _kernel.patch_scores_numpy(test.points, test.offsets, a, ups, omega), 1)
-    tri_wall, tri_cpu, tri = timed(lambda: patch_scores_numpy_triangle(test.points, test.offsets, a, ups, omega), 1)
-    got = _kernel.patch_scores(test.points, test.offsets, a, ups, omega, np.inf, np.nan)
-    same = bool(np.allclose(got, ref, rtol=1e-9, atol=1e-12) and np.allclose(got, tri, rtol=1e-9, atol=1e-12))
-    truth = test.labels(args.threshold)
-    pred = score > clf.mu_
-
-    rows = [
-        ("score: numba kernel, 1 thread", one_wall, one_cpu),
-        (f"score: numba kernel, {threads} threads", all_wall, all_cpu),
-        ("score: plain numpy pairwise (N x N)", numpy_wall, numpy_cpu),
-        ("score: plain numpy, lower triangle only", tri_wall, tri_cpu),
-    ]
     print(f"test: {len(test)} events, {test.n_points:,} points; train: {len(train)} events, {train.n_points:,} "
           f"points, {pairs:,} pairs; {os.cpu_count()} cores, numba {numba.__version__}, "
           f"{threads} threads; load average {os.getloadavg()[0]:.1f}")
-    print(f"{'step':44s} {'wall s':>8s} {'CPU s':>8s} {'points/s (wall)':>16s}")
-    for name, w, c in rows:
-        print(f"{name:44s} {w:8.3f} {c:8.3f} {test.n_points / w:16,.0f}")
-    ratios = {"1_thread_vs_numpy": numpy_wall / one_wall, f"{threads}_threads_vs_numpy": numpy_wall / all_wall,
-              "1_thread_vs_numpy_triangle": tri_wall / one_wall,
-              f"{threads}_threads_vs_numpy_triangle": tri_wall / all_wall,
-              "1_thread_vs_numpy_cpu": numpy_cpu / one_cpu}
-    print("numba vs numpy (wall): " + ", ".join(f"{k} {v:.1f}x" for k, v in ratios.items())
-          + f" (target >= 30x); same scores: {same}; scoring {'<' if all_wall < 10 else '>='} 10 s")
+    fitted = score_timings("fitted", clf, test, threads, args.repeat)
+    start = score_timings("thesis start", RoughnessClassifier(), test, threads, args.repeat)
+    score = clf.decision_function(test)
+    truth = test.labels(args.threshold)
+    pred = score > clf.mu_
     if fit_s is not None:
         print(f"fit: {fit_s:.1f} s = {fit_s / 60:.2f} min (target < 5 min), {train.n_points / fit_s:,.0f} points/s; "
               f"TP - 5 FP = {clf.objective_:.3f} on train; on test TP {pred[truth].mean():.3f}, "
@@ -156,11 +170,9 @@ def main() -> None:
         "data": {"train": args.train or "synthetic seed 1", "test": args.test or "synthetic seed 2",
                  "test_events": len(test), "test_points": test.n_points, "train_events": len(train),
                  "train_points": train.n_points, "train_pairs": pairs},
-        "score": {"numba_1_thread_s": one_wall, "numba_1_thread_cpu_s": one_cpu, "numba_all_threads_s": all_wall,
-                  "numba_all_threads_cpu_s": all_cpu, "numpy_s": numpy_wall, "numpy_cpu_s": numpy_cpu,
-                  "numpy_triangle_s": tri_wall, "numpy_triangle_cpu_s": tri_cpu, "ratios": ratios,
-                  "numba_points_per_s": test.n_points / all_wall, "numpy_points_per_s": test.n_points / numpy_wall,
-                  "same_scores": same, "params": clf.learned_parameters()},
+        "score": dict(fitted, params=clf.learned_parameters()),
+        "score_thesis_start": dict(start, params={k: RoughnessClassifier().get_params()[k]
+                                                  for k in ("a", "upsilon", "omega", "zeta")}),
         "fit": None if fit_s is None else {"seconds": fit_s, "sweeps": args.sweeps, "objective_train": clf.objective_,
                                            "params": clf.learned_parameters()},
     }
