@@ -88,7 +88,13 @@ def _weighted_sum(heap, count, upsilon, empty):
     if count == 0:
         return empty
     w = heap[:count]
-    w.sort()
+    for i in range(1, count):  # insertion sort: short, and the heap is half ordered already
+        v = w[i]
+        j = i
+        while j > 0 and w[j - 1] > v:
+            w[j] = w[j - 1]
+            j -= 1
+        w[j] = v
     total = 0.0
     weight = 1.0
     for i in range(count):
