@@ -196,10 +196,11 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     every pair in float32 (each power bounded by the whole powers around it; the coordinates taken
     relative to the patch's first point; a slack covers the rounding, see ``_F32_SLACK``); (2) the
     heap seeded with the exact Delta of the best pair of each of the omega points whose best U is
-    largest, so its minimum starts high; (3) the exact Delta (:func:`_delta`) of every other pair whose
-    U beats the heap's minimum, point by point in falling order of their best U. Every kept value is
-    an exact Delta, so the scores do not depend on the pruning (bit for bit). Patches are handed out
-    in chunks, each with its scratch arrays allocated once."""
+    largest (a short insertion-sorted list), so its minimum starts high; (3) the exact Delta (:func:`_delta`) of every other pair whose
+    U beats the heap's minimum, first those omega points in falling order of their best U, stopping at
+    the first whose best U cannot enter (nor then can any other point's), else all other points. Every
+    kept value is an exact Delta, so the scores do not depend on the pruning (bit for bit). Patches are
+    handed out in chunks, each with its scratch arrays allocated once."""
     n_patches = len(offsets) - 1
     penalty = point_penalty(points, a)
     out = np.empty(n_patches)
@@ -220,6 +221,7 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
         best_d = np.zeros(stride, np.int64)
         owners = np.empty(max_n, np.int64)
         ranked = np.empty(max_n, np.float32)  # best[owners[j]]
+        unlisted = np.ones(max_n, np.bool_)
         soa = np.empty((5, stride + max_n), np.float32)  # columns relative to the first point, wrapped
         xs, ys, zs, ts, ps = soa[0], soa[1], soa[2], soa[3], soa[4]
         for k in range(chunk * n_patches // n_chunks, (chunk + 1) * n_patches // n_chunks):
@@ -271,21 +273,29 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                     if row[i] > best[i]:
                         best[i] = row[i]
                         best_d[i] = d
-            for i in range(n):  # the points in falling order of their best bound (insertion sort)
+            # the omega points of largest best bound, in falling order (insertion into a short list);
+            # the others come after them, in any order
+            listed = min(omega, n)
+            kept = 0
+            for i in range(n):
                 v = best[i]
-                j = i
+                if kept == listed:
+                    if not v > ranked[listed - 1]:
+                        continue
+                    kept -= 1
+                j = kept
                 while j > 0 and ranked[j - 1] < v:
                     ranked[j] = ranked[j - 1]
                     owners[j] = owners[j - 1]
                     j -= 1
                 ranked[j] = v
                 owners[j] = i
+                kept += 1
             count = 0
             floor = -np.inf  # what a pair must beat to enter: the heap's minimum once it is full
-            for j in range(min(omega, n)):
+            for j in range(listed):
                 i = owners[j]
-                m = ranked[j]
-                if not m > floor:
+                if not ranked[j] > floor:
                     break
                 d = best_d[i]
                 bound[d, i] = -np.inf  # scored: not again
@@ -293,9 +303,11 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                 count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
                 if count == omega:
                     floor = heap[0]
-            for j in range(n):
+            rest = listed < n
+            for j in range(listed):
                 if not ranked[j] > floor:
-                    break  # the later points' pairs cannot enter either
+                    rest = False  # nor can any point not listed (their best is at most ranked[-1])
+                    break
                 i = owners[j]
                 for d in range(1, half + 1):
                     if bound[d, i] > floor:
@@ -303,6 +315,19 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                         count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
                         if count == omega:
                             floor = heap[0]
+            if rest:
+                for j in range(listed):
+                    unlisted[owners[j]] = False
+                for i in range(n):
+                    if unlisted[i] and best[i] > floor:
+                        for d in range(1, half + 1):
+                            if bound[d, i] > floor:
+                                c = i + d if i + d < n else i + d - n
+                                count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
+                                if count == omega:
+                                    floor = heap[0]
+                for j in range(listed):
+                    unlisted[owners[j]] = True
             out[k] = _weighted_sum(heap, count, upsilon, empty)
     return out
 
