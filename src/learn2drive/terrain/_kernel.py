@@ -196,11 +196,12 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     every pair in float32 (each power bounded by the whole powers around it; the coordinates taken
     relative to the patch's first point; a slack covers the rounding, see ``_F32_SLACK``); (2) the
     heap seeded with the exact Delta of the best pair of each of the omega points whose best U is
-    largest (a short insertion-sorted list), so its minimum starts high; (3) the exact Delta (:func:`_delta`) of every other pair whose
-    U beats the heap's minimum, first those omega points in falling order of their best U, stopping at
-    the first whose best U cannot enter (nor then can any other point's), else all other points. Every
-    kept value is an exact Delta, so the scores do not depend on the pruning (bit for bit). Patches are
-    handed out in chunks, each with its scratch arrays allocated once."""
+    largest (a short insertion-sorted list), so its minimum starts high; (3) the exact Delta
+    (:func:`_delta`) of every other pair whose U beats the heap's minimum: first those omega points in
+    falling order of their best U, stopping at the first whose best U cannot enter (nor then can any
+    other point's), else all other points after them. Every kept value is an exact Delta, so the
+    scores do not depend on the pruning (bit for bit). Patches are handed out in chunks, each with its
+    scratch arrays allocated once."""
     n_patches = len(offsets) - 1
     penalty = point_penalty(points, a)
     out = np.empty(n_patches)
