@@ -264,3 +264,21 @@ def test_subsample_is_seeded_and_bounded():
     a, b = data.subsample(10, seed=3), data.subsample(10, seed=3)
     np.testing.assert_array_equal(a.points, b.points)
     assert (a.patch_sizes == np.minimum(data.patch_sizes, 10)).all()
+
+
+def test_restarts_keep_the_best_training_objective_of_plain_fits():
+    from learn2drive.terrain.classifier import fit_best_of
+
+    data = synthetic_events(4, n=80, n_points=20)
+    seeds = (3, 4)
+    plain = [RoughnessClassifier(n_sweeps=1, random_state=s).fit(data) for s in seeds]
+    best = fit_best_of(RoughnessClassifier(n_sweeps=1), data, seeds)
+    # each restart is exactly the plain fit from that seed (one shared pair cache changes nothing)
+    assert [(s, o) for s, o, _ in best.restarts_] == [(s, m.objective_) for s, m in zip(seeds, plain)]
+    top = max(m.objective_ for m in plain)
+    assert best.objective_ == top
+    winner = next(m for m in plain if m.random_state == best.random_state)
+    np.testing.assert_array_equal(best.theta_, winner.theta_)
+    assert best.mu_ == winner.mu_
+    with pytest.raises(ParameterError):
+        fit_best_of(RoughnessClassifier(n_sweeps=1), data, [])

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.stats import rankdata
-from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.base import BaseEstimator, ClassifierMixin, clone
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.terrain import _kernel
@@ -255,6 +255,27 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
         out["omega"] = int(round(theta[_OMEGA]))
         out["mu"] = self._mu()
         return out
+
+
+def fit_best_of(model: _PairwiseRoughness, X: TerrainDataset, seeds, y=None) -> _PairwiseRoughness:
+    """Restarts: fit a clone of ``model`` for each ``random_state`` in ``seeds`` (the order in which
+    each sweep visits the parameters) and return the one with the highest training objective, ties
+    broken by the training ROC area -- chosen on ``X`` alone. The pairs are built once for all.
+    ``restarts_`` of the winner lists (seed, objective, ROC area) of every restart."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ParameterError("fit_best_of needs at least one seed")
+    data, truth = model._fit_inputs(X, y)
+    pairs = _kernel.PairTerms(data.points, data.offsets, float(model._max_dxy))
+    best, best_key, tried = None, None, []
+    for seed in seeds:
+        fitted = clone(model).set_params(random_state=seed)._fit_pairs(data, truth, pairs, warm_start=False)
+        area = best_threshold(fitted.decision_function(X), truth, fitted.lam, best_cut=True)[4]
+        tried.append((seed, float(fitted.objective_), float(area)))
+        if best_key is None or (fitted.objective_, area) > best_key:
+            best, best_key = fitted, (fitted.objective_, area)
+    best.restarts_ = tried
+    return best
 
 
 class RoughnessClassifier(_PairwiseRoughness):

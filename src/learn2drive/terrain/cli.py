@@ -88,7 +88,7 @@ def register(sub) -> None:
     fit.add_argument("--threshold", type=float, default=0.02, help="positives: ruggedness >= this (G/mph)")
     fit.add_argument("--sweeps", type=int, default=6)
     fit.add_argument("--seed", type=int, default=0)
-    fit.add_argument("--max-points", type=int, default=48, help="points per patch at most (seeded draw)")
+    fit.add_argument("--max-points", type=int, default=48, help="points per patch at most (seeded draw); 0: all")
     fit.add_argument("--out", required=True, help="model JSON to write")
     fit.set_defaults(func=run_fit)
 
@@ -96,7 +96,7 @@ def register(sub) -> None:
     sc.add_argument("model")
     sc.add_argument("dataset")
     sc.add_argument("--threshold", type=float, default=0.02)
-    sc.add_argument("--max-points", type=int, default=48)
+    sc.add_argument("--max-points", type=int, default=48, help="0: every point")
     sc.add_argument("--json", action="store_true")
     sc.set_defaults(func=run_score)
 
@@ -107,10 +107,14 @@ def register(sub) -> None:
     exp.add_argument("--test", default=default["test"], help="ROUTE:MILES:SEED, or a dataset .npz from 'label'")
     exp.add_argument("--lasers", type=int, default=ex.THESIS_EXPERIMENT["lasers"])
     exp.add_argument("--threshold", type=float, default=0.02)
-    exp.add_argument("--sweeps", type=int, default=6)
-    exp.add_argument("--seed", type=int, default=0)
-    exp.add_argument("--max-points", type=int, default=48)
-    exp.add_argument("--radius", type=float, default=0.30)
+    exp.add_argument("--sweeps", type=int, default=ex.THESIS_EXPERIMENT["sweeps"])
+    exp.add_argument("--restarts", type=int, default=ex.THESIS_EXPERIMENT["restarts"],
+                     help="fit each model from this many visiting orders (seeds --seed ...), keep its best on train")
+    exp.add_argument("--seed", type=int, default=ex.THESIS_EXPERIMENT["fit_seed"])
+    exp.add_argument("--max-points", type=int, default=ex.THESIS_EXPERIMENT["max_points"] or 0,
+                     help="points per patch at most (seeded draw); 0 keeps every point")
+    exp.add_argument("--radius", type=float, default=ex.THESIS_EXPERIMENT["radius"],
+                     help="patch radius around each rear wheel's track (m)")
     exp.add_argument("--event-length", type=float, default=1.5)
     exp.add_argument("--no-online", action="store_true", help="skip the online-learning run")
     exp.add_argument("--out", required=True)
@@ -135,7 +139,7 @@ def run_label(args) -> int:
 
 
 def _load(path, max_points: int, seed: int) -> TerrainDataset:
-    return TerrainDataset.load(path).subsample(max_points, seed=seed)
+    return ex.thin(TerrainDataset.load(path), max_points or None, seed)
 
 
 def run_fit(args) -> int:
@@ -182,8 +186,11 @@ def _stretch(spec: str, args, out: Path) -> ex.Stretch:
         raise ParameterError(f"stretch must be ROUTE:MILES:SEED or a .npz dataset, not {spec!r}") from None
     name = f"{route}-{miles:g}mi-seed{seed}"
     if (out / f"{name}.npz").exists() and (out / f"{name}-road.npz").exists():
-        _say(f"reusing {out / name}.npz")
-        return ex.Stretch.load(out, name)
+        stretch = ex.Stretch.load(out, name)
+        if stretch.dataset.meta.get("radius_m") == args.radius:
+            _say(f"reusing {out / name}.npz")
+            return stretch
+        _say(f"{out / name}.npz was labelled with radius {stretch.dataset.meta.get('radius_m')} m: labelling again")
     bar = _Bar(f"{name}")
     stretch = ex.prepare_stretch(route, miles, seed, lasers=args.lasers, config=_label_config(args),
                                  progress=lambda f, stage: bar(round(100 * f), 100))
@@ -198,20 +205,20 @@ def run_experiment(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     threshold = _threshold(args)
     train_s, test_s = _stretch(args.train, args, out), _stretch(args.test, args, out)
-    train = train_s.dataset.subsample(args.max_points, seed=args.seed)
-    test = test_s.dataset.subsample(args.max_points, seed=args.seed)
+    train, test = (ex.thin(s.dataset, args.max_points or None, args.seed) for s in (train_s, test_s))
     _say(f"train {train_s.name}: {len(train)} events, {train.n_points} points, {int(train.labels(threshold).sum())} "
          f"positive; test {test_s.name}: {len(test)} events, {test.n_points} points, "
          f"{int(test.labels(threshold).sum())} positive")
     results = {"train": train_s.name, "test": test_s.name, "threshold_g_per_mph": args.threshold,
-               "max_points_per_patch": args.max_points}
+               "max_points_per_patch": args.max_points, "radius_m": args.radius, "sweeps": args.sweeps,
+               "restarts": args.restarts}
 
     drift = ex.z_drift(test, seed=args.seed)
     figures.fig_3_3(drift).savefig(out / "fig_3_3.png", dpi=120)
     results["fig_3_3"] = dataclasses.asdict(drift)
 
     t0 = time.perf_counter()
-    models = ex.fit_models(train, seed=args.seed, n_sweeps=args.sweeps, threshold=threshold,
+    models = ex.fit_models(train, seed=args.seed, n_sweeps=args.sweeps, restarts=args.restarts, threshold=threshold,
                            progress=_Bar("self-supervised fit"))
     models["self-supervised"].set_params(progress=None)
     results["fit_seconds"] = time.perf_counter() - t0

@@ -2,6 +2,16 @@
 
 No printing, no plotting: each function takes data and settings and returns numbers and curves;
 :mod:`learn2drive.terrain.figures` draws them and the CLI wires both to files.
+
+Fig. 3.5 on the simulator (:func:`thesis_roc`, :data:`THESIS_EXPERIMENT`). Every setting -- patch radius,
+points per patch, sweeps, restarts and how a restart is kept -- was chosen on train seed 11 and
+validation seeds 13 and 15 of the 'desert' preset (10 miles each); the test seeds (12, 14) were scored
+once, afterwards. In this world the closest laser's z difference is close to the best detector there
+is: the pose error is a slow random walk independent of the vehicle's motion, so two scans of one
+laser 13 ms apart agree to millimetres, and the roll / pitch rate and elapsed-time terms that let the
+thesis's classifier discount Stanley's motion-induced false surfaces have little to discount. The
+self-supervised ROC and the closest laser's then differ by a few events out of 100-200 positives, and
+which one lies above at a given false-positive rate changes with the seed (tests/terrain/test_thesis_roc.py).
 """
 
 from __future__ import annotations
@@ -16,13 +26,20 @@ from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MILE
 from learn2drive.shock import RoughnessMap, extract_shock
 from learn2drive.terrain.baseline import ZDifferenceClassifier
-from learn2drive.terrain.classifier import RoughnessClassifier
+from learn2drive.terrain.classifier import RoughnessClassifier, fit_best_of
 from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDataset, g_per_mph
 from learn2drive.terrain.labelling import THESIS_LABELS, LabelConfig, label_drive
 
 #: The experiment the thesis ran (3.8), on the simulator: 10-mile train and test stretches from
-#: different routes (seeds) of the desert preset, two roof lasers (so "closest laser only" differs from "all lasers").
-THESIS_EXPERIMENT = {"train": ("desert", 10.0, 11), "test": ("desert", 10.0, 12), "lasers": 2}
+#: different routes (seeds) of the desert preset, two roof lasers (so "closest laser only" differs from
+#: "all lasers"); the labelling and fit settings were chosen on validation seeds (module docstring).
+#: ``radius``: the simulator's tyre touches the road along a line, so 15 cm around it (three times the
+#: pose estimate's relative drift between scan and traversal) keeps the points the wheel could have
+#: felt, where the thesis's 30 cm around a 25 cm tyre also gathers rocks the line never touches;
+#: ``max_points`` None keeps every point (a 15 cm patch holds ~50); ``restarts``: best of four visiting
+#: orders by the training objective.
+THESIS_EXPERIMENT = {"train": ("desert", 10.0, 11), "test": ("desert", 10.0, 12), "lasers": 2,
+                     "radius": 0.15, "max_points": None, "sweeps": 4, "restarts": 4, "fit_seed": 0}
 
 
 @dataclasses.dataclass
@@ -165,16 +182,22 @@ def _tpr_at(fpr, tpr, grid):
     return np.array([tpr[fpr <= g + 1e-12].max() for g in grid])
 
 
-def fit_models(train: TerrainDataset, *, seed: int = 0, n_sweeps: int = 6, threshold: float = THESIS_POSITIVE_THRESHOLD,
-               progress=None) -> dict:
-    """The self-supervised classifier and the two z-difference baselines, each fit on ``train``."""
+def fit_models(train: TerrainDataset, *, seed: int = 0, n_sweeps: int = 6, restarts: int = 1,
+               threshold: float = THESIS_POSITIVE_THRESHOLD, progress=None) -> dict:
+    """The self-supervised classifier and the two z-difference baselines, each fit on ``train``; with
+    ``restarts`` > 1 each model is fit from the visiting orders ``seed .. seed + restarts - 1`` and
+    keeps its best by the training objective (:func:`~learn2drive.terrain.classifier.fit_best_of`),
+    the baselines exactly as the self-supervised model."""
+    if int(restarts) != restarts or restarts < 1:
+        raise ParameterError(f"restarts must be a whole number >= 1, got {restarts}")
     common = dict(positive_threshold=threshold, random_state=seed, n_sweeps=n_sweeps)
     models = {"self-supervised": RoughnessClassifier(**common, progress=progress),
               "z-difference, all lasers": ZDifferenceClassifier(**common, lasers="all"),
               "z-difference, closest laser": ZDifferenceClassifier(**common, lasers="closest")}
-    for model in models.values():
-        model.fit(train)
-    return models
+    if restarts == 1:
+        return {name: model.fit(train) for name, model in models.items()}
+    seeds = range(int(seed), int(seed) + int(restarts))
+    return {name: fit_best_of(model, train, seeds) for name, model in models.items()}
 
 
 def roc_experiment(models: dict, train: TerrainDataset, test: TerrainDataset, *,
@@ -198,6 +221,25 @@ def roc_experiment(models: dict, train: TerrainDataset, test: TerrainDataset, *,
     pos_train = train.labels(threshold)
     return RocResult(curves, auroc, objective, at, params, train_obj, len(test), int(truth.sum()), len(train),
                      int(pos_train.sum()), float(g_per_mph(threshold)))
+
+
+def thin(data: TerrainDataset, max_points: int | None, seed: int) -> TerrainDataset:
+    """``data`` with at most ``max_points`` points per patch (seeded draw); None keeps them all."""
+    return data if max_points is None else data.subsample(max_points, seed=seed)
+
+
+def thesis_roc(settings: dict = THESIS_EXPERIMENT, *, progress=None) -> RocResult:
+    """Fig. 3.5 as the done-when states it: simulate and label the train and test stretches of
+    ``settings`` (keys of :data:`THESIS_EXPERIMENT`), subsample, fit the three models, score the test."""
+    say = progress or (lambda fraction, stage: None)
+    config = dataclasses.replace(THESIS_LABELS, radius=float(settings["radius"]))
+    train_s, test_s = (prepare_stretch(*settings[k], lasers=settings["lasers"], config=config,
+                                       progress=lambda f, stage, k=k: say(f, f"{k}: {stage}"))
+                       for k in ("train", "test"))
+    seed = int(settings["fit_seed"])
+    train, test = (thin(s.dataset, settings["max_points"], seed) for s in (train_s, test_s))
+    models = fit_models(train, seed=seed, n_sweeps=settings["sweeps"], restarts=settings["restarts"])
+    return roc_experiment(models, train, test)
 
 
 # -- fig. 3.6: shock against completion time, reactive only vs self-supervised proactive -----------

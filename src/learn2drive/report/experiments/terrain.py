@@ -24,21 +24,33 @@ MODULES = (f"{EXPERIMENTS}:prepare_stretch", f"{EXPERIMENTS}:fit_models", "learn
 
 def params(quick: bool) -> dict:
     """Train and test stretches of one kind of route, as the thesis took miles 60-70 and 70-80 of one
-    race route. The full setting is 3 miles each (the thesis: 10), sized so that the whole reproduce
-    stays within an hour on 2 shared cores; the quick one, for the demo, is a mile each (half a mile of
-    the test seed holds only 2 rugged events of 529)."""
+    race route, labelled and fit as :data:`~learn2drive.terrain.experiments.THESIS_EXPERIMENT` (patch
+    radius, points per patch, sweeps, restarts: chosen on validation seeds). The full setting is 3
+    miles each (the thesis: 10; the 10-mile check is the slow test and ``learn2drive terrain
+    experiment``), sized so that the whole reproduce stays within an hour on 2 shared cores; the quick
+    one, for the demo, is a mile each with fewer sweeps, points and restarts."""
+    from learn2drive.terrain.experiments import THESIS_EXPERIMENT as thesis
+
+    common = {"lasers": thesis["lasers"], "radius": thesis["radius"]}
     if quick:
-        return {"train": ["desert", 1.0], "test": ["desert", 1.0], "lasers": 2, "sweeps": 2, "max_points": 32}
-    return {"train": ["desert", 3.0], "test": ["desert", 3.0], "lasers": 2, "sweeps": 4, "max_points": 48}
+        return {"train": ["desert", 1.0], "test": ["desert", 1.0], **common, "sweeps": 2, "max_points": 32,
+                "restarts": 1}
+    return {"train": ["desert", 3.0], "test": ["desert", 3.0], **common, "sweeps": thesis["sweeps"],
+            "max_points": thesis["max_points"], "restarts": thesis["restarts"]}
 
 
 @functools.lru_cache(maxsize=2)
-def _stretches(train: tuple, test: tuple, lasers: int, seed: int):
+def _stretches(train: tuple, test: tuple, lasers: int, radius: float, seed: int):
     """(train, test) stretches; seeds seed + 10 and seed + 11, so train and test never share a drive."""
-    from learn2drive.terrain import experiments as ex
+    import dataclasses
 
-    return (ex.prepare_stretch(train[0], train[1], seed + 10, lasers=lasers, progress=fraction_stage("train stretch")),
-            ex.prepare_stretch(test[0], test[1], seed + 11, lasers=lasers, progress=fraction_stage("test stretch")))
+    from learn2drive.terrain import experiments as ex
+    from learn2drive.terrain.labelling import THESIS_LABELS
+
+    config = dataclasses.replace(THESIS_LABELS, radius=radius)
+    return tuple(ex.prepare_stretch(spec[0], spec[1], seed + 10 + i, lasers=lasers, config=config,
+                                    progress=fraction_stage(f"{what} stretch"))
+                 for i, (what, spec) in enumerate((("train", train), ("test", test))))
 
 
 @functools.lru_cache(maxsize=2)
@@ -47,17 +59,19 @@ def _prepared(quick: bool, seed: int):
     from learn2drive.terrain import experiments as ex
 
     p = params(quick)
-    train_s, test_s = _stretches(tuple(p["train"]), tuple(p["test"]), p["lasers"], seed)
-    train = train_s.dataset.subsample(p["max_points"], seed=seed)
-    test = test_s.dataset.subsample(p["max_points"], seed=seed)
-    models = ex.fit_models(train, seed=seed, n_sweeps=p["sweeps"], progress=count_stage("coordinate descent"))
+    train_s, test_s = _stretches(tuple(p["train"]), tuple(p["test"]), p["lasers"], p["radius"], seed)
+    train, test = (ex.thin(s.dataset, p["max_points"], seed) for s in (train_s, test_s))
+    models = ex.fit_models(train, seed=seed, n_sweeps=p["sweeps"], restarts=p["restarts"],
+                           progress=count_stage("coordinate descent"))
     models["self-supervised"].set_params(progress=None)
     return train_s, test_s, train, test, models
 
 
 def _data(p: dict, seed: int) -> list[str]:
     return [f"learn2drive.sim: train {p['train'][0]!r} {p['train'][1]:g} mi seed {seed + 10}, test {p['test'][0]!r} "
-            f"{p['test'][1]:g} mi seed {seed + 11}, {p['lasers']} roof lasers; {p['max_points']} points per patch"]
+            f"{p['test'][1]:g} mi seed {seed + 11}, {p['lasers']} roof lasers; patches {100 * p['radius']:g} cm around "
+            f"each rear wheel's line, {p['max_points'] or 'all'} points per patch; {p['sweeps']} sweeps, best of "
+            f"{p['restarts']} restart(s) on train"]
 
 
 def _table(title: str, rows: list[dict]) -> Table:
