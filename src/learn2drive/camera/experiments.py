@@ -105,9 +105,10 @@ PRESETS: dict[str, StudentConfig] = {
 #: triangle coding, square-rooted histograms, training crops plus their mirror images, gamma 4 x the
 #: "scale" default, C = 1. CV mean per-class accuracy 96.40 % at gamma x1, C = 1; 97.41 % at gamma x4,
 #: C = 1 (the best of gamma x0.5-32, C = 0.03-10); power 0.3 / 0.7 / 1: 96.94 / 97.34 / 97.20 %;
-#: probabilistic coding 94.96 %; K = 2000 97.60 % at C = 3 (left out: it would break the end-to-end
-#: time and 6 GB memory budgets). On the test crops the tuned SVM scores *lower* (90.65 % vs 91.62 %
-#: at the defaults, seed 0): the GTI domain shift, reported as measured (benchmarks/README.md).
+#: probabilistic coding 94.96 %; K = 2000 97.60 % at C = 3 (left out: ~0.44 GB more vectors, an
+#: estimated ~6 GB peak end to end, and twice the coding time). On the test crops the tuned SVM scores
+#: *lower* (90.65 % vs 91.62 % at gamma x1, seed 0): the GTI domain shift, reported as measured
+#: (benchmarks/README.md, camera).
 PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, C=1.0, gamma_scale=4.0)
 
 
