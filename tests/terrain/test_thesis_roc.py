@@ -1,5 +1,5 @@
 """The ROC done-when of issue #5 on the thesis's 10-mile stretches (slow: simulates and labels 20 miles
-and fits three models from four restarts each, about 12 minutes on 2 shared cores).
+and fits three models from four restarts each: 10 min on 2 shared cores at load ~4).
 
 The settings of :data:`~learn2drive.terrain.experiments.THESIS_EXPERIMENT` were chosen on train seed
 11 and validation seeds 13 and 15; test seed 12 was scored once, afterwards (numbers in the xfail).
