@@ -90,8 +90,8 @@ def check_patches(dataset: TerrainDataset, *, min_points: int) -> None:
         raise ParameterError(f"expected a TerrainDataset (learn2drive.terrain.label_drive or "
                              f"TerrainDataset.from_patches), got {type(dataset).__name__}")
     src = dataset.meta.get("source", "terrain dataset")
-    bad = ~np.isfinite(dataset.points).all(axis=1)
-    if bad.any():
+    if not np.isfinite(dataset.points).all():  # one pass over the array; the per-row test only to name the event
+        bad = ~np.isfinite(dataset.points).all(axis=1)
         i = int(np.flatnonzero(bad)[0])
         k = int(np.searchsorted(dataset.offsets, i, side="right") - 1)
         raise DataFormatError(src, f"{int(bad.sum())} point(s) with NaN / inf coordinates",
