@@ -186,6 +186,19 @@ _F32_SLACK = 256.0 * 2.0 ** -24
 _F32_TINY = 1e-36
 
 
+@njit(cache=True, inline="always")
+def _scan_bands(points, penalty, a, bound, heap, count, omega, floor, start, i, n, half):
+    """Score exactly each pair (i, i + d mod n) of point i whose bound beats the heap's minimum ``floor``;
+    return the new heap count and floor."""
+    for d in range(1, half + 1):
+        if bound[d, i] > floor:
+            c = i + d if i + d < n else i + d - n
+            count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
+            if count == omega:
+                floor = heap[0]
+    return count, floor
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points.
@@ -309,24 +322,15 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
                 if not ranked[j] > floor:
                     rest = False  # nor can any point not listed (their best is at most ranked[-1])
                     break
-                i = owners[j]
-                for d in range(1, half + 1):
-                    if bound[d, i] > floor:
-                        c = i + d if i + d < n else i + d - n
-                        count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
-                        if count == omega:
-                            floor = heap[0]
+                count, floor = _scan_bands(points, penalty, a, bound, heap, count, omega, floor, start,
+                                           owners[j], n, half)
             if rest:
                 for j in range(listed):
                     unlisted[owners[j]] = False
                 for i in range(n):
                     if unlisted[i] and best[i] > floor:
-                        for d in range(1, half + 1):
-                            if bound[d, i] > floor:
-                                c = i + d if i + d < n else i + d - n
-                                count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
-                                if count == omega:
-                                    floor = heap[0]
+                        count, floor = _scan_bands(points, penalty, a, bound, heap, count, omega, floor, start,
+                                                   i, n, half)
                 for j in range(listed):
                     unlisted[owners[j]] = True
             out[k] = _weighted_sum(heap, count, upsilon, empty)
