@@ -1,9 +1,10 @@
 """The labelled crop folders (train: laser-derived KITTI cars + Extras; test: hand-labelled GTI) and a
 descriptor cache so repeated experiments do not re-extract.
 
-The cache lives in ``$LEARN2DRIVE_CACHE`` (default ``~/.cache/learn2drive/camera``), never in the
-repository: it is derived from licensed data. Its key covers the file list, sizes, modification times
-and the extractor's parameters, so a changed image or setting is never served stale.
+The cache lives in ``$LEARN2DRIVE_CACHE/camera`` (:func:`learn2drive.cache.cache_dir`, default
+``~/.cache/learn2drive/camera``), never in the repository: it is derived from licensed data. Its key
+covers the file names, a digest of their bytes and the extractor's parameters, so a changed image or
+setting is never served stale.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2drive.cache import cache_dir as part_cache_dir
 from learn2drive.camera.descriptors import DescriptorExtractor, FeatureSet
 from learn2drive.errors import DataFormatError, ParameterError
 
@@ -65,7 +67,8 @@ def load_crops(folder) -> CropSet:
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("LEARN2DRIVE_CACHE", Path.home() / ".cache" / "learn2drive")) / "camera"
+    """The camera part's cache folder."""
+    return part_cache_dir("camera")
 
 
 def _key(paths, extractor: DescriptorExtractor) -> str:
