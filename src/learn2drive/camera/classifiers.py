@@ -65,13 +65,18 @@ class _KernelSVC(ClassifierMixin, BaseEstimator):
         if not self.C > 0:
             raise ParameterError(f"C must be positive, got {self.C}")
 
-    def fit(self, X, y):
+    def _validated(self, X, y, dtype):
+        """Check the parameters and the two-class training data, set ``classes_``, prepare the kernel."""
         self._check_params()
-        X, y = check_X_y(X, y, dtype=np.float32)
+        X, y = check_X_y(X, y, dtype=dtype)
         self.classes_ = np.unique(y)
         if len(self.classes_) != 2:
             raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
         self._prepare(X)
+        return X, y
+
+    def fit(self, X, y):
+        X, y = self._validated(X, y, np.float32)
         svc = SVC(kernel="precomputed", C=self.C, class_weight=self.class_weight, cache_size=200)
         svc.fit(self._kernel(X, X), y)
         self.support_vectors_ = X[svc.support_]
@@ -149,12 +154,7 @@ class LibsvmCubicSVC(PolynomialSVC):
     :class:`PolynomialSVC`'s precomputed float32-BLAS Gram is checked against on a subsample."""
 
     def fit(self, X, y):
-        self._check_params()
-        X, y = check_X_y(X, y, dtype=np.float64)
-        self.classes_ = np.unique(y)
-        if len(self.classes_) != 2:
-            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
-        self._prepare(X)
+        X, y = self._validated(X, y, np.float64)
         self.svc_ = SVC(kernel="poly", degree=int(self.degree), gamma=self.gamma_, coef0=float(self.coef0), C=self.C,
                         class_weight=self.class_weight, cache_size=500).fit(X, y)
         self.n_features_in_ = X.shape[1]
