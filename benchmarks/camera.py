@@ -178,6 +178,7 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     coder = PyramidCoder(coding=cfg.coding, power=cfg.power)
     X = coder.transform(book.transform(feats))
     times["coding_s"] = time.perf_counter() - t
+    del feats  # only the vectors are needed from here on (0.7 GB of descriptors off the SVM's peak)
     clf = cfg.make_classifier()
     _, times["classifier_s"], mem = measure(lambda: clf.fit(X, labels))
     times["total_s"] = time.perf_counter() - t0
@@ -210,7 +211,8 @@ def main(argv=None) -> int:
         fresh = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
         fresh.update(results)
         RESULTS.write_text(json.dumps(fresh, indent=2, default=float))
-    train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
+    if not {"encode", "codebook"} <= skip:
+        train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
         r = results["encode"] = bench_encode(train.features, 300 if args.quick else 2000)
         print(f"encode (triangle, K=1000, 1 core): ours {r['ours_per_cpu_s']:,.0f} descriptors per CPU s "

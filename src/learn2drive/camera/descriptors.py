@@ -11,6 +11,7 @@ so that millions of descriptors stay compact (SIFT values are integers 0-255: st
 from __future__ import annotations
 
 import dataclasses
+import zlib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -134,6 +135,45 @@ def as_gray(image, *, source: str = "image") -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
+#: The simulated camera change (:func:`camera_change`): ranges each crop's settings are drawn from,
+#: uniformly (gamma log-uniformly). Declared once, before any test crop was looked at, as a proxy of
+#: another camera, lens and cropping hand: framing (scale, shift), resolution, focus, tone curve,
+#: exposure, sensor noise and compression.
+CAMERA_CHANGE = {"scale": (0.9, 1.1), "shift_px": (-2.0, 2.0), "resolution_px": (32, 64), "blur_sigma": (0.0, 1.0),
+                 "gamma": (0.7, 1.4), "contrast": (0.7, 1.3), "brightness": (-20.0, 20.0), "noise_sigma": (0.0, 4.0),
+                 "jpeg_quality": (40, 90)}
+
+
+def camera_change(img: np.ndarray, seed: int) -> np.ndarray:
+    """``img`` (2-D uint8) as another camera might have taken it (the ranges of :data:`CAMERA_CHANGE`):
+    rescaled and shifted a little (reflected border), shrunk to a lower resolution and enlarged back,
+    blurred, put through a gamma / contrast / brightness change, given Gaussian noise and JPEG coded.
+    The draw depends on ``seed`` and the image's pixels only (same image and seed, same bytes)."""
+    r = CAMERA_CHANGE
+    rng = np.random.default_rng([int(seed), zlib.crc32(np.ascontiguousarray(img).tobytes())])
+    h, w = img.shape
+    s = rng.uniform(*r["scale"])
+    M = cv2.getRotationMatrix2D((w / 2 - 0.5, h / 2 - 0.5), 0.0, s)
+    M[:, 2] += rng.uniform(*r["shift_px"], size=2)
+    out = cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+    side = int(rng.integers(r["resolution_px"][0], r["resolution_px"][1] + 1))
+    if side < min(h, w):
+        small = cv2.resize(out, (side, side), interpolation=cv2.INTER_AREA)
+        out = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    sigma = rng.uniform(*r["blur_sigma"])
+    f = out.astype(np.float32) / 255.0
+    if sigma > 0.05:
+        f = cv2.GaussianBlur(f, (0, 0), sigma)
+    f = f ** np.float32(np.exp(rng.uniform(*np.log(r["gamma"]))))
+    mean = f.mean()
+    f = (f - mean) * np.float32(rng.uniform(*r["contrast"])) + mean + np.float32(rng.uniform(*r["brightness"]) / 255)
+    f += rng.normal(0.0, rng.uniform(*r["noise_sigma"]) / 255, f.shape).astype(np.float32)
+    out = np.clip(f * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    quality = int(rng.integers(r["jpeg_quality"][0], r["jpeg_quality"][1] + 1))
+    _, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+
+
 class DescriptorExtractor(TransformerMixin, BaseEstimator):
     """Images -> :class:`FeatureSet` of keypoint descriptors (stateless transformer).
 
@@ -148,12 +188,19 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         is still a car, so it doubles the labelled data for free).
     source_size : if set, shrink the window to this many pixels and enlarge it back first: what a
         segment of that size carries (fig. 5.8, accuracy vs segment size).
+    camera_seed : if set, each window is first put through :func:`camera_change` with this seed (the
+        validation proxy of a camera change; not part of a student).
+    smooth : if set, a Gaussian blur of this sigma (pixels) before the descriptors: a student step
+        that evens out differences in sharpness between cameras.
+    equalize : contrast-limited adaptive histogram equalisation (CLAHE, 4 x 4 tiles) before the
+        descriptors: a student step that evens out local contrast.
     """
 
     def __init__(self, *, detector: str = "dense", descriptor: str = "rootsift", window: int = 64,
                  step: int = 8, sizes: Sequence[float] = (8.0, 12.0, 16.0),
                  contrast_threshold: float = 0.01, edge_threshold: float = 10.0, mirror: bool = False,
-                 source_size: int | None = None):
+                 source_size: int | None = None, camera_seed: int | None = None, smooth: float | None = None,
+                 equalize: bool = False):
         self.detector = detector
         self.descriptor = descriptor
         self.window = window
@@ -163,6 +210,9 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         self.edge_threshold = edge_threshold
         self.mirror = mirror
         self.source_size = source_size
+        self.camera_seed = camera_seed
+        self.smooth = smooth
+        self.equalize = equalize
 
     def _validate(self) -> None:
         if self.detector not in DETECTORS:
@@ -175,6 +225,8 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
             raise ParameterError("step must be >= 1 and sizes a non-empty list of positive keypoint sizes")
         if self.source_size is not None and not 4 <= int(self.source_size) <= int(self.window):
             raise ParameterError(f"source_size must be between 4 and the window ({self.window}), got {self.source_size}")
+        if self.smooth is not None and not self.smooth > 0:
+            raise ParameterError(f"smooth must be a positive blur sigma in pixels (or None), got {self.smooth}")
         if not self.contrast_threshold > 0:
             raise ParameterError(f"contrast_threshold must be positive, got {self.contrast_threshold}")
 
@@ -196,6 +248,7 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         w = int(self.window)
         sift = cv2.SIFT_create(contrastThreshold=float(self.contrast_threshold), edgeThreshold=float(self.edge_threshold))
         grid = self._grid() if self.detector == "dense" else None
+        clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4)) if self.equalize else None
         descs, xys, scales, counts = [], [], [], []
         for i, image in enumerate(X):
             img = as_gray(image, source=str(image) if isinstance(image, (str, Path)) else f"image {i}")
@@ -204,8 +257,14 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
             if self.source_size is not None and int(self.source_size) < w:
                 small = cv2.resize(img, (int(self.source_size),) * 2, interpolation=cv2.INTER_AREA)
                 img = cv2.resize(small, (w, w), interpolation=cv2.INTER_LINEAR)
+            if self.camera_seed is not None:
+                img = camera_change(img, self.camera_seed)
             if self.mirror:
                 img = np.ascontiguousarray(img[:, ::-1])
+            if self.equalize:
+                img = clahe.apply(img)
+            if self.smooth is not None:
+                img = cv2.GaussianBlur(img, (0, 0), float(self.smooth))
             if grid is not None:
                 kps, d = sift.compute(img, grid)
             else:

@@ -43,6 +43,8 @@ class StudentConfig:
     C: float | None = None
     gamma_scale: float = 1.0  # the cubic SVM's gamma is this times 1 / (5K * var X)
     mirror: bool = False  # add mirrored training crops (doubles the training set)
+    smooth: float | None = None  # Gaussian blur sigma (px) of every crop before its descriptors
+    equalize: bool = False  # CLAHE of every crop before its descriptors
     codebook_descriptors: int = 300_000
     codebook_epochs: int = 20  # MiniBatchKMeans passes over the codebook descriptors
     seed: int = 0
@@ -63,11 +65,18 @@ class StudentConfig:
         c += "" if self.gamma_scale == 1 else f", gamma x{self.gamma_scale:g}"
         m = ", +mirror" if self.mirror else ""
         p = "" if self.power == 1 else f", power {self.power:g}"
-        return f"{self.classifier}, K={self.K}, {self.coding}{p}, {self.detector} {self.descriptor}{c}{m}"
+        pre = (f", smooth {self.smooth:g} px" if self.smooth else "") + (", CLAHE" if self.equalize else "")
+        if self.detector == "dense" and tuple(self.sizes) != (16.0, 24.0, 32.0):
+            pre = f" {'/'.join(f'{x:g}' for x in self.sizes)} px" + pre
+        return f"{self.classifier}, K={self.K}, {self.coding}{p}, {self.detector} {self.descriptor}{pre}{c}{m}"
 
     def extractor(self, **kw) -> DescriptorExtractor:
         if self.detector == "dense":  # keypoint sizes only matter on the dense grid
             kw.setdefault("sizes", tuple(self.sizes))
+        if self.smooth is not None:
+            kw.setdefault("smooth", self.smooth)
+        if self.equalize:
+            kw.setdefault("equalize", True)
         return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, **kw)
 
     def codebook(self) -> Codebook:
@@ -76,8 +85,8 @@ class StudentConfig:
 
     def encoding_key(self) -> tuple:
         """Settings that decide the image vectors (configurations equal here share one encoding)."""
-        return (self.detector, self.descriptor, tuple(self.sizes), self.mirror, self.K, self.coding, self.power,
-                self.codebook_descriptors, self.codebook_epochs, self.seed)
+        return (self.detector, self.descriptor, tuple(self.sizes), self.smooth, self.equalize, self.mirror, self.K,
+                self.coding, self.power, self.codebook_descriptors, self.codebook_epochs, self.seed)
 
     def make_classifier(self):
         """A fresh, unfitted classifier of this configuration."""
@@ -99,17 +108,18 @@ TABLE_CLASSIFIERS = ("cubic", "hik_map", "linear", "forest", "knn")
 PRESETS: dict[str, StudentConfig] = {
     f"{clf}_{k}": StudentConfig(classifier=clf, K=k, power=0.5, codebook_epochs=20 if k < 5000 else 5)
     for k in THESIS_K for clf in TABLE_CLASSIFIERS if not (clf == "hik_map" and k == 5000)}
-#: "best": this project's reported configuration, every choice by 3-fold cross-validation on train/
-#: only (:func:`grouped_folds`: contiguous blocks of numbered frames per class, a crop and its mirror
-#: image in the same fold; :func:`cv_cubic`; the test crops not looked at): cubic SVM, K = 1000,
-#: triangle coding, square-rooted histograms, training crops plus their mirror images, gamma 4 x the
-#: "scale" default, C = 1. CV mean per-class accuracy 96.40 % at gamma x1, C = 1; 97.41 % at gamma x4,
-#: C = 1 (the best of gamma x0.5-32, C = 0.03-10); power 0.3 / 0.7 / 1: 96.94 / 97.34 / 97.20 %;
-#: probabilistic coding 94.96 %; K = 2000 97.60 % at C = 3 (left out: ~0.44 GB more vectors, an
-#: estimated ~6 GB peak end to end, and twice the coding time). On the test crops the tuned SVM scores
-#: *lower* (90.65 % vs 91.62 % at gamma x1, seed 0): the GTI domain shift, reported as measured
-#: (benchmarks/README.md, camera).
-PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, C=1.0, gamma_scale=4.0)
+#: "best": this project's reported configuration, chosen on train/ only by :func:`shift_cv`: grouped
+#: 3-fold CV (:func:`grouped_folds`; a crop and its mirror in one fold) whose held-out crops are scored
+#: after a simulated camera change (:func:`~learn2drive.camera.descriptors.camera_change`, ranges
+#: declared before any test look), the highest shifted-CV mean per-class accuracy winning. Dense
+#: RootSIFT at 8 / 16 / 24 / 32 px (a fourth, small keypoint size), K = 1000, triangle coding,
+#: square-rooted histograms, training crops plus their mirror images, cubic SVM with gamma 2 x the
+#: "scale" default and C = 3: shifted CV 96.97 % (clean 98.32 %), against 96.22 % (clean 97.41 %) for
+#: the previous preset (16 / 24 / 32 px, gamma x4, C = 1); a Gaussian pre-blur (1 px), CLAHE and power
+#: 0.7 scored lower or equal. Test (looked at once, seed 0): 90.95 % (90.65 % before); the thesis's
+#: 92.47 % is not reached (benchmarks/README.md, camera).
+PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, sizes=(8.0, 16.0, 24.0, 32.0),
+                                C=3.0, gamma_scale=2.0)
 
 
 @dataclasses.dataclass
@@ -308,28 +318,96 @@ def cv_cubic(X, y, folds, *, gamma_scales=(1.0,), Cs=(1.0,), score_rows=None) ->
     builds it), averaged over the folds, for every (gamma_scale, C): each fold's dot products are
     computed once and shared by the whole grid. ``score_rows`` (bool per row): which held-out rows are
     scored (e.g. the originals, not their mirror images); all held-out rows when None."""
+    X, y, folds = np.asarray(X), np.asarray(y), np.asarray(folds)
+    score_rows = np.ones(len(y), bool) if score_rows is None else np.asarray(score_rows, bool)
+    return cv_cubic_sets(X, y, folds, [(X[score_rows], y[score_rows], folds[score_rows])],
+                         gamma_scales=gamma_scales, Cs=Cs)[0]
+
+
+def cv_cubic_sets(X, y, folds, held, *, gamma_scales=(1.0,), Cs=(1.0,)) -> list[dict[tuple[float, float], float]]:
+    """:func:`cv_cubic` scored on other held-out sets: the SVM of fold f is trained on the rows of
+    ``X`` outside fold f and scored on the rows of each ``(X_v, y_v, folds_v)`` in ``held`` that are in
+    fold f (e.g. the held-out crops as they are, and the same crops through a simulated camera change).
+    One dict per held-out set."""
     from sklearn.svm import SVC
 
     X, y, folds = np.ascontiguousarray(X, np.float32), np.asarray(y), np.asarray(folds)
-    score_rows = np.ones(len(y), bool) if score_rows is None else np.asarray(score_rows, bool)
-    sums = {(float(g), float(c)): 0.0 for g in gamma_scales for c in Cs}
+    held = [(np.ascontiguousarray(Xv, np.float32), np.asarray(yv), np.asarray(fv)) for Xv, yv, fv in held]
+    sums = [{(float(g), float(c)): 0.0 for g in gamma_scales for c in Cs} for _ in held]
     fold_ids = np.unique(folds)
     for f in fold_ids:
-        tr, va = np.flatnonzero(folds != f), np.flatnonzero((folds == f) & score_rows)
+        tr = np.flatnonzero(folds != f)
         Xtr = X[tr]
         base = 1.0 / (X.shape[1] * float(Xtr.var()))
-        dots_tr, dots_va = Xtr @ Xtr.T, X[va] @ Xtr.T
+        dots_tr = Xtr @ Xtr.T
+        dots_va = [Xv[fv == f] @ Xtr.T for Xv, _, fv in held]
         for g in gamma_scales:
-            K_tr, K_va = dots_tr.astype(np.float64), dots_va.astype(np.float64)
-            for K in (K_tr, K_va):  # in place: one float64 matrix per part
+            K_tr = dots_tr.astype(np.float64)
+            K_va = [d.astype(np.float64) for d in dots_va]
+            for K in (K_tr, *K_va):  # in place: one float64 matrix per part
                 K *= g * base
                 K += 1.0
                 np.power(K, 3, out=K)
             for c in Cs:
                 svc = SVC(kernel="precomputed", C=float(c), class_weight="balanced", cache_size=200).fit(K_tr, y[tr])
-                sums[(float(g), float(c))] += Score.of(y[va], svc.predict(K_va)).mean
+                for out, Kv, (_, yv, fv) in zip(sums, K_va, held):
+                    out[(float(g), float(c))] += Score.of(yv[fv == f], svc.predict(Kv)).mean
             del K_tr, K_va
-    return {k: v / len(fold_ids) for k, v in sums.items()}
+    return [{k: v / len(fold_ids) for k, v in s.items()} for s in sums]
+
+
+@dataclasses.dataclass
+class ShiftCVResult:
+    """Grouped CV of one configuration's cubic SVM over a (gamma_scale, C) grid, scored on the held-out
+    training crops as they are (``clean``) and through :func:`~learn2drive.camera.descriptors.camera_change`
+    (``shifted``, the proxy of a new camera)."""
+
+    config: StudentConfig
+    clean: dict[tuple[float, float], float]
+    shifted: dict[tuple[float, float], float]
+    camera_seed: int
+
+    def best(self) -> tuple[float, float]:
+        """The (gamma_scale, C) of the highest shifted score (the selection rule)."""
+        return max(self.shifted, key=self.shifted.get)
+
+    def as_dict(self) -> dict:
+        return {"label": self.config.label, "camera_seed": self.camera_seed,
+                "grid": [{"gamma_scale": g, "C": c, "clean": self.clean[(g, c)], "shifted": self.shifted[(g, c)]}
+                         for g, c in self.clean]}
+
+
+def shifted_folds_of(train: CropSet, shifted: CropSet, n_folds: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Folds for :func:`shift_cv`: :func:`grouped_folds` of the training rows (a crop and its mirror in
+    one fold), which rows are the originals (the first row of each file), and for every row of
+    ``shifted`` (the same files through a camera change) the fold of its file, so a crop's changed copy
+    is only ever scored by an SVM that did not train on the crop or its mirror (-1: a file that is not
+    among the training rows, e.g. dropped there for having no keypoints)."""
+    folds = grouped_folds(train, n_folds)
+    names = [str(p) for p in train.paths]
+    fold_of = dict(zip(names, folds.tolist()))
+    originals = np.zeros(len(names), bool)
+    originals[np.unique(names, return_index=True)[1]] = True
+    return folds, originals, np.array([fold_of.get(str(p), -1) for p in shifted.paths], np.int64)
+
+
+def shift_cv(train_dir, config: StudentConfig, *, gamma_scales=(1.0,), Cs=(1.0,), camera_seed: int = 0,
+             n_folds: int = 3, progress=None) -> ShiftCVResult:
+    """Model selection on ``train/`` alone that sees a camera change: :func:`grouped_folds` of the
+    training crops (with their mirror images when ``config.mirror``; a crop and its mirror in one
+    fold); the SVM of each fold is trained on the other folds as they are and scored on the held-out
+    original crops both as they are and after :func:`camera_change` (seeded, declared ranges). The
+    codebook is the one fitted on all training descriptors (labels unused), as in the final student."""
+    train = load_split(train_dir, config, mirror=config.mirror, progress=progress)
+    shifted = load_split(train_dir, config, progress=progress, camera_seed=int(camera_seed))
+    folds, originals, shifted_folds = shifted_folds_of(train.crops, shifted.crops, n_folds)
+    Xtr, (Xs,), _ = encode(train, [shifted], config)
+    keep = shifted_folds >= 0
+    clean, shift = cv_cubic_sets(Xtr, train.labels, folds,
+                                 [(Xtr[originals], train.labels[originals], folds[originals]),
+                                  (Xs[keep], shifted.labels[keep], shifted_folds[keep])],
+                                 gamma_scales=gamma_scales, Cs=Cs)
+    return ShiftCVResult(config, clean, shift, int(camera_seed))
 
 
 # ----------------------------------------------------------------------------------------- Table 5.1
@@ -353,7 +431,7 @@ def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=Non
     groups: dict[tuple, list[int]] = {}
     for i, cfg in enumerate(configs):
         groups.setdefault(cfg.encoding_key(), []).append(i)
-    split_key = lambda c: (c.detector, c.descriptor, tuple(c.sizes), c.mirror)  # noqa: E731
+    split_key = lambda c: (c.detector, c.descriptor, tuple(c.sizes), c.smooth, c.equalize, c.mirror)  # noqa: E731
     rows: dict[int, RunResult] = {}
     dropped = (0, 0)
     splits: dict = {}
