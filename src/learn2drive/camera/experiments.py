@@ -116,8 +116,9 @@ PRESETS: dict[str, StudentConfig] = {
 #: square-rooted histograms, training crops plus their mirror images, cubic SVM with gamma 2 x the
 #: "scale" default and C = 3: shifted CV 96.97 % (clean 98.32 %), against 96.22 % (clean 97.41 %) for
 #: the previous preset (16 / 24 / 32 px, gamma x4, C = 1); a Gaussian pre-blur (1 px), CLAHE and power
-#: 0.7 scored lower or equal. Test (looked at once, seed 0): 90.95 % (90.65 % before); the thesis's
-#: 92.47 % is not reached (benchmarks/README.md, camera).
+#: 0.7 scored lower or equal. Test (looked at once for the choice, seed 0): 90.95 % (90.65 % before);
+#: the report's seed 1: 90.46 % (90.72 % before), so no gain on test beyond the codebook seed's spread;
+#: the thesis's 92.47 % is not reached (benchmarks/README.md, camera).
 PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, sizes=(8.0, 16.0, 24.0, 32.0),
                                 C=3.0, gamma_scale=2.0)
 
