@@ -3,6 +3,14 @@ and fits three models from four restarts each: 10 min on 2 shared cores at load 
 
 The settings of :data:`~learn2drive.terrain.experiments.THESIS_EXPERIMENT` were chosen on train seed
 11 and validation seeds 13 and 15; test seed 12 was scored once, afterwards (numbers in the xfail).
+
+Measured since, each trial declared before it ran (logs in the session notes), none made the default:
+- laser-to-pose time jitter per scan (6 ms) and attitude jitter per scan (5 / 20 ms): fail on
+  validation seeds 13 and 15 (ours falls below the closest laser from ~5 % FPR on);
+- Stanley's five lasers (``--lasers 5``, nothing else changed): pass on validation 13 and 15 and on fresh
+  test seed 17; fail on fresh test seed 16 by one event each at FPR 0 (all lasers 0.003 vs 0.000) and 1 %
+  (closest laser 0.424 vs 0.420), above both from 2 to 20 %; AUROC 0.900 vs 0.839 (closest laser).
+  Five lasers take ~2.3x the simulation and ~4.3x the fit (this test would run ~30 min).
 """
 
 from __future__ import annotations
