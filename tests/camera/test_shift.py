@@ -14,6 +14,7 @@ from learn2drive.camera.dataset import CropSet, _key
 from learn2drive.camera.descriptors import CAMERA_CHANGE, DescriptorExtractor, camera_change
 from learn2drive.camera.experiments import Score, StudentConfig, cv_cubic, cv_cubic_sets, shifted_folds_of
 from learn2drive.errors import ParameterError
+from tests.camera.synthetic import two_blobs
 
 
 def _textured(seed: int) -> np.ndarray:
@@ -62,15 +63,8 @@ def test_shift_folds_never_mix_a_crop_with_its_mirror_or_changed_copy():
     assert shifted_folds_of(train, lone, 3)[2].tolist() == [-1]
 
 
-def _two_blobs(n=45, d=20, seed=0):
-    rng = np.random.default_rng(seed)
-    a = rng.dirichlet(np.r_[np.full(d // 2, 3.0), np.full(d // 2, 1.0)], n)
-    b = rng.dirichlet(np.r_[np.full(d // 2, 1.0), np.full(d // 2, 3.0)], n)
-    return np.vstack([a, b]).astype(np.float32), np.r_[np.zeros(n), np.ones(n)].astype(int)
-
-
 def test_cv_on_other_held_out_sets_equals_fitting_fold_by_fold():
-    X, y = _two_blobs()
+    X, y = two_blobs(n=45)
     folds = np.arange(len(y)) % 3
     Xs = np.abs(X + np.random.default_rng(1).normal(0, 0.04, X.shape)).astype(np.float32)  # a "changed" copy
     clean, shifted = cv_cubic_sets(X, y, folds, [(X, y, folds), (Xs, y, folds)], gamma_scales=(0.5, 4.0), Cs=(0.3, 3.0))

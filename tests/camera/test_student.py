@@ -21,6 +21,7 @@ from learn2drive.camera.dataset import load_crops
 from learn2drive.camera.descriptors import DescriptorExtractor, FeatureSet, as_gray, read_gray
 from learn2drive.camera.windows import drop_empty
 from learn2drive.errors import DataFormatError, ParameterError
+from tests.camera.synthetic import two_blobs
 
 CENTRES = np.array([[3.0, 4.0], [0.0, 1.0], [0.0, 3.0]])
 
@@ -119,15 +120,8 @@ def test_intersection_kernel_by_hand():
     np.testing.assert_allclose(intersection_kernel(A, B), [[0.2 + 0.1 + 0.3, 1.0]])
 
 
-def _two_blobs(n=60, d=20, seed=0):
-    rng = np.random.default_rng(seed)
-    a = rng.dirichlet(np.r_[np.full(d // 2, 3.0), np.full(d // 2, 1.0)], n)
-    b = rng.dirichlet(np.r_[np.full(d // 2, 1.0), np.full(d // 2, 3.0)], n)
-    return np.vstack([a, b]).astype(np.float32), np.r_[np.zeros(n), np.ones(n)].astype(int)
-
-
 def test_kernel_svcs_match_libsvm_with_the_same_kernel():
-    X, y = _two_blobs()
+    X, y = two_blobs()
     ours = IntersectionSVC(C=1.0).fit(X, y)
     ref = SVC(kernel="precomputed", C=1.0).fit(intersection_kernel(X), y)
     np.testing.assert_allclose(ours.decision_function(X[::7]), ref.decision_function(intersection_kernel(X[::7], X)), atol=1e-6)
@@ -139,14 +133,14 @@ def test_kernel_svcs_match_libsvm_with_the_same_kernel():
 
 @pytest.mark.parametrize("name", ["hik_map", "hik_exact", "cubic", "cubic_libsvm", "linear", "forest", "knn"])
 def test_every_classifier_learns_two_blobs(name):
-    X, y = _two_blobs()
-    Xt, yt = _two_blobs(seed=1)
+    X, y = two_blobs()
+    Xt, yt = two_blobs(seed=1)
     clf = make_classifier(name, C=10.0 if name in ("linear", "hik_map") else None).fit(X, y)
     assert (clf.predict(Xt) == yt).mean() > 0.85
 
 
 def test_svc_needs_two_classes():
-    X, _ = _two_blobs()
+    X, _ = two_blobs()
     with pytest.raises(ParameterError, match="two classes"):
         IntersectionSVC().fit(X, np.zeros(len(X), int))
 
@@ -267,8 +261,8 @@ def test_lbfgs_linear_svm_solves_liblinears_problem():
 
     from learn2drive.camera.classifiers import LinearSVM
 
-    X, y = _two_blobs()
-    Xt, _ = _two_blobs(seed=1)
+    X, y = two_blobs()
+    Xt, _ = two_blobs(seed=1)
     ours = LinearSVM(C=10.0).fit(X, y)
     # liblinear penalises the bias a little (intercept_scaling); a large scaling makes that negligible
     ref = LinearSVC(C=10.0, class_weight="balanced", intercept_scaling=100.0, tol=1e-8, max_iter=100_000).fit(X, y)
@@ -297,7 +291,7 @@ def test_mirrored_features_equal_sift_of_the_mirrored_window():
 def test_blocked_cubic_gram_and_sklearns_own_poly_svc_agree_with_gamma_scale():
     from learn2drive.camera.classifiers import LibsvmCubicSVC
 
-    X, y = _two_blobs()
+    X, y = two_blobs()
     ours = make_classifier("cubic", gamma_scale=4.0, C=3.0).fit(X, y)
     ref = make_classifier("cubic_libsvm", gamma_scale=4.0, C=3.0).fit(X, y)
     assert isinstance(ref, LibsvmCubicSVC)
@@ -330,7 +324,7 @@ def test_grouped_folds_keep_frames_and_mirrors_together():
 def test_cv_cubic_equals_fitting_the_classifier_fold_by_fold():
     from learn2drive.camera.experiments import Score, cv_cubic
 
-    X, y = _two_blobs(n=60)
+    X, y = two_blobs(n=60)
     folds = np.arange(len(y)) % 3
     res = cv_cubic(X, y, folds, gamma_scales=(0.5, 2.0), Cs=(0.1, 10.0))
     assert set(res) == {(0.5, 0.1), (0.5, 10.0), (2.0, 0.1), (2.0, 10.0)}
