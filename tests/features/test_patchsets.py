@@ -55,6 +55,29 @@ def test_image_folder_frame_ids_come_from_file_names(tmp_path):
     assert ids == [100, 105, 110, 115]
 
 
+@pytest.mark.parametrize("kind", ["video", "folder"])
+def test_frames_from_a_start_position_are_the_same_as_skipping_them(tmp_path, kind):
+    frames = moving_frames(n=7)
+    if kind == "video":
+        source = tmp_path / "clip.avi"
+        writer = cv2.VideoWriter(str(source), cv2.VideoWriter_fourcc(*"MJPG"), 25, frames[0].shape[1::-1])
+        for f in frames:
+            writer.write(f)
+        writer.release()
+    else:
+        source = tmp_path
+        for i, f in enumerate(frames):
+            cv2.imwrite(str(tmp_path / f"{10 + i:04d}.png"), f)
+    whole = list(iter_frames(source))
+    assert len(whole) == 7
+    for start in (0, 3, 6, 9):
+        part = list(iter_frames(source, start=start))
+        assert [i for i, _ in part] == [i for i, _ in whole[start:]]
+        assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(part, whole[start:]))
+    with pytest.raises(ParameterError, match="start"):
+        next(iter_frames(source, start=-1))
+
+
 def test_every_patch_lies_inside_the_image_and_the_mask():
     frames = moving_frames(n=8)
     h, w = frames[0].shape[:2]

@@ -118,20 +118,25 @@ class PatchSets:
             raise DataFormatError(path, f"not a patch-set file: {exc}") from exc
 
 
-def iter_frames(source, *, pattern: str = "*") -> Iterator[tuple[int, np.ndarray]]:
-    """(frame id, BGR image) from a video file or a folder of images, in order.
+def iter_frames(source, *, pattern: str = "*", start: int = 0) -> Iterator[tuple[int, np.ndarray]]:
+    """(frame id, BGR image) from a video file or a folder of images, in order, from position ``start``
+    on (a window of a long video: the frames before it are grabbed without being converted to
+    images, and the files before it are not read).
 
     In a folder, files matching ``pattern`` with an image extension are frames in name order; a
     numeric file name is the frame id, else the position. Unreadable files and size changes raise.
     """
     source = Path(source)
+    if int(start) < 0:
+        raise ParameterError(f"start must be >= 0, got {start}")
+    start = int(start)
     if source.is_dir():
         files = sorted(p for p in source.glob(pattern) if p.suffix.lower() in IMAGE_EXTENSIONS)
         if not files:
             raise DataFormatError(source, f"no image files matching {pattern!r}")
         numeric = all(p.stem.isdigit() for p in files)
         shape = None
-        for i, p in enumerate(files):
+        for i, p in enumerate(files[start:], start):
             img = cv2.imread(str(p), cv2.IMREAD_COLOR)
             if img is None:
                 raise DataFormatError(p, "cannot decode image", where=f"frame {i}")
@@ -148,6 +153,12 @@ def iter_frames(source, *, pattern: str = "*") -> Iterator[tuple[int, np.ndarray
         raise DataFormatError(source, "cannot open as a video")
     try:
         i, shape = 0, None
+        while i < start and cap.grab():
+            i += 1
+        if i < start:
+            if i == 0:
+                raise DataFormatError(source, "video has no decodable frames")
+            return
         while True:
             ok, img = cap.read()
             if not ok:

@@ -160,7 +160,9 @@ def patch_sets_window(item: dict, *, params=None, pattern: str = "*"):
     """Patch sets of frames ``[start, stop)`` of one video (:func:`learn2drive.features.patchsets.extract_patch_sets`)."""
     from learn2drive.features.patchsets import TrackerParams, extract_patch_sets, iter_frames, read_mask
 
-    frames = itertools.islice(iter_frames(item["source"], pattern=pattern), item["start"], item["stop"])
+    start, stop = item["start"], item["stop"]
+    frames = itertools.islice(iter_frames(item["source"], pattern=pattern, start=start),
+                              None if stop is None else stop - start)
     mask = None
     if item.get("mask") is not None:
         first = next(frames, None)
