@@ -127,9 +127,9 @@ def iter_frames(source, *, pattern: str = "*", start: int = 0) -> Iterator[tuple
     numeric file name is the frame id, else the position. Unreadable files and size changes raise.
     """
     source = Path(source)
-    if int(start) < 0:
-        raise ParameterError(f"start must be >= 0, got {start}")
     start = int(start)
+    if start < 0:
+        raise ParameterError(f"start must be >= 0, got {start}")
     if source.is_dir():
         files = sorted(p for p in source.glob(pattern) if p.suffix.lower() in IMAGE_EXTENSIONS)
         if not files:
