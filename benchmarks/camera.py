@@ -165,8 +165,10 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     feats = extract_cached(crops.paths, cfg.extractor(), use_cache=False, n_jobs=2).with_kind(cfg.descriptor)
     labels = crops.labels
-    if cfg.mirror:
-        feats = FeatureSet.concatenate([feats, feats.mirrored()])
+    if cfg.mirror:  # augmented mirrors are extracted; plain ones are a permutation of the SIFT bins
+        flipped = (extract_cached(crops.paths, cfg.extractor(mirror=True, augment_seed=cfg.seed), use_cache=False,
+                                  n_jobs=2).with_kind(cfg.descriptor) if cfg.augment else feats.mirrored())
+        feats = FeatureSet.concatenate([feats, flipped])
         labels = np.concatenate([labels, labels])
     keep = np.flatnonzero(feats.counts > 0)
     feats, labels = feats.subset(keep), labels[keep]
@@ -194,6 +196,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
     ap.add_argument("--skip", default="", help="comma-separated sections to skip: encode,codebook,train,end_to_end")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the best configuration's seed for end_to_end (codebook, augmentation; other than 0: "
+                         "stored as end_to_end_seed<N>)")
     args = ap.parse_args(argv)
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     train_dir, test_dir = data_folders(shared_data_root())
@@ -237,7 +242,9 @@ def main(argv=None) -> int:
         results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes)
         save()
     if "end_to_end" not in skip:
-        r = results["end_to_end"] = bench_end_to_end(train_dir, test_dir, cfg)
+        key = "end_to_end" if args.seed == 0 else f"end_to_end_seed{args.seed}"
+        r = results[key] = bench_end_to_end(train_dir, test_dir, dataclasses.replace(cfg, seed=args.seed))
+        r["seed"] = args.seed
         print(f"end to end ({r['config']}), {r['n_train']} windows: descriptors {r['descriptors_s']:.0f} s, "
               f"codebook {r['codebook_s']:.0f} s, coding {r['coding_s']:.0f} s, classifier {r['classifier_s']:.0f} s, "
               f"total {r['total_s']:.0f} s wall (target 225 s), peak {r['peak_rss_mb']:.0f} MB; "

@@ -43,6 +43,7 @@ class StudentConfig:
     C: float | None = None
     gamma_scale: float = 1.0  # the cubic SVM's gamma is this times 1 / (5K * var X)
     mirror: bool = False  # add mirrored training crops (doubles the training set)
+    augment: bool = False  # the mirrored crops also go through descriptors.augment (seeded by ``seed``)
     smooth: float | None = None  # Gaussian blur sigma (px) of every crop before its descriptors
     equalize: bool = False  # CLAHE of every crop before its descriptors
     codebook_descriptors: int = 300_000
@@ -58,12 +59,14 @@ class StudentConfig:
             raise ParameterError(f"classifier must be one of {CLASSIFIERS}, not {self.classifier!r}")
         if int(self.K) < 2 or self.codebook_descriptors < self.K:
             raise ParameterError(f"K must be >= 2 and codebook_descriptors >= K, got K={self.K}")
+        if self.augment and not self.mirror:
+            raise ParameterError("augment applies to the mirrored training crops: it needs mirror=True")
 
     @property
     def label(self) -> str:
         c = "" if self.C is None else f", C={self.C:g}"
         c += "" if self.gamma_scale == 1 else f", gamma x{self.gamma_scale:g}"
-        m = ", +mirror" if self.mirror else ""
+        m = ", +augmented mirror" if self.augment else ", +mirror" if self.mirror else ""
         p = "" if self.power == 1 else f", power {self.power:g}"
         pre = (f", smooth {self.smooth:g} px" if self.smooth else "") + (", CLAHE" if self.equalize else "")
         if self.detector == "dense" and tuple(self.sizes) != (16.0, 24.0, 32.0):
@@ -85,8 +88,8 @@ class StudentConfig:
 
     def encoding_key(self) -> tuple:
         """Settings that decide the image vectors (configurations equal here share one encoding)."""
-        return (self.detector, self.descriptor, tuple(self.sizes), self.smooth, self.equalize, self.mirror, self.K,
-                self.coding, self.power, self.codebook_descriptors, self.codebook_epochs, self.seed)
+        return (self.detector, self.descriptor, tuple(self.sizes), self.smooth, self.equalize, self.mirror, self.augment,
+                self.K, self.coding, self.power, self.codebook_descriptors, self.codebook_epochs, self.seed)
 
     def make_classifier(self):
         """A fresh, unfitted classifier of this configuration."""
@@ -165,15 +168,37 @@ class SplitData:
 N_JOBS = 2
 
 
+def extraction_sizes(config: StudentConfig, **extractor_kw) -> tuple[float, ...]:
+    """The dense keypoint sizes extracted for ``config``: those of ``PRESETS["best"]`` when they contain
+    ``config``'s (ascending, same pre-processing, no extra extractor settings), so the report's rows
+    (16 / 24 / 32 px) and its best (8 / 16 / 24 / 32 px) share one extraction of each split
+    (:meth:`FeatureSet.at_sizes` gives the same bytes); otherwise ``config``'s own sizes."""
+    own = tuple(float(s) for s in config.sizes)
+    best = PRESETS["best"]
+    shared = tuple(sorted(float(s) for s in best.sizes))
+    if (config.detector == "dense" and best.detector == "dense" and not extractor_kw and own == tuple(sorted(own))
+            and set(own) <= set(shared) and (config.smooth, config.equalize) == (best.smooth, best.equalize)):
+        return shared
+    return own
+
+
 def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=None, **extractor_kw) -> SplitData:
-    """Descriptors (cached) of every crop under ``folder``, windows without keypoints dropped."""
+    """Descriptors (cached) of every crop under ``folder``, windows without keypoints dropped. With
+    ``mirror``, the mirrored crops follow the originals (augmented when ``config.augment``). Dense
+    descriptors may be taken from a larger set of sizes (:func:`extraction_sizes`)."""
     crops = load_crops(folder)
-    feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress,
+    sizes = extraction_sizes(config, **extractor_kw) if config.detector == "dense" else None
+    kw = dict(extractor_kw, sizes=sizes) if sizes is not None else extractor_kw
+    feats = extract_cached(crops.paths, config.extractor(**kw), progress=progress,
                            n_jobs=N_JOBS).with_kind(config.descriptor)
+    if sizes is not None and sizes != tuple(float(s) for s in config.sizes):
+        feats = feats.at_sizes(config.sizes)
     if mirror:
-        flipped = (feats.mirrored() if config.detector == "dense" else  # exact for the upright dense grid
-                   extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw), progress=progress,
-                                  n_jobs=N_JOBS).with_kind(config.descriptor))
+        exact = config.detector == "dense" and not config.augment  # bin permutation: exact for the upright grid
+        flipped = (feats.mirrored() if exact else
+                   extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw,
+                                                                **({"augment_seed": config.seed} if config.augment else {})),
+                                  progress=progress, n_jobs=N_JOBS).with_kind(config.descriptor))
         feats = FeatureSet.concatenate([feats, flipped])
         crops = CropSet(crops.paths * 2, np.concatenate([crops.labels] * 2), np.concatenate([crops.groups] * 2))
     feats, paths, labels, groups, dropped = drop_empty(feats, crops.paths, crops.labels, crops.groups)
@@ -432,7 +457,8 @@ def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=Non
     groups: dict[tuple, list[int]] = {}
     for i, cfg in enumerate(configs):
         groups.setdefault(cfg.encoding_key(), []).append(i)
-    split_key = lambda c: (c.detector, c.descriptor, tuple(c.sizes), c.smooth, c.equalize, c.mirror)  # noqa: E731
+    split_key = lambda c: (c.detector, c.descriptor, tuple(c.sizes), c.smooth, c.equalize, c.mirror,  # noqa: E731
+                           c.seed if c.augment else None)
     rows: dict[int, RunResult] = {}
     dropped = (0, 0)
     splits: dict = {}

@@ -1,0 +1,118 @@
+"""Training-time augmentation of the mirrored crops (seeded, geometric, within its declared ranges) and
+dense descriptors taken from a larger set of keypoint sizes (the same bytes as extracting the sizes alone)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from learn2drive.camera.dataset import _key, cache_dir
+from learn2drive.camera.descriptors import AUGMENT, DescriptorExtractor, augment
+from learn2drive.camera import experiments
+from learn2drive.camera.experiments import PRESETS, StudentConfig, extraction_sizes, load_split
+from learn2drive.errors import ParameterError
+
+
+def _textured(seed: int) -> np.ndarray:
+    img = np.random.default_rng(seed).integers(30, 220, (64, 64)).astype(np.uint8)
+    img = cv2.GaussianBlur(img, (0, 0), 1.5)
+    img[18:46, 10:54] = 190
+    img[28:34, 14:50] = 70
+    return img
+
+
+def _crop_folder(root, n=4):
+    for cls in ("vehicles", "non-vehicles"):
+        d = root / cls / "synthetic"
+        d.mkdir(parents=True)
+        for i in range(n):
+            cv2.imwrite(str(d / f"{i}.png"), _textured(10 * (cls == "vehicles") + i))
+    return root
+
+
+def test_augment_is_seeded_per_image_and_zooms_within_its_range():
+    img = _textured(1)
+    out = augment(img, 0)
+    assert out.dtype == np.uint8 and out.shape == img.shape
+    assert np.array_equal(out, augment(img.copy(), 0))
+    assert not np.array_equal(out, augment(img, 1))
+    flat = np.full((64, 64), 77, np.uint8)
+    assert np.array_equal(augment(flat, 3), flat)  # a pure warp: no tone change
+    # a centred square grows by the zoom squared (the shear keeps areas); the shift keeps it inside
+    square = np.zeros((64, 64), np.uint8)
+    square[24:40, 24:40] = 255
+    lo, hi = AUGMENT["zoom"]
+    for seed in range(20):
+        area = (augment(square, seed) > 127).sum() / 256.0
+        assert lo ** 2 - 0.1 <= area <= hi ** 2 + 0.1
+
+
+def test_augment_seed_changes_descriptors_and_keeps_old_cache_keys():
+    imgs = [_textured(2), _textured(3)]
+    plain = DescriptorExtractor(mirror=True)
+    aug = DescriptorExtractor(mirror=True, augment_seed=0)
+    assert not np.array_equal(plain.transform(imgs).descriptors, aug.transform(imgs).descriptors)
+    np.testing.assert_array_equal(aug.transform(imgs).descriptors,
+                                  DescriptorExtractor().transform([augment(np.ascontiguousarray(i[:, ::-1]), 0)
+                                                                   for i in imgs]).descriptors)
+    assert _key([], plain) == _key([], DescriptorExtractor(mirror=True, augment_seed=None))
+    assert _key([], plain) != _key([], aug) != _key([], DescriptorExtractor(mirror=True, augment_seed=1))
+
+
+def test_augment_needs_mirror_and_is_in_the_label_and_encoding_key():
+    with pytest.raises(ParameterError):
+        StudentConfig(augment=True)
+    a = StudentConfig(mirror=True, augment=True)
+    b = StudentConfig(mirror=True)
+    assert "augmented mirror" in a.label and "augmented" not in b.label
+    assert a.encoding_key() != b.encoding_key()
+
+
+def test_descriptors_of_a_size_do_not_depend_on_the_other_sizes():
+    imgs = [_textured(s) for s in range(4)]
+    big = DescriptorExtractor(sizes=(8.0, 16.0, 24.0, 32.0)).transform(imgs)
+    for sizes in [(16.0, 24.0, 32.0), (8.0,), (8.0, 32.0)]:
+        alone = DescriptorExtractor(sizes=sizes).transform(imgs)
+        part = big.at_sizes(sizes)
+        for field in ("descriptors", "xy", "scale", "offsets"):
+            np.testing.assert_array_equal(getattr(part, field), getattr(alone, field))
+
+
+def test_report_rows_share_the_best_extraction(tmp_path, monkeypatch):
+    monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(experiments, "N_JOBS", 1)  # a few tiny crops: no worker processes
+    folder = _crop_folder(tmp_path / "crops")
+    best, row = PRESETS["best"], PRESETS["cubic_1000"]
+    if not set(row.sizes) <= set(best.sizes):
+        pytest.skip("the best preset's sizes do not contain the table rows' sizes: nothing to share")
+    assert extraction_sizes(row) == tuple(sorted(best.sizes))
+    assert extraction_sizes(row, camera_seed=0) == tuple(row.sizes)  # other extractions keep their own sizes
+    assert extraction_sizes(dataclasses.replace(row, sizes=(32.0, 16.0, 24.0))) == (32.0, 16.0, 24.0)
+    shared = load_split(folder, row)
+    assert len(list(cache_dir().glob("desc-*.npz"))) == 1
+    load_split(folder, best, mirror=True)
+    assert len(list(cache_dir().glob("desc-*.npz"))) == 1  # the best's extraction is the same one
+    alone = DescriptorExtractor(sizes=row.sizes).transform(shared.crops.paths)
+    np.testing.assert_array_equal(shared.features.descriptors, alone.descriptors)
+    np.testing.assert_array_equal(shared.features.offsets, alone.offsets)
+
+
+def test_augmented_config_loads_originals_then_augmented_mirrors(tmp_path, monkeypatch):
+    monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(experiments, "N_JOBS", 1)  # a few tiny crops: no worker processes
+    folder = _crop_folder(tmp_path / "crops", n=3)
+    cfg = StudentConfig(sizes=(8.0, 16.0), mirror=True, augment=True, seed=5)
+    data = load_split(folder, cfg, mirror=True)
+    exact = load_split(folder, dataclasses.replace(cfg, augment=False), mirror=True)
+    n = len(data.features) // 2
+    assert len(data.features) == len(exact.features) == 12
+    assert data.crops.paths == exact.crops.paths
+    first, second = data.features.subset(np.arange(n)), data.features.subset(np.arange(n, 2 * n))
+    np.testing.assert_array_equal(first.descriptors, exact.features.subset(np.arange(n)).descriptors)
+    assert not np.array_equal(second.descriptors, exact.features.subset(np.arange(n, 2 * n)).descriptors)
+    want = DescriptorExtractor(sizes=(8.0, 16.0)).transform(
+        [augment(np.ascontiguousarray(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)[:, ::-1]), 5) for p in data.crops.paths[:n]])
+    np.testing.assert_array_equal(second.descriptors, want.descriptors)
