@@ -35,3 +35,27 @@ def fail_on_two(item):
 
 def as_list(item):
     return [item, None]
+
+
+def squares(items, *, delay=0.0, fail_on=None):
+    """A batch function: one result per item, in order, yielded as each is done."""
+    for item in items:
+        time.sleep(delay)
+        if item == fail_on:
+            raise ValueError(f"{item} is not allowed")
+        yield np.arange(item, dtype=np.float64) ** 2
+
+
+def explode_batch(items, **_):
+    raise AssertionError(f"shards {items!r} were computed again")
+
+
+def too_few(items):
+    yield from [np.zeros(1)] * (len(items) - 1)
+
+
+def squares_logged(items, *, log):
+    """:func:`squares`, noting each input it is given in the file ``log``."""
+    with open(log, "a") as fh:
+        fh.write(" ".join(map(str, items)) + "\n")
+    yield from squares(items)

@@ -46,6 +46,53 @@ def test_patch_set_windows_parallel_equal_serial(frames_folder, tmp_path, dask_c
         assert a.frame_ids.min() >= 8 * i and a.frame_ids.max() < 8 * (i + 1)  # each window keeps its frames
 
 
+def _window_files(folder) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.npz"))}
+
+
+def test_windows_read_in_one_pass_give_the_files_of_one_window_tasks(frames_folder, tmp_path, dask_client):
+    """Several windows per task (one pass over the frames) write each window's file exactly as a
+    task of its own does: serially, on the cluster by its default batches, and in batches of 3."""
+    one = jobs.extract_patch_sets([frames_folder], tmp_path / "one", dask_client, frames_per_shard=6,
+                                  windows_per_task=1)
+    runs = {"serial": (None, None), "cluster": (dask_client, None), "threes": (dask_client, 3)}
+    for name, (client, per_task) in runs.items():
+        sets = jobs.extract_patch_sets([frames_folder], tmp_path / name, client, frames_per_shard=6,
+                                       windows_per_task=per_task)
+        assert all(_same_patch_sets(a, b) for a, b in zip(one, sets)) and len(sets) == 4
+        assert _window_files(tmp_path / name) == _window_files(tmp_path / "one")
+    assert [s.frame_ids.min() for s in one] == [0, 6, 12, 18]
+
+
+def test_window_batches_spread_each_video_over_the_cluster(frames_folder, dask_client):
+    shards = jobs.patch_set_shards([frames_folder], frames_per_shard=6)
+    keys = [k for k, _ in shards]
+    assert jobs.window_batches(shards) == [keys]  # serially: one pass over the video
+    assert jobs.window_batches(shards, client=dask_client) == [keys[:2], keys[2:]]  # 2 threads
+    assert jobs.window_batches(shards, 3) == [keys[:3], keys[3:]]
+    twice = [k for k, _ in jobs.patch_set_shards([frames_folder, frames_folder], frames_per_shard=12)]
+    assert jobs.window_batches(jobs.patch_set_shards([frames_folder, frames_folder], frames_per_shard=12),
+                               client=dask_client) == [twice[:2], twice[2:]]  # a video (2 windows) per thread
+    with pytest.raises(ParameterError, match="windows_per_task"):
+        jobs.window_batches(shards, 0)
+
+
+def test_a_rerun_recomputes_only_the_missing_window(frames_folder, tmp_path, dask_client):
+    first = jobs.extract_patch_sets([frames_folder], tmp_path, dask_client, frames_per_shard=6, windows_per_task=4)
+    files = sorted(tmp_path.glob("*.npz"))
+    files[1].unlink()  # a window inside the batch: the pass reads its frames and drops the next one's
+    kept = {p: p.stat().st_mtime_ns for p in files if p != files[1]}
+    again = jobs.extract_patch_sets([frames_folder], tmp_path, dask_client, frames_per_shard=6, windows_per_task=4)
+    assert {p: p.stat().st_mtime_ns for p in kept} == kept
+    assert all(_same_patch_sets(a, b) for a, b in zip(first, again))
+
+
+def test_windows_of_one_pass_must_follow_each_other(frames_folder):
+    (_, a), (_, b) = jobs.patch_set_shards([frames_folder], frames_per_shard=12)
+    with pytest.raises(ParameterError, match="follow each other"):
+        next(jobs.patch_sets_windows([b, a]))
+
+
 def test_short_tail_joins_the_last_window(frames_folder):
     windows = [(w["start"], w["stop"]) for _, w in jobs.patch_set_shards([frames_folder], frames_per_shard=10)]
     assert windows == [(0, 10), (10, 24)]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.parallel import Codec, ShardError, map_shards, shard_path
+from learn2drive.parallel import Codec, ShardError, map_shard_batches, map_shards, shard_path
 from learn2drive.parallel import shards as shards_module
 from tests.parallel import _tasks
 
@@ -71,13 +71,30 @@ def test_rerun_computes_only_missing_shards_on_workers(tmp_path, dask_client):
 
 def test_worker_side_skip_when_the_client_cannot_see_the_file(tmp_path, dask_client):
     """The task itself reuses an existing file, so a rescheduled shard is read, not recomputed."""
-    from learn2drive.parallel.shards import CODECS, run_shard
+    import functools
+
+    from learn2drive.parallel.shards import CODECS, _each, run_batch
 
     map_shards(_tasks.noisy_stats, SHARDS, tmp_path)
     key, item = next(iter(SHARDS.items()))
     path = str(shard_path(tmp_path, key))
-    got = dask_client.submit(run_shard, _tasks.explode, item, path, CODECS["npz"], None, True).result()
-    assert got["cov"].tobytes() == map_shards(_tasks.explode, {key: item}, tmp_path)[0]["cov"].tobytes()
+    before = os.stat(path).st_mtime_ns
+    got = dask_client.submit(run_batch, functools.partial(_each, _tasks.explode), [item], [path], CODECS["npz"],
+                             None).result()
+    assert got == [path] and os.stat(path).st_mtime_ns == before
+
+
+def test_results_come_through_a_worker_when_the_client_cannot_see_the_files(tmp_path, dask_client, monkeypatch):
+    """A client away from the shared file system gets the same results, read by the workers."""
+    serial = map_shards(_tasks.noisy_stats, SHARDS, tmp_path / "s")
+    monkeypatch.setattr(shards_module, "_read", lambda *a: pytest.fail("read on the client"))
+    real_exists = Path.exists
+    monkeypatch.setattr(Path, "exists", lambda p: False if p.suffix == ".npz" else real_exists(p))  # this process only
+    par = map_shards(_tasks.noisy_stats, SHARDS, tmp_path / "p", dask_client)
+    monkeypatch.undo()
+    for a, b in zip(serial, par):
+        assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+    assert _file_bytes(tmp_path / "s") == _file_bytes(tmp_path / "p")
 
 
 @pytest.mark.parametrize("use_cluster", [False, True])
@@ -167,4 +184,81 @@ def test_killing_a_worker_mid_run_gives_the_same_result(tmp_path, dask_client, m
     assert len(out["r"]) == len(shards)
     for a, b in zip(expected, out["r"]):
         assert a.tobytes() == b.tobytes()
+    assert _file_bytes(tmp_path / "serial") == _file_bytes(tmp_path / "par")
+
+
+BATCH_SHARDS = {f"b{i}": 10 + i for i in range(6)}
+
+
+@pytest.mark.parametrize("use_cluster", [False, True])
+def test_batches_give_the_files_and_results_of_one_shard_tasks(tmp_path, dask_client, use_cluster):
+    client = dask_client if use_cluster else None
+    single = map_shards(_tasks.slow_square, BATCH_SHARDS, tmp_path / "single")
+    batched = map_shard_batches(_tasks.squares, BATCH_SHARDS, [["b0", "b1", "b2"], ["b3"], ["b4", "b5"]],
+                                tmp_path / "batched", client)
+    assert [r.tobytes() for r in batched] == [r.tobytes() for r in single]
+    assert _file_bytes(tmp_path / "batched") == _file_bytes(tmp_path / "single")
+
+
+@pytest.mark.parametrize("use_cluster", [False, True])
+def test_a_batch_reruns_only_its_missing_shards(tmp_path, dask_client, use_cluster):
+    client = dask_client if use_cluster else None
+    batches = [list(BATCH_SHARDS)]
+    first = map_shard_batches(_tasks.squares, BATCH_SHARDS, batches, tmp_path, client)
+    map_shard_batches(_tasks.explode_batch, BATCH_SHARDS, batches, tmp_path, client)  # all done: nothing runs
+    shard_path(tmp_path, "b2").unlink()
+    kept = {k: os.stat(shard_path(tmp_path, k)).st_mtime_ns for k in BATCH_SHARDS if k != "b2"}
+    calls = tmp_path / "calls.txt"
+    again = map_shard_batches(_tasks.squares_logged, BATCH_SHARDS, batches, tmp_path, client, kwargs={"log": str(calls)})
+    assert calls.read_text().split() == ["12"]  # the batch function got only the missing shard's input
+    assert {k: os.stat(shard_path(tmp_path, k)).st_mtime_ns for k in kept} == kept
+    assert [r.tobytes() for r in again] == [r.tobytes() for r in first]
+
+
+@pytest.mark.parametrize("use_cluster", [False, True])
+def test_a_failing_shard_in_a_batch_leaves_the_batch_others_written(tmp_path, dask_client, use_cluster):
+    with pytest.raises(ShardError, match="'b2'.*12 is not allowed") as info:
+        map_shard_batches(_tasks.squares, BATCH_SHARDS, [list(BATCH_SHARDS)], tmp_path,
+                          dask_client if use_cluster else None, kwargs={"fail_on": 12})
+    assert list(info.value.failures) == ["b2"] and isinstance(info.value.__cause__, ValueError)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b0.npz", "b1.npz", "b3.npz", "b4.npz", "b5.npz"]
+
+
+def test_a_batch_function_must_yield_one_result_per_shard(tmp_path):
+    with pytest.raises(ShardError, match="'b5'.*yielded 5 results for a batch of 6"):
+        map_shard_batches(_tasks.too_few, BATCH_SHARDS, [list(BATCH_SHARDS)], tmp_path)
+    assert len(list(tmp_path.glob("*.npz"))) == 5
+
+
+@pytest.mark.parametrize("batches, match", [
+    ([["b0", "b1", "b2"], ["b3", "b4"]], "no batch"), ([list(BATCH_SHARDS), ["b0"]], "more than one"),
+    ([list(BATCH_SHARDS), []], "empty"), ([list(BATCH_SHARDS) + ["zz"]], "not shards"),
+])
+def test_bad_batches_are_refused_before_work(tmp_path, batches, match):
+    with pytest.raises(ParameterError, match=match):
+        map_shard_batches(_tasks.explode_batch, BATCH_SHARDS, batches, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_killing_a_worker_mid_batch_gives_the_same_result(tmp_path, dask_client):
+    """SIGKILL one worker while both run a batch: Dask reruns its batch elsewhere, which skips the
+    shards it had written; results and files are those of the serial run."""
+    shards = {f"s{i:02d}": 20 + i for i in range(10)}
+    batches = [list(shards)[:5], list(shards)[5:]]
+    expected = map_shard_batches(_tasks.squares, shards, batches, tmp_path / "serial")
+    victim = dask_client.run(os.getpid)[sorted(dask_client.scheduler_info()["workers"])[0]]
+    out: dict = {}
+    runner = threading.Thread(target=lambda: out.setdefault("r", map_shard_batches(
+        _tasks.squares, shards, batches, tmp_path / "par", dask_client, kwargs={"delay": 0.3})))
+    runner.start()
+    deadline = time.monotonic() + 30
+    while len(list((tmp_path / "par").glob("*.npz"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(victim, signal.SIGKILL)
+    written_at_kill = len(list((tmp_path / "par").glob("*.npz")))
+    runner.join(60)
+    assert not runner.is_alive()
+    dask_client.wait_for_workers(2, timeout=120)
+    assert 0 < written_at_kill < len(shards)
+    assert [r.tobytes() for r in out["r"]] == [r.tobytes() for r in expected]
     assert _file_bytes(tmp_path / "serial") == _file_bytes(tmp_path / "par")

@@ -108,6 +108,9 @@ def register(sub) -> None:
     ps.add_argument("--out", required=True, type=Path)
     ps.add_argument("--frames-per-shard", type=_positive_int, default=None,
                     help="cut each video into windows of this many frames (tracks end at window edges)")
+    ps.add_argument("--windows-per-task", type=_positive_int, default=None,
+                    help="windows of a video per task, read in one pass (default: spread each video over the "
+                         "cluster's threads)")
     ps.add_argument("--mask", default=None, help="region mask image (nonzero = valid)")
     ps.add_argument("--pattern", default="*", help="file pattern inside an image folder")
     add_scheduler_option(ps)
@@ -201,8 +204,9 @@ def run_patch_sets(args) -> int:
     mask = str(Path(args.mask).resolve()) if args.mask else None
     with client_from_args(args) as client:
         _say(f"patch sets of {len(videos)} video(s) on {client.scheduler.address}")
-        sets = jobs.extract_patch_sets(videos, args.out, client, frames_per_shard=args.frames_per_shard, mask=mask,
-                                       pattern=args.pattern, progress=True)
+        sets = jobs.extract_patch_sets(videos, args.out, client, frames_per_shard=args.frames_per_shard,
+                                       windows_per_task=args.windows_per_task, mask=mask, pattern=args.pattern,
+                                       progress=True)
     print(f"{sum(s.n_sets for s in sets)} patch set(s), {sum(len(s.set_ids) for s in sets)} patches "
           f"in {len(sets)} shard(s) -> {args.out}")
     return 0

@@ -8,11 +8,12 @@ The parts are imported inside the functions: this module depends on none of them
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import itertools
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from dask.base import tokenize
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.parallel.kmeans import DistributedKMeans
-from learn2drive.parallel.shards import Codec, map_shards
+from learn2drive.parallel.shards import Codec, map_shard_batches, map_shards
 
 
 def shard_keys(names: Sequence[str]) -> list[str]:
@@ -158,19 +159,40 @@ def frame_count(source, *, pattern: str = "*") -> int:
 
 def patch_sets_window(item: dict, *, params=None, pattern: str = "*"):
     """Patch sets of frames ``[start, stop)`` of one video (:func:`learn2drive.features.patchsets.extract_patch_sets`)."""
+    return next(patch_sets_windows([item], params=params, pattern=pattern))
+
+
+def patch_sets_windows(windows: Sequence[dict], *, params=None, pattern: str = "*") -> Iterator:
+    """The patch sets of each of ``windows`` (of one video, in frame order, not overlapping), from one
+    pass over the frames: each window's sets are those :func:`patch_sets_window` gives it alone,
+    without grabbing the frames before it again for every window."""
     from learn2drive.features.patchsets import TrackerParams, extract_patch_sets, iter_frames, read_mask
 
-    start, stop = item["start"], item["stop"]
-    frames = itertools.islice(iter_frames(item["source"], pattern=pattern, start=start),
-                              None if stop is None else stop - start)
-    mask = None
-    if item.get("mask") is not None:
-        first = next(frames, None)
-        if first is None:
-            raise DataFormatError(item["source"], f"no frames in [{item['start']}, {item['stop']})")
-        mask = read_mask(item["mask"], first[1].shape)
-        frames = itertools.chain([first], frames)
-    return extract_patch_sets(frames, params or TrackerParams(), mask=mask, source=str(item["source"]))
+    windows = list(windows)
+    for before, after in zip(windows, windows[1:]):
+        if not _follows(before, after):
+            raise ParameterError(f"windows of one pass must follow each other in one video: {before!r} then {after!r}")
+    frames = iter_frames(windows[0]["source"], pattern=pattern, start=windows[0]["start"])
+    position = windows[0]["start"]
+    for item in windows:
+        collections.deque(itertools.islice(frames, item["start"] - position), maxlen=0)  # a finished window between
+        stop = item["stop"]
+        window = itertools.islice(frames, None if stop is None else stop - item["start"])
+        mask = None
+        if item.get("mask") is not None:
+            first = next(window, None)
+            if first is None:
+                raise DataFormatError(item["source"], f"no frames in [{item['start']}, {stop})")
+            mask = read_mask(item["mask"], first[1].shape)
+            window = itertools.chain([first], window)
+        yield extract_patch_sets(window, params or TrackerParams(), mask=mask, source=str(item["source"]))
+        position = stop
+
+
+def _follows(before: dict, after: dict) -> bool:
+    """Whether window ``after`` comes after window ``before`` in the same video (one pass reads both)."""
+    return str(after["source"]) == str(before["source"]) and before["stop"] is not None \
+        and after["start"] >= before["stop"]
 
 
 def _write_patch_sets(sets, path: Path) -> None:
@@ -213,13 +235,46 @@ def patch_set_shards(videos, *, frames_per_shard: int | None = None, mask=None, 
     return list(zip(shard_keys(names), items))
 
 
+def window_batches(shards, windows_per_task: int | None = None, client=None) -> list[list[str]]:
+    """The keys of :func:`patch_set_shards` in batches of consecutive windows of one video, one
+    Dask task each (the video is read once per task, not once per window).
+
+    ``windows_per_task`` None: serially, one batch per video; on a cluster, each video's windows in
+    about as many near-equal batches as the cluster has threads per video (so every thread has one),
+    and no more (each later batch first grabs the frames before it, and a task per window grabs
+    those of all earlier windows)."""
+    if windows_per_task is not None and (isinstance(windows_per_task, bool) or int(windows_per_task) != windows_per_task
+                                         or windows_per_task < 1):
+        raise ParameterError(f"windows_per_task must be a positive integer, got {windows_per_task!r}")
+    runs: list[list[str]] = []  # consecutive windows of one video
+    last = None
+    for key, item in shards:
+        if last is None or not _follows(last, item):
+            runs.append([])
+        runs[-1].append(key)
+        last = item
+    if windows_per_task is not None:
+        size = int(windows_per_task)
+        return [run[i:i + size] for run in runs for i in range(0, len(run), size)]
+    threads = 1 if client is None else sum(client.nthreads().values())
+    batches = []
+    for run in runs:
+        n = min(len(run), max(1, -(-threads // len(runs))))
+        bounds = [round(i * len(run) / n) for i in range(n + 1)]
+        batches += [run[a:b] for a, b in zip(bounds, bounds[1:])]
+    return batches
+
+
 def extract_patch_sets(videos, out_dir, client=None, *, params=None, frames_per_shard: int | None = None,
-                       mask=None, pattern: str = "*", gather: bool = True, progress: bool = False) -> list:
-    """Patch sets (thesis 4.4) of many videos or image folders, one ``.npz`` per video or window."""
+                       windows_per_task: int | None = None, mask=None, pattern: str = "*", gather: bool = True,
+                       progress: bool = False) -> list:
+    """Patch sets (thesis 4.4) of many videos or image folders, one ``.npz`` per video or window;
+    the windows of a video run in :func:`window_batches` (``windows_per_task``), each still
+    written, and on a rerun skipped, on its own."""
     shards = patch_set_shards(videos, frames_per_shard=frames_per_shard, mask=mask, pattern=pattern)
-    return map_shards(patch_sets_window, shards, out_dir, client, fmt=PATCH_SETS_NPZ,
-                      kwargs={"params": params, "pattern": pattern}, gather=gather, progress=progress,
-                      desc="patch sets")
+    return map_shard_batches(patch_sets_windows, shards, window_batches(shards, windows_per_task, client), out_dir,
+                             client, fmt=PATCH_SETS_NPZ, kwargs={"params": params, "pattern": pattern}, gather=gather,
+                             progress=progress, desc="patch sets")
 
 
 # -- camera: descriptors, codebook, coding per image shard -----------------------------------------------

@@ -16,11 +16,12 @@ on the workers).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import re
 import uuid
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -129,18 +130,39 @@ def _as_pairs(shards) -> list[tuple[str, Any]]:
     return pairs
 
 
-def run_shard(func: Callable, item, path: str, codec: Codec, common: dict | None, gather: bool):
-    """The task of one shard: reuse ``path`` if it exists, else compute, write atomically, read back."""
-    target = Path(path)
-    if not target.exists():
-        result = func(item, **(common or {}))
-        tmp = target.with_name(f".{target.stem}.{uuid.uuid4().hex}.tmp{codec.suffix}")
-        try:
-            codec.write(result, tmp)
-            os.replace(tmp, target)
-        finally:
-            tmp.unlink(missing_ok=True)
-    return codec.read(target) if gather else str(target)
+_END = object()  # a batch function yielded no more results
+
+
+def _write_atomically(result, target: Path, codec: Codec) -> None:
+    tmp = target.with_name(f".{target.stem}.{uuid.uuid4().hex}.tmp{codec.suffix}")
+    try:
+        codec.write(result, tmp)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def run_batch(func: Callable, items: Sequence, paths: Sequence[str], codec: Codec, common: dict | None) -> list[str]:
+    """The task of a batch of shards: ``func(items)`` of the shards whose file does not exist yet
+    yields their results in order; each is written (atomically) as it comes. Returns ``paths``.
+
+    A failure stops the batch there: the files written before it stay, so the first shard of the
+    batch without a file is the one that failed."""
+    todo = [i for i, path in enumerate(paths) if not Path(path).exists()]
+    if todo:
+        results = iter(func([items[i] for i in todo], **(common or {})))
+        for i in todo:
+            result = next(results, _END)
+            if result is _END:
+                raise ParameterError(f"{getattr(func, '__name__', func)!r} yielded {todo.index(i)} results "
+                                     f"for a batch of {len(todo)} shards")
+            _write_atomically(result, Path(paths[i]), codec)
+    return [str(p) for p in paths]
+
+
+def _each(func: Callable, items: Sequence, **common) -> Iterator:
+    """A one-shard function as a batch function (results one by one, in order)."""
+    return (func(item, **common) for item in items)
 
 
 def map_shards(func: Callable, shards: Mapping[str, Any] | Iterable[tuple[str, Any]], out_dir, client=None, *,
@@ -157,32 +179,68 @@ def map_shards(func: Callable, shards: Mapping[str, Any] | Iterable[tuple[str, A
     fmt : ``"npz"`` (a dict of arrays, or one array), ``"json"``, or a :class:`Codec`.
     kwargs : the same keyword arguments for every shard; sent to the cluster once (large ones, over
         :data:`SCATTER_BYTES`, straight to every worker).
-    gather : return the results (read back from their files); False returns the file paths and leaves
-        the data where it is (for large per-shard outputs that later stages read on the workers).
+    gather : return the results, read from their files (by this process when it sees ``out_dir``,
+        else by a worker and sent here); False returns the file paths and leaves the data where it
+        is (for large per-shard outputs that later stages read on the workers).
     progress : a tqdm progress bar on stderr.
 
     Raises :class:`ShardError` after all other shards finished when some shard failed.
     """
-    codec = _codec(fmt)
     pairs = _as_pairs(shards)
+    return _map(func, pairs, [[i] for i in range(len(pairs))], out_dir, client, fmt, kwargs, gather, progress, desc,
+                batched=False)
+
+
+def map_shard_batches(func: Callable, shards: Mapping[str, Any] | Iterable[tuple[str, Any]],
+                      batches: Sequence[Sequence[str]], out_dir, client=None, *, fmt: str | Codec = "npz",
+                      kwargs: dict | None = None, gather: bool = True, progress: bool = False,
+                      desc: str | None = None) -> list:
+    """:func:`map_shards` with several shards per Dask task, still one file per shard.
+
+    ``batches`` lists the keys of each task (every key in exactly one batch); ``func(inputs,
+    **kwargs)`` gets the inputs of a batch's unfinished shards, in batch order, and yields one result
+    per input, in that order (a generator: each result is written as soon as it is yielded). For
+    shards that share costly set-up, such as consecutive windows of one video read in one pass. A
+    rerun skips finished shards; when a shard fails, the batch's later shards still run (as a new
+    task), so as with :func:`map_shards` every other shard ends with its file written."""
+    pairs = _as_pairs(shards)
+    index = {key: i for i, (key, _) in enumerate(pairs)}
+    groups, seen = [], set()
+    for b, batch in enumerate(batches):
+        unknown = [k for k in batch if k not in index]
+        if unknown or not batch:
+            raise ParameterError(f"batch {b}: {'keys ' + repr(unknown) + ' are not shards' if unknown else 'is empty'}")
+        if seen & set(batch) or len(set(batch)) < len(batch):
+            raise ParameterError(f"batch {b}: a shard is in more than one batch")
+        seen.update(batch)
+        groups.append([index[k] for k in batch])
+    if len(seen) < len(pairs):
+        raise ParameterError(f"shards in no batch: {[k for k, _ in pairs if k not in seen]}")
+    return _map(func, pairs, groups, out_dir, client, fmt, kwargs, gather, progress, desc, batched=True)
+
+
+def _map(func, pairs, groups, out_dir, client, fmt, kwargs, gather, progress, desc, *, batched: bool) -> list:
+    codec = _codec(fmt)
     if not callable(func):
         raise ParameterError(f"func must be callable, not {type(func).__name__}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [str(shard_path(out, key, codec)) for key, _ in pairs]
+    batch_func = func if batched else functools.partial(_each, func)
     results: list = [None] * len(pairs)
     failures: dict[int, BaseException] = {}
     bar = _progress(progress, len(pairs), desc or getattr(func, "__name__", "shards"))
     try:
         if client is None:
-            for i, (_, item) in enumerate(pairs):
-                try:
-                    results[i] = run_shard(func, item, paths[i], codec, kwargs, gather)
-                except Exception as exc:  # noqa: BLE001 - reported with its shard below
-                    failures[i] = exc
-                bar.update(1)
+            for group in groups:
+                _run_here(batch_func, pairs, paths, group, codec, kwargs, failures)
+                for i in group:
+                    if i not in failures:
+                        results[i] = _read(codec, paths[i], gather, failures, i)
+                bar.update(len(group))
         else:
-            _run_on_cluster(client, func, pairs, paths, codec, kwargs, gather, results, failures, bar)
+            _run_on_cluster(client, batch_func, getattr(func, "__name__", "shard"), pairs, groups, paths, codec, kwargs,
+                            gather, results, failures, bar)
     finally:
         bar.close()
     if failures:
@@ -190,31 +248,87 @@ def map_shards(func: Callable, shards: Mapping[str, Any] | Iterable[tuple[str, A
     return results
 
 
-def _run_on_cluster(client, func, pairs, paths, codec, kwargs, gather, results, failures, bar) -> None:
+def _read(codec: Codec, path: str, gather: bool, failures: dict, i: int):
+    try:
+        return codec.read(Path(path)) if gather else path
+    except Exception as exc:  # noqa: BLE001 - reported with its shard
+        failures[i] = exc
+        return None
+
+
+def _split_failure(group: list[int], paths: list[str]) -> tuple[int, list[int]]:
+    """After a batch failed: the shard that failed (its first without a file) and the later ones
+    still to run."""
+    missing = [i for i in group if not Path(paths[i]).exists()]
+    return (missing[0], missing[1:]) if missing else (group[-1], [])
+
+
+def _run_here(batch_func, pairs, paths, group, codec, kwargs, failures) -> None:
+    while group:
+        try:
+            run_batch(batch_func, [pairs[i][1] for i in group], [paths[i] for i in group], codec, kwargs)
+            return
+        except Exception as exc:  # noqa: BLE001 - reported with its shard
+            failed, group = _split_failure(group, paths)
+            failures[failed] = exc
+
+
+def _run_on_cluster(client, batch_func, name, pairs, groups, paths, codec, kwargs, gather, results, failures, bar) -> None:
     from distributed import as_completed
 
     todo = []
-    for i, path in enumerate(paths):
-        if Path(path).exists():  # finished in an earlier run (when this machine sees out_dir)
-            results[i] = codec.read(Path(path)) if gather else path
-            bar.update(1)
-        else:
-            todo.append(i)
+    for group in groups:
+        left = [i for i in group if not Path(paths[i]).exists()]  # finished in an earlier run (if seen from here)
+        for i in group:
+            if i not in left:
+                results[i] = _read(codec, paths[i], gather, failures, i)
+                bar.update(1)
+        if left:
+            todo.append(left)
     if not todo:
         return
     common = _share(client, kwargs) if kwargs else None
-    name = getattr(func, "__name__", "shard")
-    futures = {client.submit(run_shard, func, pairs[i][1], paths[i], codec, common, gather,
-                             key=f"{name}-{pairs[i][0]}-{tokenize(func, pairs[i][1], paths[i], codec, gather)}"): i
-               for i in todo}
-    for future in as_completed(futures):
-        i = futures[future]
+
+    def submit(group):
+        items, group_paths = [pairs[i][1] for i in group], [paths[i] for i in group]
+        key = f"{name}-{pairs[group[0]][0]}-{tokenize(batch_func, items, group_paths, codec)}"
+        return client.submit(run_batch, batch_func, items, group_paths, codec, common, key=key)
+
+    futures = as_completed()
+    running = {}
+    for group in todo:
+        future = submit(group)
+        running[future.key] = group
+        futures.add(future)
+    for future in futures:
+        group, rest = running.pop(future.key), []
         try:
-            results[i] = future.result()
+            future.result()
         except Exception as exc:  # noqa: BLE001 - includes KilledWorker for a shard that kills workers
-            failures[i] = exc
+            failed, rest = _split_failure(group, paths)
+            failures[failed] = exc
+            if rest:  # the batch's later shards still run
+                again = submit(rest)
+                running[again.key] = rest
+                futures.add(again)
         future.release()
-        bar.update(1)
+        settled = [i for i in group if i not in rest]
+        for i in settled:
+            if i not in failures:
+                results[i] = _fetch(client, codec, paths[i], gather, failures, i)
+        bar.update(len(settled))
+
+
+def _fetch(client, codec: Codec, path: str, gather: bool, failures: dict, i: int):
+    """A finished shard's result: read here when this process sees the file (no copy through the
+    cluster), else read by a worker and sent here."""
+    if not gather or Path(path).exists():
+        return _read(codec, path, gather, failures, i)
+    try:
+        return client.submit(codec.read, Path(path), pure=False).result()
+    except Exception as exc:  # noqa: BLE001 - reported with its shard
+        failures[i] = exc
+        return None
 
 
 def _share(client, kwargs: dict):
