@@ -8,7 +8,9 @@ Jobs (real data from ``$LEARN2DRIVE_DATA``, default ``../shared/data``):
   ``--images`` 64x64 crops from ``images/vehicles/train``, in shards of ``--shard`` images, against a
   K = ``--k`` codebook fitted (untimed) by :class:`DistributedKMeans` on the first shards;
 * **patch sets**: Shi-Tomasi + pyramidal LK patch sets (thesis 4.4) of ``video/driving/solidWhiteRight.mp4``
-  (221 frames, 960x540) in windows of ``--frames`` frames;
+  (221 frames, 960x540) in windows of ``--frames`` frames, one file per window, by
+  :func:`jobs.extract_patch_sets` as a user calls it (its default batches: the windows of the video
+  in one task per worker thread, each task reading its part of the video in one pass);
 * **k-means**: the codebook (K = ``--k``) by :class:`DistributedKMeans` over the descriptor shards of
   the same images (extracted once, untimed), read by the workers from their files, ``--iters``
   Lloyd iterations (tol 0, so every run does the same work).
@@ -73,7 +75,8 @@ class Workload:
         feats = [jobs.describe_images(p) for _, p in self.image_shards[:2]]
         km = DistributedKMeans(n_clusters=k, seed=0, max_iter=20).fit([f.float_descriptors() for f in feats])
         self.centres = km.cluster_centers_.astype(np.float32)
-        self.video_shards = jobs.patch_set_shards([root / VIDEO], frames_per_shard=frames)
+        self.video, self.frames = root / VIDEO, frames
+        self.video_shards = jobs.patch_set_shards([self.video], frames_per_shard=frames)
         self.n_images = len(paths)
         self.descriptor_files = jobs.extract_descriptors(self.image_shards, scratch / "descriptors")
         self.k, self.iters = k, iters
@@ -87,7 +90,7 @@ class Workload:
         return np.concatenate([r["codes"] for r in res]).tobytes()
 
     def patch_sets(self, out: Path, client) -> bytes:
-        res = map_shards(jobs.patch_sets_window, self.video_shards, out, client, fmt=jobs.PATCH_SETS_NPZ)
+        res = jobs.extract_patch_sets([self.video], out, client, frames_per_shard=self.frames)
         return b"".join(s.patches.tobytes() + s.set_ids.tobytes() + s.xy.tobytes() for s in res)
 
     def warm(self, client, scratch: Path) -> None:
