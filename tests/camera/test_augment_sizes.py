@@ -85,9 +85,9 @@ def test_report_rows_share_the_best_extraction(tmp_path, monkeypatch):
     monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(experiments, "N_JOBS", 1)  # a few tiny crops: no worker processes
     folder = _crop_folder(tmp_path / "crops")
-    best, row = PRESETS["best"], PRESETS["cubic_1000"]
-    if not set(row.sizes) <= set(best.sizes):
-        pytest.skip("the best preset's sizes do not contain the table rows' sizes: nothing to share")
+    row = PRESETS["cubic_1000"]  # a Table 5.1 row: 16 / 24 / 32 px
+    best = dataclasses.replace(row, sizes=(8.0, 16.0, 24.0, 32.0), mirror=True)  # a best with one more size
+    monkeypatch.setitem(PRESETS, "best", best)
     assert extraction_sizes(row) == tuple(sorted(best.sizes))
     assert extraction_sizes(row, camera_seed=0) == tuple(row.sizes)  # other extractions keep their own sizes
     assert extraction_sizes(dataclasses.replace(row, sizes=(32.0, 16.0, 24.0))) == (32.0, 16.0, 24.0)
@@ -95,6 +95,8 @@ def test_report_rows_share_the_best_extraction(tmp_path, monkeypatch):
     assert len(list(cache_dir().glob("desc-*.npz"))) == 1
     load_split(folder, best, mirror=True)
     assert len(list(cache_dir().glob("desc-*.npz"))) == 1  # the best's extraction is the same one
+    monkeypatch.setitem(PRESETS, "best", dataclasses.replace(row, sizes=(3.0, 5.0, 8.0, 11.0)))
+    assert extraction_sizes(row) == tuple(row.sizes)  # not contained in the best's: its own extraction
     alone = DescriptorExtractor(sizes=row.sizes).transform(shared.crops.paths)
     np.testing.assert_array_equal(shared.features.descriptors, alone.descriptors)
     np.testing.assert_array_equal(shared.features.offsets, alone.offsets)
