@@ -233,7 +233,7 @@ def main(argv=None) -> int:
               f"inertia {r['baseline_heldout_inertia']:.4f}", flush=True)
         save()
     if "train" not in skip:
-        vec = PRESETS["cubic_1000"]  # the best's image vectors without the mirrored crops
+        vec = PRESETS["cubic_1000"]  # Table 5.1's K = 1000 vectors (16 / 24 / 32 px, no mirrored crops)
         full = load_split(train_dir, vec)
         test = load_split(test_dir, vec)
         Xtr, (Xte,), _ = encode(full, [test], vec)

@@ -1,5 +1,5 @@
-"""Training-time augmentation of the mirrored crops (seeded, geometric, within its declared ranges) and
-dense descriptors taken from a larger set of keypoint sizes (the same bytes as extracting the sizes alone)."""
+"""Training-time augmentation of the mirrored crops (seeded, geometric, within its declared ranges), and
+that a dense keypoint size's descriptors do not depend on the other sizes extracted with them."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from learn2drive.camera.dataset import _key, cache_dir
+from learn2drive.camera.dataset import _key
 from learn2drive.camera.descriptors import AUGMENT, DescriptorExtractor, augment
 from learn2drive.camera import experiments
-from learn2drive.camera.experiments import PRESETS, StudentConfig, extraction_sizes, load_split
+from learn2drive.camera.experiments import StudentConfig, load_split
 from learn2drive.errors import ParameterError
 
 
@@ -76,30 +76,10 @@ def test_descriptors_of_a_size_do_not_depend_on_the_other_sizes():
     big = DescriptorExtractor(sizes=(8.0, 16.0, 24.0, 32.0)).transform(imgs)
     for sizes in [(16.0, 24.0, 32.0), (8.0,), (8.0, 32.0)]:
         alone = DescriptorExtractor(sizes=sizes).transform(imgs)
-        part = big.at_sizes(sizes)
-        for field in ("descriptors", "xy", "scale", "offsets"):
-            np.testing.assert_array_equal(getattr(part, field), getattr(alone, field))
-
-
-def test_report_rows_share_the_best_extraction(tmp_path, monkeypatch):
-    monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(experiments, "N_JOBS", 1)  # a few tiny crops: no worker processes
-    folder = _crop_folder(tmp_path / "crops")
-    row = PRESETS["cubic_1000"]  # a Table 5.1 row: 16 / 24 / 32 px
-    best = dataclasses.replace(row, sizes=(8.0, 16.0, 24.0, 32.0), mirror=True)  # a best with one more size
-    monkeypatch.setitem(PRESETS, "best", best)
-    assert extraction_sizes(row) == tuple(sorted(best.sizes))
-    assert extraction_sizes(row, camera_seed=0) == tuple(row.sizes)  # other extractions keep their own sizes
-    assert extraction_sizes(dataclasses.replace(row, sizes=(32.0, 16.0, 24.0))) == (32.0, 16.0, 24.0)
-    shared = load_split(folder, row)
-    assert len(list(cache_dir().glob("desc-*.npz"))) == 1
-    load_split(folder, best, mirror=True)
-    assert len(list(cache_dir().glob("desc-*.npz"))) == 1  # the best's extraction is the same one
-    monkeypatch.setitem(PRESETS, "best", dataclasses.replace(row, sizes=(3.0, 5.0, 8.0, 11.0)))
-    assert extraction_sizes(row) == tuple(row.sizes)  # not contained in the best's: its own extraction
-    alone = DescriptorExtractor(sizes=row.sizes).transform(shared.crops.paths)
-    np.testing.assert_array_equal(shared.features.descriptors, alone.descriptors)
-    np.testing.assert_array_equal(shared.features.offsets, alone.offsets)
+        rows = np.isin(big.scale, np.asarray(sizes, np.float32))  # the grid is size-major: same order
+        for field in ("descriptors", "xy", "scale"):
+            np.testing.assert_array_equal(getattr(big, field)[rows], getattr(alone, field))
+        np.testing.assert_array_equal(np.bincount(big.image_index[rows], minlength=len(imgs)), alone.counts)
 
 
 def test_augmented_config_loads_originals_then_augmented_mirrors(tmp_path, monkeypatch):

@@ -73,16 +73,6 @@ class FeatureSet:
         return FeatureSet(self.descriptors[rows], self.xy[rows], self.scale[rows],
                           np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), self.kind)
 
-    def at_sizes(self, sizes: Sequence[float]) -> FeatureSet:
-        """Only the descriptors whose keypoint size is one of ``sizes`` (every image kept, rows in their
-        order). On the dense grid a size's descriptors do not depend on the other sizes extracted with
-        them (all are described on the same octave-0 image), so this equals extracting ``sizes`` alone
-        when they are in the same relative order."""
-        keep = np.isin(self.scale, np.asarray(sizes, np.float32))
-        counts = np.bincount(self.image_index[keep], minlength=len(self))
-        return FeatureSet(self.descriptors[keep], self.xy[keep], self.scale[keep],
-                          np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), self.kind)
-
     def mirrored(self, window: int = 64) -> FeatureSet:
         """The features of every window mirrored left-right, without extracting again: for upright
         keypoints (the dense grid) SIFT of the mirrored window at the mirrored keypoint x' = w - 1 - x
@@ -185,10 +175,11 @@ def camera_change(img: np.ndarray, seed: int) -> np.ndarray:
 
 
 #: The training-time augmentation (:func:`augment`): ranges of each crop's geometric change, drawn uniformly.
-#: Chosen from what the training and test crops differ in (a look at the test crops that selected nothing,
-#: /work/notes/h24_camera.md): the test cars are cut tighter (zoom in), off-centre (shift) and seen a little
-#: obliquely (vertical shear: slanting horizontal lines). The zoom range is disjoint from
+#: Chosen from what the training and test crops differ in (a look at the test crops that selected nothing;
+#: benchmarks/README.md, camera): the test cars are cut tighter (zoom in), off-centre (shift) and seen a
+#: little obliquely (vertical shear: slanting horizontal lines). The zoom range is disjoint from
 #: :data:`CAMERA_CHANGE`'s scale, and nothing photometric is drawn, so the validation proxy is not copied.
+#: It lowered shifted and clean CV, so no preset uses it (``StudentConfig.augment``).
 AUGMENT = {"zoom": (1.1, 1.3), "shift_px": (-6.0, 6.0), "shear": (-0.15, 0.15)}
 
 
@@ -211,7 +202,9 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
 
     Parameters
     ----------
-    detector : "dense" (a grid every ``step`` pixels at each size in ``sizes``) or "sift" (the SIFT
+    detector : "dense" (a grid every ``step`` pixels at each OpenCV KeyPoint size in ``sizes``; OpenCV
+        describes every one on the crop itself, blurred to sigma 1.6, with 4 x 4 cells of 1.5 x size px, so
+        a descriptor spans 6 x size px, cut off at the crop's border) or "sift" (the SIFT
         detector with ``contrast_threshold``; the thesis used detected keypoints with "very low
         thresholds").
     descriptor : "sift" or "rootsift".

@@ -35,7 +35,7 @@ class StudentConfig:
 
     detector: str = "dense"
     descriptor: str = "rootsift"
-    sizes: tuple[float, ...] = (16.0, 24.0, 32.0)  # dense keypoint sizes in pixels (64 x 64 window)
+    sizes: tuple[float, ...] = (16.0, 24.0, 32.0)  # dense KeyPoint sizes, px (a descriptor spans 6 x size)
     K: int = 1000
     coding: str = "triangle"
     power: float = 1.0  # 0.5: square-rooted (Hellinger) histograms
@@ -115,14 +115,17 @@ PRESETS: dict[str, StudentConfig] = {
 #: 3-fold CV (:func:`grouped_folds`; a crop and its mirror in one fold) whose held-out crops are scored
 #: after a simulated camera change (:func:`~learn2drive.camera.descriptors.camera_change`, ranges
 #: declared before any test look), the highest shifted-CV mean per-class accuracy winning. Dense
-#: RootSIFT at 8 / 16 / 24 / 32 px (a fourth, small keypoint size), K = 1000, triangle coding,
+#: RootSIFT at OpenCV keypoint sizes 3 / 5 / 8 / 11: OpenCV's descriptor spans 6 x the size, so these
+#: describe 18 / 30 / 48 / 66 px squares, parts of the 64 px crop, where the earlier 8 / 16 / 24 / 32
+#: (48 - 192 px) were nearly global and saw where the crop's edges are (its framing, which differs most
+#: between the KITTI and GTI crops) and cost 2.9x more to extract. K = 1000, triangle coding,
 #: square-rooted histograms, training crops plus their mirror images, cubic SVM with gamma 2 x the
-#: "scale" default and C = 3: shifted CV 96.97 % (clean 98.32 %), against 96.22 % (clean 97.41 %) for
-#: the previous preset (16 / 24 / 32 px, gamma x4, C = 1); a Gaussian pre-blur (1 px), CLAHE and power
-#: 0.7 scored lower or equal. Test (looked at once for the choice, seed 0): 90.95 % (90.65 % before);
-#: the report's seed 1: 90.46 % (90.72 % before), so no gain on test beyond the codebook seed's spread;
-#: the thesis's 92.47 % is not reached (benchmarks/README.md, camera).
-PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, sizes=(8.0, 16.0, 24.0, 32.0),
+#: "scale" default and C = 3. Shifted CV 97.45 % (clean 98.74 %) against 96.97 % (clean 98.32 %) for
+#: 8 / 16 / 24 / 32 px; the same with geometrically augmented mirrors (:data:`~learn2drive.camera.
+#: descriptors.AUGMENT`) scored 97.17 % (clean 98.11 %). Test, looked at once for the choice:
+#: 92.93 % (seed 0; car 88.11, non-car 97.75) and 93.08 % (the report's seed 1), against 90.95 / 90.46 %
+#: before; the thesis's 92.47 % is reached at both seeds (benchmarks/README.md, camera).
+PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, sizes=(3.0, 5.0, 8.0, 11.0),
                                 C=3.0, gamma_scale=2.0)
 
 
@@ -168,31 +171,12 @@ class SplitData:
 N_JOBS = 2
 
 
-def extraction_sizes(config: StudentConfig, **extractor_kw) -> tuple[float, ...]:
-    """The dense keypoint sizes extracted for ``config``: those of ``PRESETS["best"]`` when they contain
-    ``config``'s (ascending, same pre-processing, no extra extractor settings), so the report's rows
-    (16 / 24 / 32 px) and its best (8 / 16 / 24 / 32 px) share one extraction of each split
-    (:meth:`FeatureSet.at_sizes` gives the same bytes); otherwise ``config``'s own sizes."""
-    own = tuple(float(s) for s in config.sizes)
-    best = PRESETS["best"]
-    shared = tuple(sorted(float(s) for s in best.sizes))
-    if (config.detector == "dense" and best.detector == "dense" and not extractor_kw and own == tuple(sorted(own))
-            and set(own) <= set(shared) and (config.smooth, config.equalize) == (best.smooth, best.equalize)):
-        return shared
-    return own
-
-
 def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=None, **extractor_kw) -> SplitData:
     """Descriptors (cached) of every crop under ``folder``, windows without keypoints dropped. With
-    ``mirror``, the mirrored crops follow the originals (augmented when ``config.augment``). Dense
-    descriptors may be taken from a larger set of sizes (:func:`extraction_sizes`)."""
+    ``mirror``, the mirrored crops follow the originals (augmented when ``config.augment``)."""
     crops = load_crops(folder)
-    sizes = extraction_sizes(config, **extractor_kw) if config.detector == "dense" else None
-    kw = dict(extractor_kw, sizes=sizes) if sizes is not None else extractor_kw
-    feats = extract_cached(crops.paths, config.extractor(**kw), progress=progress,
+    feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress,
                            n_jobs=N_JOBS).with_kind(config.descriptor)
-    if sizes is not None and sizes != tuple(float(s) for s in config.sizes):
-        feats = feats.at_sizes(config.sizes)
     if mirror:
         exact = config.detector == "dense" and not config.augment  # bin permutation: exact for the upright grid
         flipped = (feats.mirrored() if exact else
