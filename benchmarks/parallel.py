@@ -94,14 +94,22 @@ class Workload:
         return b"".join(s.patches.tobytes() + s.set_ids.tobytes() + s.xy.tobytes() for s in res)
 
     def warm(self, client, scratch: Path) -> None:
-        """One small shard of each job on every worker: imports and compiled kernels, not timed."""
+        """One small shard of each job in every worker process (``client.run``: a task placed by the
+        scheduler may leave a worker cold), then through the job functions: imports and compiled
+        kernels, not timed."""
         n = len(client.scheduler_info()["workers"])
         small_images = [(f"w{i}", self.image_shards[0][1][:8]) for i in range(n)]
         small_video = [(f"w{i}", {**self.video_shards[0][1], "stop": 3}) for i in range(n)]
+        client.run(warm_worker, small_images[0][1], self.centres, small_video[0][1])
         map_shards(jobs.encode_shard, small_images, scratch / "enc", client, kwargs={"centres": self.centres})
         map_shards(jobs.patch_sets_window, small_video, scratch / "ps", client, fmt=jobs.PATCH_SETS_NPZ)
         jobs.fit_codebook(self.descriptor_files[:n], 8, client, max_iter=1)
         shutil.rmtree(scratch)
+
+
+def warm_worker(image_paths, centres, video_window) -> None:
+    jobs.encode_shard(image_paths, centres=centres)
+    jobs.patch_sets_window(video_window)
 
 
 def workers_cpu_seconds(client) -> float:

@@ -162,7 +162,7 @@ def test_bad_format_and_result(tmp_path):
 @pytest.mark.parametrize("scatter", [False, True])
 def test_killing_a_worker_mid_run_gives_the_same_result(tmp_path, dask_client, monkeypatch, scatter):
     """SIGKILL one worker process while shards run: Dask reruns its shard, the result is unchanged,
-    whether the shared kwargs travelled in the graph or were scattered to every worker."""
+    whether the shared kwargs travelled inside each task or were scattered to every worker."""
     if scatter:
         monkeypatch.setattr(shards_module, "SCATTER_BYTES", 0)
     shards = {f"s{i:02d}": 20 + i for i in range(12)}
@@ -262,3 +262,20 @@ def test_killing_a_worker_mid_batch_gives_the_same_result(tmp_path, dask_client)
     assert 0 < written_at_kill < len(shards)
     assert [r.tobytes() for r in out["r"]] == [r.tobytes() for r in expected]
     assert _file_bytes(tmp_path / "serial") == _file_bytes(tmp_path / "par")
+
+
+@pytest.mark.parametrize("scatter", [False, True])
+def test_as_many_batches_as_workers_run_one_on_each(tmp_path, dask_client, monkeypatch, scatter):
+    """Two tasks on two idle workers start on both at once, with kwargs inside the tasks or scattered
+    (a kwargs task of their own would make the scheduler put both where that task ran)."""
+    from distributed import get_task_stream
+
+    if scatter:
+        monkeypatch.setattr(shards_module, "SCATTER_BYTES", 0)
+    with get_task_stream(dask_client) as ts:
+        map_shard_batches(_tasks.squares, BATCH_SHARDS, [list(BATCH_SHARDS)[:3], list(BATCH_SHARDS)[3:]], tmp_path,
+                          dask_client, kwargs={"delay": 0.1})
+    batches = [t for t in ts.data if t["key"].startswith("squares-")]
+    assert len(batches) == 2 and len({t["worker"] for t in batches}) == 2
+    starts = sorted(ss["start"] for t in batches for ss in t["startstops"] if ss["action"] == "compute")
+    assert starts[1] - starts[0] < 0.25  # the second did not wait for the first (each takes 0.3 s)

@@ -30,8 +30,8 @@ from dask.base import tokenize
 
 from learn2drive.errors import DataFormatError, Learn2DriveError, ParameterError
 
-#: ``kwargs`` larger than this are scattered to every worker instead of travelling in the task graph.
-SCATTER_BYTES = 8 * 2**20
+#: ``kwargs`` larger than this are sent once to every worker instead of inside each task.
+SCATTER_BYTES = 2**16
 
 _KEY = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,200}$")
 _ARRAY = "__array__"  # npz member that marks a result that was a single array
@@ -177,8 +177,8 @@ def map_shards(func: Callable, shards: Mapping[str, Any] | Iterable[tuple[str, A
     out_dir : folder of the per-shard results (created).
     client : a :class:`distributed.Client`, or None to run here, in order.
     fmt : ``"npz"`` (a dict of arrays, or one array), ``"json"``, or a :class:`Codec`.
-    kwargs : the same keyword arguments for every shard; sent to the cluster once (large ones, over
-        :data:`SCATTER_BYTES`, straight to every worker).
+    kwargs : the same keyword arguments for every shard; small ones travel inside each task, large
+        ones (over :data:`SCATTER_BYTES`) are sent once, straight to every worker.
     gather : return the results, read from their files (by this process when it sees ``out_dir``,
         else by a worker and sent here); False returns the file paths and leaves the data where it
         is (for large per-shard outputs that later stages read on the workers).
@@ -332,14 +332,15 @@ def _fetch(client, codec: Codec, path: str, gather: bool, failures: dict, i: int
 
 
 def _share(client, kwargs: dict):
-    """``kwargs`` on the cluster once. Small: a task of their own in the graph (recomputed if its
-    worker is lost). Large: sent straight to every worker (not through the scheduler), so losing a
-    worker leaves the other copies."""
+    """``kwargs`` for every task. Small: inside each task, so the tasks depend on nothing and the
+    scheduler spreads them over idle workers (a shared dependency would pull a few tasks onto the one
+    worker that holds it). Large: sent once straight to every worker (not through the scheduler), so
+    any worker can run any task and losing one leaves the other copies."""
     from dask.sizeof import sizeof
 
     if sizeof(kwargs) > SCATTER_BYTES:
         return client.scatter([kwargs], broadcast=True, hash=False)[0]
-    return client.submit(dict, kwargs, key=f"shard-kwargs-{tokenize(kwargs)}")
+    return kwargs
 
 
 def _progress(enabled: bool, total: int, desc: str):
