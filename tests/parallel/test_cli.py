@@ -108,6 +108,10 @@ def test_patch_sets_from_the_command_line(tmp_path, capsys):
                  "--scheduler", "threads", "--workers", "2"]) == 0
     assert "in 2 shard(s)" in capsys.readouterr().out
     assert len(list((tmp_path / "ps").glob("*.npz"))) == 2
+    assert main(["cluster", "patch-sets", str(folder), "--frames-per-shard", "5", "--windows-per-task", "2",
+                 "--out", str(tmp_path / "ps2"), "--scheduler", "threads", "--workers", "2"]) == 0
+    assert {p.name: p.read_bytes() for p in (tmp_path / "ps").glob("*.npz")} == \
+        {p.name: p.read_bytes() for p in (tmp_path / "ps2").glob("*.npz")}  # one pass: the same window files
 
 
 def test_label_needs_drives_or_routes(tmp_path, capsys):

@@ -1,8 +1,10 @@
-"""The heavy stages of the other parts, one Dask task per drive, video, image shard or setting.
+"""The heavy stages of the other parts, one Dask task per drive, video (or run of its windows), image
+shard or setting.
 
-Each function calls the part's public API inside :func:`~learn2drive.parallel.shards.map_shards`, so
-every shard's result lands in its own file under ``out_dir`` (a rerun skips finished shards, a lost
-worker costs only its shard) and ``client=None`` runs the same code serially, giving the same bytes.
+Each function calls the part's public API inside :func:`~learn2drive.parallel.shards.map_shards` (or
+:func:`~learn2drive.parallel.shards.map_shard_batches`), so every shard's result lands in its own file
+under ``out_dir`` (a rerun skips finished shards, a lost worker costs only its shard) and
+``client=None`` runs the same code serially, giving the same bytes.
 The parts are imported inside the functions: this module depends on none of them until used.
 """
 
@@ -169,6 +171,8 @@ def patch_sets_windows(windows: Sequence[dict], *, params=None, pattern: str = "
     from learn2drive.features.patchsets import TrackerParams, extract_patch_sets, iter_frames, read_mask
 
     windows = list(windows)
+    if not windows:
+        return
     for before, after in zip(windows, windows[1:]):
         if not _follows(before, after):
             raise ParameterError(f"windows of one pass must follow each other in one video: {before!r} then {after!r}")
