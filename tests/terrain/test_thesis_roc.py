@@ -11,6 +11,12 @@ Measured since, each trial declared before it ran (logs in the session notes), n
   test seed 17; fail on fresh test seed 16 by one event each at FPR 0 (all lasers 0.003 vs 0.000) and 1 %
   (closest laser 0.424 vs 0.420), above both from 2 to 20 %; AUROC 0.900 vs 0.839 (closest laser).
   Five lasers take ~2.3x the simulation and ~4.3x the fit (this test would run ~30 min).
+- five lasers with the restarts averaged (mean of each restart's score standardised by its mu and its
+  training median absolute deviation), for all three models: all four restarts fail validation seed 15
+  (one event at 8 % FPR); only those whose training ROC area is at least the mean (rule chosen after
+  seeing 13 and 15) pass 13, 15 and fresh test seed 18, and fail fresh test seed 19: below the closest
+  laser from 6 to 20 % (10 %: 0.812 vs 0.861 of 101 positives), AUROC 0.918 vs 0.925 -- a mid-range
+  shortfall, not a tail event. Test seeds 12, 14, 16-19 have all been looked at.
 """
 
 from __future__ import annotations
