@@ -40,7 +40,7 @@ def _used(data) -> list[str]:
 
 def table_params(quick: bool) -> dict:
     """Every classifier of the thesis at K = 100 / 1000 / 5000 (one encoding per K, shared by the
-    rows) and this project's best (the same vectors at K = 1000, with mirrored training crops)."""
+    rows) and this project's best (PRESETS["best"]: its own keypoint sizes, K = 1000, mirrored training crops)."""
     from learn2drive.camera.experiments import PRESETS
 
     rows = ["linear_100", "cubic_100"] if quick else list(PRESETS)
