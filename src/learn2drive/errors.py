@@ -21,6 +21,15 @@ class DataFormatError(Learn2DriveError):
         place = f" ({where})" if where else ""
         super().__init__(f"{self.path}{place}: {what}")
 
+    def __reduce__(self):
+        # pickle (how Dask sends a worker's error to the client) would call __init__ with the one
+        # formatted message; rebuild it from its parts instead, so the same error arrives
+        return _rebuild_format_error, (type(self), self.path, self.what, self.where)
+
+
+def _rebuild_format_error(cls, path, what, where):
+    return cls(path, what, where=where)
+
 
 class TimestampError(DataFormatError):
     """Timestamps are not strictly increasing (going back, or repeated), or not finite."""
