@@ -1,7 +1,8 @@
-"""Tiny synthetic image vectors for the camera classifier tests."""
+"""Tiny synthetic image vectors and crops for the camera tests."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
@@ -11,3 +12,13 @@ def two_blobs(n=60, d=20, seed=0):
     a = rng.dirichlet(np.r_[np.full(d // 2, 3.0), np.full(d // 2, 1.0)], n)
     b = rng.dirichlet(np.r_[np.full(d // 2, 1.0), np.full(d // 2, 3.0)], n)
     return np.vstack([a, b]).astype(np.float32), np.r_[np.zeros(n), np.ones(n)].astype(int)
+
+
+def textured_crop(seed: int) -> np.ndarray:
+    """A 64 x 64 gray crop: smoothed noise (so every dense keypoint has gradients) with a bright box and
+    a dark bar on it (a car-like structure whose descriptors a camera change or augmentation moves)."""
+    img = np.random.default_rng(seed).integers(30, 220, (64, 64)).astype(np.uint8)
+    img = cv2.GaussianBlur(img, (0, 0), 1.5)
+    img[18:46, 10:54] = 190
+    img[28:34, 14:50] = 70
+    return img

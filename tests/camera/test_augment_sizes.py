@@ -14,14 +14,7 @@ from learn2drive.camera.descriptors import AUGMENT, DescriptorExtractor, augment
 from learn2drive.camera import experiments
 from learn2drive.camera.experiments import StudentConfig, load_split
 from learn2drive.errors import ParameterError
-
-
-def _textured(seed: int) -> np.ndarray:
-    img = np.random.default_rng(seed).integers(30, 220, (64, 64)).astype(np.uint8)
-    img = cv2.GaussianBlur(img, (0, 0), 1.5)
-    img[18:46, 10:54] = 190
-    img[28:34, 14:50] = 70
-    return img
+from tests.camera.synthetic import textured_crop
 
 
 def _crop_folder(root, n=4):
@@ -29,12 +22,12 @@ def _crop_folder(root, n=4):
         d = root / cls / "synthetic"
         d.mkdir(parents=True)
         for i in range(n):
-            cv2.imwrite(str(d / f"{i}.png"), _textured(10 * (cls == "vehicles") + i))
+            cv2.imwrite(str(d / f"{i}.png"), textured_crop(10 * (cls == "vehicles") + i))
     return root
 
 
 def test_augment_is_seeded_per_image_and_zooms_within_its_range():
-    img = _textured(1)
+    img = textured_crop(1)
     out = augment(img, 0)
     assert out.dtype == np.uint8 and out.shape == img.shape
     assert np.array_equal(out, augment(img.copy(), 0))
@@ -51,7 +44,7 @@ def test_augment_is_seeded_per_image_and_zooms_within_its_range():
 
 
 def test_augment_seed_changes_descriptors_and_keeps_old_cache_keys():
-    imgs = [_textured(2), _textured(3)]
+    imgs = [textured_crop(2), textured_crop(3)]
     plain = DescriptorExtractor(mirror=True)
     aug = DescriptorExtractor(mirror=True, augment_seed=0)
     assert not np.array_equal(plain.transform(imgs).descriptors, aug.transform(imgs).descriptors)
@@ -72,7 +65,7 @@ def test_augment_needs_mirror_and_is_in_the_label_and_encoding_key():
 
 
 def test_descriptors_of_a_size_do_not_depend_on_the_other_sizes():
-    imgs = [_textured(s) for s in range(4)]
+    imgs = [textured_crop(s) for s in range(4)]
     big = DescriptorExtractor(sizes=(8.0, 16.0, 24.0, 32.0)).transform(imgs)
     for sizes in [(16.0, 24.0, 32.0), (8.0,), (8.0, 32.0)]:
         alone = DescriptorExtractor(sizes=sizes).transform(imgs)

@@ -14,21 +14,11 @@ from learn2drive.camera.dataset import CropSet, _key
 from learn2drive.camera.descriptors import CAMERA_CHANGE, DescriptorExtractor, camera_change
 from learn2drive.camera.experiments import Score, StudentConfig, cv_cubic, cv_cubic_sets, shifted_folds_of
 from learn2drive.errors import ParameterError
-from tests.camera.synthetic import two_blobs
-
-
-def _textured(seed: int) -> np.ndarray:
-    import cv2
-
-    img = np.random.default_rng(seed).integers(30, 220, (64, 64)).astype(np.uint8)
-    img = cv2.GaussianBlur(img, (0, 0), 1.5)
-    img[18:46, 10:54] = 190
-    img[28:34, 14:50] = 70
-    return img
+from tests.camera.synthetic import textured_crop, two_blobs
 
 
 def test_camera_change_is_seeded_per_image_and_changes_the_pixels():
-    a, b = _textured(1), _textured(2)
+    a, b = textured_crop(1), textured_crop(2)
     ca = camera_change(a, 0)
     assert ca.dtype == np.uint8 and ca.shape == a.shape
     assert np.array_equal(ca, camera_change(a.copy(), 0))  # same image and seed: same bytes
@@ -77,7 +67,7 @@ def test_cv_on_other_held_out_sets_equals_fitting_fold_by_fold():
 
 
 def test_preprocessing_steps_change_descriptors_and_the_cache_key(tmp_path):
-    img = _textured(3)
+    img = textured_crop(3)
     plain = DescriptorExtractor().transform([img]).descriptors
     for kw in ({"smooth": 1.0}, {"equalize": True}):
         ex = DescriptorExtractor(**kw)
