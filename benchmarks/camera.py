@@ -30,7 +30,6 @@ from threadpoolctl import threadpool_limits
 from learn2drive.camera.classifiers import make_classifier
 from learn2drive.camera.codebook import Codebook
 from learn2drive.camera.coding import CodebookView, PyramidCoder, pyramid_cells
-from learn2drive.camera.dataset import extract_cached, load_crops
 from learn2drive.camera.descriptors import FeatureSet
 from learn2drive.camera.experiments import PRESETS, Score, balanced_subset, data_folders, encode, load_split
 from learn2drive.io import shared_data_root
@@ -156,22 +155,15 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     """The best configuration from the PNG files, no cache: 2 extraction processes (joblib), mirrored
     crops by permuting the SIFT bins, codebook, coding, classifier. Wall time is the measure (the
     extraction workers' CPU is not this process's); peak memory is this process's VmHWM."""
-    crops = load_crops(train_dir)
     times = {}
     try:
         Path("/proc/self/clear_refs").write_text("5")
     except OSError:
         pass
     t0, c0 = time.perf_counter(), time.process_time()
-    feats = extract_cached(crops.paths, cfg.extractor(), use_cache=False, n_jobs=2).with_kind(cfg.descriptor)
-    labels = crops.labels
-    if cfg.mirror:  # augmented mirrors are extracted; plain ones are a permutation of the SIFT bins
-        flipped = (extract_cached(crops.paths, cfg.extractor(mirror=True, augment_seed=cfg.seed), use_cache=False,
-                                  n_jobs=2).with_kind(cfg.descriptor) if cfg.augment else feats.mirrored())
-        feats = FeatureSet.concatenate([feats, flipped])
-        labels = np.concatenate([labels, labels])
-    keep = np.flatnonzero(feats.counts > 0)
-    feats, labels = feats.subset(keep), labels[keep]
+    train = load_split(train_dir, cfg, mirror=cfg.mirror, use_cache=False)  # as the report trains it, uncached
+    feats, labels = train.features, train.labels
+    del train
     times["descriptors_s"] = time.perf_counter() - t0
     t = time.perf_counter()
     book = cfg.codebook().fit(feats)

@@ -171,18 +171,20 @@ class SplitData:
 N_JOBS = 2
 
 
-def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=None, **extractor_kw) -> SplitData:
-    """Descriptors (cached) of every crop under ``folder``, windows without keypoints dropped. With
-    ``mirror``, the mirrored crops follow the originals (augmented when ``config.augment``)."""
+def load_split(folder, config: StudentConfig, *, mirror: bool = False, progress=None, use_cache: bool = True,
+               **extractor_kw) -> SplitData:
+    """Descriptors (cached unless ``use_cache`` is False) of every crop under ``folder``, windows without
+    keypoints dropped. With ``mirror``, the mirrored crops follow the originals (augmented when
+    ``config.augment``)."""
     crops = load_crops(folder)
     feats = extract_cached(crops.paths, config.extractor(**extractor_kw), progress=progress,
-                           n_jobs=N_JOBS).with_kind(config.descriptor)
+                           n_jobs=N_JOBS, use_cache=use_cache).with_kind(config.descriptor)
     if mirror:
         exact = config.detector == "dense" and not config.augment  # bin permutation: exact for the upright grid
         flipped = (feats.mirrored() if exact else
                    extract_cached(crops.paths, config.extractor(mirror=True, **extractor_kw,
                                                                 **({"augment_seed": config.seed} if config.augment else {})),
-                                  progress=progress, n_jobs=N_JOBS).with_kind(config.descriptor))
+                                  progress=progress, n_jobs=N_JOBS, use_cache=use_cache).with_kind(config.descriptor))
         feats = FeatureSet.concatenate([feats, flipped])
         crops = CropSet(crops.paths * 2, np.concatenate([crops.labels] * 2), np.concatenate([crops.groups] * 2))
     feats, paths, labels, groups, dropped = drop_empty(feats, crops.paths, crops.labels, crops.groups)
