@@ -1,0 +1,138 @@
+"""Write every output so that a reader only ever sees a whole file.
+
+Each writer here writes to a temporary name in the target's own folder (``.<name>.<pid>.<token>.tmp``
+plus the target's suffix, so libraries that pick a format from the suffix still do) and renames it
+over the target only when it is complete. A run killed half-way leaves only such a temporary, never
+a half-written target; the next write of the same target removes the temporaries of dead processes,
+so nothing is left behind for long.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+_TMP = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp")
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def temporary_name(target: Path) -> Path:
+    """A fresh temporary path beside ``target`` that keeps its suffix."""
+    target = Path(target)
+    return target.with_name(f".{target.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{target.suffix}")
+
+
+def remove_stale_temporaries(folder: Path, name: str | None = None) -> list[Path]:
+    """Remove the temporaries that dead processes left in ``folder`` (for target ``name`` only,
+    when given); returns what was removed. Temporaries of live processes are left alone."""
+    folder = Path(folder)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for entry in folder.iterdir():
+        m = _TMP.match(entry.name)
+        if not m or (name is not None and m["name"] != name) or _pid_alive(int(m["pid"])):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
+        removed.append(entry)
+    return removed
+
+
+def _fsync_file(path: Path) -> None:
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
+
+
+@contextlib.contextmanager
+def atomic_path(target: Path | str, *, directory: bool = False) -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces ``target``, on error it is removed.
+
+    ``directory=True`` is for outputs that are folders (a rosbag2 bag): the temporary is a folder
+    path not yet created, and it replaces ``target`` only if ``target`` does not exist by then
+    (callers decide beforehand whether an existing target may be removed).
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(target.parent, target.name)
+    tmp = temporary_name(target)
+    try:
+        yield tmp
+        if directory:
+            if target.exists():
+                shutil.rmtree(target)
+            os.replace(tmp, target)
+        else:
+            if not tmp.exists():
+                raise FileNotFoundError(f"{target}: nothing was written")
+            _fsync_file(tmp)
+            os.replace(tmp, target)
+    except BaseException as exc:
+        if tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and (not exc.filename or str(exc.filename) == str(tmp)):
+            # name the output the user asked for, not the temporary (a full disk, a read-only folder)
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
+        raise
+
+
+def write_bytes(path: Path | str, data: bytes) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def write_text(path: Path | str, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_json(path: Path | str, obj, *, indent: int | None = 2, **kwargs) -> Path:
+    """JSON without NaN / Infinity (not JSON, and never a result worth keeping)."""
+    kwargs.setdefault("allow_nan", False)
+    return write_text(path, json.dumps(obj, indent=indent, **kwargs) + "\n")
+
+
+def save_figure(fig, path: Path | str, **kwargs) -> Path:
+    """``fig.savefig`` through a temporary; the format comes from the target's suffix."""
+    path = Path(path)
+    kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **kwargs)
+    return path
+
+
+def savez(path: Path | str, *, compressed: bool = False, **arrays) -> Path:
+    """``np.savez`` (or ``savez_compressed``) through a temporary; object arrays are refused, so
+    the file loads with ``allow_pickle=False``."""
+    import numpy as np
+
+    for key, value in arrays.items():
+        if np.asarray(value).dtype.hasobject:
+            raise TypeError(f"{path}: array {key!r} holds Python objects, which only pickle could save")
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            (np.savez_compressed if compressed else np.savez)(fh, **arrays)
+    return Path(path)
