@@ -8,6 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from learn2drive import outputs  # noqa: E402
 from learn2drive.report import Experiment, Outcome, Reference, Table  # noqa: E402
 
 
@@ -22,7 +23,7 @@ def gaussian_experiment(name="test.gauss", calls=None, *, needs=(), modules=(), 
         x = np.random.default_rng(seed).standard_normal(size // (4 if quick else 1))
         fig, ax = plt.subplots(figsize=(4, 3))
         ax.hist(x, bins=20)
-        fig.savefig(out / "hist.png", dpi=60, metadata={"Software": None})
+        outputs.save_figure(fig, out / "hist.png", dpi=60, metadata={"Software": None})
         plt.close(fig)
         return Outcome(metrics={"mean": float(x.mean()), "std": float(x.std()), "n": int(x.size)},
                        figures=[("hist.png", f"histogram of {x.size} normals")],

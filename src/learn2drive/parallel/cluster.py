@@ -7,6 +7,9 @@ running Dask scheduler (``tcp://host:8786``, ``tls://...``) or one of the local 
   one thread each (numpy, OpenCV and numba hold the GIL often enough that processes scale better);
 - ``"threads"``: the same cluster with threads in this process (no pickling; for small jobs).
 
+A local cluster listens on 127.0.0.1 only (scheduler, nannies, workers and dashboard), so nothing of
+it is reachable from the network; see docs/parallel.md for running a real cluster safely (TLS).
+
 The cluster engine is Dask's own; nothing here schedules, queues or ships work itself.
 """
 
@@ -24,6 +27,8 @@ from learn2drive.errors import ParameterError
 
 #: Environment variable read when no ``scheduler`` is given.
 SCHEDULER_ENV = "LEARN2DRIVE_SCHEDULER"
+#: The only interface a local cluster listens on.
+LOOPBACK = "127.0.0.1"
 #: Local modes accepted in place of an address.
 LOCAL_MODES = ("local", "threads")
 
@@ -85,9 +90,11 @@ def get_client(scheduler: str | None = None, *, n_workers: int | None = None, ti
         raise ParameterError(f"n_workers must be a positive integer, got {n_workers!r}")
     if mode in LOCAL_MODES:
         workers = int(n_workers) if n_workers is not None else machine_cores()
-        # Client starts (and on close() stops) the LocalCluster itself.
+        # Client starts (and on close() stops) the LocalCluster itself. Scheduler, nannies, workers
+        # and dashboard listen on loopback only (Dask's ":port" form binds the dashboard to every
+        # interface), on any free port: never a clash with another cluster.
         client = Client(n_workers=workers, threads_per_worker=1, processes=(mode == "local"),
-                        dashboard_address=":0")  # any free port: never a clash with another cluster
+                        host=LOOPBACK, dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=None)
         if mode == "local":
             limit_worker_threads(client)
         return client

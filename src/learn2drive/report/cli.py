@@ -7,23 +7,33 @@ import sys
 from pathlib import Path
 
 from learn2drive.report.readme import load_report, update_readme
-from learn2drive.report.runner import REPORT_HTML, REPORT_JSON, reproduce
+from learn2drive.report.runner import REPORT_HTML, REPORT_JSON, failed_in_run, reproduce
+
+EXIT_STATUS = ("Exit status: 0 when no experiment failed (those the data does not support are listed in the "
+               "report, not failures); 1 when one failed: the last line names them, their errors are in the "
+               "report; 2 on a bad argument or input.")
 
 
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="run every thesis experiment the data supports and write one HTML report",
                        description="Runs every registered experiment that the data supports, skipping those "
                                    "already finished in --out with the same parameters, and writes "
-                                   "report.html (self-contained) and report.json in --out.")
+                                   "report.html (self-contained) and report.json in --out. A run with --only "
+                                   "merges into the report in --out: the other experiments keep their earlier "
+                                   "results. " + EXIT_STATUS)
     p.add_argument("--data", type=Path, help="data root: the layout of ../shared/data, or one log (KITTI raw "
                                              "drive, ROS 1/2 bag, MCAP); without it, the simulator alone")
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder (default out/reproduce)")
     p.add_argument("--seed", type=int, default=1, help="seed of every stochastic step (default 1)")
     p.add_argument("--quick", action="store_true", help="small settings: minutes instead of the full run")
-    p.add_argument("--only", nargs="+", metavar="PATTERN", help="run only experiments matching these globs")
+    p.add_argument("--only", nargs="+", metavar="PATTERN",
+                   help="run only experiments matching these globs; the report in --out still covers every "
+                        "experiment, the others with the results --out holds from earlier runs")
     p.add_argument("--list", action="store_true", help="list the experiments and what each needs, then stop")
     p.add_argument("--update-readme", type=Path, metavar="README",
-                   help="after the run, regenerate the results table in this README from the report")
+                   help="after the run, regenerate the results table in this README from the report; refused "
+                        "(README unchanged, exit 2) when the table has rows for experiments the report has no "
+                        "result for, instead of dropping them")
     p.add_argument("--readme-only", action="store_true",
                    help="with --update-readme: do not run, take the table from an existing --out/report.json")
     p.add_argument("--report-only", action="store_true",
@@ -34,7 +44,7 @@ def register(sub) -> None:
     d = sub.add_parser("demo", help="simulate a drive, run the parts on it, write the report (a few minutes)",
                        description="Simulates a short drive and runs speed selection, terrain learning, "
                                    "proactive control and the vision parts that need no outside data on it, "
-                                   "with quick settings; writes report.html and prints where it is.")
+                                   "with quick settings; writes report.html and prints where it is. " + EXIT_STATUS)
     d.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     d.add_argument("--seed", type=int, default=1, help="seed of every stochastic step (default 1)")
     d.set_defaults(func=run_demo)
@@ -61,15 +71,20 @@ def run_reproduce(args) -> int:
     if args.update_readme is not None:
         update_readme(args.update_readme, report)
         print(f"updated the results table in {args.update_readme}", file=sys.stderr)
-    failed = [e["name"] for e in report["experiments"] if e["status"] == "failed"]
-    return 1 if failed else 0
+    return 0 if args.readme_only else _failures("reproduce", report, args.out)
 
 
 def run_demo(args) -> int:
     report = reproduce(None, args.out, seed=args.seed, quick=True, title="learn2drive demo: the thesis on a simulated drive")
-    failed = [e["name"] for e in report["experiments"] if e["status"] == "failed"]
-    if failed:  # the tour still ends with its report; the failures are in it, with their errors
-        print(f"learn2drive demo: {len(failed)} experiment(s) failed ({', '.join(failed)}): see the report",
-              file=sys.stderr)
     print(f"report: {(args.out / REPORT_HTML).resolve()}")
-    return 0
+    return _failures("demo", report, args.out)
+
+
+def _failures(command: str, report: dict, out: Path) -> int:
+    """1 with a last line naming the experiments that failed in this run, else 0."""
+    failed = failed_in_run(report)
+    if not failed:
+        return 0
+    print(f"learn2drive {command}: {len(failed)} experiment(s) failed: {', '.join(failed)} (their errors are in "
+          f"{out / REPORT_HTML})", file=sys.stderr)
+    return 1

@@ -9,7 +9,8 @@ import json
 import math
 from pathlib import Path
 
-from learn2drive.report.runner import write_text_atomic
+from learn2drive import outputs
+from learn2drive.report.runner import figure_problem
 
 PARTS = {
     "sim": "The simulated world",
@@ -83,10 +84,11 @@ def _table(columns, rows, numeric_from: int = 1) -> str:
     return f'<div class="wide"><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>'
 
 
-def _image(path: Path, caption: str) -> str:
-    if not path.is_file():  # deleted since the result was written: say so rather than fail the report
-        return f"<p class='failed'>figure {_e(path.name)} is missing from {_e(path.parent)} ({_e(caption)})</p>"
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
+def _image(folder: Path, name: str, caption: str) -> str:
+    problem = figure_problem(folder, name)
+    if problem:  # deleted or damaged since the result was written: say so rather than embed it
+        return f"<p class='failed'>figure {_e(name)} {_e(problem)} in {_e(folder)} ({_e(caption)})</p>"
+    data = base64.b64encode((folder / name).read_bytes()).decode("ascii")
     return (f'<figure><img src="data:image/png;base64,{data}" alt="{_e(caption)}">'
             f"<figcaption>{_e(caption)}</figcaption></figure>")
 
@@ -129,7 +131,7 @@ def _experiment(entry: dict, out: Path) -> str:
                      + _table(table["columns"], [[fmt(c) if isinstance(c, float) else c for c in r]
                                                  for r in table["rows"]]))
     for path, caption in outcome["figures"]:
-        parts.append(_image(out / entry["name"] / path, caption))
+        parts.append(_image(out / entry["name"], path, caption))
     for note in outcome["notes"]:
         parts.append(f"<p class='meta'>Note: {_e(note)}</p>")
     m = result["machine"]
@@ -142,6 +144,16 @@ def _experiment(entry: dict, out: Path) -> str:
     parts.append("<details><summary>Parameters</summary><pre>"
                  + _e(json.dumps(result["key"], indent=2, sort_keys=True)) + "</pre></details>")
     return "\n".join(parts)
+
+
+def _partial(report: dict) -> str:
+    """For a run of some experiments only: which, and that the others are shown as kept."""
+    selected, total = report.get("selected"), len(report["experiments"])
+    if selected is None or len(selected) >= total:
+        return ""
+    return (f"<p class='meta'>This run ran {len(selected)} of the {total} experiments "
+            f"({_e(', '.join(selected))}); the others are shown as the output folder held them "
+            "(results and failures of earlier runs).</p>")
 
 
 def render(report: dict, out: Path) -> str:
@@ -163,6 +175,7 @@ def render(report: dict, out: Path) -> str:
         f"<p class='meta'>Generated {_e(report['generated_utc'])} by <code>{_e(report['command'])}</code>; "
         f"data: {_e(data)}; seed {report['seed']}{'; quick settings' if report['quick'] else ''}; "
         f"{report['wall_s']:.1f} s on {_e(m['node'])} ({m['cpu_count']} CPUs, {_e(m['platform'])}).</p>",
+        _partial(report),
         "<p>Each section sets one of the thesis's figures or tables (D. Stavens, <i>Learning to Drive: "
         "Perception for Autonomous Cars</i>, Stanford 2011) beside learn2drive's counterpart, with the data "
         "and parameters used. The thesis ran on the 2004/2005 Grand Challenge logs and Junior's logs; "
@@ -187,5 +200,5 @@ def render(report: dict, out: Path) -> str:
 
 
 def write_html(report: dict, out: Path, path: Path) -> Path:
-    write_text_atomic(path, render(report, Path(out)))
-    return path
+    """Render ``report`` and write it through :mod:`learn2drive.outputs` (whole or not at all)."""
+    return outputs.write_text(path, render(report, Path(out)))

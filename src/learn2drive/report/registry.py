@@ -151,13 +151,21 @@ def register(exp: Experiment) -> Experiment:
 
 
 def select(patterns: list[str] | None) -> list[Experiment]:
-    """The experiments whose names match any of the glob ``patterns`` (all when None or empty)."""
+    """The registered experiments whose names match any of the glob ``patterns`` (all when None or
+    empty)."""
     from learn2drive.report import experiments  # noqa: F401  (fills REGISTRY)
 
+    return match(patterns, list(REGISTRY.values()))
+
+
+def match(patterns: list[str] | None, experiments: list[Experiment]) -> list[Experiment]:
+    """Those of ``experiments`` whose names match any of the glob ``patterns`` (all when None or
+    empty); a pattern that matches none is refused, naming the known experiments."""
     if not patterns:
-        return list(REGISTRY.values())
-    chosen = [e for e in REGISTRY.values() if any(fnmatchcase(e.name, p) for p in patterns)]
-    unmatched = [p for p in patterns if not any(fnmatchcase(e.name, p) for e in REGISTRY.values())]
+        return list(experiments)
+    chosen = [e for e in experiments if any(fnmatchcase(e.name, p) for p in patterns)]
+    unmatched = [p for p in patterns if not any(fnmatchcase(e.name, p) for e in experiments)]
     if unmatched:
-        raise ParameterError(f"no experiment matches {', '.join(unmatched)}; known: {', '.join(REGISTRY)}")
+        raise ParameterError(f"no experiment matches {', '.join(unmatched)}; known: "
+                             f"{', '.join(e.name for e in experiments)}")
     return chosen

@@ -1,22 +1,29 @@
 """Run the registered experiments with resume, and write the report.
 
-Each finished experiment leaves ``out/<name>/result.json`` (written to a temporary file, then
-``os.replace``-d, so a killed run never leaves half a result) holding its parameters, seed, data,
-duration, machine and outcome. A rerun skips every experiment whose ``result.json`` exists with the
-same key (parameters, seed, quick, data); anything else runs again. An experiment that raises is
-reported as failed with its error and is retried on the next run.
+Each finished experiment leaves ``out/<name>/result.json`` holding its parameters, seed, data,
+duration, machine and outcome. Every file is written through :mod:`learn2drive.outputs` (a temporary
+beside it, renamed when whole), so a killed run never leaves half a file that a rerun could take as
+done. A rerun keeps every experiment whose ``result.json`` has the same key (parameters, seed,
+quick, data, code) and whose figures are whole PNGs; anything else runs again. An experiment that
+raises is reported as failed with its error and is retried on the next run.
+
+A run of some experiments only (``only``) merges into the folder's report: the others keep what
+their ``result.json`` folders (or, for a failure, the earlier ``report.json``) say.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import fcntl
 import hashlib
 import importlib
 import inspect
 import json
+import math
 import os
 import platform
 import shutil
+import struct
 import sys
 import threading
 import time
@@ -24,9 +31,11 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from learn2drive import __version__
+from PIL import Image
+
+from learn2drive import __version__, outputs
 from learn2drive.errors import ParameterError
-from learn2drive.report.registry import Experiment, resolve_need, select
+from learn2drive.report.registry import Experiment, match, resolve_need, select
 
 RESULT = "result.json"
 REPORT_JSON = "report.json"
@@ -44,24 +53,6 @@ def machine() -> dict:
         "python": platform.python_version(),
         "learn2drive": __version__,
     }
-
-
-def write_json_atomic(path: Path, obj) -> None:
-    """Write ``obj`` as JSON to ``path`` so that readers only ever see a whole file."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=2, allow_nan=False)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def code_fingerprint(exp: Experiment) -> str:
@@ -84,13 +75,70 @@ def run_key(exp: Experiment, data: Path | None, seed: int, quick: bool) -> dict:
             "code": code_fingerprint(exp)}
 
 
+#: What a kept result.json must hold (the report reads these), by type.
+_RESULT_FIELDS = {"key": dict, "references": dict, "outcome": dict, "duration_s": (int, float), "started_utc": str,
+                  "machine": dict}
+_OUTCOME_FIELDS = {"metrics": dict, "figures": list, "tables": list, "data": list, "notes": list}
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def well_formed_result(result) -> bool:
+    """Whether ``result`` has the fields, of the types, that the runner and the report read."""
+    if not isinstance(result, dict) or not isinstance(result.get("outcome"), dict):
+        return False
+    if any(not isinstance(result.get(k), t) for k, t in _RESULT_FIELDS.items()) or \
+            any(not isinstance(result["outcome"].get(k), t) for k, t in _OUTCOME_FIELDS.items()):
+        return False
+    return all(isinstance(f, list) and len(f) == 2 and all(isinstance(x, str) for x in f)
+               for f in result["outcome"]["figures"])
+
+
 def load_result(folder: Path) -> dict | None:
-    """The finished result in ``folder``, or None when absent or unreadable (then it is redone)."""
+    """The finished result in ``folder``, or None when absent, unreadable or not shaped like one
+    (then it is redone)."""
     try:
         with open(folder / RESULT, encoding="utf-8") as fh:
-            return json.load(fh)
+            result = json.load(fh)
     except (OSError, ValueError):
         return None
+    return result if well_formed_result(result) else None
+
+
+def figure_problem(folder: Path, name: str) -> str | None:
+    """Why figure ``name`` of the experiment folder ``folder`` cannot be kept (missing, empty, not a
+    PNG, damaged, or not a plain name inside the folder), or None when it is a whole PNG: its
+    signature, every chunk's checksum up to IEND, and the pixels decode."""
+    if not name or Path(name).is_absolute() or ".." in Path(name).parts:
+        return "is not a file name inside the experiment folder"
+    path = Path(folder) / name
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(PNG_SIGNATURE))
+    except FileNotFoundError:
+        return "is missing"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    if not head:
+        return "is empty (0 bytes)"
+    if head != PNG_SIGNATURE:
+        return "is not a PNG"
+    try:
+        with Image.open(path, formats=["PNG"]) as image:
+            image.verify()  # chunk checksums, through IEND
+        with Image.open(path, formats=["PNG"]) as image:
+            image.load()  # the pixels
+    except (OSError, SyntaxError, ValueError, struct.error, Image.DecompressionBombError) as exc:
+        return f"is a damaged PNG ({exc})"
+    return None
+
+
+def _figures_problem(folder: Path, result: dict) -> str | None:
+    """The first problem of ``result``'s figures in ``folder``, as a phrase, or None."""
+    for name, _ in result["outcome"]["figures"]:
+        problem = figure_problem(folder, name)
+        if problem:
+            return f"figure {name} {problem}"
+    return None
 
 
 class Progress:
@@ -100,7 +148,7 @@ class Progress:
     def __init__(self, stream=None, heartbeat: float = HEARTBEAT_S):
         self.stream = stream if stream is not None else sys.stderr
         self.heartbeat = heartbeat
-        self._last_stage = 0.0
+        self._last_stage = -math.inf  # the first stage is shown, however long ago the machine booted
 
     def say(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
@@ -146,43 +194,42 @@ def count_stage(what: str):
 
 
 class OutputLock:
-    """One reproduce at a time per output folder: ``out/.lock`` holds the owner's pid; a lock whose
-    process is gone (a killed run) is taken over."""
+    """One reproduce at a time per output folder: ``out/.lock`` is held with ``flock`` for the whole
+    run and holds the owner's pid (for the message). The kernel drops the lock when its process ends,
+    however it ends, so a killed run's lock is free for the next run, and of runs started at once
+    over it exactly one gets it: there is no stale lock to take over, hence no race in taking it."""
 
     def __init__(self, out: Path):
         self.path = Path(out) / ".lock"
+        self._fd: int | None = None
 
     def __enter__(self):
-        for _ in range(2):
+        while True:
+            fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
             try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                try:
-                    pid = int(self.path.read_text().strip() or 0)
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and _alive(pid):
-                    raise ParameterError(f"{self.path.parent} is in use by another reproduce (pid {pid}); "
-                                         "use another --out or wait") from None
-                self.path.unlink(missing_ok=True)  # left by a killed run
-                continue
-            with os.fdopen(fd, "w") as fh:
-                fh.write(str(os.getpid()))
-            return self
-        raise ParameterError(f"could not lock {self.path}")
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+                os.close(fd)
+                owner = f" (pid {pid})" if pid.isdigit() else ""
+                raise ParameterError(f"{self.path.parent} is in use by another reproduce{owner}; "
+                                     "use another --out or wait") from None
+            try:  # the owner before us removes the file as it finishes: hold the file that is there now
+                current = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                current = False
+            if current:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode("ascii"), 0)
+        self._fd = fd
+        return self
 
     def __exit__(self, *exc):
-        self.path.unlink(missing_ok=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        self.path.unlink(missing_ok=True)  # while still holding it (see __enter__)
+        os.close(self._fd)
+        self._fd = None
 
 
 def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: bool) -> dict:
@@ -198,8 +245,9 @@ def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: boo
     outcome = exp.run(data, folder, seed, quick)
     duration, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     for path, _ in outcome.figures:
-        if not (folder / path).is_file():
-            raise ParameterError(f"{exp.name}: figure {path} was not written")
+        problem = figure_problem(folder, path)
+        if problem:
+            raise ParameterError(f"{exp.name}: figure {path} {problem}")
     result = {
         "name": exp.name, "title": exp.title, "thesis": exp.thesis, "thesis_data": exp.thesis_data, "key": key,
         "references": {k: {"label": r.label, "value": r.value, "unit": r.unit, "where": r.where}
@@ -207,7 +255,7 @@ def run_one(exp: Experiment, data: Path | None, out: Path, seed: int, quick: boo
         "outcome": outcome.as_dict(), "started_utc": started.isoformat(timespec="seconds"),
         "duration_s": duration, "cpu_s": cpu, "load_average": [load0, os.getloadavg()[0]], "machine": machine(),
     }
-    write_json_atomic(folder / RESULT, result)
+    outputs.write_json(folder / RESULT, result)
     return result
 
 
@@ -217,45 +265,98 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
     """Run every selected experiment the data supports (resuming), write ``report.json`` and
     ``report.html`` in ``out`` and return the report as a dict.
 
-    ``only``: glob patterns over the registry's names; ``experiments``: run these instead of the
-    registry's (tests, embedding). ``run=False`` runs nothing: the report is assembled from the
-    results already in ``out``, those made with other parameters or code marked as such.
+    ``experiments``: the experiments of the report (default: the registry's; tests, embedding);
+    ``only``: glob patterns over their names, to run these alone: the report still covers every
+    experiment, the others as ``out`` holds them (see :func:`_kept_entry`). ``run=False`` runs
+    nothing: the report is assembled from the results already in ``out``, those made with other
+    parameters or code marked as such. ``report["selected"]`` names the experiments this call ran
+    (or would have run), so that a caller can tell this run's failures from earlier ones.
     """
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
     data = None if data is None else Path(data)
     if data is not None and not data.exists():
         raise ParameterError(f"data folder {data} does not exist")
+    universe = select(None) if experiments is None else list(experiments)
+    chosen = match(only, universe)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with OutputLock(out):
-        return _reproduce(data, out, seed, quick, only, experiments, progress or Progress(), title, run)
+        return _reproduce(data, out, seed, quick, universe, chosen, progress or Progress(), title, run)
 
 
-def _reproduce(data, out, seed, quick, only, experiments, progress, title, run) -> dict:
+def _entry(exp: Experiment, status: str, reason: str | None, result: dict | None = None) -> dict:
+    return {"name": exp.name, "title": exp.title, "thesis": exp.thesis, "thesis_data": exp.thesis_data,
+            "part": exp.part, "needs": list(exp.needs), "status": status, "reason": reason, "result": result}
+
+
+def _earlier_report(out: Path) -> dict:
+    """The entries of the report already in ``out``, by name ({} when there is none or it is damaged:
+    it is ours, and is rewritten whole)."""
+    try:
+        with open(out / REPORT_JSON, encoding="utf-8") as fh:
+            entries = json.load(fh)["experiments"]
+        return {e["name"]: e for e in entries if isinstance(e, dict) and isinstance(e.get("name"), str)}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
+def _differ(previous: dict, key: dict) -> list[str]:
+    return sorted(k for k in key if previous.get("key", {}).get(k) != key[k])
+
+
+def _kept_entry(exp: Experiment, data, out: Path, seed: int, quick: bool, earlier: dict) -> dict:
+    """The entry of an experiment this run does not run (not selected by ``only``): its finished
+    result in ``out`` when whole (marked when made with other parameters or code), else its earlier
+    failure from ``report.json``, else pending."""
+    reason = exp.unsupported(data)
+    if reason:
+        return _entry(exp, "unsupported", reason)
+    folder = out / exp.name
+    previous = load_result(folder)
+    if previous is not None and _figures_problem(folder, previous) is None:
+        differ = _differ(previous, run_key(exp, data, seed, quick))
+        return _entry(exp, "resumed", None if not differ else
+                      f"kept from an earlier run whose {', '.join(differ)} differ from now", previous)
+    before = earlier.get(exp.name, {})
+    if before.get("status") == "failed" and isinstance(before.get("reason"), str):
+        entry = _entry(exp, "failed", before["reason"] if before["reason"].startswith("in an earlier run")
+                       else f"in an earlier run (not selected in this one): {before['reason']}")
+        if isinstance(before.get("traceback"), str):
+            entry["traceback"] = before["traceback"]
+        return entry
+    return _entry(exp, "pending", f"not selected in this run, and no finished result in {out}")
+
+
+def _reproduce(data, out, seed, quick, universe, chosen, progress, title, run) -> dict:
     from learn2drive.report.html import write_html
 
-    chosen = select(only) if experiments is None else list(experiments)
     t_start = time.perf_counter()
+    outputs.remove_stale_temporaries(out)  # of a killed run: report.json / report.html halves
     where = "the simulator alone" if data is None else str(data)
-    progress.say(f"learn2drive reproduce: {len(chosen)} experiment(s) on {where}, seed {seed}"
+    partial = f" (of {len(universe)}; the others as {out} holds them)" if len(chosen) < len(universe) else ""
+    progress.say(f"learn2drive reproduce: {len(chosen)} experiment(s){partial} on {where}, seed {seed}"
                  f"{', quick settings' if quick else ''}; output in {out}")
-    entries = [{"name": exp.name, "title": exp.title, "thesis": exp.thesis, "thesis_data": exp.thesis_data,
-                "part": exp.part, "needs": list(exp.needs), "status": "pending",
-                "reason": "not run yet: the run stopped before it", "result": None} for exp in chosen]
+    selected = {exp.name for exp in chosen}
+    earlier = _earlier_report(out) if partial else {}
+    entries = [_entry(exp, "pending", "not run yet: the run stopped before it") if exp.name in selected
+               else _kept_entry(exp, data, out, seed, quick, earlier) for exp in universe]
+    by_name = {e["name"]: e for e in entries}
 
     def write(final: bool) -> dict:
         report = {
             "title": title, "generated_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "data_root": None if data is None else str(data.resolve()), "seed": seed, "quick": quick,
             "command": " ".join(sys.argv) if sys.argv else "", "machine": machine(),
-            "wall_s": time.perf_counter() - t_start, "complete": final, "experiments": entries,
+            "wall_s": time.perf_counter() - t_start, "complete": final,
+            "selected": [exp.name for exp in chosen], "experiments": entries,
         }
-        write_json_atomic(out / REPORT_JSON, report)
+        outputs.write_json(out / REPORT_JSON, report)
         write_html(report, out, out / REPORT_HTML)
         return report
 
-    for i, (exp, entry) in enumerate(zip(chosen, entries), 1):
+    for i, exp in enumerate(chosen, 1):
+        entry = by_name[exp.name]
         head = f"[{i}/{len(chosen)}] {exp.name}"
         reason = exp.unsupported(data)
         if reason:
@@ -263,24 +364,26 @@ def _reproduce(data, out, seed, quick, only, experiments, progress, title, run) 
             progress.say(f"{head}: not produced: {reason}")
             continue
         key = run_key(exp, data, seed, quick)
-        previous = load_result(out / exp.name)
-        whole = previous is not None and all((out / exp.name / f).is_file() for f, _ in previous["outcome"]["figures"])
-        if whole and previous.get("key") == key:
+        folder = out / exp.name
+        previous = load_result(folder)
+        damaged = None if previous is None else _figures_problem(folder, previous)
+        if previous is not None and damaged is None and previous["key"] == key:
+            outputs.remove_stale_temporaries(folder)
             entry.update(status="resumed", reason=None, result=previous)
             progress.say(f"{head}: already done ({previous['duration_s']:.1f} s earlier), kept")
             continue
         if not run:
-            if previous is not None:
-                differ = sorted(k for k in key if previous.get("key", {}).get(k) != key[k])
+            if previous is not None and damaged is None:
+                differ = _differ(previous, key)
                 entry.update(status="resumed", result=previous,
                              reason=f"kept from an earlier run whose {', '.join(differ)} differ from now")
                 progress.say(f"{head}: kept, made with other {', '.join(differ)}")
             else:
                 entry.update(reason=f"no finished result in {out} when this report was assembled (report only: "
-                                    "not run yet, or still running)")
-                progress.say(f"{head}: no finished result")
+                                    f"not run yet, or still running{'; ' + damaged if damaged else ''})")
+                progress.say(f"{head}: no finished result{': ' + damaged if damaged else ''}")
             continue
-        progress.say(f"{head}: running ({exp.title})")
+        progress.say(f"{head}: {damaged + ', ' if damaged else ''}running ({exp.title})")
         stop = progress.running(exp.name)
         _ACTIVE.append(progress)
         try:
@@ -297,7 +400,14 @@ def _reproduce(data, out, seed, quick, only, experiments, progress, title, run) 
             _ACTIVE.pop()
         write(final=False)  # an interrupted run still leaves a report of what it finished
     report = write(final=True)
-    counts = {s: sum(e["status"] == s for e in entries) for s in ("done", "resumed", "unsupported", "failed")}
+    mine = [by_name[exp.name] for exp in chosen]
+    counts = {s: sum(e["status"] == s for e in mine) for s in ("done", "resumed", "unsupported", "failed")}
     progress.say("summary: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
                  + f"; {report['wall_s']:.1f} s")
     return report
+
+
+def failed_in_run(report: dict) -> list[str]:
+    """The experiments that failed in the run that made ``report`` (not earlier failures it keeps)."""
+    ran = set(report.get("selected") or (e["name"] for e in report["experiments"]))
+    return [e["name"] for e in report["experiments"] if e["status"] == "failed" and e["name"] in ran]

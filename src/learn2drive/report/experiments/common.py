@@ -7,16 +7,21 @@ from pathlib import Path
 
 import matplotlib
 
+from learn2drive import outputs
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
 def save(fig, folder: Path, name: str) -> str:
     """Write ``fig`` as ``folder/name.png`` (no software stamp, so the same figure gives the same
-    bytes) and close it; returns the file name relative to ``folder``."""
+    bytes) and close it; returns the file name relative to ``folder``. Written through a temporary
+    (:func:`learn2drive.outputs.save_figure`), so a killed run never leaves half a figure."""
     fname = f"{name}.png"
-    fig.savefig(folder / fname, dpi=100, metadata={"Software": None})
-    plt.close(fig)
+    try:
+        outputs.save_figure(fig, folder / fname, dpi=100, metadata={"Software": None})
+    finally:
+        plt.close(fig)
     return fname
 
 
