@@ -196,3 +196,199 @@ def test_missing_figure_is_redone_or_reported(tmp_path):
     report = reproduce(None, tmp_path, experiments=[exp], progress=quiet())
     assert report["experiments"][0]["status"] == "done" and len(calls) == 2
     assert (tmp_path / "test.gauss" / "hist.png").is_file()
+
+
+def _png_cases(good: bytes) -> dict[str, bytes]:
+    return {"zero_bytes": b"", "not_a_png": b"GIF89a" + good[6:], "signature_only": good[:8],
+            "half": good[: len(good) // 2], "no_iend": good[:-12],
+            "flipped_byte": good[:-40] + bytes([good[-40] ^ 0xFF]) + good[-39:]}
+
+
+@pytest.mark.parametrize("case", ["zero_bytes", "not_a_png", "signature_only", "half", "no_iend", "flipped_byte"])
+def test_damaged_figure_in_a_finished_folder_is_not_done(tmp_path, case):
+    calls = []
+    exp = gaussian_experiment(calls=calls)
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    png = tmp_path / "test.gauss" / "hist.png"
+    good = png.read_bytes()
+    png.write_bytes(_png_cases(good)[case])
+    stream = io.StringIO()
+    report = reproduce(None, tmp_path, experiments=[exp], progress=Progress(stream))
+    assert len(calls) == 2 and report["experiments"][0]["status"] == "done"
+    assert "figure hist.png is" in stream.getvalue() and "running" in stream.getvalue()
+    assert png.read_bytes() == good  # the rerun wrote it whole again, the same bytes
+
+
+def test_report_only_does_not_embed_a_damaged_figure(tmp_path):
+    exp = gaussian_experiment()
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    (tmp_path / "test.gauss" / "hist.png").write_bytes(b"")
+    report = reproduce(None, tmp_path, experiments=[exp], progress=quiet(), run=False)
+    assert report["experiments"][0]["status"] == "pending"
+    assert "figure hist.png is empty (0 bytes)" in report["experiments"][0]["reason"]
+    assert "data:image/png;base64," not in (tmp_path / "report.html").read_text()
+
+
+@pytest.mark.parametrize("figure", ["../../outside.png", "/etc/hostname", ""])
+def test_result_naming_a_figure_outside_its_folder_is_not_kept(tmp_path, figure):
+    calls = []
+    exp = gaussian_experiment(calls=calls)
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    path = tmp_path / "test.gauss" / "result.json"
+    result = json.loads(path.read_text())
+    result["outcome"]["figures"] = [[figure, "a file of somebody else's"]]
+    path.write_text(json.dumps(result))
+    (tmp_path / "outside.png").write_bytes((tmp_path / "test.gauss" / "hist.png").read_bytes())
+    kept = reproduce(None, tmp_path, experiments=[exp], progress=quiet(), run=False)
+    assert "is not a file name inside the experiment folder" in kept["experiments"][0]["reason"]
+    assert "data:image/png;base64," not in (tmp_path / "report.html").read_text()  # nothing embedded
+    report = reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    assert len(calls) == 2 and report["experiments"][0]["result"]["outcome"]["figures"][0][0] == "hist.png"
+
+
+@pytest.mark.parametrize("damage", [[], {"key": 1}, {"outcome": {"figures": "x"}}, "text"])
+def test_result_json_of_the_wrong_shape_is_redone(tmp_path, damage):
+    calls = []
+    exp = gaussian_experiment(calls=calls)
+    reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    (tmp_path / "test.gauss" / "result.json").write_text(json.dumps(damage))
+    report = reproduce(None, tmp_path, experiments=[exp], progress=quiet())
+    assert len(calls) == 2 and report["experiments"][0]["status"] == "done"
+
+
+def test_stage_shown_at_once_whatever_the_clock(monkeypatch):
+    import learn2drive.report.runner as runner
+
+    monkeypatch.setattr(runner.time, "monotonic", lambda: 5.0)  # five seconds after boot
+    stream = io.StringIO()
+    Progress(stream, heartbeat=3600).stage("first")
+    assert stream.getvalue() == "    ... first\n"
+
+
+def test_only_merges_into_the_existing_report(tmp_path):
+    calls = []
+    a, b, bad = gaussian_experiment("test.a", calls), gaussian_experiment("test.b", calls), \
+        gaussian_experiment("test.bad", calls, fail=True)
+    full = reproduce(None, tmp_path, seed=1, experiments=[a, b, bad], progress=quiet())
+    assert [e["status"] for e in full["experiments"]] == ["done", "done", "failed"]
+    part = reproduce(None, tmp_path, seed=1, experiments=[a, b, bad], only=["test.b"], progress=quiet())
+    assert calls == ["test.a", "test.b", "test.bad"]  # nothing rerun: b was done
+    on_disk = json.loads((tmp_path / "report.json").read_text())
+    assert on_disk["selected"] == ["test.b"] and [e["name"] for e in on_disk["experiments"]] == \
+        ["test.a", "test.b", "test.bad"]
+    kept_a, kept_b, kept_bad = part["experiments"]
+    assert kept_a["status"] == "resumed" and kept_a["reason"] is None
+    assert kept_a["result"] == full["experiments"][0]["result"]
+    assert kept_b["status"] == "resumed"
+    assert kept_bad["status"] == "failed" and "earlier run" in kept_bad["reason"]
+    assert "deliberate failure" in kept_bad["reason"] and kept_bad["traceback"]
+    html = (tmp_path / "report.html").read_text()
+    assert "test.a" in html and "This run ran 1 of the 3 experiments" in html
+    # with another seed, the kept result is marked as made with other parameters
+    other = reproduce(None, tmp_path, seed=2, experiments=[a, b, bad], only=["test.b"], progress=quiet())
+    assert "seed differ" in other["experiments"][0]["reason"]
+
+
+def test_only_in_a_fresh_folder_lists_the_others_as_not_run(tmp_path):
+    a, b = gaussian_experiment("test.a"), gaussian_experiment("test.b")
+    report = reproduce(None, tmp_path, experiments=[a, b], only=["test.a"], progress=quiet())
+    assert [e["status"] for e in report["experiments"]] == ["done", "pending"]
+    assert "not selected in this run" in report["experiments"][1]["reason"]
+
+
+def test_only_pattern_matching_nothing_is_refused(tmp_path):
+    with pytest.raises(ParameterError, match="no experiment matches test.nope"):
+        reproduce(None, tmp_path, experiments=[gaussian_experiment()], only=["test.nope"], progress=quiet())
+
+
+def test_failed_in_run_counts_this_runs_failures_only(tmp_path):
+    from learn2drive.report.runner import failed_in_run
+
+    exps = [gaussian_experiment("test.a"), gaussian_experiment("test.bad", fail=True)]
+    assert failed_in_run(reproduce(None, tmp_path, experiments=exps, progress=quiet())) == ["test.bad"]
+    assert failed_in_run(reproduce(None, tmp_path, experiments=exps, only=["test.a"], progress=quiet())) == []
+
+
+def test_a_full_disk_leaves_no_temporary_report(tmp_path, monkeypatch):
+    import errno
+    import pathlib
+
+    real = pathlib.Path.write_text
+
+    def full(self, text, *args, **kwargs):
+        if self.name.startswith(".report.html."):
+            real(self, text[: len(text) // 2], *args, **kwargs)  # half of it, then the disk is full
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, text, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "write_text", full)
+    with pytest.raises(OSError) as err:
+        reproduce(None, tmp_path, experiments=[gaussian_experiment()], progress=quiet())
+    assert err.value.errno == errno.ENOSPC and err.value.filename == str(tmp_path / "report.html")
+    assert sorted(p.name for p in tmp_path.rglob("*") if ".tmp" in p.name) == []
+    assert not (tmp_path / "report.html").exists() and not (tmp_path / ".lock").exists()
+
+
+_RACER = """
+import os, random, sys, time
+from pathlib import Path
+from learn2drive.errors import ParameterError
+from learn2drive.report.runner import OutputLock
+
+
+def slow(call, most):  # widen the windows between file operations, where a takeover could race
+    def wrapper(*args, **kwargs):
+        time.sleep(random.uniform(0, most))
+        return call(*args, **kwargs)
+    return wrapper
+
+
+os.open, os.unlink, os.stat = slow(os.open, 0.03), slow(os.unlink, 0.1), slow(os.stat, 0.1)
+out, go, log = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
+log.with_suffix(".ready").touch()
+while not os.path.exists(go):  # all start together, once every racer has imported
+    time.sleep(0.001)
+try:
+    with OutputLock(out):
+        t0 = time.time()
+        time.sleep(0.3)
+        log.write_text(f"{t0} {time.time()}")
+except ParameterError as exc:
+    log.write_text("refused " + str(exc))
+"""
+
+
+@pytest.mark.parametrize("rounds, racers", [(1, 6), pytest.param(3, 10, marks=pytest.mark.slow)])
+def test_runs_started_at_once_over_a_dead_runs_lock_never_both_proceed(tmp_path, rounds, racers):
+    """Processes race for a folder whose lock a killed run left, with random delays before their
+    file operations (the unlink-and-recreate takeover this replaced let 2 to 4 of them through at
+    once in every such round)."""
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))}
+    for r in range(rounds):
+        out, go = tmp_path / f"out{r}", tmp_path / f"go{r}"
+        out.mkdir()
+        (out / ".lock").write_text("999999999")  # the pid of a killed run, long gone
+        logs = [tmp_path / f"log{r}_{i}.txt" for i in range(racers)]
+        procs = [subprocess.Popen([sys.executable, "-c", _RACER, str(out), str(go), str(log)], env=env)
+                 for log in logs]
+        deadline = time.monotonic() + 120
+        while not all(log.with_suffix(".ready").exists() for log in logs):
+            assert time.monotonic() < deadline and all(p.poll() is None for p in procs)
+            time.sleep(0.01)
+        go.touch()
+        for p in procs:
+            assert p.wait(timeout=60) == 0
+        texts = [log.read_text() for log in logs]
+        held = sorted(tuple(map(float, t.split())) for t in texts if not t.startswith("refused"))
+        assert held, texts
+        for (_, end), (begin, _) in zip(held, held[1:]):
+            assert begin >= end, f"two runs held {out} at once: {held}"
+        assert all("is in use by another reproduce (pid " in t for t in texts if t.startswith("refused"))
+        assert not (out / ".lock").exists()
