@@ -62,3 +62,42 @@ def test_load_report_round_trip_and_errors(tmp_path, report):
     (tmp_path / "bad.json").write_text("[1, 2]")
     with pytest.raises(DataFormatError, match="bad.json"):
         load_report(tmp_path / "bad.json")
+
+
+def test_rows_of_experiments_the_report_lacks_are_not_dropped(tmp_path):
+    from learn2drive.errors import ParameterError
+    from learn2drive.report.readme import table_experiments
+
+    exps = [gaussian_experiment("test.a"), gaussian_experiment("test.b")]
+    full = reproduce(None, tmp_path / "full", experiments=exps, progress=Progress(io.StringIO()))
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\n")
+    update_readme(readme, full)
+    before = readme.read_text()
+    assert table_experiments(before.split(START)[1].split(END)[0]) == ["test.a", "test.b"]
+    # a partial run in a fresh folder: its report has no result for test.b
+    partial = reproduce(None, tmp_path / "other", experiments=exps, only=["test.a"], progress=Progress(io.StringIO()))
+    with pytest.raises(ParameterError) as err:
+        update_readme(readme, partial)
+    message = str(err.value)
+    assert str(readme) in message and "test.b" in message and "would be dropped" in message
+    assert "not selected in this run" in message and "test.a (" not in message
+    assert readme.read_text() == before  # unchanged
+
+
+def test_a_partial_run_in_the_same_folder_keeps_every_row(tmp_path):
+    from learn2drive.report.readme import table_experiments
+
+    calls = []
+    exps = [gaussian_experiment("test.a", calls), gaussian_experiment("test.b", calls)]
+    out = tmp_path / "out"
+    reproduce(None, out, experiments=exps, progress=Progress(io.StringIO()))
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\n")
+    update_readme(readme, load_report(out / "report.json"))
+    rows = [ln for ln in readme.read_text().splitlines() if ln.startswith("| test.")]
+    partial = reproduce(None, out, experiments=exps, only=["test.b"], progress=Progress(io.StringIO()))
+    update_readme(readme, partial)  # merged report: every row is still there, with the same numbers
+    assert [ln for ln in readme.read_text().splitlines() if ln.startswith("| test.")] == rows
+    block = readme.read_text().split(START)[1].split(END)[0]
+    assert table_experiments(block) == ["test.a", "test.b"] and calls == ["test.a", "test.b"]
