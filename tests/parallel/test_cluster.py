@@ -75,3 +75,34 @@ def test_local_worker_processes_keep_opencv_to_one_thread():
     with client_for("local", n_workers=1) as client:
         threads = client.run(cv2.getNumThreads)
     assert list(threads.values()) == [1]
+
+
+def _listening(pids) -> list[tuple[int, str, int]]:
+    import psutil
+
+    return [(pid, c.laddr.ip, c.laddr.port) for pid in sorted(set(pids))
+            for c in psutil.Process(pid).net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+
+
+@pytest.mark.parametrize("mode", ["local", "threads"])
+def test_a_local_cluster_listens_on_loopback_only(mode):
+    """Scheduler, nannies, workers and dashboards: every socket they listen on is 127.0.0.1 / ::1."""
+    import os
+    from urllib.parse import urlsplit
+
+    import psutil
+
+    me = os.getpid()
+    before = {(ip, port) for _, ip, port in _listening([me])}  # e.g. another test's cluster
+    with client_for(mode, n_workers=1) as client:
+        workers = set(client.run(os.getpid).values())
+        pids = {me, *workers, *(psutil.Process(p).ppid() for p in workers)}  # nannies: the workers' parents
+        sockets = [s for s in _listening(pids) if s[0] != me or (s[1], s[2]) not in before]
+        dashboard = urlsplit(client.dashboard_link).port
+    assert workers != {me} if mode == "local" else workers == {me}
+    exposed = [s for s in sockets if s[1] not in ("127.0.0.1", "::1")]
+    assert exposed == [], f"listening beyond loopback: {exposed}"
+    assert dashboard in {port for _, _, port in sockets}  # the dashboard was among those seen
+    # seen: the dashboard and the worker's HTTP server; with processes also the scheduler, the
+    # nanny and the worker's own listener
+    assert len(sockets) >= (5 if mode == "local" else 2)
