@@ -19,7 +19,8 @@ from tests.report.fakes import gaussian_experiment
 @pytest.fixture
 def fake_registry(monkeypatch):
     """The registry replaced by two good experiments and one that raises."""
-    exps = [gaussian_experiment("test.a"), gaussian_experiment("test.bad", fail=True), gaussian_experiment("test.b")]
+    exps = [gaussian_experiment("test.a"), gaussian_experiment("test.bad", fail=True),
+            gaussian_experiment("test.b")]
     monkeypatch.setattr(registry, "REGISTRY", {e.name: e for e in exps})
     return exps
 
@@ -50,7 +51,8 @@ def test_an_earlier_failure_kept_by_a_partial_run_is_not_this_runs(tmp_path, fak
     assert run(["reproduce", "--out", tmp_path]).code == 1
     outcome = run(["reproduce", "--out", tmp_path, "--only", "test.a"])
     assert outcome.code == 0, outcome.describe()
-    statuses = {e["name"]: e["status"] for e in json.loads((tmp_path / "report.json").read_text())["experiments"]}
+    report = json.loads((tmp_path / "report.json").read_text())
+    statuses = {e["name"]: e["status"] for e in report["experiments"]}
     assert statuses == {"test.a": "resumed", "test.bad": "failed", "test.b": "resumed"}
 
 
@@ -111,7 +113,8 @@ def test_damaged_report_given_to_readme_only_is_refused(tmp_path, fake_registry)
         assert readme.read_text() == "# project\n", name
 
 
-def test_a_full_disk_is_one_line_naming_the_report_and_leaves_no_temporary(tmp_path, fake_registry, monkeypatch):
+def test_a_full_disk_is_one_line_naming_the_report_and_leaves_no_temporary(tmp_path, fake_registry,
+                                                                            monkeypatch):
     real = pathlib.Path.write_text
 
     def full(self, text, *args, **kwargs):

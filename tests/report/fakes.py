@@ -55,5 +55,6 @@ def slow_experiment(name="test.slow", pause=0.1, size=400):
         return Outcome(metrics={"mean": float(x.mean()), "std": float(x.std())}, figures=figures,
                        data=[f"numpy normals, seed {seed}"])
 
-    return Experiment(name=name, title=f"Slow normals ({name})", thesis="Fig. 0.2", run=run, thesis_data="none",
-                      references={"mean": Reference("mean", 0.0, "", "eq. 0")}, params=lambda quick: {"size": size})
+    return Experiment(name=name, title=f"Slow normals ({name})", thesis="Fig. 0.2", run=run,
+                      thesis_data="none", references={"mean": Reference("mean", 0.0, "", "eq. 0")},
+                      params=lambda quick: {"size": size})

@@ -158,7 +158,8 @@ def test_killed_cli_at_random_points_finishes_with_the_same_bytes(tmp_path):
     rng, kills = random.Random(5), []
     while len(kills) < 5 and not complete(run):  # the start-up takes most of a run: kill after it, mostly
         wait = delay(rng, whole, start=0.6 * whole)
-        proc = subprocess.Popen([*command, str(run)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen([*command, str(run)], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
         time.sleep(wait)
         proc.send_signal(signal.SIGKILL)
         proc.wait()

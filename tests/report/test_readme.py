@@ -76,7 +76,8 @@ def test_rows_of_experiments_the_report_lacks_are_not_dropped(tmp_path):
     before = readme.read_text()
     assert table_experiments(before.split(START)[1].split(END)[0]) == ["test.a", "test.b"]
     # a partial run in a fresh folder: its report has no result for test.b
-    partial = reproduce(None, tmp_path / "other", experiments=exps, only=["test.a"], progress=Progress(io.StringIO()))
+    partial = reproduce(None, tmp_path / "other", experiments=exps, only=["test.a"],
+                        progress=Progress(io.StringIO()))
     with pytest.raises(ParameterError) as err:
         update_readme(readme, partial)
     message = str(err.value)

@@ -204,7 +204,8 @@ def _png_cases(good: bytes) -> dict[str, bytes]:
             "flipped_byte": good[:-40] + bytes([good[-40] ^ 0xFF]) + good[-39:]}
 
 
-@pytest.mark.parametrize("case", ["zero_bytes", "not_a_png", "signature_only", "half", "no_iend", "flipped_byte"])
+@pytest.mark.parametrize("case", ["zero_bytes", "not_a_png", "signature_only", "half", "no_iend",
+                                  "flipped_byte"])
 def test_damaged_figure_in_a_finished_folder_is_not_done(tmp_path, case):
     calls = []
     exp = gaussian_experiment(calls=calls)

@@ -18,9 +18,9 @@ def register(sub) -> None:
     p = sub.add_parser("reproduce", help="run every thesis experiment the data supports and write one HTML report",
                        description="Runs every registered experiment that the data supports, skipping those "
                                    "already finished in --out with the same parameters, and writes "
-                                   "report.html (self-contained) and report.json in --out. A run with --only "
-                                   "merges into the report in --out: the other experiments keep their earlier "
-                                   "results. " + EXIT_STATUS)
+                                   "report.html (self-contained) and report.json in --out. A run with "
+                                   "--only merges into the report in --out: the other experiments keep "
+                                   "their earlier results. " + EXIT_STATUS)
     p.add_argument("--data", type=Path, help="data root: the layout of ../shared/data, or one log (KITTI raw "
                                              "drive, ROS 1/2 bag, MCAP); without it, the simulator alone")
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder (default out/reproduce)")
@@ -31,9 +31,9 @@ def register(sub) -> None:
                         "experiment, the others with the results --out holds from earlier runs")
     p.add_argument("--list", action="store_true", help="list the experiments and what each needs, then stop")
     p.add_argument("--update-readme", type=Path, metavar="README",
-                   help="after the run, regenerate the results table in this README from the report; refused "
-                        "(README unchanged, exit 2) when the table has rows for experiments the report has no "
-                        "result for, instead of dropping them")
+                   help="after the run, regenerate the results table in this README from the report; "
+                        "refused (README unchanged, exit 2) when the table has rows for experiments the report "
+                        "has no result for, instead of dropping them")
     p.add_argument("--readme-only", action="store_true",
                    help="with --update-readme: do not run, take the table from an existing --out/report.json")
     p.add_argument("--report-only", action="store_true",
@@ -44,7 +44,8 @@ def register(sub) -> None:
     d = sub.add_parser("demo", help="simulate a drive, run the parts on it, write the report (a few minutes)",
                        description="Simulates a short drive and runs speed selection, terrain learning, "
                                    "proactive control and the vision parts that need no outside data on it, "
-                                   "with quick settings; writes report.html and prints where it is. " + EXIT_STATUS)
+                                   "with quick settings; writes report.html and prints where it is. "
+                                   + EXIT_STATUS)
     d.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     d.add_argument("--seed", type=int, default=1, help="seed of every stochastic step (default 1)")
     d.set_defaults(func=run_demo)
@@ -85,6 +86,6 @@ def _failures(command: str, report: dict, out: Path) -> int:
     failed = failed_in_run(report)
     if not failed:
         return 0
-    print(f"learn2drive {command}: {len(failed)} experiment(s) failed: {', '.join(failed)} (their errors are in "
-          f"{out / REPORT_HTML})", file=sys.stderr)
+    print(f"learn2drive {command}: {len(failed)} experiment(s) failed: {', '.join(failed)} "
+          f"(their errors are in {out / REPORT_HTML})", file=sys.stderr)
     return 1

@@ -114,12 +114,13 @@ def update_readme(readme: Path, report: dict) -> Path:
         lost = [n for n in table_experiments(current) if n not in have]
         if lost:
             why = {e["name"]: e.get("reason") for e in report["experiments"]}
-            shown = "; ".join(f"{n} ({why[n]})" if why.get(n) else f"{n} (not in the report)" for n in lost[:5])
+            shown = "; ".join(f"{n} ({why[n]})" if why.get(n) else f"{n} (not in the report)"
+                              for n in lost[:5])
             raise ParameterError(
-                f"{readme}: not updated: its results table has rows for {len(lost)} experiment(s) that the report "
-                f"has no result for, which would be dropped: {shown}{'; ...' if len(lost) > 5 else ''}. Run them "
-                "into the same --out (a --only run merges into the report there), or delete the results block "
-                "to start it afresh")
+                f"{readme}: not updated: its results table has rows for {len(lost)} experiment(s) that the "
+                f"report has no result for, which would be dropped: {shown}{'; ...' if len(lost) > 5 else ''}. "
+                "Run them into the same --out (a --only run merges into the report there), or delete the "
+                "results block to start it afresh")
         text = head + block + tail
     elif START in text or END in text:
         raise DataFormatError(readme, f"only one of the markers {START} / {END} is present")

@@ -76,8 +76,8 @@ def run_key(exp: Experiment, data: Path | None, seed: int, quick: bool) -> dict:
 
 
 #: What a kept result.json must hold (the report reads these), by type.
-_RESULT_FIELDS = {"key": dict, "references": dict, "outcome": dict, "duration_s": (int, float), "started_utc": str,
-                  "machine": dict}
+_RESULT_FIELDS = {"key": dict, "references": dict, "outcome": dict, "duration_s": (int, float),
+                  "started_utc": str, "machine": dict}
 _OUTCOME_FIELDS = {"metrics": dict, "figures": list, "tables": list, "data": list, "notes": list}
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -379,8 +379,8 @@ def _reproduce(data, out, seed, quick, universe, chosen, progress, title, run) -
                              reason=f"kept from an earlier run whose {', '.join(differ)} differ from now")
                 progress.say(f"{head}: kept, made with other {', '.join(differ)}")
             else:
-                entry.update(reason=f"no finished result in {out} when this report was assembled (report only: "
-                                    f"not run yet, or still running{'; ' + damaged if damaged else ''})")
+                entry.update(reason=f"no finished result in {out} when this report was assembled (report "
+                                    f"only: not run yet, or still running{'; ' + damaged if damaged else ''})")
                 progress.say(f"{head}: no finished result{': ' + damaged if damaged else ''}")
             continue
         progress.say(f"{head}: {damaged + ', ' if damaged else ''}running ({exp.title})")
