@@ -71,14 +71,15 @@ def test_killed_reproduce_resumes_without_redoing(tmp_path):
     assert done_at_kill == {names[0]}, f"killed too late: {done_at_kill} had finished"
     kept = (run / names[0] / "result.json").read_bytes()
     partial = json.loads((run / "report.json").read_text())  # written after each experiment
-    assert not partial["complete"]
-    assert [e["status"] for e in partial["experiments"]] == ["done", "pending"]
+    assert not partial["complete"] and partial["selected"] == names
+    assert [e["status"] for e in partial["experiments"] if e["name"] in names] == ["done", "pending"]
 
     rerun = subprocess.run(_command(run), capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr
     assert f"{names[0]}: already done" in rerun.stderr
     assert (run / names[0] / "result.json").read_bytes() == kept  # not redone
-    status = {e["name"]: e["status"] for e in json.loads((run / "report.json").read_text())["experiments"]}
+    status = {e["name"]: e["status"] for e in json.loads((run / "report.json").read_text())["experiments"]
+              if e["name"] in names}  # the others (not selected) are listed too, as not run here
     assert status == {names[0]: "resumed", names[1]: "done"}
 
     fresh = subprocess.run(_command(clean), capture_output=True, text=True, timeout=600)

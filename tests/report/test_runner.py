@@ -393,3 +393,13 @@ def test_runs_started_at_once_over_a_dead_runs_lock_never_both_proceed(tmp_path,
             assert begin >= end, f"two runs held {out} at once: {held}"
         assert all("is in use by another reproduce (pid " in t for t in texts if t.startswith("refused"))
         assert not (out / ".lock").exists()
+
+
+def test_only_without_the_data_keeps_the_results_made_with_it(tmp_path):
+    (tmp_path / "data" / "imu").mkdir(parents=True)
+    real, sim = gaussian_experiment("test.real", needs=("imu",)), gaussian_experiment("test.sim")
+    reproduce(tmp_path / "data", tmp_path / "out", experiments=[real, sim], progress=quiet())
+    report = reproduce(None, tmp_path / "out", experiments=[real, sim], only=["test.sim"], progress=quiet())
+    kept = report["experiments"][0]
+    assert kept["status"] == "resumed" and kept["result"]["key"]["data"]
+    assert "could not have made it" in kept["reason"] and "--data" in kept["reason"]

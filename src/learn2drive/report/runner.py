@@ -307,17 +307,21 @@ def _differ(previous: dict, key: dict) -> list[str]:
 
 def _kept_entry(exp: Experiment, data, out: Path, seed: int, quick: bool, earlier: dict) -> dict:
     """The entry of an experiment this run does not run (not selected by ``only``): its finished
-    result in ``out`` when whole (marked when made with other parameters or code), else its earlier
-    failure from ``report.json``, else pending."""
+    result in ``out`` when whole (marked when made with other parameters, code or data, also data
+    this run does not have), else why this run could not make it, else its earlier failure from
+    ``report.json``, else pending."""
     reason = exp.unsupported(data)
-    if reason:
-        return _entry(exp, "unsupported", reason)
     folder = out / exp.name
     previous = load_result(folder)
     if previous is not None and _figures_problem(folder, previous) is None:
+        if reason:
+            return _entry(exp, "resumed", f"kept from an earlier run; this one could not have made it: {reason}",
+                          previous)
         differ = _differ(previous, run_key(exp, data, seed, quick))
         return _entry(exp, "resumed", None if not differ else
                       f"kept from an earlier run whose {', '.join(differ)} differ from now", previous)
+    if reason:
+        return _entry(exp, "unsupported", reason)
     before = earlier.get(exp.name, {})
     if before.get("status") == "failed" and isinstance(before.get("reason"), str):
         entry = _entry(exp, "failed", before["reason"] if before["reason"].startswith("in an earlier run")
