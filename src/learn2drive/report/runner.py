@@ -315,8 +315,8 @@ def _kept_entry(exp: Experiment, data, out: Path, seed: int, quick: bool, earlie
     previous = load_result(folder)
     if previous is not None and _figures_problem(folder, previous) is None:
         if reason:
-            return _entry(exp, "resumed", f"kept from an earlier run; this one could not have made it: {reason}",
-                          previous)
+            return _entry(exp, "resumed", "kept from an earlier run; this one could not have made it: "
+                          f"{reason}", previous)
         differ = _differ(previous, run_key(exp, data, seed, quick))
         return _entry(exp, "resumed", None if not differ else
                       f"kept from an earlier run whose {', '.join(differ)} differ from now", previous)
