@@ -403,3 +403,30 @@ def test_only_without_the_data_keeps_the_results_made_with_it(tmp_path):
     kept = report["experiments"][0]
     assert kept["status"] == "resumed" and kept["result"]["key"]["data"]
     assert "could not have made it" in kept["reason"] and "--data" in kept["reason"]
+
+
+def test_a_figure_linked_out_of_its_folder_is_not_kept(tmp_path):
+    calls = []
+    exp = gaussian_experiment(calls=calls)
+    reproduce(None, tmp_path / "out", experiments=[exp], progress=quiet())
+    png = tmp_path / "out" / "test.gauss" / "hist.png"
+    (tmp_path / "elsewhere.png").write_bytes(png.read_bytes())
+    png.unlink()
+    png.symlink_to(tmp_path / "elsewhere.png")
+    reproduce(None, tmp_path / "out", experiments=[exp], progress=quiet())
+    assert len(calls) == 2 and not png.is_symlink()
+
+
+def test_a_lock_that_is_a_symbolic_link_is_not_followed(tmp_path):
+    import errno
+
+    from learn2drive.report.runner import OutputLock
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / ".lock").symlink_to(victim)
+    with pytest.raises(OSError) as err:
+        with OutputLock(tmp_path / "out"):
+            pass
+    assert err.value.errno == errno.ELOOP and victim.read_text() == "keep me"

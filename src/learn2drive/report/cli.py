@@ -11,7 +11,7 @@ from learn2drive.report.runner import REPORT_HTML, REPORT_JSON, failed_in_run, r
 
 EXIT_STATUS = ("Exit status: 0 when no experiment failed (those the data does not support are listed in the "
                "report, not failures); 1 when one failed: the last line names them, their errors are in the "
-               "report; 2 on a bad argument or input.")
+               "report; 2 on a bad argument, unreadable input or unwritable output (one line says which).")
 
 
 def register(sub) -> None:

@@ -108,9 +108,10 @@ def figure_problem(folder: Path, name: str) -> str | None:
     """Why figure ``name`` of the experiment folder ``folder`` cannot be kept (missing, empty, not a
     PNG, damaged, or not a plain name inside the folder), or None when it is a whole PNG: its
     signature, every chunk's checksum up to IEND, and the pixels decode."""
-    if not name or Path(name).is_absolute() or ".." in Path(name).parts:
-        return "is not a file name inside the experiment folder"
     path = Path(folder) / name
+    if not name or Path(name).is_absolute() or ".." in Path(name).parts or \
+            not path.resolve().is_relative_to(Path(folder).resolve()):  # a symbolic link out of it, too
+        return "is not a file name inside the experiment folder"
     try:
         with open(path, "rb") as fh:
             head = fh.read(len(PNG_SIGNATURE))
@@ -205,7 +206,7 @@ class OutputLock:
 
     def __enter__(self):
         while True:
-            fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
+            fd = os.open(self.path, os.O_CREAT | os.O_RDWR | os.O_NOFOLLOW, 0o644)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
