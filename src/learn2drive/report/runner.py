@@ -313,6 +313,7 @@ def _kept_entry(exp: Experiment, data, out: Path, seed: int, quick: bool, earlie
     ``report.json``, else pending."""
     reason = exp.unsupported(data)
     folder = out / exp.name
+    outputs.remove_stale_temporaries(folder)  # of a run killed in it
     previous = load_result(folder)
     if previous is not None and _figures_problem(folder, previous) is None:
         if reason:
