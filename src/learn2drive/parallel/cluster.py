@@ -91,12 +91,13 @@ def get_client(scheduler: str | None = None, *, n_workers: int | None = None, ti
     if mode in LOCAL_MODES:
         workers = int(n_workers) if n_workers is not None else machine_cores()
         # Client starts (and on close() stops) the LocalCluster itself. Scheduler, nannies, workers
-        # and dashboard listen on loopback only (Dask's ":port" form binds the dashboard to every
-        # interface), on any free port: never a clash with another cluster. Threads talk in-process
-        # (inproc://, no socket), so there only the dashboard needs the address.
+        # and their HTTP servers listen on loopback only (Dask's ":port" form, and a worker's HTTP
+        # server without an address in threads mode, bind every interface), on any free port: never
+        # a clash with another cluster. Threads talk in-process (inproc://, no socket: no host).
         where = {"host": LOOPBACK} if mode == "local" else {}
         client = Client(n_workers=workers, threads_per_worker=1, processes=(mode == "local"),
-                        dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0", **where)
+                        dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0",
+                        **where)
         if mode == "local":
             limit_worker_threads(client)
         return client

@@ -85,7 +85,8 @@ def _table(columns, rows, numeric_from: int = 1) -> str:
 
 
 def _image(folder: Path, name: str, caption: str) -> str:
-    problem = figure_problem(folder, name)
+    # the runner decoded it when it took the result; here (after every experiment) the cheap checks
+    problem = figure_problem(folder, name, decode=False)
     if problem:  # deleted or damaged since the result was written: say so rather than embed it
         return f"<p class='failed'>figure {_e(name)} {_e(problem)} in {_e(folder)} ({_e(caption)})</p>"
     data = base64.b64encode((folder / name).read_bytes()).decode("ascii")

@@ -104,10 +104,10 @@ def load_result(folder: Path) -> dict | None:
     return result if well_formed_result(result) else None
 
 
-def figure_problem(folder: Path, name: str) -> str | None:
+def figure_problem(folder: Path, name: str, *, decode: bool = True) -> str | None:
     """Why figure ``name`` of the experiment folder ``folder`` cannot be kept (missing, empty, not a
     PNG, damaged, or not a plain name inside the folder), or None when it is a whole PNG: its
-    signature, every chunk's checksum up to IEND, and the pixels decode."""
+    signature and, with ``decode``, every chunk's checksum up to IEND and the pixels."""
     path = Path(folder) / name
     if not name or Path(name).is_absolute() or ".." in Path(name).parts or \
             not path.resolve().is_relative_to(Path(folder).resolve()):  # a symbolic link out of it, too
@@ -115,21 +115,21 @@ def figure_problem(folder: Path, name: str) -> str | None:
     try:
         with open(path, "rb") as fh:
             head = fh.read(len(PNG_SIGNATURE))
+        if not head:
+            return "is empty (0 bytes)"
+        if head != PNG_SIGNATURE:
+            return "is not a PNG"
+        if decode:
+            with Image.open(path, formats=["PNG"]) as image:
+                image.verify()  # chunk checksums, through IEND
+            with Image.open(path, formats=["PNG"]) as image:
+                image.load()  # the pixels
     except FileNotFoundError:
         return "is missing"
-    except OSError as exc:
-        return f"cannot be read ({exc.strerror or exc})"
-    if not head:
-        return "is empty (0 bytes)"
-    if head != PNG_SIGNATURE:
-        return "is not a PNG"
-    try:
-        with Image.open(path, formats=["PNG"]) as image:
-            image.verify()  # chunk checksums, through IEND
-        with Image.open(path, formats=["PNG"]) as image:
-            image.load()  # the pixels
-    except (OSError, SyntaxError, ValueError, struct.error, Image.DecompressionBombError) as exc:
+    except (SyntaxError, ValueError, struct.error, Image.DecompressionBombError) as exc:
         return f"is a damaged PNG ({exc})"
+    except OSError as exc:  # PIL's "truncated" errors are OSErrors too
+        return f"is a damaged PNG ({exc})" if exc.errno is None else f"cannot be read ({exc.strerror})"
     return None
 
 
