@@ -385,8 +385,9 @@ def _reproduce(data, out, seed, quick, universe, chosen, progress, title, run) -
                              reason=f"kept from an earlier run whose {', '.join(differ)} differ from now")
                 progress.say(f"{head}: kept, made with other {', '.join(differ)}")
             else:
+                also = f"; {damaged}" if damaged else ""
                 entry.update(reason=f"no finished result in {out} when this report was assembled (report "
-                                    f"only: not run yet, or still running{'; ' + damaged if damaged else ''})")
+                                    f"only: not run yet, or still running{also})")
                 progress.say(f"{head}: no finished result{': ' + damaged if damaged else ''}")
             continue
         progress.say(f"{head}: {damaged + ', ' if damaged else ''}running ({exp.title})")
