@@ -32,7 +32,14 @@ def _rebuild_format_error(cls, path, what, where):
 
 
 class TimestampError(DataFormatError):
-    """Timestamps are not strictly increasing (going back, or repeated), or not finite."""
+    """Timestamps are not strictly increasing (going back, or repeated), or not finite.
+
+    ``repairable``: a time policy (sort, drop, spread) would repair it; the caller that offers one
+    (``open_drive(time_option=...)``) says how."""
+
+    def __init__(self, path, what: str, *, where: str | None = None, repairable: bool = False):
+        super().__init__(path, what, where=where)
+        self.repairable = repairable
 
 
 class MissingStreamError(Learn2DriveError):

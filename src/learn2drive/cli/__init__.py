@@ -28,6 +28,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _os_error_place(exc: OSError, args) -> str:
+    """The file an OSError is about: its own filename, else the path the command was given (an
+    ``os.read`` on a folder, a full disk on ``write``: the system names no file)."""
+    if exc.filename:
+        return str(exc.filename)
+    given = getattr(args, "path", None)
+    return f"while reading {given}" if given else "(the system named no file)"
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -37,7 +46,7 @@ def main(argv=None) -> int:
         print(f"learn2drive: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a missing file, a full disk, a permission problem
-        print(f"learn2drive: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"learn2drive: error: {_os_error_place(exc, args)}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("learn2drive: interrupted", file=sys.stderr)

@@ -40,7 +40,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def run(args) -> int:
-    drive = open_drive(args.path, format=args.format, time_policy=args.time_policy,
+    drive = open_drive(args.path, format=args.format, time_policy=args.time_policy, time_option="--time-policy",
                        **topic_map_from_args(args))
     rows = drive.summary()
     if args.json:

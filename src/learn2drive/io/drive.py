@@ -51,9 +51,86 @@ STANDARD_FIELDS: dict[str, dict[str, tuple[tuple[int, ...], str]]] = {
 #: Fields that are angles: interpolated on the unwrapped angle.
 ANGULAR_FIELDS = frozenset({"rpy", "yaw", "roll", "pitch", "heading"})
 
+#: Latest time any clock may show, s: 2100-01-01 in Unix time. Absolute (Unix) clocks must also be
+#: at or after 1970-01-01 (t >= 0); a time outside is a broken log, not a drive.
+LATEST_TIME = 4102444800.0
 
-def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, np.ndarray | None, list[str]]:
+#: Largest physically possible magnitude of each component of a field, by field name, in its SI
+#: unit: beyond it a value is a broken log (a road vehicle's accelerometer saturates far below
+#: 100 g, its gyro far below 100 rad/s, it does not drive at 720 km/h). ``latlonalt`` has one
+#: limit per column: latitude, longitude (deg), altitude (m).
+PHYSICAL_LIMITS: dict[str, tuple[float | tuple[float, ...], str]] = {
+    "accel": (1000.0, "m/s^2"), "accel_flu": (1000.0, "m/s^2"), "accel_up": (1000.0, "m/s^2"),
+    "accel_z": (1000.0, "m/s^2"),
+    "gyro": (100.0, "rad/s"), "gyro_flu": (100.0, "rad/s"), "angular_velocity": (100.0, "rad/s"),
+    "speed": (200.0, "m/s"), "velocity": (200.0, "m/s"), "vel_ne": (200.0, "m/s"),
+    "wheel_speed": (200.0, "m/s"),
+    "position": (1e8, "m"), "rpy": (7.0, "rad"), "steering_angle": (7.0, "rad"), "bearing": (7.0, "rad"),
+    "latlonalt": ((90.0, 180.0, 1e5), "deg, deg, m"),
+}
+
+
+def impossible_values(name: str, values) -> tuple[np.ndarray, str] | None:
+    """``(bad, what)``: per sample, whether a value of field ``name`` is non-finite or beyond its
+    :data:`PHYSICAL_LIMITS`, and a description of the first bad one; None when all are fine or the
+    field is not numeric. NaN counts as bad here; readers that allow it mask it out first."""
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "fiu" or arr.ndim == 0 or not len(arr):
+        return None
+    flat = arr.reshape(len(arr), -1).astype(np.float64, copy=False)
+    limit, unit = PHYSICAL_LIMITS.get(name, (np.inf, ""))
+    lim = np.asarray(limit, dtype=np.float64)
+    if lim.ndim and lim.shape[0] != flat.shape[1]:
+        lim = np.full(flat.shape[1], np.inf)
+    with np.errstate(invalid="ignore"):
+        cell = ~np.isfinite(flat) | (np.abs(flat) > lim)
+    bad = cell.any(axis=1)
+    if not bad.any():
+        return None
+    i = int(np.flatnonzero(bad)[0])
+    j = int(np.flatnonzero(cell[i])[0])
+    value = float(flat[i, j])
+    col = f"[{j}]" if flat.shape[1] > 1 else ""
+    if not np.isfinite(value):
+        what = f"{int(bad.sum())} sample(s) with non-finite {name}: first {name}{col} = {value}"
+    else:
+        bound = float(lim[j]) if lim.ndim else float(lim)
+        what = (f"{int(bad.sum())} sample(s) with physically impossible {name}: first {name}{col} = {value:g} "
+                f"(limit |{name}| <= {bound:g} {unit.split(', ')[j] if lim.ndim else unit})")
+    return bad, what
+
+
+def check_physical(source, name: str, values, *, where: Callable[[int], str] | None = None,
+                   nan_ok: bool = False) -> None:
+    """Refuse non-finite (unless ``nan_ok``: NaN then means "not recorded") and physically impossible
+    values of field ``name`` with a :class:`DataFormatError` naming ``source`` and the first bad
+    sample (``where(i)`` says where sample i is: a line, a packet; default ``sample i``)."""
+    arr = np.asarray(values)
+    if nan_ok and arr.dtype.kind == "f":
+        arr = np.where(np.isnan(arr), 0.0, arr)
+    found = impossible_values(name, arr)
+    if found is None:
+        return
+    bad, what = found
+    i = int(np.flatnonzero(bad)[0])
+    raise DataFormatError(source, what, where=where(i) if where else f"sample {i}")
+
+
+def check_stream(stream: TimeSeries, *, nan_ok: Sequence[str] = ()) -> TimeSeries:
+    """:func:`check_physical` on every field of a time series (fields in ``nan_ok`` may hold NaN);
+    the place named is the sample number and its time. Returns the stream."""
+    for name, arr in stream.fields.items():
+        check_physical(stream.source or stream.kind, name, arr, nan_ok=name in nan_ok,
+                       where=lambda i: f"sample {i}, t={stream.t[i]:.6f}")
+    return stream
+
+
+def check_times(t, *, source: str, policy: str = "raise", unix: bool = False
+                ) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
     """Validate a time vector under ``policy`` (one of :data:`TIME_POLICIES`).
+
+    Times must be finite and within a century and more of the epoch (:data:`LATEST_TIME`); an
+    absolute Unix clock (``unix=True``) must also not be before 1970.
 
     Returns ``(t, index, notes)``: the (possibly repaired) times, the index to apply to every field
     (``None`` when the order is unchanged) and human-readable notes on what was found.
@@ -67,6 +144,13 @@ def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, n
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise TimestampError(source, f"{int(bad.sum())} non-finite timestamp(s)", where=f"sample {i}")
+    lo = 0.0 if unix else -LATEST_TIME
+    out = (t < lo) | (t > LATEST_TIME)
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        span = "1970-01-01..2100-01-01 (Unix time)" if unix else f"|t| <= {LATEST_TIME:.0f} s (year 2100)"
+        raise TimestampError(source, f"{int(out.sum())} timestamp(s) outside {span}: t={t[i]:.6g} s",
+                             where=f"sample {i}")
     notes: list[str] = []
     if len(t) < 2:
         return t, None, notes
@@ -85,14 +169,13 @@ def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, n
         first = int(min(np.r_[back, same])) + 1
         raise TimestampError(
             source,
-            "timestamps are not strictly increasing: " + "; ".join(notes)
-            + " (repair with time_policy='sort', 'drop' or 'spread', CLI --time-policy)",
-            where=f"sample {first}",
+            "timestamps are not strictly increasing: " + "; ".join(notes),
+            where=f"sample {first}", repairable=True,
         )
     if policy == "spread":
         if len(back):
             raise TimestampError(source, "cannot spread timestamps that go backwards: " + notes[0],
-                                 where=f"sample {int(back[0]) + 1}")
+                                 where=f"sample {int(back[0]) + 1}", repairable=True)
         return _spread_repeats(t), None, [n + " -> spread evenly" for n in notes]
     order = np.argsort(t, kind="stable")
     ts = t[order]

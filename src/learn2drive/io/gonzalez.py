@@ -15,10 +15,11 @@ import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io._text import header_line, read_table
-from learn2drive.io.drive import Drive, TimeSeries, check_times
+from learn2drive.io.drive import PHYSICAL_LIMITS, Drive, TimeSeries, check_times
 
 COLUMN = "acc_z"
 RATE = 50.0  # Hz, as the dataset's ReadMe states
+ACCEL_LIMIT = PHYSICAL_LIMITS["accel_z"][0]  # m/s^2: beyond it a reading is not physical
 
 
 class Snippet(NamedTuple):
@@ -42,7 +43,7 @@ def _check_rate(rate) -> float:
 
 
 def _load(path: Path, rate: float, time_policy: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    acc = read_table(path, [COLUMN])[COLUMN]
+    acc = read_table(path, [COLUMN], limits={COLUMN: (-ACCEL_LIMIT, ACCEL_LIMIT, "m/s^2")})[COLUMN]
     t, _, notes = check_times(np.arange(len(acc)) / rate, source=str(path), policy=time_policy)
     return t, acc, notes
 

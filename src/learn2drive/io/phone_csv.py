@@ -24,12 +24,19 @@ import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io._text import header_line, read_table
-from learn2drive.io.drive import G, Drive, TimeSeries, check_times
+from learn2drive.io.drive import LATEST_TIME, G, Drive, TimeSeries, check_times
 
 ACCEL = ("accelerometerX", "accelerometerY", "accelerometerZ")
 GYRO = ("gyroX", "gyroY", "gyroZ")
 COLUMNS = ("timestamp", "latitude", "longitude", "speed", *ACCEL, *GYRO)
 EVENTS_SUFFIX, SENSORS_SUFFIX = "_potholes", "_sensors"
+#: What a phone can record (see :data:`learn2drive.io.drive.PHYSICAL_LIMITS`); speed -1 = no fix.
+TIME_LIMIT = (0.0, LATEST_TIME, "s (Unix time 1970..2100)")
+LIMITS = {
+    "timestamp": TIME_LIMIT, "latitude": (-90.0, 90.0, "deg"), "longitude": (-180.0, 180.0, "deg"),
+    "speed": (-1.0, 200.0, "m/s"),
+    **{c: (-1000.0 / G, 1000.0 / G, "g") for c in ACCEL}, **{c: (-100.0, 100.0, "rad/s") for c in GYRO},
+}
 
 
 def _sensors_file(path: Path) -> Path:
@@ -65,8 +72,8 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
     sensors = _sensors_file(path)
     if not sensors.is_file():
         raise DataFormatError(path, f"no sensors file {sensors.name} beside this potholes file")
-    cols = read_table(sensors, COLUMNS)
-    t, index, notes = check_times(cols["timestamp"], source=str(sensors), policy=time_policy)
+    cols = read_table(sensors, COLUMNS, limits=LIMITS)
+    t, index, notes = check_times(cols["timestamp"], source=str(sensors), policy=time_policy, unix=True)
     if index is not None:
         cols = {k: v[index] for k, v in cols.items()}
     src = str(sensors)
@@ -100,7 +107,7 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
                   meta={"format": "phone_csv", "source": src, "clock": "unix time, s", "up_axis": up})
     events = _events_file(sensors)
     if events.is_file():
-        te, _, enotes = check_times(read_table(events, ["timestamp"])["timestamp"], source=str(events),
-                                        policy=time_policy)
+        stamps = read_table(events, ["timestamp"], limits={"timestamp": TIME_LIMIT})["timestamp"]
+        te, _, enotes = check_times(stamps, source=str(events), policy=time_policy, unix=True)
         drive.add("potholes", TimeSeries("events", te, {}, source=str(events), frame_id="phone", notes=enotes))
     return drive
