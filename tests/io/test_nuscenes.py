@@ -123,7 +123,7 @@ def test_a_non_rigid_transform_is_refused(tmp_path, folder):
     info["data_list"][0]["lidar_points"]["lidar2ego"][0][0] = 2.0
     (tmp_path / f"{LOG}.json").write_text(json.dumps(info))
     (tmp_path / SWEEP).write_bytes((folder / SWEEP).read_bytes())
-    with pytest.raises(DataFormatError, match=r"\.json: lidar2ego is not a rigid"):
+    with pytest.raises(DataFormatError, match=r"\.json \(key lidar2ego\): lidar2ego is not a rigid"):
         nuscenes.read(tmp_path / SWEEP)
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.io.drive import Drive, TimeSeries, check_times
+from learn2drive.io.drive import Drive, TimeSeries, check_physical, check_stream, check_times
 
 #: comma's device axes [forward, right, down] -> ours [forward, left, up].
 FRD_TO_FLU = np.diag([1.0, -1.0, -1.0])
@@ -41,13 +41,27 @@ def detect(path: Path, fmt: str) -> bool:
     return path.is_dir() and ((path / "processed_log").is_dir() or (path / "global_pose").is_dir())
 
 
+#: ECEF positions of a device on the Earth's surface (-500 m .. 100 km altitude), m.
+ECEF_RADIUS = (6.35e6, 6.48e6)
+
+
 def _npy(path: Path) -> np.ndarray:
+    """A numeric .npy array (no pickles: object arrays are refused), as float64 unless integer."""
     try:
-        return np.load(path, allow_pickle=False)
+        arr = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise DataFormatError(path, "missing file") from None
-    except (ValueError, EOFError) as exc:
+    except IsADirectoryError:
+        raise DataFormatError(path, "is a folder; expected a .npy file") from None
+    except (ValueError, EOFError, OSError) as exc:
+        if isinstance(exc, PermissionError):
+            raise DataFormatError(path, "permission denied: this user cannot read it") from None
         raise DataFormatError(path, f"not a plain .npy array: {exc}") from None
+    if not isinstance(arr, np.ndarray):
+        raise DataFormatError(path, "an .npz archive, not a .npy array")
+    if arr.dtype.kind not in "biuf":
+        raise DataFormatError(path, f"values must be numbers, this array holds dtype {arr.dtype}")
+    return arr.astype(np.float64) if arr.dtype.kind in "bf" else arr
 
 
 def _signal(folder: Path, policy: str) -> tuple[np.ndarray, np.ndarray, list[str], str]:
@@ -75,6 +89,21 @@ def _pose_arrays(folder: Path, policy: str) -> tuple[np.ndarray, dict[str, np.nd
     t, index, notes = check_times(t_raw, source=str(folder / "frame_times"), policy=policy)
     if index is not None:
         arrays = {k: v[index] for k, v in arrays.items()}
+    where = lambda i: f"frame {i}, t={t[i]:.6f}"  # noqa: E731
+    for name, arr in arrays.items():
+        check_physical(folder / name, "velocity" if name == "frame_velocities" else name, arr, where=where)
+    radius = np.linalg.norm(arrays["frame_positions"], axis=1)
+    bad = (radius < ECEF_RADIUS[0]) | (radius > ECEF_RADIUS[1])
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataFormatError(folder / "frame_positions", f"ECEF position {radius[i]:.0f} m from the Earth's centre, "
+                              f"not on its surface ({ECEF_RADIUS[0]:.4g}..{ECEF_RADIUS[1]:.4g} m)", where=where(i))
+    norm = np.linalg.norm(arrays["frame_orientations"], axis=1)
+    bad = np.abs(norm - 1.0) > 1e-3
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataFormatError(folder / "frame_orientations", f"{int(bad.sum())} quaternion(s) not of unit length: "
+                              f"the first has length {norm[i]:.6g}", where=where(i))
     return t, arrays, notes
 
 
@@ -128,8 +157,8 @@ def _imu(folder: Path, policy: str) -> TimeSeries:
         gyro = np.column_stack([np.interp(ta, tg, col) for col in gyro.T])
         notes.append(f"gyro ({len(tg)} samples) interpolated onto the accelerometer's {len(ta)} timestamps "
                      "(end values held outside the gyro's span)")
-    return TimeSeries("imu", ta, {"accel": accel @ FRD_TO_FLU, "gyro": gyro @ FRD_TO_FLU}, source=src,
-                      frame_id="device", notes=notes + ["comma [fwd, right, down] -> x fwd, y left, z up"])
+    return check_stream(TimeSeries("imu", ta, {"accel": accel @ FRD_TO_FLU, "gyro": gyro @ FRD_TO_FLU}, source=src,
+                                   frame_id="device", notes=notes + ["comma [fwd, right, down] -> x fwd, y left, z up"]))
 
 
 def _series(folder: Path, policy: str, kind: str, field: str, unit: str, scale: float = 1.0,
@@ -142,7 +171,7 @@ def _series(folder: Path, policy: str, kind: str, field: str, unit: str, scale: 
         value = value[:, 0]
     elif value.ndim != 2 or value.shape[1] != columns:
         raise DataFormatError(folder / "value", f"expected (N, {columns}) values, got {value.shape}")
-    return TimeSeries(kind, t, {field: value * scale}, units={field: unit}, source=src, notes=notes)
+    return check_stream(TimeSeries(kind, t, {field: value * scale}, units={field: unit}, source=src, notes=notes))
 
 
 def _gnss(folder: Path, policy: str) -> TimeSeries:
@@ -152,8 +181,9 @@ def _gnss(folder: Path, policy: str) -> TimeSeries:
                               f"got {v.shape}")
     fields = {"latlonalt": v[:, [0, 1, 4]], "speed": v[:, 2], "bearing": np.radians(v[:, 5]),
               "utc": v[:, 3] / 1000.0}
-    return TimeSeries("gnss", t, fields, units={"speed": "m/s", "bearing": "rad", "utc": "s"}, source=src,
-                      frame_id="gnss", notes=notes + ["bearing clockwise from north"])
+    check_times(fields["utc"], source=str(folder / "value") + " (utc column)", policy="keep", unix=True)
+    return check_stream(TimeSeries("gnss", t, fields, units={"speed": "m/s", "bearing": "rad", "utc": "s"},
+                                   source=src, frame_id="gnss", notes=notes + ["bearing clockwise from north"]))
 
 
 def read(path: Path, fmt: str = "comma2k19", *, time_policy: str = "raise", **options) -> Drive:

@@ -65,8 +65,10 @@ PHYSICAL_LIMITS: dict[str, tuple[float | tuple[float, ...], str]] = {
     "gyro": (100.0, "rad/s"), "gyro_flu": (100.0, "rad/s"), "angular_velocity": (100.0, "rad/s"),
     "speed": (200.0, "m/s"), "velocity": (200.0, "m/s"), "vel_ne": (200.0, "m/s"),
     "wheel_speed": (200.0, "m/s"),
-    "position": (1e8, "m"), "rpy": (7.0, "rad"), "steering_angle": (7.0, "rad"), "bearing": (7.0, "rad"),
+    "position": (1e8, "m"), "rpy": (7.0, "rad"), "bearing": (7.0, "rad"),
+    "steering_angle": (20.0, "rad"),  # the steering wheel's angle: a few turns lock to lock
     "latlonalt": ((90.0, 180.0, 1e5), "deg, deg, m"),
+    "xyz": (1e4, "m"),  # a laser point: no automotive lidar ranges 10 km
 }
 
 
@@ -399,6 +401,43 @@ class FrameStream(Stream):
     @property
     def units(self) -> dict[str, str]:
         return {"points": {"xyz": "m", "t": "s"}, "images": {"pixel": "uint8"}}.get(self.kind, {})
+
+
+#: Largest translation of a sensor's extrinsics, m: sensors sit on the vehicle, well within this.
+MAX_MOUNT_OFFSET = 1000.0
+
+
+def check_rotation(r, source, key: str, *, atol: float = 1e-4) -> np.ndarray:
+    """``r`` as a 3 x 3 float64 rotation (finite, orthonormal, determinant +1), or a
+    :class:`DataFormatError` naming ``source`` and ``key``."""
+    r = np.asarray(r, dtype=np.float64)
+    if r.shape != (3, 3):
+        raise DataFormatError(source, f"{key} must be a 3 x 3 rotation, got shape {r.shape}", where=f"key {key}")
+    if not np.isfinite(r).all():
+        raise DataFormatError(source, f"{key} holds non-finite values", where=f"key {key}")
+    err = float(np.max(np.abs(r.T @ r - np.eye(3))))
+    det = float(np.linalg.det(r))
+    if err > atol or abs(det - 1.0) > atol:
+        raise DataFormatError(source, f"{key} is not a rigid transform: its rotation is not orthonormal with "
+                              f"determinant 1 (|R^T R - I| = {err:.2g}, det = {det:.6g})", where=f"key {key}")
+    return r
+
+
+def check_rigid(m, source, key: str, *, atol: float = 1e-4) -> np.ndarray:
+    """A 3 x 4 ``[R | t]`` or 4 x 4 rigid transform as float64: rotation checked by
+    :func:`check_rotation`, translation finite and within :data:`MAX_MOUNT_OFFSET`, a 4 x 4's last
+    row ``0 0 0 1``."""
+    m = np.asarray(m, dtype=np.float64)
+    if m.shape not in ((3, 4), (4, 4)):
+        raise DataFormatError(source, f"{key} must be 3 x 4 or 4 x 4, got shape {m.shape}", where=f"key {key}")
+    check_rotation(m[:3, :3], source, key, atol=atol)
+    t = m[:3, 3]
+    if not np.isfinite(t).all() or np.abs(t).max() > MAX_MOUNT_OFFSET:
+        raise DataFormatError(source, f"{key} translation {t.tolist()} is not finite or beyond "
+                              f"{MAX_MOUNT_OFFSET:g} m", where=f"key {key}")
+    if m.shape == (4, 4) and not np.allclose(m[3], [0, 0, 0, 1]):
+        raise DataFormatError(source, f"{key} last row must be 0 0 0 1, got {m[3].tolist()}", where=f"key {key}")
+    return m
 
 
 @dataclasses.dataclass

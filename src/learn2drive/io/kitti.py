@@ -28,13 +28,16 @@ import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io.drive import (
+    LATEST_TIME,
     TIME_POLICIES,
     Box,
     Drive,
     FrameStream,
     PointCloud,
     TimeSeries,
+    check_physical,
     check_times,
+    impossible_values,
 )
 from learn2drive.io.kitti_calib import (
     ObjectCalib,
@@ -64,6 +67,9 @@ EARTH_RADIUS = 6378137.0
 
 #: Spin rate of the KITTI Velodyne HDL-64E, Hz.
 VELODYNE_RATE = 10.0
+
+#: Largest magnitude of a label's numbers (pixels, metres, radians): larger is a broken label file.
+MAX_BOX_COORDINATE = 1e5
 
 _STAMP = re.compile(r"(\d{4}-\d{2}-\d{2})[ T](\d{2}:\d{2}:\d{2})(?:\.(\d{1,9}))?")
 
@@ -98,6 +104,11 @@ def read_timestamps_ns(path) -> np.ndarray:
     except ValueError as exc:
         bad = next(i for i, w in enumerate(whole) if not _valid_datetime(w))
         raise DataFormatError(path, f"not a valid date and time: {exc}", where=f"line {bad + 1}") from None
+    out = (seconds < 0) | (seconds > LATEST_TIME)  # also keeps seconds * 1e9 within int64
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        raise DataFormatError(path, f"{lines[i].strip()!r} is outside 1970..2100 ({int(out.sum())} such line(s))",
+                              where=f"line {i + 1}")
     return seconds * 1_000_000_000 + np.array(frac, dtype=np.int64)
 
 
@@ -157,14 +168,22 @@ def _check_policy(time_policy: str) -> None:
 
 
 def _read_bytes(path: str) -> bytes:
-    """A whole small file through the OS calls (no Python file object: thousands of files a drive)."""
-    fd = os.open(path, os.O_RDONLY)
+    """A whole small file through the OS calls (no Python file object: thousands of files a drive).
+    An OS error names the file (``os.read`` of a folder would not)."""
     try:
-        chunks = []
-        while chunk := os.read(fd, 1 << 16):
-            chunks.append(chunk)
-    finally:
-        os.close(fd)
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            chunks = []
+            while chunk := os.read(fd, 1 << 16):
+                chunks.append(chunk)
+        finally:
+            os.close(fd)
+    except IsADirectoryError:
+        raise DataFormatError(path, "is a folder; expected a file") from None
+    except PermissionError:
+        raise DataFormatError(path, "permission denied: this user cannot read it") from None
+    except OSError as exc:
+        raise DataFormatError(path, f"cannot read it: {exc.strerror or exc}") from None
     return b"".join(chunks)
 
 
@@ -195,6 +214,27 @@ def _parse_packets(files: list[str]) -> np.ndarray:
                 raise DataFormatError(path, f"field {OXTS_FIELDS[j]} is not a number: {token[:20]!r}",
                                       where=f"packet {i}, field {j + 1}") from None
     raise DataFormatError(os.path.dirname(files[0]), "OXTS packets could not be parsed")  # pragma: no cover
+
+
+#: OXTS packet fields -> the physical limit (:data:`PHYSICAL_LIMITS`) they are checked against.
+_OXTS_LIMITS = {
+    ("lat", "lon", "alt"): "latlonalt", ("roll", "pitch", "yaw"): "rpy",
+    ("vn", "ve", "vf", "vl", "vu"): "velocity", ("ax", "ay", "az", "af", "al", "au"): "accel",
+    ("wx", "wy", "wz", "wf", "wl", "wu"): "gyro",
+}
+
+
+def _check_oxts_physical(v: np.ndarray, files: list[str]) -> None:
+    """Refuse packets with values no vehicle can have (latitude 95, 1e300 m/s^2), naming the packet
+    and the field."""
+    for names, limit in _OXTS_LIMITS.items():
+        found = impossible_values(limit, v[:, [_COL[n] for n in names]])
+        if found is not None:
+            bad, what = found
+            i = int(np.flatnonzero(bad)[0])
+            for k, name in enumerate(names):
+                what = what.replace(f"{limit}[{k}]", name)
+            raise DataFormatError(files[i], what, where=f"packet {i}")
 
 
 def mercator(lat, lon, alt, *, lat0: float) -> np.ndarray:
@@ -235,7 +275,8 @@ def read_oxts(folder, *, time_policy: str = "raise") -> dict[str, TimeSeries]:
         raise DataFormatError(files[i], f"non-finite value {v[i, j]} in field {OXTS_FIELDS[j]} "
                                         f"({int(bad.any(axis=1).sum())} bad packet(s) in {folder})",
                               where=f"packet {i}")
-    t, index, notes = check_times(t_raw, source=str(stamps), policy=time_policy)
+    _check_oxts_physical(v, files)
+    t, index, notes = check_times(t_raw, source=str(stamps), policy=time_policy, unix=True)
     if index is not None:
         v = v[index]
 
@@ -269,15 +310,16 @@ def read_oxts(folder, *, time_policy: str = "raise") -> dict[str, TimeSeries]:
 
 def _load_scan_array(path: Path) -> np.ndarray:
     """One KITTI scan as (M, 4) float32 x, y, z, reflectance (``.bin`` float32 or ``.txt`` text)."""
+    data = _read_bytes(str(path))
     if path.suffix == ".bin":
-        size = path.stat().st_size
+        size = len(data)
         if size % 16:
             raise DataFormatError(path, f"size {size} bytes is not a multiple of 16 (four float32: x, y, z, "
                                         f"reflectance per point): truncated", where=f"point {size // 16}")
-        scan = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+        scan = np.frombuffer(data, dtype="<f4").reshape(-1, 4)
     else:
         try:
-            scan = np.loadtxt(path, dtype=np.float32, ndmin=2)
+            scan = np.loadtxt(io.BytesIO(data), dtype=np.float32, ndmin=2)
         except ValueError as exc:
             raise DataFormatError(path, f"not a text scan of x y z reflectance: {exc}") from None
         if scan.size and scan.shape[1] != 4:
@@ -287,6 +329,7 @@ def _load_scan_array(path: Path) -> np.ndarray:
     if bad.any():
         raise DataFormatError(path, f"{int(bad.sum())} point(s) with non-finite values",
                               where=f"point {int(np.flatnonzero(bad)[0])}")
+    check_physical(path, "xyz", scan[:, :3], where=lambda i: f"point {i}")
     return scan
 
 
@@ -374,9 +417,13 @@ def _text(node, tag: str, path: Path, where: str) -> str:
 def _number(node, tag: str, path: Path, where: str, kind=float):
     value = _text(node, tag, path, where)
     try:
-        return kind(value)
+        number = kind(value)
     except ValueError:
         raise DataFormatError(path, f"<{tag}> is not a number: {value[:20]!r}", where=where) from None
+    if not np.isfinite(number) or abs(number) > MAX_BOX_COORDINATE:
+        raise DataFormatError(path, f"<{tag}> is not finite or beyond {MAX_BOX_COORDINATE:g}: {value[:20]!r}",
+                              where=where)
+    return number
 
 
 def read_tracklets(path, n_frames: int) -> list[list[Box]]:
@@ -532,6 +579,9 @@ def read_labels(path) -> list[Box]:
             v = np.array(tokens[1:], dtype=np.float64)
         except ValueError:
             raise DataFormatError(path, "fields 2-15 must be numbers", where=f"line {lineno}") from None
+        if not np.isfinite(v).all() or np.abs(v).max() > MAX_BOX_COORDINATE:
+            raise DataFormatError(path, f"a label value is not finite or beyond {MAX_BOX_COORDINATE:g}: "
+                                  f"{line.strip()[:80]!r}", where=f"line {lineno}")
         h, w, length = v[7:10]
         location = v[10:13]
         attributes = {"truncated": float(v[0]), "occluded": int(v[1]), "alpha": float(v[2]), "location": location}

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.io.drive import Box, Transform
+from learn2drive.io.drive import Box, Transform, check_rigid, check_rotation
 
 
 def read_calib_file(path) -> dict[str, np.ndarray | str]:
@@ -58,6 +58,8 @@ def _matrix(calib: dict, path, *names: str, shape: tuple[int, int]) -> np.ndarra
                 size = "text" if isinstance(value, str) else f"{value.size} numbers"
                 raise DataFormatError(path, f"{name} must hold {shape[0] * shape[1]} numbers, got {size}",
                                       where=f"key {name}")
+            if not np.isfinite(value).all():
+                raise DataFormatError(path, f"{name} holds non-finite values: {value.tolist()}", where=f"key {name}")
             return value.reshape(shape)
     raise DataFormatError(path, f"missing {' / '.join(names)}; the file has {sorted(calib)}")
 
@@ -70,10 +72,25 @@ def homogeneous(m: np.ndarray) -> np.ndarray:
 
 
 def _rigid(calib: dict, path) -> np.ndarray:
-    """``R`` (9) and ``T`` (3) of a raw calibration file as a 4 x 4 matrix."""
-    r = _matrix(calib, path, "R", shape=(3, 3))
+    """``R`` (9) and ``T`` (3) of a raw calibration file as a 4 x 4 matrix, checked rigid."""
+    r = check_rotation(_matrix(calib, path, "R", shape=(3, 3)), path, "R")
     t = _matrix(calib, path, "T", shape=(3, 1))
-    return homogeneous(np.hstack([r, t]))
+    return check_rigid(homogeneous(np.hstack([r, t])), path, "R, T")
+
+
+def _check_cam_to_cam(calib: dict, path) -> None:
+    """Every number of calib_cam_to_cam.txt finite, every ``R_0i`` / ``R_rect_0i`` a rotation and
+    ``T_0i`` a mounting offset (read when the file is, not when a stream first asks)."""
+    for key, value in calib.items():
+        if isinstance(value, str):
+            continue
+        if not np.isfinite(value).all():
+            raise DataFormatError(path, f"{key} holds non-finite values: {value.tolist()}", where=f"key {key}")
+        if key.startswith(("R_", "R_rect_")) and key.rsplit("_", 1)[-1].isdigit():
+            check_rotation(_matrix(calib, path, key, shape=(3, 3)), path, key)
+        if key.startswith("T_") and key[2:].isdigit():
+            t = _matrix(calib, path, key, shape=(3, 1))
+            check_rigid(homogeneous(np.hstack([np.eye(3), t])), path, key)
 
 
 # --------------------------------------------------------------------------------------------- raw
@@ -100,6 +117,7 @@ class RawCalib:
         if files["cam_to_cam"].is_file():
             calib.cam_to_cam = read_calib_file(files["cam_to_cam"])
             sources.append(str(files["cam_to_cam"]))
+            _check_cam_to_cam(calib.cam_to_cam, files["cam_to_cam"])
         for name in ("velo_to_cam", "imu_to_velo"):
             if files[name].is_file():
                 setattr(calib, name, _rigid(read_calib_file(files[name]), files[name]))
@@ -108,6 +126,7 @@ class RawCalib:
         return calib
 
     def _cam(self, key: str, cam: int, shape: tuple[int, int]) -> np.ndarray:
+        """Matrix ``<key>_0<cam>`` of calib_cam_to_cam.txt."""
         return _matrix(self.cam_to_cam, self.sources[0], f"{key}_{cam:02d}", shape=shape)
 
     def transforms(self) -> dict[str, Transform]:
@@ -183,10 +202,11 @@ class ObjectCalib:
         c = read_calib_file(path)
         imu = None
         if "Tr_imu_to_velo" in c or "Tr_imu_velo" in c:
-            imu = _matrix(c, path, "Tr_imu_to_velo", "Tr_imu_velo", shape=(3, 4))
+            imu = check_rigid(_matrix(c, path, "Tr_imu_to_velo", "Tr_imu_velo", shape=(3, 4)), path, "Tr_imu_to_velo")
         return cls(*(_matrix(c, path, f"P{i}", shape=(3, 4)) for i in range(4)),
-                   R0_rect=_matrix(c, path, "R0_rect", "R_rect", shape=(3, 3)),
-                   Tr_velo_to_cam=_matrix(c, path, "Tr_velo_to_cam", "Tr_velo_cam", shape=(3, 4)),
+                   R0_rect=check_rotation(_matrix(c, path, "R0_rect", "R_rect", shape=(3, 3)), path, "R0_rect"),
+                   Tr_velo_to_cam=check_rigid(_matrix(c, path, "Tr_velo_to_cam", "Tr_velo_cam", shape=(3, 4)), path,
+                                              "Tr_velo_to_cam"),
                    Tr_imu_to_velo=imu, source=str(path))
 
     def P(self, camera: int) -> np.ndarray:

@@ -23,7 +23,17 @@ import cv2
 import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.io.drive import Box, Drive, FrameStream, PointCloud, Transform, check_times
+from learn2drive.io.drive import (
+    Box,
+    Drive,
+    FrameStream,
+    PointCloud,
+    Transform,
+    check_rigid,
+    check_physical,
+    check_rotation,
+    check_times,
+)
 
 SUFFIX = ".pcd.bin"
 POINT_FEATURES = 5  # x, y, z, intensity, ring
@@ -55,7 +65,7 @@ def _info_for(sweep: Path) -> tuple[dict | None, dict, Path | None]:
     ``<log>.json`` is tried first and must parse; other JSON files beside it that do not parse are
     not info files and are passed over."""
     own = sweep.with_name(sweep.name.split("__")[0] + ".json")
-    others = sorted(p for p in sweep.parent.glob("*.json") if p != own)
+    others = sorted(p for p in sweep.parent.glob("*.json") if p != own and p.is_file())
     for candidate in ([own] if own.is_file() else []) + others:
         try:
             info = json.loads(candidate.read_text())
@@ -77,11 +87,12 @@ def _rigid(matrix, source: Path, key: str) -> np.ndarray:
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape != (4, 4):
         raise DataFormatError(source, f"{key} must be 4 x 4, got shape {m.shape}")
-    r = m[:3, :3]
-    if not (np.allclose(r.T @ r, np.eye(3), atol=1e-4) and np.isclose(np.linalg.det(r), 1.0, atol=1e-4)
-            and np.allclose(m[3], [0, 0, 0, 1])):
-        raise DataFormatError(source, f"{key} is not a rigid transform (rotation not orthonormal)")
-    return m
+    if key == "ego2global":  # the ego pose in the map: any distance from the map's origin
+        check_rotation(m[:3, :3], source, key)
+        if not (np.isfinite(m[:3, 3]).all() and np.allclose(m[3], [0, 0, 0, 1])):
+            raise DataFormatError(source, f"{key} translation not finite or last row not 0 0 0 1")
+        return m
+    return check_rigid(m, source, key)
 
 
 def _check_size(sweep: Path, features: int) -> None:
@@ -98,6 +109,28 @@ def read_points(sweep: Path, features: int = POINT_FEATURES) -> np.ndarray:
     """The raw float32 (N, features) array of a sweep file."""
     _check_size(sweep, features)
     return np.fromfile(sweep, dtype=np.float32).reshape(-1, features)
+
+
+def check_points(sweep: Path, p: np.ndarray, stated: str) -> None:
+    """Refuse a sweep read with the wrong number of values a point (``stated`` says who said so):
+    the size may divide by chance, but then the columns are misaligned and x, y, z, an intensity of
+    0..255 and an integer ring number of 0..255 no longer hold."""
+    features = p.shape[1]
+    check_physical(sweep, "xyz", p[:, :3], where=lambda i: f"point {i}")
+    hint = f" ({features} values a point, as {stated} says: is that the right count?)"
+    if features > 3:
+        bad = ~np.isfinite(p[:, 3]) | (p[:, 3] < 0) | (p[:, 3] > 255)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataFormatError(sweep, f"{int(bad.sum())} intensities outside 0..255, first {p[i, 3]!r}" + hint,
+                                  where=f"point {i}")
+    if features > 4:
+        ring = p[:, 4]
+        bad = ~np.isfinite(ring) | (ring < 0) | (ring > 255) | (ring != np.round(ring))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataFormatError(sweep, f"{int(bad.sum())} ring numbers not whole numbers in 0..255, first "
+                                  f"{ring[i]!r}" + hint, where=f"point {i}")
 
 
 def _point_loader(sweep: Path, features: int, t: float):
@@ -125,6 +158,9 @@ def _boxes(instances: list, names: dict[int, str], source: Path, key: str) -> li
         b = np.asarray(inst.get("bbox_3d", []), dtype=np.float64)
         if b.shape != (7,):
             raise DataFormatError(source, f"bbox_3d must have 7 numbers, got {b.shape}", where=f"{key}[{i}]")
+        if not np.isfinite(b).all() or np.abs(b[:6]).max() > 1e4 or (b[3:6] <= 0).any():
+            raise DataFormatError(source, f"bbox_3d {b.tolist()} is not a box (finite, positive size, "
+                                  "within 10 km)", where=f"{key}[{i}]")
         label = names.get(inst.get("bbox_label_3d", -1), IGNORED_LABEL)
         attrs = {k: inst[k] for k in ("num_lidar_pts", "num_radar_pts", "bbox_3d_isvalid") if k in inst}
         attrs["velocity"] = np.asarray(inst.get("velocity", [np.nan, np.nan]), dtype=np.float64)
@@ -138,6 +174,8 @@ def _boxes_2d(instances: list, names: dict[int, str], source: Path, key: str) ->
         b = np.asarray(inst.get("bbox", []), dtype=np.float64)
         if b.shape != (4,):
             raise DataFormatError(source, f"bbox must be [x0, y0, x1, y1], got {b.shape}", where=f"{key}[{i}]")
+        if not np.isfinite(b).all() or np.abs(b).max() > 1e5:
+            raise DataFormatError(source, f"bbox {b.tolist()} is not finite pixels", where=f"{key}[{i}]")
         attrs = {k: inst[k] for k in ("depth", "center_2d", "attr_label") if k in inst}
         boxes.append(Box(names.get(inst.get("bbox_label", -1), IGNORED_LABEL), box2d=b, attributes=attrs))
     return boxes
@@ -158,10 +196,13 @@ def _add_labelled(drive: Drive, entry: dict, metainfo: dict, info_file: Path, sw
         if not image.is_file():
             continue
         name = cam.lower()
-        tc, _, notes = check_times([cinfo["timestamp"]], source=str(info_file), policy=policy)
+        tc, _, notes = check_times([cinfo["timestamp"]], source=str(info_file), policy=policy, unix=True)
         drive.transforms[name] = Transform("ego", name, _rigid(cinfo["cam2ego"], info_file, f"{cam} cam2ego"))
+        k = np.asarray(cinfo["cam2img"], dtype=np.float64)[:3, :3]
+        if k.shape != (3, 3) or not np.isfinite(k).all() or k[0, 0] <= 0 or k[1, 1] <= 0:
+            raise DataFormatError(info_file, f"{cam} cam2img is not a camera matrix: {k.tolist()}")
         drive.add(name, FrameStream("images", tc, _image_loader(image), source=str(image), frame_id=name,
-                                    meta={"K": np.asarray(cinfo["cam2img"], dtype=np.float64)[:3, :3],
+                                    meta={"K": k,
                                           "optical_frame": "x right, y down, z forward"},
                                     notes=notes))
         boxes_2d = _boxes_2d(entry.get("cam_instances", {}).get(cam, []), names, info_file, f"cam_instances.{cam}")
@@ -185,17 +226,18 @@ def read(path: Path, fmt: str = "nuscenes_sweep", *, time_policy: str = "raise",
         m = NAME_TIME.search(sweep.name)
         if m is None:
             raise DataFormatError(sweep, "no info JSON beside the sweep, and no timestamp (us) in its name")
-        t, _, notes = check_times([int(m["us"]) * 1e-6], source=str(sweep), policy=time_policy)
+        t, _, notes = check_times([int(m["us"]) * 1e-6], source=str(sweep), policy=time_policy, unix=True)
         notes.append("no info JSON: time from the file name; no boxes, images or transforms")
         features = POINT_FEATURES
     else:
         drive.meta.update(info=str(info_file), token=entry.get("token"))
         try:
-            t, _, notes = check_times([entry["timestamp"]], source=str(info_file), policy=time_policy)
+            t, _, notes = check_times([entry["timestamp"]], source=str(info_file), policy=time_policy, unix=True)
             features = int(entry["lidar_points"].get("num_pts_feats", POINT_FEATURES))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise DataFormatError(info_file, f"unexpected info layout for {sweep.name}: {exc!r}") from None
-    _check_size(sweep, features)  # now, not at first access
+    check_points(sweep, read_points(sweep, features),  # now, not at first access
+                 f"{info_file.name} (num_pts_feats)" if entry is not None else "the nuScenes default")
     drive.add("lidar_top", FrameStream("points", t, _point_loader(sweep, features, float(t[0])), source=str(sweep),
                                        frame_id="lidar_top",
                                        notes=notes + ["per-point times not recorded: every point has the "
