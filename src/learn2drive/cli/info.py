@@ -1,4 +1,11 @@
-"""``learn2drive info PATH``: open any supported log and print a table of its streams."""
+"""``learn2drive info PATH``: open any supported log and print a table of its streams.
+
+The ``sanity`` column says, per stream, whether its values are physical: ``ok``, or which fields
+hold missing values (NaN: readers keep them only where they mean "not recorded", e.g. a phone's
+altitude), infinite ones, or values beyond :data:`learn2drive.io.drive.PHYSICAL_LIMITS`, and in how
+many samples. Frame payloads (scans, images, boxes) are loaded and checked only with
+``--check-payloads``; without it the column says they were not opened.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +23,9 @@ def register(sub) -> None:
     p.add_argument("--time-policy", choices=TIME_POLICIES, default="keep",
                    help="what to do with timestamps that are not strictly increasing (default: keep and report)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.add_argument("--check-payloads", action="store_true",
+                   help="also load every scan, image and box list and check it (default: the sanity column "
+                        "says they were not opened)")
     add_topic_options(p)
     p.set_defaults(func=run)
 
@@ -42,7 +52,7 @@ def format_table(rows: list[dict]) -> str:
 def run(args) -> int:
     drive = open_drive(args.path, format=args.format, time_policy=args.time_policy, time_option="--time-policy",
                        **topic_map_from_args(args))
-    rows = drive.summary()
+    rows = drive.summary(open_payloads=args.check_payloads)
     if args.json:
         print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str))
     else:

@@ -517,8 +517,10 @@ class Drive:
         times = self[at].t if isinstance(at, str) else np.asarray(at, dtype=np.float64)
         return src.at(times, fields)
 
-    def summary(self) -> list[dict[str, Any]]:
-        """One row per stream: what ``learn2drive info`` prints."""
+    def summary(self, *, open_payloads: bool = False) -> list[dict[str, Any]]:
+        """One row per stream: what ``learn2drive info`` prints. ``sanity`` says whether the values
+        are physical (see :func:`stream_sanity`); frame payloads are opened only with
+        ``open_payloads`` (a damaged one then raises :class:`DataFormatError`)."""
         rows = []
         for name, s in self.streams.items():
             units = getattr(s, "units", {})
@@ -531,7 +533,60 @@ class Drive:
                 "duration_s": s.duration,
                 "largest_gap_s": s.largest_gap,
                 "units": ", ".join(f"{k} {v}" for k, v in units.items()),
+                "sanity": stream_sanity(s, open_payloads=open_payloads),
                 "notes": "; ".join(s.notes),
             })
         return rows
+
+
+def _value_problems(name: str, arr) -> list[str]:
+    """Counts of samples of one field with a missing (NaN), infinite or physically impossible value."""
+    arr = np.asarray(arr)
+    if arr.dtype.kind not in "fiu" or arr.ndim == 0 or not len(arr):
+        return []
+    flat = arr.reshape(len(arr), -1).astype(np.float64, copy=False)
+    out = []
+    nan = np.isnan(flat).any(axis=1)
+    inf = np.isinf(flat).any(axis=1)
+    finite = np.where(np.isfinite(flat), flat, 0.0)
+    found = impossible_values(name, finite)
+    for count, what in ((int(nan.sum()), "missing"), (int(inf.sum()), "infinite"),
+                        (int(found[0].sum()) if found else 0, "impossible")):
+        if count:
+            out.append(f"{name}: {count} {what}")
+    return out
+
+
+def stream_sanity(stream: Stream, *, open_payloads: bool = False) -> str:
+    """``ok``, or which fields hold NaN / inf / physically impossible values (:data:`PHYSICAL_LIMITS`)
+    and in how many samples. A frame stream's payloads (scans, images) are loaded and checked only
+    with ``open_payloads``; otherwise the answer says they were not opened."""
+    if isinstance(stream, TimeSeries):
+        problems = [p for name, arr in stream.fields.items() for p in _value_problems(name, arr)]
+        return "; ".join(problems) or "ok"
+    if not isinstance(stream, FrameStream):
+        return "-"
+    if not open_payloads:
+        return f"{len(stream)} frame(s) not opened (--check-payloads)"
+    problems: dict[str, int] = {}
+    for item in stream:
+        for p in _item_problems(stream.kind, item):
+            problems[p] = problems.get(p, 0) + 1
+    checked = f"{len(stream)} frame(s) opened"
+    if not problems:
+        return f"ok ({checked})"
+    return "; ".join(f"{p} in {n} frame(s)" for p, n in problems.items()) + f" ({checked})"
+
+
+def _item_problems(kind: str, item) -> list[str]:
+    """What is wrong with one loaded frame: points (xyz, per-point time), boxes (centre, size)."""
+    if kind == "points" and isinstance(item, PointCloud):
+        return _value_problems("xyz", item.xyz) + _value_problems("t", item.t)
+    if kind == "boxes" and isinstance(item, list):
+        return [p for b in item if isinstance(b, Box) for k in ("center", "size", "box2d")
+                if getattr(b, k) is not None for p in _value_problems(k, np.atleast_2d(getattr(b, k)))]
+    if kind == "images":
+        arr = np.asarray(item)
+        return [] if arr.ndim in (2, 3) and arr.size else [f"image of shape {arr.shape}"]
+    return []
 

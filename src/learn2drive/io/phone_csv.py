@@ -100,7 +100,7 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
                        notes=speed_notes)
     latlonalt = np.column_stack([cols["latitude"], cols["longitude"], np.full(len(t), np.nan)])
     gnss = TimeSeries("gnss", t, {"latlonalt": latlonalt}, source=src, frame_id="phone",
-                      notes=notes + ["altitude not recorded (NaN)"])
+                      notes=notes + ["altitude not recorded: missing in every sample"])
 
     drive = Drive(sensors.stem.removesuffix(SENSORS_SUFFIX),
                   {"imu": imu, "speed": speed, "gnss": gnss},

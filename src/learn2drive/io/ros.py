@@ -53,6 +53,8 @@ values under ``/learn2drive/time``; this reader uses them to give back the same 
 from __future__ import annotations
 
 import base64
+import binascii
+import contextlib
 import dataclasses
 import functools
 import importlib
@@ -66,7 +68,18 @@ from typing import Any
 import numpy as np
 
 from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError, UnknownMessageTypeError
-from learn2drive.io.drive import TIME_POLICIES, Box, Drive, FrameStream, PointCloud, TimeSeries, Transform, check_times
+from learn2drive.io.drive import (
+    TIME_POLICIES,
+    Box,
+    Drive,
+    FrameStream,
+    PointCloud,
+    TimeSeries,
+    Transform,
+    check_rotation,
+    check_stream,
+    check_times,
+)
 
 #: ROS message type -> the kind of stream it becomes.
 SUPPORTED_TYPES: dict[str, str] = {
@@ -181,31 +194,139 @@ def to_json(value):
     raise TypeError(f"cannot store a {type(value).__name__}")
 
 
+def _array_of_json(value: dict) -> np.ndarray:
+    """The array of a ``{"__ndarray__": dtype, "shape", "data"}`` object, checked: a plain numeric or
+    string dtype (never objects), a shape of whole numbers, and exactly the bytes that shape needs."""
+    dtype, shape, data = value.get("__ndarray__"), value.get("shape"), value.get("data")
+    if not isinstance(dtype, str) or not isinstance(data, str) or not isinstance(shape, list) \
+            or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        raise ValueError(f"an array needs a dtype string, a shape of whole numbers and base64 data, got "
+                         f"dtype {dtype!r}, shape {shape!r}")
+    dt = np.dtype(dtype)
+    if dt.kind not in "biufcUS" or dt.fields is not None or dt.subdtype is not None:
+        raise ValueError(f"array dtype {dtype!r} is not a plain number or string type")
+    raw = base64.b64decode(data, validate=True)
+    count = int(np.prod(shape, dtype=np.int64))
+    if len(raw) != count * dt.itemsize:
+        raise ValueError(f"an array of shape {shape} and dtype {dtype} needs {count * dt.itemsize} bytes, "
+                         f"the data has {len(raw)}")
+    return np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+
+
 def from_json(value):
-    """Inverse of :func:`to_json`. Dataclasses are rebuilt only from learn2drive's own modules."""
+    """Inverse of :func:`to_json`. Dataclasses are rebuilt only from learn2drive's own modules.
+
+    Damaged input raises ``ValueError`` / ``TypeError`` (readers turn them into
+    :class:`DataFormatError` naming the file: :func:`decode_json`)."""
     if isinstance(value, list):
         return [from_json(v) for v in value]
     if not isinstance(value, dict):
         return value
     if "__ndarray__" in value:
-        raw = base64.b64decode(value["data"])
-        arr = np.frombuffer(raw, dtype=np.dtype(value["__ndarray__"])).reshape(value["shape"]).copy()
+        arr = _array_of_json(value)
         return arr[()] if value.get("scalar") else arr
     if "__tuple__" in value:
+        if not isinstance(value["__tuple__"], list):
+            raise ValueError("a tuple must be a list of items")
         return tuple(from_json(v) for v in value["__tuple__"])
     if "__path__" in value:
         return Path(value["__path__"])
     if "__dataclass__" in value:
+        if not isinstance(value["__dataclass__"], str) or not isinstance(value.get("fields"), dict):
+            raise ValueError("a dataclass needs a 'module:Class' name and a 'fields' object")
         module, _, qualname = value["__dataclass__"].partition(":")
         if not module.startswith("learn2drive."):
             raise DataFormatError(value["__dataclass__"], "refusing to build a class from outside learn2drive")
-        cls = importlib.import_module(module)
-        for part in qualname.split("."):
-            cls = getattr(cls, part)
+        try:
+            cls = importlib.import_module(module)
+            for part in qualname.split("."):
+                cls = getattr(cls, part)
+        except (ImportError, AttributeError, ValueError):
+            raise ValueError(f"no class {value['__dataclass__']!r} in learn2drive") from None
         if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
             raise DataFormatError(value["__dataclass__"], "not a dataclass")
         return cls(**{k: from_json(v) for k, v in value["fields"].items()})
     return {k: from_json(v) for k, v in value.items()}
+
+
+def decode_json(path, value, *, where: str, what: str = "value"):
+    """:func:`from_json` of ``value`` read from ``path``; damage becomes :class:`DataFormatError`."""
+    try:
+        return from_json(value)
+    except (ValueError, TypeError, KeyError, binascii.Error) as exc:
+        raise DataFormatError(path, f"bad {what}: {exc}", where=where) from None
+
+
+_STREAM_KEYS = {  # key of a stream description -> the JSON types it may have (None: absent allowed)
+    "topic": (str,), "kind": (str,), "frame_id": (str,), "notes": (list,), "exact_topic": (str, type(None)),
+    "time_topic": (str, type(None)), "exact_fields": (list,), "units": (dict,), "fields": (dict,),
+    "meta": (dict,), "point_time": (str,), "point_dtypes": (dict,), "xyz_dtype": (str,), "msgtype": (str,),
+}
+_POINT_TIMES = ("absolute", "relative", "relative_ns", "absolute_ns", "stamp")
+
+
+def _dtype_of(text, what: str) -> np.dtype:
+    """A plain numeric / bool / string dtype from its string, or ``ValueError``."""
+    try:
+        dt = np.dtype(text) if isinstance(text, str) else None
+    except TypeError:
+        dt = None
+    if dt is None or dt.kind not in "biufUS" or dt.fields is not None or dt.subdtype is not None:
+        raise ValueError(f"{what}: {text!r} is not a plain number or string dtype")
+    return dt
+
+
+def check_description(desc, path: Path) -> dict:
+    """The drive description of a learn2drive file, checked key by key: every value the reader
+    uses has the JSON type it expects, field dtypes are plain, shapes whole numbers. A damaged one
+    is refused naming the file, the topic and what is wrong (never a KeyError or TypeError later)."""
+    def bad(what: str):
+        raise DataFormatError(path, f"bad drive description: {what}", where=DESCRIPTOR_TOPIC)
+
+    if not isinstance(desc, dict):
+        bad(f"a JSON object expected, got {type(desc).__name__}")
+    if not isinstance(desc.get("name", ""), (str, type(None))):
+        bad("'name' is not a string")
+    for key in ("streams", "transforms", "meta"):
+        if not isinstance(desc.get(key, {}), dict):
+            bad(f"{key!r} is not an object")
+    topics = set()
+    for name, s in desc.get("streams", {}).items():
+        if not isinstance(s, dict):
+            bad(f"stream {name!r} is not an object")
+        for key in ("topic", "kind"):
+            if key not in s:
+                bad(f"stream {name!r} has no {key!r}")
+        for key, types in _STREAM_KEYS.items():
+            if key in s and not isinstance(s[key], types):
+                bad(f"stream {name!r}: {key!r} is a {type(s[key]).__name__}")
+        if s["topic"] in topics:
+            bad(f"two streams on topic {s['topic']!r}")
+        topics.add(s["topic"])
+        if not all(isinstance(x, str) for x in [*s.get("notes", []), *s.get("exact_fields", []),
+                                                 *s.get("units", {}).values()]):
+            bad(f"stream {name!r}: notes, exact_fields and units must be strings")
+        if s.get("point_time", "absolute") not in _POINT_TIMES:
+            bad(f"stream {name!r}: point_time {s['point_time']!r} is not one of {_POINT_TIMES}")
+        try:
+            for field, spec in s.get("fields", {}).items():
+                if not isinstance(spec, dict) or not isinstance(spec.get("shape"), list) or not all(
+                        isinstance(n, int) and not isinstance(n, bool) and 0 <= n < 2**31 for n in spec["shape"]):
+                    raise ValueError(f"field {field!r} needs a dtype and a shape of whole numbers, got {spec!r}")
+                _dtype_of(spec.get("dtype"), f"field {field!r}")
+            for field, text in s.get("point_dtypes", {}).items():
+                _dtype_of(text, f"point field {field!r}")
+            if s.get("xyz_dtype", "<f8") not in ("<f4", "<f8"):
+                raise ValueError(f"xyz_dtype {s['xyz_dtype']!r} is not <f4 or <f8")
+        except ValueError as exc:
+            bad(f"stream {name!r}: {exc}")
+        unknown = set(s.get("exact_fields", [])) - set(s.get("fields", {}))
+        if unknown:
+            bad(f"stream {name!r}: exact_fields {sorted(unknown)} are not among its fields")
+    for child, x in desc.get("transforms", {}).items():
+        if not isinstance(x, dict) or not isinstance(x.get("parent"), str) or "matrix" not in x:
+            bad(f"transform {child!r} needs a parent and a matrix")
+    return desc
 
 
 def stream_name_for(topic: str) -> str:
@@ -215,19 +336,31 @@ def stream_name_for(topic: str) -> str:
 
 # --- detection ---------------------------------------------------------------------------------
 
-def _storage_of_dir(path: Path) -> str | None:
-    """The ``storage_identifier`` of a rosbag2 directory (sqlite3 when the metadata predates it)."""
-    meta = path / "metadata.yaml"
-    if not meta.is_file():
-        return None
+def _load_metadata(meta: Path) -> dict | str:
+    """The ``rosbag2_bagfile_information`` mapping of a metadata.yaml, or what is wrong with it."""
     from ruamel.yaml import YAML
     from ruamel.yaml.error import YAMLError
 
     try:
-        info = YAML(typ="safe").load(meta.read_text())["rosbag2_bagfile_information"]
-    except (YAMLError, KeyError, TypeError, OSError, UnicodeDecodeError):
+        doc = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
+    except (YAMLError, UnicodeDecodeError) as exc:
+        return f"not valid YAML: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+    if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
+        return f"expected a mapping with rosbag2_bagfile_information at the top, got a {type(doc).__name__}"
+    info = doc["rosbag2_bagfile_information"]
+    if not isinstance(info.get("storage_identifier", "sqlite3"), str):
+        return "storage_identifier is not a string"
+    return info
+
+
+def _storage_of_dir(path: Path) -> str | None:
+    """The ``storage_identifier`` of a rosbag2 directory (sqlite3 when the metadata predates it);
+    ``"damaged"`` when metadata.yaml is there but is not a rosbag2 description."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
         return None
-    return str(info.get("storage_identifier", "sqlite3"))
+    info = _load_metadata(meta)
+    return "damaged" if isinstance(info, str) else info.get("storage_identifier", "sqlite3")
 
 
 def detect(path: Path, fmt: str) -> bool:
@@ -236,6 +369,8 @@ def detect(path: Path, fmt: str) -> bool:
     path = Path(path)
     if path.is_dir():
         storage = _storage_of_dir(path)
+        if storage == "damaged":  # claimed by one reader, which then says what is wrong with it
+            return fmt == "rosbag"
         return storage == {"mcap": "mcap", "rosbag": "sqlite3"}.get(fmt)
     if not path.is_file():
         return False
@@ -254,20 +389,66 @@ def detect(path: Path, fmt: str) -> bool:
 
 # --- opening -----------------------------------------------------------------------------------
 
-def _open(path: Path):
-    """An open ``AnyReader`` for ``path``; rosbags' errors become :class:`DataFormatError`."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+def _parse_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags raises on damaged bytes: its own errors, and those of a parser that reads lengths,
+    strings and numbers that are not what the format says (a length of 10^18 bytes asks for more
+    memory than there is: MemoryError). Only calls into rosbags are guarded with these."""
+    from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
     from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, struct.error, ValueError,
+            TypeError, KeyError, IndexError, OverflowError, EOFError, MemoryError, AssertionError)
+
+
+@contextlib.contextmanager
+def _damaged(path: Path, what: str, where: str | None = None):
+    """Turn a rosbags parse error inside the block into :class:`DataFormatError` naming ``path``."""
+    try:
+        yield
+    except DataFormatError:
+        raise
+    except _parse_errors() as exc:
+        detail = str(exc) or type(exc).__name__
+        raise DataFormatError(path, f"{what}: {type(exc).__name__}: {detail[:200]}", where=where) from None
+
+
+def _messages(reader, path: Path, conns):
+    """``reader.messages(conns)``, with damage reported as :class:`DataFormatError`."""
+    it = iter(reader.messages(conns))
+    while True:
+        with _damaged(path, "damaged log (truncated or corrupt records)"):
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+        yield item
+
+
+def _open(path: Path):
+    """An open ``AnyReader`` for ``path``; rosbags' errors become :class:`DataFormatError`."""
+    from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     store = Stores.ROS1_NOETIC if path.suffix == ".bag" else Stores.ROS2_HUMBLE
-    try:
+    if path.is_dir():
+        _check_metadata(path)
+    with _damaged(path, "not a readable ROS bag / MCAP file"):
         reader = AnyReader([path], default_typestore=get_typestore(store))
         reader.open()
-    except (AnyReaderError, Reader1Error, Reader2Error) as exc:
-        raise DataFormatError(path, f"not a readable ROS bag / MCAP file: {exc}") from None
     return reader
+
+
+def _check_metadata(folder: Path) -> None:
+    """Refuse a rosbag2 folder whose metadata.yaml is not a rosbag2 description, naming it."""
+    meta = folder / "metadata.yaml"
+    if not meta.is_file():
+        raise DataFormatError(folder, "a rosbag2 folder needs metadata.yaml (or pass the .mcap / .db3 file)")
+    info = _load_metadata(meta)
+    if isinstance(info, str):
+        raise DataFormatError(meta, f"not a rosbag2 metadata file: {info}")
 
 
 def _stamp_from_raw(raw, is2: bool) -> tuple[int, int]:
@@ -543,12 +724,23 @@ def _boxes_of_markers(msg) -> list[Box]:
     return boxes
 
 
-def _boxes_of_json(items: list[dict]) -> list[Box]:
+def _boxes_of_json(path: Path, items, topic: str) -> list[Box]:
+    """The boxes of one exact-companion message (see the writer's ``_box_json``), checked."""
+    where = f"{EXACT_PREFIX}{topic}"
     out = []
-    for b in items:
-        arr = {k: None if b.get(k) is None else np.asarray(b[k], dtype=np.float64) for k in ("center", "size", "box2d")}
-        out.append(Box(label=b["label"], yaw=b["yaw"], track_id=b["track_id"],
-                       attributes=from_json(b["attributes"]), **arr))
+    try:
+        for b in items:
+            arr = {k: None if b.get(k) is None else np.asarray(b[k], dtype=np.float64)
+                   for k in ("center", "size", "box2d")}
+            for k, shape in (("center", (3,)), ("size", (3,)), ("box2d", (4,))):
+                if arr[k] is not None and (arr[k].shape != shape or not np.isfinite(arr[k]).all()):
+                    raise ValueError(f"{k} {b[k]!r} is not {shape[0]} finite numbers")
+            if not isinstance(b["label"], str) or not isinstance(b["yaw"], (int, float)) or not np.isfinite(b["yaw"]):
+                raise ValueError("label must be a string and yaw a finite number")
+            out.append(Box(label=b["label"], yaw=float(b["yaw"]), track_id=b["track_id"],
+                           attributes=decode_json(path, b["attributes"], where=where, what="box attributes"), **arr))
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise DataFormatError(path, f"bad box: {type(exc).__name__}: {str(exc)[:160]}", where=where) from None
     return out
 
 
@@ -593,10 +785,11 @@ class MessageLoader:
                 self._reader = _open(self.path)
                 self._conns = [c for c in self._reader.connections if c.topic == self.topic]
             msg = None
-            for j, (conn, _, raw) in enumerate(self._reader.messages(self._conns, start=ns, stop=ns + 1)):
-                if j == k:
-                    msg = self._reader.deserialize(raw, conn.msgtype)
-                    break
+            with _damaged(self.path, "damaged message", where):
+                for j, (conn, _, raw) in enumerate(self._reader.messages(self._conns, start=ns, stop=ns + 1)):
+                    if j == k:
+                        msg = self._reader.deserialize(raw, conn.msgtype)
+                        break
         if msg is not None:
             return self.decode(msg, where=where)
         raise DataFormatError(self.path, "message indexed when the log was read is no longer there", where=where)
@@ -628,19 +821,20 @@ def read(path: Path, fmt: str, *, time_policy: str = "raise", topics: dict[str, 
 
 
 def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive:
-    from rosbags.highlevel import AnyReaderError
-
     available = {t: info.msgtype for t, info in reader.topics.items()}
     conns_of = {}
     for c in reader.connections:
         conns_of.setdefault(c.topic, []).append(c)
     desc = None
     if available.get(DESCRIPTOR_TOPIC) == "std_msgs/msg/String":
-        for conn, _, raw in reader.messages(conns_of[DESCRIPTOR_TOPIC]):
+        for conn, _, raw in _messages(reader, path, conns_of[DESCRIPTOR_TOPIC]):
+            with _damaged(path, "bad drive description", DESCRIPTOR_TOPIC):
+                text = reader.deserialize(raw, conn.msgtype).data
             try:
-                desc = json.loads(reader.deserialize(raw, conn.msgtype).data)
-            except (json.JSONDecodeError, AnyReaderError) as exc:
+                desc = json.loads(text)
+            except json.JSONDecodeError as exc:
                 raise DataFormatError(path, f"bad drive description: {exc}", where=DESCRIPTOR_TOPIC) from None
+            desc = check_description(desc, path)
             break
     plan, skipped = _plan(path, available, mapping, desc)
     desc_of = {s["topic"]: s for s in (desc or {}).get("streams", {}).values()}
@@ -664,7 +858,7 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
 
     tf_topics = [TF_STATIC] if available.get(TF_STATIC) in _TF_TYPES else []
     wanted = [c for t in [*plan, *exact_topics, *time_topics, *tf_topics] for c in conns_of.get(t, [])]
-    for conn, log_ns, raw in reader.messages(wanted) if wanted else ():
+    for conn, log_ns, raw in _messages(reader, path, wanted) if wanted else ():
         topic = conn.topic
         where = f"topic {topic}, log time {log_ns} ns"
         try:
@@ -695,9 +889,12 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
                 boxes[topic][1].append(msg)
             elif topic in items_of:
                 items_of[topic][0].append(log_ns)
-                items_of[topic][1].append(from_json(json.loads(msg.data)))
-        except (AnyReaderError, struct.error, json.JSONDecodeError, AttributeError, IndexError) as exc:
-            raise DataFormatError(path, f"cannot decode {conn.msgtype}: {exc}", where=where) from None
+                items_of[topic][1].append(decode_json(path, json.loads(msg.data), where=where, what="frame item"))
+        except DataFormatError:
+            raise
+        except (*_parse_errors(), json.JSONDecodeError, AttributeError) as exc:
+            raise DataFormatError(path, f"cannot decode {conn.msgtype}: {type(exc).__name__}: {str(exc)[:200]}",
+                                  where=where) from None
 
     drive = Drive(name=(desc or {}).get("name") or (path.stem if path.is_file() else path.name))
     for topic, (name, kind) in plan.items():
@@ -715,13 +912,13 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
             if idx is not None:
                 items = [items[i] for i in idx]
             drive.add(name, FrameStream.from_items(kind, t, items, source=source, frame_id=d.get("frame_id", ""),
-                                                   meta=from_json(d["meta"]), notes=d.get("notes", []) + notes))
+                                                   meta=_meta(path, d, topic), notes=d.get("notes", []) + notes))
             continue
         if topic in boxes:
             log_ns, msgs = boxes[topic]
             t = stamp_seconds(*np.divmod(np.asarray(log_ns, dtype=np.int64), 1_000_000_000))
-            items = ([_boxes_of_json(x) for x in exact[topic]] if d and d.get("exact_topic") in exact_topics
-                     else [_boxes_of_markers(m) for m in msgs])
+            items = ([_boxes_of_json(path, x, topic) for x in exact[topic]]
+                     if d and d.get("exact_topic") in exact_topics else [_boxes_of_markers(m) for m in msgs])
             if len(items) != len(t):
                 raise DataFormatError(path, f"{len(items)} exact box lists for {len(t)} MarkerArray messages",
                                       where=f"topic {topic}")
@@ -731,8 +928,8 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
                 items = [items[i] for i in idx]
             frame_id = (d or {}).get("frame_id") or next((m.markers[0].header.frame_id for m in msgs if m.markers), "")
             drive.add(name, FrameStream.from_items("boxes", t, items, source=source, frame_id=frame_id,
-                                                   meta=from_json(d["meta"]) if d else {"msgtype": available[topic],
-                                                                                        "topic": topic},
+                                                   meta=_meta(path, d, topic) if d else {"msgtype": available[topic],
+                                                                                         "topic": topic},
                                                    notes=(d or {}).get("notes", []) + notes))
             continue
         if topic in multi:
@@ -754,12 +951,15 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
         t, idx, new_notes = check_times(t, source=source, policy=time_policy)
         if idx is not None:
             fields = {k: v[idx] for k, v in fields.items()}
-        drive.add(name, TimeSeries(kind=kind, t=t, fields=fields, units=units, source=source, frame_id=frame_id,
-                                   notes=notes + new_notes))
+        series = TimeSeries(kind=kind, t=t, fields=fields, units=units, source=source, frame_id=frame_id,
+                            notes=notes + new_notes)
+        drive.add(name, check_stream(series, nan_ok=list(fields)))  # NaN: not recorded (NavSatFix, Imu)
 
-    drive.transforms = _transforms(desc, tf_msgs)
+    drive.transforms = _transforms(path, desc, tf_msgs)
     if desc:
-        drive.meta = from_json(desc.get("meta", {}))
+        drive.meta = decode_json(path, desc.get("meta", {}), where=DESCRIPTOR_TOPIC, what="drive meta")
+        if not isinstance(drive.meta, dict):
+            raise DataFormatError(path, "bad drive description: meta is not an object", where=DESCRIPTOR_TOPIC)
     else:
         drive.meta = {"source": str(path), "format": fmt}
     if skipped:
@@ -775,19 +975,32 @@ def _restore_fields(path: Path, topic: str, d: dict, decoded: dict, exact: list 
         raise DataFormatError(path, f"the exact companion of {topic} has {0 if exact is None else len(exact)} "
                               f"messages for {n} samples", where=d.get("exact_topic"))
     out = {}
-    for name, spec in d["fields"].items():
+    for name, spec in d.get("fields", {}).items():
         dtype, shape = np.dtype(spec["dtype"]), tuple(spec["shape"])
-        if n == 0:
-            values = np.empty((0, *shape), dtype)
-        elif name in exact_names:
-            values = np.asarray([row[name] for row in exact], dtype=dtype) if n else np.empty(0, dtype)
-        elif name in decoded:
-            values = decoded[name].astype(dtype)
-        else:
-            raise DataFormatError(path, f"field {name!r} is neither in the messages nor in the companion",
-                                  where=f"topic {topic}")
-        out[name] = values.reshape((n, *shape))
+        try:
+            if n == 0:
+                values = np.empty((0, *shape), dtype)
+            elif name in exact_names:
+                values = np.asarray([row[name] for row in exact], dtype=dtype)
+            elif name in decoded:
+                values = decoded[name].astype(dtype)
+            else:
+                raise DataFormatError(path, f"field {name!r} is neither in the messages nor in the companion",
+                                      where=f"topic {topic}")
+            out[name] = values.reshape((n, *shape))
+        except (ValueError, TypeError, KeyError, OverflowError) as exc:
+            raise DataFormatError(path, f"field {name!r} does not match its description (dtype {dtype}, shape "
+                                  f"{list(shape)} a sample): {type(exc).__name__}: {str(exc)[:160]}",
+                                  where=d.get("exact_topic") or f"topic {topic}") from None
     return out
+
+
+def _meta(path: Path, d: dict, topic: str) -> dict:
+    """The decoded ``meta`` of a stream description."""
+    meta = decode_json(path, d.get("meta", {}), where=DESCRIPTOR_TOPIC, what=f"meta of {topic}")
+    if not isinstance(meta, dict):
+        raise DataFormatError(path, f"bad drive description: meta of {topic} is not an object", where=DESCRIPTOR_TOPIC)
+    return meta
 
 
 def _exact_times(path: Path, topic: str, t: np.ndarray, chunks: list[np.ndarray] | None) -> np.ndarray:
@@ -808,7 +1021,7 @@ def _frame_stream(path, topic, kind, msgtype, index, first, d, time_policy, sour
     for i in range(1, len(log_ns)):
         if log_ns[i] == log_ns[i - 1]:
             ordinal[i] = ordinal[i - 1] + 1
-    meta = from_json(d["meta"]) if d else {"msgtype": msgtype, "topic": topic}
+    meta = _meta(path, d, topic) if d else {"msgtype": msgtype, "topic": topic}
     if kind == "points":
         time_mode = d.get("point_time", "absolute") if d else (point_time_mode(first, source) if first else "stamp")
         if not d:
@@ -826,19 +1039,41 @@ def _frame_stream(path, topic, kind, msgtype, index, first, d, time_policy, sour
                        index=idx if idx is not None else None)
 
 
-def _transforms(desc: dict | None, tf_msgs: list) -> dict[str, Transform]:
-    """Static transforms: exact matrices from a learn2drive description, else from /tf_static."""
+def _transforms(path: Path, desc: dict | None, tf_msgs: list) -> dict[str, Transform]:
+    """Static transforms: exact matrices from a learn2drive description, else from /tf_static; each
+    must be rigid (a rotation and a finite translation)."""
     if desc and "transforms" in desc:
-        return {child: Transform(x["parent"], child, from_json(x["matrix"]))
-                for child, x in desc["transforms"].items()}
+        out = {}
+        for child, x in desc["transforms"].items():
+            m = decode_json(path, x["matrix"], where=DESCRIPTOR_TOPIC, what=f"matrix of transform {child!r}")
+            if not isinstance(m, np.ndarray) or m.shape != (4, 4):
+                raise DataFormatError(path, f"bad drive description: transform {child!r} is not a 4 x 4 matrix",
+                                      where=DESCRIPTOR_TOPIC)
+            out[child] = Transform(x["parent"], child, _rigid_matrix(path, m, f"transform {child!r}", DESCRIPTOR_TOPIC))
+        return out
     from scipy.spatial.transform import Rotation
 
     out = {}
     for msg in tf_msgs:
         for ts in msg.transforms:
             m = np.eye(4)
-            q = _q4(ts.transform.rotation)
-            m[:3, :3] = Rotation.from_quat(q).as_matrix() if np.linalg.norm(q) > 0 else np.eye(3)
+            q = np.asarray(_q4(ts.transform.rotation), dtype=np.float64)
+            where = f"{TF_STATIC}, child frame {ts.child_frame_id!r}"
+            norm = float(np.linalg.norm(q)) if np.isfinite(q).all() else float("nan")
+            if not abs(norm - 1.0) <= 0.01:
+                raise DataFormatError(path, f"rotation quaternion {q.tolist()} is not of unit length", where=where)
+            m[:3, :3] = Rotation.from_quat(q).as_matrix()
             m[:3, 3] = _v3(ts.transform.translation)
-            out[ts.child_frame_id] = Transform(ts.header.frame_id, ts.child_frame_id, m)
+            out[ts.child_frame_id] = Transform(ts.header.frame_id, ts.child_frame_id,
+                                               _rigid_matrix(path, m, "transform", where))
     return out
+
+
+def _rigid_matrix(path: Path, m: np.ndarray, key: str, where: str) -> np.ndarray:
+    """``m`` (4 x 4) when rigid: a rotation, a finite translation (any length: a map pose may be far
+    from its origin), last row 0 0 0 1."""
+    m = np.asarray(m, dtype=np.float64)
+    check_rotation(m[:3, :3], f"{path} ({where})", key)
+    if not (np.isfinite(m[:3, 3]).all() and np.allclose(m[3], [0, 0, 0, 1])):
+        raise DataFormatError(path, f"{key}: translation not finite or last row not 0 0 0 1", where=where)
+    return m
