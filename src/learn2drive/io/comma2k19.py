@@ -149,9 +149,11 @@ def _pose(folder: Path, policy: str) -> tuple[TimeSeries, dict]:
 def _imu(folder: Path, policy: str) -> TimeSeries:
     ta, accel, notes, src = _signal(folder / "accelerometer", policy)
     tg, gyro, gyro_notes, _ = _signal(folder / "gyro", policy)
-    for name, arr in (("accelerometer", accel), ("gyro", gyro)):
+    for name, arr, t in (("accelerometer", accel, ta), ("gyro", gyro, tg)):
         if arr.ndim != 2 or arr.shape[1] != 3:
             raise DataFormatError(folder / name / "value", f"expected (N, 3) values, got {arr.shape}")
+        check_physical(folder / name / "value", "accel" if name == "accelerometer" else "gyro", arr,
+                       where=lambda i: f"sample {i}, t={t[i]:.6f}")
     notes = notes + [f"gyro: {n}" for n in gyro_notes]
     if len(ta) != len(tg) or not np.array_equal(ta, tg):
         gyro = np.column_stack([np.interp(ta, tg, col) for col in gyro.T])

@@ -150,7 +150,7 @@ def check_times(t, *, source: str, policy: str = "raise", unix: bool = False
     out = (t < lo) | (t > LATEST_TIME)
     if out.any():
         i = int(np.flatnonzero(out)[0])
-        span = "1970-01-01..2100-01-01 (Unix time)" if unix else f"|t| <= {LATEST_TIME:.0f} s (year 2100)"
+        span = "1970..2100 (Unix time)" if unix else f"|t| <= {LATEST_TIME:.0f} s (year 2100)"
         raise TimestampError(source, f"{int(out.sum())} timestamp(s) outside {span}: t={t[i]:.6g} s",
                              where=f"sample {i}")
     notes: list[str] = []

@@ -75,7 +75,7 @@ def _rigid(calib: dict, path) -> np.ndarray:
     """``R`` (9) and ``T`` (3) of a raw calibration file as a 4 x 4 matrix, checked rigid."""
     r = check_rotation(_matrix(calib, path, "R", shape=(3, 3)), path, "R")
     t = _matrix(calib, path, "T", shape=(3, 1))
-    return check_rigid(homogeneous(np.hstack([r, t])), path, "R, T")
+    return check_rigid(homogeneous(np.hstack([r, t])), path, "T")
 
 
 def _check_cam_to_cam(calib: dict, path) -> None:

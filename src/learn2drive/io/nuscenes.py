@@ -116,6 +116,8 @@ def check_points(sweep: Path, p: np.ndarray, stated: str) -> None:
     the size may divide by chance, but then the columns are misaligned and x, y, z, an intensity of
     0..255 and an integer ring number of 0..255 no longer hold."""
     features = p.shape[1]
+    if not len(p):
+        raise DataFormatError(sweep, "no points: the sweep file is empty")
     check_physical(sweep, "xyz", p[:, :3], where=lambda i: f"point {i}")
     hint = f" ({features} values a point, as {stated} says: is that the right count?)"
     if features > 3:
@@ -236,6 +238,9 @@ def read(path: Path, fmt: str = "nuscenes_sweep", *, time_policy: str = "raise",
             features = int(entry["lidar_points"].get("num_pts_feats", POINT_FEATURES))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise DataFormatError(info_file, f"unexpected info layout for {sweep.name}: {exc!r}") from None
+        if features < 3:
+            raise DataFormatError(info_file, f"num_pts_feats is {features}: a point needs at least x, y, z",
+                                  where=sweep.name)
     check_points(sweep, read_points(sweep, features),  # now, not at first access
                  f"{info_file.name} (num_pts_feats)" if entry is not None else "the nuScenes default")
     drive.add("lidar_top", FrameStream("points", t, _point_loader(sweep, features, float(t[0])), source=str(sweep),

@@ -52,15 +52,14 @@ def _events_file(sensors: Path) -> Path:
 
 
 def detect(path: Path, fmt: str) -> bool:
-    """A .csv file whose header has the phone sensor columns, or a potholes file beside one."""
+    """A .csv file whose header has the phone sensor columns, or a ``*_potholes.csv`` events file."""
     path = Path(path)
     if not path.is_file() or path.suffix.lower() != ".csv":
         return False
     if set(COLUMNS) <= set(header_line(path)):
         return True
-    sensors = _sensors_file(path)
-    return sensors != path and header_line(path) == ["timestamp"] and sensors.is_file() \
-        and set(COLUMNS) <= set(header_line(sensors))
+    # a potholes file: claimed even when its sensors file is missing, so that the reader says so
+    return _sensors_file(path) != path and header_line(path) == ["timestamp"]
 
 
 def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **options) -> Drive:
@@ -106,6 +105,8 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
                   {"imu": imu, "speed": speed, "gnss": gnss},
                   meta={"format": "phone_csv", "source": src, "clock": "unix time, s", "up_axis": up})
     events = _events_file(sensors)
+    if events.exists() and not events.is_file():
+        raise DataFormatError(events, "is a folder; expected the potholes CSV beside the sensors file")
     if events.is_file():
         stamps = read_table(events, ["timestamp"], limits={"timestamp": TIME_LIMIT})["timestamp"]
         te, _, enotes = check_times(stamps, source=str(events), policy=time_policy, unix=True)

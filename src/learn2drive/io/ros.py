@@ -60,6 +60,7 @@ import functools
 import importlib
 import json
 import re
+import sqlite3
 import struct
 import threading
 from pathlib import Path
@@ -236,7 +237,7 @@ def from_json(value):
             raise ValueError("a dataclass needs a 'module:Class' name and a 'fields' object")
         module, _, qualname = value["__dataclass__"].partition(":")
         if not module.startswith("learn2drive."):
-            raise DataFormatError(value["__dataclass__"], "refusing to build a class from outside learn2drive")
+            raise ValueError(f"refusing to build {value['__dataclass__']!r}, a class from outside learn2drive")
         try:
             cls = importlib.import_module(module)
             for part in qualname.split("."):
@@ -244,7 +245,7 @@ def from_json(value):
         except (ImportError, AttributeError, ValueError):
             raise ValueError(f"no class {value['__dataclass__']!r} in learn2drive") from None
         if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
-            raise DataFormatError(value["__dataclass__"], "not a dataclass")
+            raise ValueError(f"{value['__dataclass__']!r} is not a dataclass")
         return cls(**{k: from_json(v) for k, v in value["fields"].items()})
     return {k: from_json(v) for k, v in value.items()}
 
@@ -399,8 +400,13 @@ def _parse_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
     from rosbags.typesys import TypesysError
 
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, struct.error, ValueError,
-            TypeError, KeyError, IndexError, OverflowError, EOFError, MemoryError, AssertionError)
+    try:  # rosbags reads sqlite3 bags through apsw, whose errors are not sqlite3's
+        from apsw import Error as ApswError
+    except ImportError:  # pragma: no cover - an older rosbags on the standard sqlite3
+        ApswError = sqlite3.Error
+    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, ApswError, sqlite3.Error,
+            struct.error, ValueError, TypeError, KeyError, IndexError, OverflowError, EOFError, MemoryError,
+            AssertionError)
 
 
 @contextlib.contextmanager
@@ -558,6 +564,16 @@ def _listing(available: dict[str, str | None]) -> str:
     return ", ".join(f"{t} ({ty})" for t, ty in sorted(available.items())) or "none"
 
 
+def _kind_fits(kind: str, msgtype: str | None) -> bool:
+    """Whether a described stream kind is one the writer puts in messages of ``msgtype``."""
+    expected = SUPPORTED_TYPES.get(msgtype)
+    if expected is None:  # std_msgs/String: frames of a kind no standard message holds
+        return kind not in set(SUPPORTED_TYPES.values())
+    if expected == "series":  # Float64MultiArray: any time series without a standard message
+        return kind not in set(SUPPORTED_TYPES.values()) - {"series"}
+    return kind == expected
+
+
 def _plan(path: Path, available: dict[str, str | None], mapping: dict[str, str] | None,
           desc: dict | None) -> tuple[dict[str, tuple[str, str]], dict[str, str | None]]:
     """Which topics become which streams: ``{topic: (stream name, kind)}``, and the skipped topics."""
@@ -565,6 +581,10 @@ def _plan(path: Path, available: dict[str, str | None], mapping: dict[str, str] 
     internal = ({TF_STATIC} if available.get(TF_STATIC) in _TF_TYPES else set()) | (
         {DESCRIPTOR_TOPIC} if desc else set())
     internal |= {t for t in available if desc and t.startswith((EXACT_PREFIX + "/", TIME_PREFIX + "/"))}
+    for topic, (name, kind) in by_topic.items():
+        if topic in available and not _kind_fits(kind, available[topic]):
+            raise DataFormatError(path, f"bad drive description: stream {name!r} of kind {kind!r} cannot be on "
+                                  f"topic {topic} of type {available[topic]}", where=DESCRIPTOR_TOPIC)
     plan: dict[str, tuple[str, str]] = {}
     if mapping is not None:
         for topic, name in mapping.items():
