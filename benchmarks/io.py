@@ -7,8 +7,16 @@
   file the reader uses. Samples = rows of every stream (``t`` files for the baseline).
 
 Both sides run in the same process on a warm page cache (one untimed pass first), alternating,
-``--repeat`` times; the table shows the best run and the median. Writes ``benchmarks/results/io.json``.
-Run: ``.venv/bin/python benchmarks/io.py [--repeat N]``.
+``--repeat`` times; the table shows the best run and the median.
+
+Memory: ``learn2drive info`` on a phone CSV of ``--memory-mb`` MB (default 53; the five Pittsburgh
+trips tiled, with timestamps continued, into a temporary folder), each measured in a fresh
+subprocess: the peak RSS of the whole command, the peak RSS of the same interpreter that only
+imports the CLI and builds its parser (what every command costs before it reads anything), their
+difference (what reading the log costs), and the tracemalloc peak inside ``open_drive`` +
+``Drive.summary``; each as a multiple of the file size.
+
+Writes ``benchmarks/results/io.json``. Run: ``.venv/bin/python benchmarks/io.py [--repeat N]``.
 """
 
 from __future__ import annotations
@@ -20,6 +28,9 @@ import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -82,6 +93,72 @@ def find_comma_segment(root: Path) -> Path | None:
     return None
 
 
+def tiled_phone_csv(root: Path, folder: Path, megabytes: float) -> Path | None:
+    """A phone sensors CSV of about ``megabytes`` MB from the Pittsburgh trips 2-5, repeated with the
+    timestamps continued at 5 Hz (trip 1 has whole-second stamps only); None without the data."""
+    src = root / "imu" / "potholes_pittsburgh"
+    trips = [src / f"trip{k}_sensors.csv" for k in (2, 3, 4, 5)]
+    if not all(p.is_file() for p in trips):
+        return None
+    header, rows = "", []
+    for trip in trips:
+        lines = trip.read_text().splitlines()
+        header = lines[0]
+        rows += [line.split(",", 1)[1] for line in lines[1:] if line.strip()]
+    out = folder / "tiled_sensors.csv"
+    target, size, k = int(megabytes * 1e6), 0, 0
+    with open(out, "w") as f:
+        f.write(header + "\n")
+        while size < target:
+            line = f"{1492638965.0 + 0.2 * k:.3f},{rows[k % len(rows)]}\n"
+            f.write(line)
+            size, k = size + len(line), k + 1
+    return out
+
+
+_CHILD = """
+import contextlib, io, json, resource, sys, tracemalloc
+mode, path = sys.argv[1], sys.argv[2]
+out = {}
+if mode == "baseline":
+    from learn2drive.cli import build_parser
+    build_parser()
+elif mode == "info":
+    from learn2drive.cli import main
+    with contextlib.redirect_stdout(io.StringIO()):
+        out["exit"] = main(["info", path])
+else:
+    from learn2drive.io import open_drive
+    tracemalloc.start()
+    open_drive(path, time_policy="keep").summary()
+    out["traced_peak_bytes"] = tracemalloc.get_traced_memory()[1]
+out["maxrss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps(out))
+"""
+
+
+def _child(mode: str, path: Path) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    proc = subprocess.run([sys.executable, "-c", _CHILD, mode, str(path)], capture_output=True, text=True,
+                          env=env, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def measure_memory(path: Path) -> dict:
+    """Peak memory of ``learn2drive info PATH`` against the size of the file (see the docstring)."""
+    size = path.stat().st_size
+    info, base, traced = _child("info", path), _child("baseline", path), _child("traced", path)
+    if info.get("exit") != 0:
+        raise SystemExit(f"learn2drive info {path} failed: {info}")
+    row = {"file_bytes": size, "info_peak_rss_bytes": info["maxrss_bytes"],
+           "cli_import_rss_bytes": base["maxrss_bytes"],
+           "reading_rss_bytes": info["maxrss_bytes"] - base["maxrss_bytes"],
+           "traced_peak_bytes": traced["traced_peak_bytes"]}
+    for key in ("info_peak_rss", "reading_rss", "traced_peak"):
+        row[f"{key}_x_file"] = row[f"{key}_bytes"] / size
+    return row
+
+
 def measure(ours, baseline, arg, repeat: int) -> dict:
     """Time both sides alternately; samples must agree."""
     n_ours, n_base = ours(arg), baseline(arg)  # warm the page cache, check the counts
@@ -105,6 +182,7 @@ def measure(ours, baseline, arg, repeat: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--memory-mb", type=float, default=53.0, help="size of the phone CSV for the memory rows")
     args = parser.parse_args(argv)
     root = shared_data_root()
     results: dict = {"data": str(root), "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
@@ -137,6 +215,22 @@ def main(argv=None) -> int:
         print(f"{name:<12} {r['samples_ours']:>8} {r['ours_best_s']:>8.3f} {r['baseline_best_s']:>8.3f} "
               f"{r['ours_samples_per_s']:>15.0f} {r['baseline_samples_per_s']:>15.0f} {r['speedup']:>7.1f}x")
     print(f"best of {args.repeat} warm runs each; {os.cpu_count()} CPUs")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = tiled_phone_csv(root, Path(tmp), args.memory_mb)
+        if csv is None:
+            print("memory: not available (no imu/potholes_pittsburgh trips)")
+        else:
+            row = measure_memory(csv)
+            row["what"] = f"learn2drive info on a {row['file_bytes'] / 1e6:.1f} MB phone CSV (Pittsburgh trips tiled)"
+            results["memory"] = {"phone_csv_info": row}
+            mb = 1e6
+            print(f"\n{'memory (MB)':<24} {'MB':>8} {'x file':>7}")
+            print("-" * 41)
+            for label, key in (("file", "file_bytes"), ("info peak RSS", "info_peak_rss_bytes"),
+                               ("CLI imports alone", "cli_import_rss_bytes"), ("reading the log", "reading_rss_bytes"),
+                               ("tracemalloc peak", "traced_peak_bytes")):
+                print(f"{label:<24} {row[key] / mb:>8.1f} {row[key] / row['file_bytes']:>6.2f}x")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {RESULTS}")
