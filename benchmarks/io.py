@@ -182,7 +182,8 @@ def measure(ours, baseline, arg, repeat: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--memory-mb", type=float, default=53.0, help="size of the phone CSV for the memory rows")
+    parser.add_argument("--memory-mb", type=float, default=53.0,
+                        help="size of the phone CSV for the memory rows")
     args = parser.parse_args(argv)
     root = shared_data_root()
     results: dict = {"data": str(root), "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),

@@ -468,6 +468,8 @@ def edit_info(sweep: Path, edit) -> Path:
 
 def test_nuscenes_good_sweep_reads(tmp_path):
     accepted(write_nuscenes(tmp_path), "--check-payloads")
+    outcome = run(["info", write_nuscenes(tmp_path), "--json"])  # one sweep: no rate, and strict JSON says null
+    assert outcome.code == 0 and json.loads(outcome.stdout)["streams"][0]["rate_hz"] is None
 
 
 @pytest.mark.parametrize("features", [4, 8])

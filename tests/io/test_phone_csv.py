@@ -135,7 +135,7 @@ def test_an_accelerometer_without_gravity_is_refused(tmp_path):
 
 def test_a_potholes_file_without_its_sensors_file(tmp_path):
     f = write(tmp_path / "trip9_potholes.csv", "timestamp\n1.0\n")
-    assert not phone_csv.detect(f, "phone_csv")
+    assert phone_csv.detect(f, "phone_csv")  # claimed, so that the error names the missing sensors file
     with pytest.raises(DataFormatError, match="trip9_sensors.csv"):
         phone_csv.read(f)
 

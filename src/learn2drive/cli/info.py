@@ -50,11 +50,13 @@ def format_table(rows: list[dict]) -> str:
 
 
 def run(args) -> int:
-    drive = open_drive(args.path, format=args.format, time_policy=args.time_policy, time_option="--time-policy",
-                       **topic_map_from_args(args))
+    drive = open_drive(args.path, format=args.format, time_policy=args.time_policy,
+                       time_option="--time-policy", **topic_map_from_args(args))
     rows = drive.summary(open_payloads=args.check_payloads)
-    if args.json:
-        print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str))
+    if args.json:  # strict JSON: a rate or gap that is not defined (one sample) is null, not NaN
+        rows = [{k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in r.items()}
+                for r in rows]
+        print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str, allow_nan=False))
     else:
         t0, t1 = drive.span
         print(f"{drive.name}: {len(rows)} stream(s), {t1 - t0:.3f} s")

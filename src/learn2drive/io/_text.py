@@ -38,7 +38,8 @@ def _header(path: Path) -> tuple[list[str], bytes]:
     try:
         text = first.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise DataFormatError(path, f"not a text file ({exc.reason} at byte {exc.start})", where="line 1") from None
+        raise DataFormatError(path, f"not a text file ({exc.reason} at byte {exc.start})",
+                              where="line 1") from None
     if not text.strip():
         raise DataFormatError(path, "empty file: expected a header line", where="line 1")
     return [name.strip() for name in text.removesuffix("\n").removesuffix("\r").split(",")], first
@@ -76,7 +77,8 @@ def read_table(path: Path, required: Sequence[str], *, limits: Mapping[str, Limi
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             kind = "not finite" if not np.isfinite(v[i]) else f"outside {lo:g}..{hi:g} {unit}"
-            raise DataFormatError(path, f"column {name!r} is {kind}: {float(v[i])!r} ({int(bad.sum())} bad row(s))",
+            raise DataFormatError(path,
+                                  f"column {name!r} is {kind}: {float(v[i])!r} ({int(bad.sum())} bad row(s))",
                                   where=f"line {line_of(i)}")
     return table
 
@@ -89,7 +91,8 @@ def _fast(path: Path, width: int, skip_bytes: int) -> np.ndarray | None:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "input contained no data": said below
-                values = np.loadtxt(f, delimiter=",", dtype=np.float64, comments=None, ndmin=2, encoding="utf-8")
+                values = np.loadtxt(f, delimiter=",", dtype=np.float64, comments=None, ndmin=2,
+                                    encoding="utf-8")
         except (ValueError, UnicodeDecodeError):
             return None
     with open(path, "rb") as f:
@@ -121,18 +124,21 @@ def _slow(path: Path, header: list[str], required: Sequence[str]) -> tuple[dict[
             try:
                 line = raw.decode("utf-8").removesuffix("\n").removesuffix("\r")
             except UnicodeDecodeError as exc:
-                raise DataFormatError(path, f"not a text file ({exc.reason})", where=f"line {number}") from None
+                raise DataFormatError(path, f"not a text file ({exc.reason})",
+                                      where=f"line {number}") from None
             if not line.strip():
                 continue
             cells = line.split(",")
             if len(cells) != len(header):
-                raise DataFormatError(path, f"expected {len(header)} fields ({','.join(header)}), got {len(cells)}",
+                raise DataFormatError(path,
+                                      f"expected {len(header)} fields ({','.join(header)}), got {len(cells)}",
                                       where=f"line {number}")
             for column, j in zip(out, cols):
                 try:
                     column.append(float(cells[j]))
                 except ValueError:
-                    raise DataFormatError(path, f"column {header[j]!r} is not a number: {cells[j].strip()[:40]!r}",
+                    raise DataFormatError(path,
+                                          f"column {header[j]!r} is not a number: {cells[j].strip()[:40]!r}",
                                           where=f"line {number}") from None
             lines.append(number)
     return {name: np.frombuffer(col, dtype=np.float64).copy() for name, col in zip(required, out)}, lines

@@ -96,13 +96,16 @@ def _pose_arrays(folder: Path, policy: str) -> tuple[np.ndarray, dict[str, np.nd
     bad = (radius < ECEF_RADIUS[0]) | (radius > ECEF_RADIUS[1])
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise DataFormatError(folder / "frame_positions", f"ECEF position {radius[i]:.0f} m from the Earth's centre, "
-                              f"not on its surface ({ECEF_RADIUS[0]:.4g}..{ECEF_RADIUS[1]:.4g} m)", where=where(i))
+        raise DataFormatError(folder / "frame_positions",
+                              f"ECEF position {radius[i]:.0f} m from the Earth's centre, "
+                              f"not on its surface ({ECEF_RADIUS[0]:.4g}..{ECEF_RADIUS[1]:.4g} m)",
+                              where=where(i))
     norm = np.linalg.norm(arrays["frame_orientations"], axis=1)
     bad = np.abs(norm - 1.0) > 1e-3
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise DataFormatError(folder / "frame_orientations", f"{int(bad.sum())} quaternion(s) not of unit length: "
+        raise DataFormatError(folder / "frame_orientations",
+                              f"{int(bad.sum())} quaternion(s) not of unit length: "
                               f"the first has length {norm[i]:.6g}", where=where(i))
     return t, arrays, notes
 
@@ -159,8 +162,9 @@ def _imu(folder: Path, policy: str) -> TimeSeries:
         gyro = np.column_stack([np.interp(ta, tg, col) for col in gyro.T])
         notes.append(f"gyro ({len(tg)} samples) interpolated onto the accelerometer's {len(ta)} timestamps "
                      "(end values held outside the gyro's span)")
-    return check_stream(TimeSeries("imu", ta, {"accel": accel @ FRD_TO_FLU, "gyro": gyro @ FRD_TO_FLU}, source=src,
-                                   frame_id="device", notes=notes + ["comma [fwd, right, down] -> x fwd, y left, z up"]))
+    return check_stream(TimeSeries("imu", ta, {"accel": accel @ FRD_TO_FLU, "gyro": gyro @ FRD_TO_FLU},
+                                   source=src, frame_id="device",
+                                   notes=notes + ["comma [fwd, right, down] -> x fwd, y left, z up"]))
 
 
 def _series(folder: Path, policy: str, kind: str, field: str, unit: str, scale: float = 1.0,
@@ -173,7 +177,8 @@ def _series(folder: Path, policy: str, kind: str, field: str, unit: str, scale: 
         value = value[:, 0]
     elif value.ndim != 2 or value.shape[1] != columns:
         raise DataFormatError(folder / "value", f"expected (N, {columns}) values, got {value.shape}")
-    return check_stream(TimeSeries(kind, t, {field: value * scale}, units={field: unit}, source=src, notes=notes))
+    return check_stream(TimeSeries(kind, t, {field: value * scale}, units={field: unit}, source=src,
+                                   notes=notes))
 
 
 def _gnss(folder: Path, policy: str) -> TimeSeries:
@@ -185,7 +190,8 @@ def _gnss(folder: Path, policy: str) -> TimeSeries:
               "utc": v[:, 3] / 1000.0}
     check_times(fields["utc"], source=str(folder / "value") + " (utc column)", policy="keep", unix=True)
     return check_stream(TimeSeries("gnss", t, fields, units={"speed": "m/s", "bearing": "rad", "utc": "s"},
-                                   source=src, frame_id="gnss", notes=notes + ["bearing clockwise from north"]))
+                                   source=src, frame_id="gnss",
+                                   notes=notes + ["bearing clockwise from north"]))
 
 
 def read(path: Path, fmt: str = "comma2k19", *, time_policy: str = "raise", **options) -> Drive:

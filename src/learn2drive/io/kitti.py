@@ -107,7 +107,8 @@ def read_timestamps_ns(path) -> np.ndarray:
     out = (seconds < 0) | (seconds > LATEST_TIME)  # also keeps seconds * 1e9 within int64
     if out.any():
         i = int(np.flatnonzero(out)[0])
-        raise DataFormatError(path, f"{lines[i].strip()!r} is outside 1970..2100 ({int(out.sum())} such line(s))",
+        raise DataFormatError(path,
+                              f"{lines[i].strip()!r} is outside 1970..2100 ({int(out.sum())} such line(s))",
                               where=f"line {i + 1}")
     return seconds * 1_000_000_000 + np.array(frac, dtype=np.int64)
 

@@ -59,7 +59,8 @@ def _matrix(calib: dict, path, *names: str, shape: tuple[int, int]) -> np.ndarra
                 raise DataFormatError(path, f"{name} must hold {shape[0] * shape[1]} numbers, got {size}",
                                       where=f"key {name}")
             if not np.isfinite(value).all():
-                raise DataFormatError(path, f"{name} holds non-finite values: {value.tolist()}", where=f"key {name}")
+                raise DataFormatError(path, f"{name} holds non-finite values: {value.tolist()}",
+                                      where=f"key {name}")
             return value.reshape(shape)
     raise DataFormatError(path, f"missing {' / '.join(names)}; the file has {sorted(calib)}")
 
@@ -202,10 +203,13 @@ class ObjectCalib:
         c = read_calib_file(path)
         imu = None
         if "Tr_imu_to_velo" in c or "Tr_imu_velo" in c:
-            imu = check_rigid(_matrix(c, path, "Tr_imu_to_velo", "Tr_imu_velo", shape=(3, 4)), path, "Tr_imu_to_velo")
+            imu = check_rigid(_matrix(c, path, "Tr_imu_to_velo", "Tr_imu_velo", shape=(3, 4)), path,
+                              "Tr_imu_to_velo")
         return cls(*(_matrix(c, path, f"P{i}", shape=(3, 4)) for i in range(4)),
-                   R0_rect=check_rotation(_matrix(c, path, "R0_rect", "R_rect", shape=(3, 3)), path, "R0_rect"),
-                   Tr_velo_to_cam=check_rigid(_matrix(c, path, "Tr_velo_to_cam", "Tr_velo_cam", shape=(3, 4)), path,
+                   R0_rect=check_rotation(_matrix(c, path, "R0_rect", "R_rect", shape=(3, 3)), path,
+                                          "R0_rect"),
+                   Tr_velo_to_cam=check_rigid(_matrix(c, path, "Tr_velo_to_cam", "Tr_velo_cam",
+                                                      shape=(3, 4)), path,
                                               "Tr_velo_to_cam"),
                    Tr_imu_to_velo=imu, source=str(path))
 

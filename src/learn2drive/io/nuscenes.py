@@ -124,7 +124,8 @@ def check_points(sweep: Path, p: np.ndarray, stated: str) -> None:
         bad = ~np.isfinite(p[:, 3]) | (p[:, 3] < 0) | (p[:, 3] > 255)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataFormatError(sweep, f"{int(bad.sum())} intensities outside 0..255, first {p[i, 3]!r}" + hint,
+            raise DataFormatError(sweep,
+                                  f"{int(bad.sum())} intensities outside 0..255, first {p[i, 3]!r}" + hint,
                                   where=f"point {i}")
     if features > 4:
         ring = p[:, 4]
@@ -234,7 +235,8 @@ def read(path: Path, fmt: str = "nuscenes_sweep", *, time_policy: str = "raise",
     else:
         drive.meta.update(info=str(info_file), token=entry.get("token"))
         try:
-            t, _, notes = check_times([entry["timestamp"]], source=str(info_file), policy=time_policy, unix=True)
+            t, _, notes = check_times([entry["timestamp"]], source=str(info_file), policy=time_policy,
+                                      unix=True)
             features = int(entry["lidar_points"].get("num_pts_feats", POINT_FEATURES))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise DataFormatError(info_file, f"unexpected info layout for {sweep.name}: {exc!r}") from None

@@ -583,7 +583,8 @@ def _plan(path: Path, available: dict[str, str | None], mapping: dict[str, str] 
     internal |= {t for t in available if desc and t.startswith((EXACT_PREFIX + "/", TIME_PREFIX + "/"))}
     for topic, (name, kind) in by_topic.items():
         if topic in available and not _kind_fits(kind, available[topic]):
-            raise DataFormatError(path, f"bad drive description: stream {name!r} of kind {kind!r} cannot be on "
+            raise DataFormatError(path,
+                                  f"bad drive description: stream {name!r} of kind {kind!r} cannot be on "
                                   f"topic {topic} of type {available[topic]}", where=DESCRIPTOR_TOPIC)
     plan: dict[str, tuple[str, str]] = {}
     if mapping is not None:
@@ -755,10 +756,12 @@ def _boxes_of_json(path: Path, items, topic: str) -> list[Box]:
             for k, shape in (("center", (3,)), ("size", (3,)), ("box2d", (4,))):
                 if arr[k] is not None and (arr[k].shape != shape or not np.isfinite(arr[k]).all()):
                     raise ValueError(f"{k} {b[k]!r} is not {shape[0]} finite numbers")
-            if not isinstance(b["label"], str) or not isinstance(b["yaw"], (int, float)) or not np.isfinite(b["yaw"]):
+            yaw = b["yaw"]
+            if not isinstance(b["label"], str) or not isinstance(yaw, (int, float)) or not np.isfinite(yaw):
                 raise ValueError("label must be a string and yaw a finite number")
             out.append(Box(label=b["label"], yaw=float(b["yaw"]), track_id=b["track_id"],
-                           attributes=decode_json(path, b["attributes"], where=where, what="box attributes"), **arr))
+                           attributes=decode_json(path, b["attributes"], where=where,
+                                                  what="box attributes"), **arr))
     except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise DataFormatError(path, f"bad box: {type(exc).__name__}: {str(exc)[:160]}", where=where) from None
     return out
@@ -909,11 +912,13 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
                 boxes[topic][1].append(msg)
             elif topic in items_of:
                 items_of[topic][0].append(log_ns)
-                items_of[topic][1].append(decode_json(path, json.loads(msg.data), where=where, what="frame item"))
+                items_of[topic][1].append(decode_json(path, json.loads(msg.data), where=where,
+                                                      what="frame item"))
         except DataFormatError:
             raise
         except (*_parse_errors(), json.JSONDecodeError, AttributeError) as exc:
-            raise DataFormatError(path, f"cannot decode {conn.msgtype}: {type(exc).__name__}: {str(exc)[:200]}",
+            raise DataFormatError(path,
+                                  f"cannot decode {conn.msgtype}: {type(exc).__name__}: {str(exc)[:200]}",
                                   where=where) from None
 
     drive = Drive(name=(desc or {}).get("name") or (path.stem if path.is_file() else path.name))
@@ -932,7 +937,8 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
             if idx is not None:
                 items = [items[i] for i in idx]
             drive.add(name, FrameStream.from_items(kind, t, items, source=source, frame_id=d.get("frame_id", ""),
-                                                   meta=_meta(path, d, topic), notes=d.get("notes", []) + notes))
+                                                   meta=_meta(path, d, topic),
+                                                   notes=d.get("notes", []) + notes))
             continue
         if topic in boxes:
             log_ns, msgs = boxes[topic]
@@ -948,8 +954,8 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
                 items = [items[i] for i in idx]
             frame_id = (d or {}).get("frame_id") or next((m.markers[0].header.frame_id for m in msgs if m.markers), "")
             drive.add(name, FrameStream.from_items("boxes", t, items, source=source, frame_id=frame_id,
-                                                   meta=_meta(path, d, topic) if d else {"msgtype": available[topic],
-                                                                                         "topic": topic},
+                                                   meta=_meta(path, d, topic) if d
+                                                   else {"msgtype": available[topic], "topic": topic},
                                                    notes=(d or {}).get("notes", []) + notes))
             continue
         if topic in multi:
@@ -979,7 +985,8 @@ def _read_open(reader, path: Path, fmt: str, time_policy: str, mapping) -> Drive
     if desc:
         drive.meta = decode_json(path, desc.get("meta", {}), where=DESCRIPTOR_TOPIC, what="drive meta")
         if not isinstance(drive.meta, dict):
-            raise DataFormatError(path, "bad drive description: meta is not an object", where=DESCRIPTOR_TOPIC)
+            raise DataFormatError(path, "bad drive description: meta is not an object",
+                                  where=DESCRIPTOR_TOPIC)
     else:
         drive.meta = {"source": str(path), "format": fmt}
     if skipped:
@@ -1009,7 +1016,8 @@ def _restore_fields(path: Path, topic: str, d: dict, decoded: dict, exact: list 
                                       where=f"topic {topic}")
             out[name] = values.reshape((n, *shape))
         except (ValueError, TypeError, KeyError, OverflowError) as exc:
-            raise DataFormatError(path, f"field {name!r} does not match its description (dtype {dtype}, shape "
+            raise DataFormatError(path,
+                                  f"field {name!r} does not match its description (dtype {dtype}, shape "
                                   f"{list(shape)} a sample): {type(exc).__name__}: {str(exc)[:160]}",
                                   where=d.get("exact_topic") or f"topic {topic}") from None
     return out
@@ -1019,7 +1027,8 @@ def _meta(path: Path, d: dict, topic: str) -> dict:
     """The decoded ``meta`` of a stream description."""
     meta = decode_json(path, d.get("meta", {}), where=DESCRIPTOR_TOPIC, what=f"meta of {topic}")
     if not isinstance(meta, dict):
-        raise DataFormatError(path, f"bad drive description: meta of {topic} is not an object", where=DESCRIPTOR_TOPIC)
+        raise DataFormatError(path, f"bad drive description: meta of {topic} is not an object",
+                              where=DESCRIPTOR_TOPIC)
     return meta
 
 
@@ -1067,9 +1076,11 @@ def _transforms(path: Path, desc: dict | None, tf_msgs: list) -> dict[str, Trans
         for child, x in desc["transforms"].items():
             m = decode_json(path, x["matrix"], where=DESCRIPTOR_TOPIC, what=f"matrix of transform {child!r}")
             if not isinstance(m, np.ndarray) or m.shape != (4, 4):
-                raise DataFormatError(path, f"bad drive description: transform {child!r} is not a 4 x 4 matrix",
+                raise DataFormatError(path,
+                                      f"bad drive description: transform {child!r} is not a 4 x 4 matrix",
                                       where=DESCRIPTOR_TOPIC)
-            out[child] = Transform(x["parent"], child, _rigid_matrix(path, m, f"transform {child!r}", DESCRIPTOR_TOPIC))
+            out[child] = Transform(x["parent"], child,
+                                   _rigid_matrix(path, m, f"transform {child!r}", DESCRIPTOR_TOPIC))
         return out
     from scipy.spatial.transform import Rotation
 
@@ -1081,7 +1092,8 @@ def _transforms(path: Path, desc: dict | None, tf_msgs: list) -> dict[str, Trans
             where = f"{TF_STATIC}, child frame {ts.child_frame_id!r}"
             norm = float(np.linalg.norm(q)) if np.isfinite(q).all() else float("nan")
             if not abs(norm - 1.0) <= 0.01:
-                raise DataFormatError(path, f"rotation quaternion {q.tolist()} is not of unit length", where=where)
+                raise DataFormatError(path, f"rotation quaternion {q.tolist()} is not of unit length",
+                                      where=where)
             m[:3, :3] = Rotation.from_quat(q).as_matrix()
             m[:3, 3] = _v3(ts.transform.translation)
             out[ts.child_frame_id] = Transform(ts.header.frame_id, ts.child_frame_id,
