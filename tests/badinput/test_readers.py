@@ -821,3 +821,20 @@ def test_direct_open_drive_raises_typed_errors(tmp_path):
         open_drive(f)
     with pytest.raises(DataFormatError, match="no such file"):
         open_drive(tmp_path / "missing.csv", format="phone_csv")
+
+
+def test_sanity_column_names_missing_infinite_and_impossible_values():
+    """A drive built in memory (the simulator's, a test's) is not checked by a reader: info's sanity
+    column still says what is wrong, field by field, in how many samples."""
+    n = 10
+    accel = np.tile([0.0, 0.0, 9.8], (n, 1))
+    accel[2, 0], accel[5, 1], accel[7, 2] = 1e300, np.inf, np.nan
+    gyro = np.zeros((n, 3))
+    drive = Drive("d", {"imu": TimeSeries("imu", np.arange(n) * 0.1, {"accel": accel, "gyro": gyro}),
+                        "scan": FrameStream.from_items("points", [0.0], [PointCloud(np.full((3, 3), np.nan),
+                                                                                   np.zeros(3))])})
+    rows = {r["stream"]: r["sanity"] for r in drive.summary()}
+    assert rows["imu"] == "accel: 1 missing; accel: 1 infinite; accel: 1 impossible"
+    assert rows["scan"] == "1 frame(s) not opened (--check-payloads)"
+    opened = {r["stream"]: r["sanity"] for r in drive.summary(open_payloads=True)}
+    assert opened["scan"] == "xyz: 3 missing in 1 frame(s) (1 frame(s) opened)"
