@@ -724,6 +724,13 @@ def test_tf_static_zero_quaternion(tmp_path):
 
 # ========================================================= every format: paths that are not logs
 
+def test_a_pipe_is_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "drive.mcap"
+    os.mkfifo(fifo)
+    refused(fifo, says="not a regular file")
+    refused(fifo, "--format", "phone_csv", says="not a regular file")
+
+
 def test_missing_path_and_directory_where_a_file_belongs(tmp_path):
     refused(tmp_path / "nope.mcap", says="no such file")
     folder = tmp_path / "drive.mcap"
@@ -752,7 +759,8 @@ def _as_nobody() -> list[str] | None:
     return [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"]
 
 
-CASES_UNREADABLE = ["phone", "mcap", "kitti_packet", "comma_value", "nuscenes_sweep"]
+CASES_UNREADABLE = ["phone", "kitti_packet", *(pytest.param(c, marks=pytest.mark.slow)  # ~5 s each
+                                                for c in ("mcap", "comma_value", "nuscenes_sweep"))]
 
 
 @pytest.mark.parametrize("case", CASES_UNREADABLE)

@@ -38,6 +38,8 @@ def check_readable(path) -> None:
         if path.is_dir():
             with os.scandir(path):
                 pass
+        elif not path.is_file():  # a pipe or a device: opening one may block, reading it is not a log
+            raise DataFormatError(path, "not a regular file or folder")
         else:
             with open(path, "rb"):
                 pass
