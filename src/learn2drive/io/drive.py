@@ -51,9 +51,88 @@ STANDARD_FIELDS: dict[str, dict[str, tuple[tuple[int, ...], str]]] = {
 #: Fields that are angles: interpolated on the unwrapped angle.
 ANGULAR_FIELDS = frozenset({"rpy", "yaw", "roll", "pitch", "heading"})
 
+#: Latest time any clock may show, s: 2100-01-01 in Unix time. Absolute (Unix) clocks must also be
+#: at or after 1970-01-01 (t >= 0); a time outside is a broken log, not a drive.
+LATEST_TIME = 4102444800.0
 
-def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, np.ndarray | None, list[str]]:
+#: Largest physically possible magnitude of each component of a field, by field name, in its SI
+#: unit: beyond it a value is a broken log (a road vehicle's accelerometer saturates far below
+#: 100 g, its gyro far below 100 rad/s, it does not drive at 720 km/h). ``latlonalt`` has one
+#: limit per column: latitude, longitude (deg), altitude (m).
+PHYSICAL_LIMITS: dict[str, tuple[float | tuple[float, ...], str]] = {
+    "accel": (1000.0, "m/s^2"), "accel_flu": (1000.0, "m/s^2"), "accel_up": (1000.0, "m/s^2"),
+    "accel_z": (1000.0, "m/s^2"),
+    "gyro": (100.0, "rad/s"), "gyro_flu": (100.0, "rad/s"), "angular_velocity": (100.0, "rad/s"),
+    "speed": (200.0, "m/s"), "velocity": (200.0, "m/s"), "vel_ne": (200.0, "m/s"),
+    "wheel_speed": (200.0, "m/s"),
+    "position": (1e8, "m"), "rpy": (7.0, "rad"), "bearing": (7.0, "rad"),
+    "steering_angle": (20.0, "rad"),  # the steering wheel's angle: a few turns lock to lock
+    "latlonalt": ((90.0, 180.0, 1e5), "deg, deg, m"),
+    "xyz": (1e4, "m"),  # a laser point: no automotive lidar ranges 10 km
+}
+
+
+def impossible_values(name: str, values) -> tuple[np.ndarray, str] | None:
+    """``(bad, what)``: per sample, whether a value of field ``name`` is non-finite or beyond its
+    :data:`PHYSICAL_LIMITS`, and a description of the first bad one; None when all are fine or the
+    field is not numeric. NaN counts as bad here; readers that allow it mask it out first."""
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "fiu" or arr.ndim == 0 or not len(arr):
+        return None
+    flat = arr.reshape(len(arr), -1).astype(np.float64, copy=False)
+    limit, unit = PHYSICAL_LIMITS.get(name, (np.inf, ""))
+    lim = np.asarray(limit, dtype=np.float64)
+    if lim.ndim and lim.shape[0] != flat.shape[1]:
+        lim = np.full(flat.shape[1], np.inf)
+    with np.errstate(invalid="ignore"):
+        cell = ~np.isfinite(flat) | (np.abs(flat) > lim)
+    bad = cell.any(axis=1)
+    if not bad.any():
+        return None
+    i = int(np.flatnonzero(bad)[0])
+    j = int(np.flatnonzero(cell[i])[0])
+    value = float(flat[i, j])
+    col = f"[{j}]" if flat.shape[1] > 1 else ""
+    if not np.isfinite(value):
+        what = f"{int(bad.sum())} sample(s) with non-finite {name}: first {name}{col} = {value}"
+    else:
+        bound = float(lim[j]) if lim.ndim else float(lim)
+        what = (f"{int(bad.sum())} sample(s) with physically impossible {name}: first {name}{col} = {value:g} "
+                f"(limit |{name}| <= {bound:g} {unit.split(', ')[j] if lim.ndim else unit})")
+    return bad, what
+
+
+def check_physical(source, name: str, values, *, where: Callable[[int], str] | None = None,
+                   nan_ok: bool = False) -> None:
+    """Refuse non-finite (unless ``nan_ok``: NaN then means "not recorded") and physically impossible
+    values of field ``name`` with a :class:`DataFormatError` naming ``source`` and the first bad
+    sample (``where(i)`` says where sample i is: a line, a packet; default ``sample i``)."""
+    arr = np.asarray(values)
+    if nan_ok and arr.dtype.kind == "f":
+        arr = np.where(np.isnan(arr), 0.0, arr)
+    found = impossible_values(name, arr)
+    if found is None:
+        return
+    bad, what = found
+    i = int(np.flatnonzero(bad)[0])
+    raise DataFormatError(source, what, where=where(i) if where else f"sample {i}")
+
+
+def check_stream(stream: TimeSeries, *, nan_ok: Sequence[str] = ()) -> TimeSeries:
+    """:func:`check_physical` on every field of a time series (fields in ``nan_ok`` may hold NaN);
+    the place named is the sample number and its time. Returns the stream."""
+    for name, arr in stream.fields.items():
+        check_physical(stream.source or stream.kind, name, arr, nan_ok=name in nan_ok,
+                       where=lambda i: f"sample {i}, t={stream.t[i]:.6f}")
+    return stream
+
+
+def check_times(t, *, source: str, policy: str = "raise", unix: bool = False
+                ) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
     """Validate a time vector under ``policy`` (one of :data:`TIME_POLICIES`).
+
+    Times must be finite and within a century and more of the epoch (:data:`LATEST_TIME`); an
+    absolute Unix clock (``unix=True``) must also not be before 1970.
 
     Returns ``(t, index, notes)``: the (possibly repaired) times, the index to apply to every field
     (``None`` when the order is unchanged) and human-readable notes on what was found.
@@ -67,6 +146,13 @@ def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, n
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise TimestampError(source, f"{int(bad.sum())} non-finite timestamp(s)", where=f"sample {i}")
+    lo = 0.0 if unix else -LATEST_TIME
+    out = (t < lo) | (t > LATEST_TIME)
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        span = "1970..2100 (Unix time)" if unix else f"|t| <= {LATEST_TIME:.0f} s (year 2100)"
+        raise TimestampError(source, f"{int(out.sum())} timestamp(s) outside {span}: t={t[i]:.6g} s",
+                             where=f"sample {i}")
     notes: list[str] = []
     if len(t) < 2:
         return t, None, notes
@@ -85,14 +171,13 @@ def check_times(t, *, source: str, policy: str = "raise") -> tuple[np.ndarray, n
         first = int(min(np.r_[back, same])) + 1
         raise TimestampError(
             source,
-            "timestamps are not strictly increasing: " + "; ".join(notes)
-            + " (repair with time_policy='sort', 'drop' or 'spread', CLI --time-policy)",
-            where=f"sample {first}",
+            "timestamps are not strictly increasing: " + "; ".join(notes),
+            where=f"sample {first}", repairable=True,
         )
     if policy == "spread":
         if len(back):
             raise TimestampError(source, "cannot spread timestamps that go backwards: " + notes[0],
-                                 where=f"sample {int(back[0]) + 1}")
+                                 where=f"sample {int(back[0]) + 1}", repairable=True)
         return _spread_repeats(t), None, [n + " -> spread evenly" for n in notes]
     order = np.argsort(t, kind="stable")
     ts = t[order]
@@ -318,6 +403,43 @@ class FrameStream(Stream):
         return {"points": {"xyz": "m", "t": "s"}, "images": {"pixel": "uint8"}}.get(self.kind, {})
 
 
+#: Largest translation of a sensor's extrinsics, m: sensors sit on the vehicle, well within this.
+MAX_MOUNT_OFFSET = 1000.0
+
+
+def check_rotation(r, source, key: str, *, atol: float = 1e-4) -> np.ndarray:
+    """``r`` as a 3 x 3 float64 rotation (finite, orthonormal, determinant +1), or a
+    :class:`DataFormatError` naming ``source`` and ``key``."""
+    r = np.asarray(r, dtype=np.float64)
+    if r.shape != (3, 3):
+        raise DataFormatError(source, f"{key} must be a 3 x 3 rotation, got shape {r.shape}", where=f"key {key}")
+    if not np.isfinite(r).all():
+        raise DataFormatError(source, f"{key} holds non-finite values", where=f"key {key}")
+    err = float(np.max(np.abs(r.T @ r - np.eye(3))))
+    det = float(np.linalg.det(r))
+    if err > atol or abs(det - 1.0) > atol:
+        raise DataFormatError(source, f"{key} is not a rigid transform: its rotation is not orthonormal with "
+                              f"determinant 1 (|R^T R - I| = {err:.2g}, det = {det:.6g})", where=f"key {key}")
+    return r
+
+
+def check_rigid(m, source, key: str, *, atol: float = 1e-4) -> np.ndarray:
+    """A 3 x 4 ``[R | t]`` or 4 x 4 rigid transform as float64: rotation checked by
+    :func:`check_rotation`, translation finite and within :data:`MAX_MOUNT_OFFSET`, a 4 x 4's last
+    row ``0 0 0 1``."""
+    m = np.asarray(m, dtype=np.float64)
+    if m.shape not in ((3, 4), (4, 4)):
+        raise DataFormatError(source, f"{key} must be 3 x 4 or 4 x 4, got shape {m.shape}", where=f"key {key}")
+    check_rotation(m[:3, :3], source, key, atol=atol)
+    t = m[:3, 3]
+    if not np.isfinite(t).all() or np.abs(t).max() > MAX_MOUNT_OFFSET:
+        raise DataFormatError(source, f"{key} translation {t.tolist()} is not finite or beyond "
+                              f"{MAX_MOUNT_OFFSET:g} m", where=f"key {key}")
+    if m.shape == (4, 4) and not np.allclose(m[3], [0, 0, 0, 1]):
+        raise DataFormatError(source, f"{key} last row must be 0 0 0 1, got {m[3].tolist()}", where=f"key {key}")
+    return m
+
+
 @dataclasses.dataclass
 class Transform:
     """A rigid transform: ``matrix`` (4 x 4) maps points in ``child`` coordinates to ``parent``."""
@@ -395,8 +517,10 @@ class Drive:
         times = self[at].t if isinstance(at, str) else np.asarray(at, dtype=np.float64)
         return src.at(times, fields)
 
-    def summary(self) -> list[dict[str, Any]]:
-        """One row per stream: what ``learn2drive info`` prints."""
+    def summary(self, *, open_payloads: bool = False) -> list[dict[str, Any]]:
+        """One row per stream: what ``learn2drive info`` prints. ``sanity`` says whether the values
+        are physical (see :func:`stream_sanity`); frame payloads are opened only with
+        ``open_payloads`` (a damaged one then raises :class:`DataFormatError`)."""
         rows = []
         for name, s in self.streams.items():
             units = getattr(s, "units", {})
@@ -409,7 +533,60 @@ class Drive:
                 "duration_s": s.duration,
                 "largest_gap_s": s.largest_gap,
                 "units": ", ".join(f"{k} {v}" for k, v in units.items()),
+                "sanity": stream_sanity(s, open_payloads=open_payloads),
                 "notes": "; ".join(s.notes),
             })
         return rows
+
+
+def _value_problems(name: str, arr) -> list[str]:
+    """Counts of samples of one field with a missing (NaN), infinite or physically impossible value."""
+    arr = np.asarray(arr)
+    if arr.dtype.kind not in "fiu" or arr.ndim == 0 or not len(arr):
+        return []
+    flat = arr.reshape(len(arr), -1).astype(np.float64, copy=False)
+    out = []
+    nan = np.isnan(flat).any(axis=1)
+    inf = np.isinf(flat).any(axis=1)
+    finite = np.where(np.isfinite(flat), flat, 0.0)
+    found = impossible_values(name, finite)
+    for count, what in ((int(nan.sum()), "missing"), (int(inf.sum()), "infinite"),
+                        (int(found[0].sum()) if found else 0, "impossible")):
+        if count:
+            out.append(f"{name}: {count} {what}")
+    return out
+
+
+def stream_sanity(stream: Stream, *, open_payloads: bool = False) -> str:
+    """``ok``, or which fields hold NaN / inf / physically impossible values (:data:`PHYSICAL_LIMITS`)
+    and in how many samples. A frame stream's payloads (scans, images) are loaded and checked only
+    with ``open_payloads``; otherwise the answer says they were not opened."""
+    if isinstance(stream, TimeSeries):
+        problems = [p for name, arr in stream.fields.items() for p in _value_problems(name, arr)]
+        return "; ".join(problems) or "ok"
+    if not isinstance(stream, FrameStream):
+        return "-"
+    if not open_payloads:
+        return f"{len(stream)} frame(s) not opened (--check-payloads)"
+    problems: dict[str, int] = {}
+    for item in stream:
+        for p in _item_problems(stream.kind, item):
+            problems[p] = problems.get(p, 0) + 1
+    checked = f"{len(stream)} frame(s) opened"
+    if not problems:
+        return f"ok ({checked})"
+    return "; ".join(f"{p} in {n} frame(s)" for p, n in problems.items()) + f" ({checked})"
+
+
+def _item_problems(kind: str, item) -> list[str]:
+    """What is wrong with one loaded frame: points (xyz, per-point time), boxes (centre, size)."""
+    if kind == "points" and isinstance(item, PointCloud):
+        return _value_problems("xyz", item.xyz) + _value_problems("t", item.t)
+    if kind == "boxes" and isinstance(item, list):
+        return [p for b in item if isinstance(b, Box) for k in ("center", "size", "box2d")
+                if getattr(b, k) is not None for p in _value_problems(k, np.atleast_2d(getattr(b, k)))]
+    if kind == "images":
+        arr = np.asarray(item)
+        return [] if arr.ndim in (2, 3) and arr.size else [f"image of shape {arr.shape}"]
+    return []
 

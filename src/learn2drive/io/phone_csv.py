@@ -24,12 +24,19 @@ import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io._text import header_line, read_table
-from learn2drive.io.drive import G, Drive, TimeSeries, check_times
+from learn2drive.io.drive import LATEST_TIME, G, Drive, TimeSeries, check_times
 
 ACCEL = ("accelerometerX", "accelerometerY", "accelerometerZ")
 GYRO = ("gyroX", "gyroY", "gyroZ")
 COLUMNS = ("timestamp", "latitude", "longitude", "speed", *ACCEL, *GYRO)
 EVENTS_SUFFIX, SENSORS_SUFFIX = "_potholes", "_sensors"
+#: What a phone can record (see :data:`learn2drive.io.drive.PHYSICAL_LIMITS`); speed -1 = no fix.
+TIME_LIMIT = (0.0, LATEST_TIME, "s (Unix time 1970..2100)")
+LIMITS = {
+    "timestamp": TIME_LIMIT, "latitude": (-90.0, 90.0, "deg"), "longitude": (-180.0, 180.0, "deg"),
+    "speed": (-1.0, 200.0, "m/s"),
+    **{c: (-1000.0 / G, 1000.0 / G, "g") for c in ACCEL}, **{c: (-100.0, 100.0, "rad/s") for c in GYRO},
+}
 
 
 def _sensors_file(path: Path) -> Path:
@@ -45,15 +52,14 @@ def _events_file(sensors: Path) -> Path:
 
 
 def detect(path: Path, fmt: str) -> bool:
-    """A .csv file whose header has the phone sensor columns, or a potholes file beside one."""
+    """A .csv file whose header has the phone sensor columns, or a ``*_potholes.csv`` events file."""
     path = Path(path)
     if not path.is_file() or path.suffix.lower() != ".csv":
         return False
     if set(COLUMNS) <= set(header_line(path)):
         return True
-    sensors = _sensors_file(path)
-    return sensors != path and header_line(path) == ["timestamp"] and sensors.is_file() \
-        and set(COLUMNS) <= set(header_line(sensors))
+    # a potholes file: claimed even when its sensors file is missing, so that the reader says so
+    return _sensors_file(path) != path and header_line(path) == ["timestamp"]
 
 
 def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **options) -> Drive:
@@ -65,8 +71,8 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
     sensors = _sensors_file(path)
     if not sensors.is_file():
         raise DataFormatError(path, f"no sensors file {sensors.name} beside this potholes file")
-    cols = read_table(sensors, COLUMNS)
-    t, index, notes = check_times(cols["timestamp"], source=str(sensors), policy=time_policy)
+    cols = read_table(sensors, COLUMNS, limits=LIMITS)
+    t, index, notes = check_times(cols["timestamp"], source=str(sensors), policy=time_policy, unix=True)
     if index is not None:
         cols = {k: v[index] for k, v in cols.items()}
     src = str(sensors)
@@ -93,14 +99,16 @@ def read(path: Path, fmt: str = "phone_csv", *, time_policy: str = "raise", **op
                        notes=speed_notes)
     latlonalt = np.column_stack([cols["latitude"], cols["longitude"], np.full(len(t), np.nan)])
     gnss = TimeSeries("gnss", t, {"latlonalt": latlonalt}, source=src, frame_id="phone",
-                      notes=notes + ["altitude not recorded (NaN)"])
+                      notes=notes + ["altitude not recorded: missing in every sample"])
 
     drive = Drive(sensors.stem.removesuffix(SENSORS_SUFFIX),
                   {"imu": imu, "speed": speed, "gnss": gnss},
                   meta={"format": "phone_csv", "source": src, "clock": "unix time, s", "up_axis": up})
     events = _events_file(sensors)
+    if events.exists() and not events.is_file():
+        raise DataFormatError(events, "is a folder; expected the potholes CSV beside the sensors file")
     if events.is_file():
-        te, _, enotes = check_times(read_table(events, ["timestamp"])["timestamp"], source=str(events),
-                                        policy=time_policy)
+        stamps = read_table(events, ["timestamp"], limits={"timestamp": TIME_LIMIT})["timestamp"]
+        te, _, enotes = check_times(stamps, source=str(events), policy=time_policy, unix=True)
         drive.add("potholes", TimeSeries("events", te, {}, source=str(events), frame_id="phone", notes=enotes))
     return drive
