@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import pickle
 import sys
 import time
 from pathlib import Path
@@ -56,7 +55,7 @@ def register(sub) -> None:
                            ("train", "train one configuration on a crop folder and save the pipeline")):
         c = cmds.add_parser(name, help=helptext)
         c.add_argument("--data", help="shared data root (default $LEARN2DRIVE_DATA or ../shared/data)")
-        c.add_argument("--out", required=True, help="output folder (or model file for train)")
+        c.add_argument("--out", required=True, help="output folder (or model file for train: a .npz)")
         common.append(c)
     table, figures, train = common
     table.add_argument("--rows", default="best,cubic_5000,cubic_1000,forest_1000,knn_1000,linear_100",
@@ -73,7 +72,7 @@ def register(sub) -> None:
     train.set_defaults(func=run_train)
 
     pr = cmds.add_parser("predict", help="classify image windows with a saved pipeline")
-    pr.add_argument("model", help="a pipeline saved by `camera train`")
+    pr.add_argument("model", help="a model file (.npz) written by `camera train`")
     pr.add_argument("images", nargs="+", help="image files (any size: each is one window)")
     pr.set_defaults(func=run_predict)
 
@@ -182,6 +181,7 @@ def run_train(args) -> int:
 
     from learn2drive.camera.coding import PyramidCoder
     from learn2drive.camera.experiments import data_folders, encode, fit_codebook, load_split
+    from learn2drive.camera.modelfile import save_model
 
     cfg = _config(args)
     train_dir = Path(args.train_dir) if args.train_dir else data_folders(_data_root(args))[0]
@@ -192,10 +192,7 @@ def run_train(args) -> int:
     clf = cfg.make_classifier().fit(X, train.labels)
     pipe = Pipeline([("descriptors", cfg.extractor()), ("codebook", book), ("coding", PyramidCoder(coding=cfg.coding, power=cfg.power)),
                      ("classifier", clf)])
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "wb") as fh:
-        pickle.dump({"config": dataclasses.asdict(cfg), "pipeline": pipe}, fh)
+    out = save_model(args.out, pipe, cfg)
     print(f"trained {cfg.label} on {len(train.labels)} windows ({train.n_dropped} without keypoints dropped) "
           f"in {time.perf_counter() - t0:.1f} s -> {out}")
     return 0
@@ -203,11 +200,10 @@ def run_train(args) -> int:
 
 def run_predict(args) -> int:
     from learn2drive.camera.descriptors import read_gray
+    from learn2drive.camera.modelfile import load_model
     from learn2drive.camera.windows import drop_empty
 
-    with open(args.model, "rb") as fh:
-        saved = pickle.load(fh)
-    pipe = saved["pipeline"]
+    pipe = load_model(args.model).pipeline
     images = [read_gray(p) for p in args.images]
     feats = pipe.named_steps["descriptors"].transform(images)
     kept, names, dropped = drop_empty(feats, list(args.images))
