@@ -27,6 +27,7 @@ import numpy as np
 
 from learn2drive import __version__, outputs
 from learn2drive.errors import DataFormatError
+from learn2drive.jsonable import to_jsonable
 
 HEADER = "header"  #: the ``.npz`` member holding the JSON header
 
@@ -157,7 +158,7 @@ def write_npz(path, kind: Kind, arrays: dict, *, meta: dict | None = None, compr
     if HEADER in arrays:
         raise ValueError(f"{path}: {HEADER!r} is the header's member name")
     doc = {**header(kind), "meta": meta or {}}
-    text = json.dumps(doc, allow_nan=False, default=str)
+    text = json.dumps(to_jsonable(doc), allow_nan=False, default=str)  # NaN in meta: null
     return outputs.savez(path, compressed=compressed, **{HEADER: np.frombuffer(text.encode(), np.uint8)}, **arrays)
 
 

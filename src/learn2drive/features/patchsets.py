@@ -14,7 +14,6 @@ around the corner is saved in every frame: one set = views of one physical spot.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -22,6 +21,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from learn2drive import savefile
 from learn2drive.errors import DataFormatError, ParameterError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -100,22 +100,33 @@ class PatchSets:
         return np.split(order, bounds)
 
     def save(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        meta = json.dumps({"source": self.source, "params": self.params, "stats": self.stats})
-        with open(path, "wb") as fh:
-            np.savez(fh, patches=self.patches, set_ids=self.set_ids, frame_ids=self.frame_ids, xy=self.xy,
-                     meta=np.frombuffer(meta.encode(), dtype=np.uint8))
-        return path
+        """One ``.npz`` (:data:`learn2drive.savefile.PATCH_SETS`, atomic): the arrays, with the source,
+        tracker parameters and statistics in its header."""
+        return savefile.write_npz(path, savefile.PATCH_SETS,
+                                  {"patches": self.patches, "set_ids": self.set_ids, "frame_ids": self.frame_ids,
+                                   "xy": self.xy},
+                                  meta={"source": self.source, "params": self.params, "stats": self.stats})
 
     @classmethod
     def load(cls, path) -> "PatchSets":
-        try:
-            with np.load(path) as z:
-                meta = json.loads(bytes(z["meta"]).decode())
-                return cls(z["patches"], z["set_ids"], z["frame_ids"], z["xy"], **meta)
-        except (OSError, KeyError, ValueError) as exc:
-            raise DataFormatError(path, f"not a patch-set file: {exc}") from exc
+        """Read a file written by :meth:`save`; a damaged, foreign or pre-versioning file, or one whose
+        arrays disagree, is a :class:`DataFormatError` naming ``path``."""
+        arrays, meta = savefile.read_npz(path, savefile.PATCH_SETS, _MEMBERS)
+        n = len(arrays["set_ids"])
+        if not len(arrays["patches"]) == len(arrays["frame_ids"]) == len(arrays["xy"]) == n:
+            raise DataFormatError(path, f"{len(arrays['patches'])} patches, {n} set ids, "
+                                        f"{len(arrays['frame_ids'])} frame ids and {len(arrays['xy'])} positions")
+        ids = arrays["set_ids"]
+        if n and (ids.min() < 0 or ids.max() >= 2**31):
+            raise DataFormatError(path, "set ids must be in 0 .. 2^31 - 1")
+        if not all(isinstance(meta.get(k, {}), dict) for k in ("params", "stats")):
+            raise DataFormatError(path, "header 'params' and 'stats' must be JSON objects")
+        return cls(arrays["patches"], ids.astype(np.int32), arrays["frame_ids"].astype(np.int64), arrays["xy"],
+                   source=str(meta.get("source", "")), params=meta.get("params", {}), stats=meta.get("stats", {}))
+
+
+_MEMBERS = {"patches": savefile.Member("u", (None, None, None, None)), "set_ids": savefile.Member("iu", (None,)),
+            "frame_ids": savefile.Member("iu", (None,)), "xy": savefile.Member("f", (None, 2))}
 
 
 def iter_frames(source, *, pattern: str = "*", start: int = 0) -> Iterator[tuple[int, np.ndarray]]:

@@ -242,9 +242,23 @@ def _shard_files(items: list[str]) -> list[str]:
 
 
 def _save_centres(path: Path, centres: np.ndarray, **extra) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
-        np.savez(fh, centres=centres, **extra)
+    """Cluster centres (and ``extra`` arrays) as a versioned learn2drive ``.npz``, written atomically."""
+    from learn2drive import savefile
+
+    savefile.write_npz(path, savefile.CLUSTER_CENTRES, {"centres": centres, **extra})
+
+
+def load_centres(path) -> np.ndarray:
+    """The (K, D) centres of a file written by ``cluster codebook`` or ``cluster kmeans``; a damaged,
+    foreign or pre-versioning file is a :class:`~learn2drive.errors.DataFormatError` naming it."""
+    from learn2drive import savefile
+    from learn2drive.errors import DataFormatError
+
+    arrays, _ = savefile.read_npz(path, savefile.CLUSTER_CENTRES, {
+        "centres": savefile.Member("f", (None, None)), "counts": savefile.Member("iu", (None,), optional=True)})
+    if not len(arrays["centres"]):
+        raise DataFormatError(path, "no centres")
+    return arrays["centres"]
 
 
 def run_codebook(args) -> int:
@@ -263,11 +277,11 @@ def run_encode(args) -> int:
     from learn2drive.camera.coding import PyramidCoder
     from learn2drive.parallel import jobs
 
-    try:
-        with np.load(args.codebook, allow_pickle=False) as z:
-            centres = z["centres"]
-    except (OSError, KeyError, ValueError) as exc:
-        raise ParameterError(f"{args.codebook}: not a codebook file with 'centres' ({exc})") from None
+    from learn2drive.errors import DataFormatError
+
+    centres = load_centres(args.codebook)
+    if centres.shape[1] != 128:
+        raise DataFormatError(args.codebook, f"centres have {centres.shape[1]} values each; SIFT descriptors, 128")
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
         _say(f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on {client.scheduler.address}")

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 
-from learn2drive.errors import ParameterError
+from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
 from learn2drive.io import G, MPH, open_drive
 from learn2drive.terrain import experiments as ex
@@ -175,7 +175,7 @@ def run_score(args) -> int:
     data = _load(args.dataset, args.max_points, 0)
     truth = data.labels(_threshold(args))
     score = model.decision_function(data)
-    pred = score > model.mu_
+    pred = score > model.learned_parameters()["mu"]
     row = {"events": len(data), "positives": int(truth.sum()),
            "auroc": float(roc_auc_score(truth, score)) if 0 < truth.sum() < len(truth) else float("nan"),
            "tp_rate": float(pred[truth].mean()) if truth.any() else float("nan"),
@@ -197,14 +197,18 @@ def _stretch(spec: str, args, out: Path) -> ex.Stretch:
         raise ParameterError(f"stretch must be ROUTE:MILES:SEED or a .npz dataset, not {spec!r}") from None
     name = f"{route}-{miles:g}mi-seed{seed}"
     if (out / f"{name}.npz").exists() and (out / f"{name}-road.npz").exists():
-        stretch = ex.Stretch.load(out, name)
-        meta = stretch.dataset.meta
-        made = (meta.get("radius_m"), len(meta.get("lasers", ())), meta.get("laser_resolution_deg", 0.5))
-        if made == (args.radius, args.lasers, args.laser_resolution):
-            _say(f"reusing {out / name}.npz")
-            return stretch
-        _say(f"{out / name}.npz was made with radius {made[0]} m, {made[1]} laser(s) at {made[2]} deg: "
-             "labelling again")
+        try:
+            stretch = ex.Stretch.load(out, name)
+        except DataFormatError as exc:  # damaged, or from before format versions: made again below
+            _say(f"not reusing {exc}: labelling again")
+        else:
+            meta = stretch.dataset.meta
+            made = (meta.get("radius_m"), len(meta.get("lasers", ())), meta.get("laser_resolution_deg", 0.5))
+            if made == (args.radius, args.lasers, args.laser_resolution):
+                _say(f"reusing {out / name}.npz")
+                return stretch
+            _say(f"{out / name}.npz was made with radius {made[0]} m, {made[1]} laser(s) at {made[2]} deg: "
+                 "labelling again")
     bar = _Bar(f"{name}")
     stretch = ex.prepare_stretch(route, miles, seed, lasers=args.lasers, resolution_deg=args.laser_resolution,
                                  config=_label_config(args),

@@ -15,11 +15,11 @@ along the route) and ``position`` (E, 2) where the car was.
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
 
+from learn2drive import savefile
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import G, MPH
 
@@ -174,27 +174,32 @@ class TerrainDataset:
 
     # -- storage ----------------------------------------------------------------------------
     def save(self, path) -> Path:
-        """Write one compressed ``.npz`` (arrays plus JSON for skips and meta)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        arrays = {f: getattr(self, f) for f in ("points", "offsets", "laser", *_EVENT_FIELDS, "position")}
-        with open(path, "wb") as fh:
-            np.savez_compressed(fh, **arrays, skipped=json.dumps(self.skipped),
-                                meta=json.dumps(self.meta, default=str))
-        return path
+        """Write one compressed ``.npz`` (:data:`learn2drive.savefile.TERRAIN_DATASET`, atomic): the
+        arrays, with the skip counts and meta in its header."""
+        arrays = {f: getattr(self, f) for f in _MEMBERS}
+        return savefile.write_npz(path, savefile.TERRAIN_DATASET, arrays, compressed=True,
+                                  meta={"skipped": self.skipped, "meta": self.meta})
 
     @classmethod
     def load(cls, path) -> TerrainDataset:
+        """Read a dataset written by :meth:`save`; every member is checked (dtype, shape, finite) and a
+        damaged, foreign or pre-versioning file is a :class:`DataFormatError` naming ``path``. The
+        loaded ``meta["source"]`` is ``path`` (what later errors name), the drive's name ``meta["drive"]``."""
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            raise DataFormatError(path, f"not a terrain dataset (.npz): {exc}") from None
-        missing = {"points", "offsets", "laser", *_EVENT_FIELDS, "position"} - set(arrays)
-        if missing:
-            raise DataFormatError(path, f"not a terrain dataset: missing {sorted(missing)}")
-        skipped = json.loads(str(arrays.pop("skipped", "{}")))
-        meta = json.loads(str(arrays.pop("meta", "{}")))
-        meta.setdefault("source", str(path))
+        arrays, header = savefile.read_npz(path, savefile.TERRAIN_DATASET, _MEMBERS)
+        skipped, meta = header.get("skipped", {}), header.get("meta", {})
+        if not isinstance(skipped, dict) or not all(isinstance(v, int) for v in skipped.values()) \
+                or not isinstance(meta, dict):
+            raise DataFormatError(path, "header 'skipped' must map reasons to counts and 'meta' be an object")
+        if arrays["laser"].size and (arrays["laser"].min() < -2**15 or arrays["laser"].max() >= 2**15):
+            raise DataFormatError(path, "laser ids out of the int16 range")
+        if "source" in meta:  # errors name meta["source"]: from now on the file; the drive stays known
+            meta.setdefault("drive", meta["source"])
+        meta["source"] = str(path)
         return cls(**arrays, skipped=skipped, meta=meta)
+
+
+#: The members of a saved dataset (all finite: a NaN point or label is a damaged file).
+_MEMBERS = {"points": savefile.Member("f", (None, 6)), "offsets": savefile.Member("iu", (None,)),
+            "laser": savefile.Member("iu", (None,)), **{f: savefile.Member("f", (None,)) for f in _EVENT_FIELDS},
+            "position": savefile.Member("f", (None, 2))}

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.metrics import roc_auc_score, roc_curve
 
+from learn2drive import savefile
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MILE
 from learn2drive.shock import RoughnessMap, extract_shock
@@ -53,23 +54,28 @@ class Stretch:
     name: str
 
     def save(self, folder) -> Path:
+        """``NAME.npz`` (the dataset) and ``NAME-road.npz`` (the road map) in ``folder``, each a
+        versioned learn2drive file written atomically."""
         folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
         self.dataset.save(folder / f"{self.name}.npz")
-        np.savez_compressed(folder / f"{self.name}-road.npz", position=self.road.position,
-                            roughness=self.road.roughness, limit=self.road.limit)
+        road = {"position": self.road.position, "roughness": self.road.roughness}
+        if self.road.limit is not None:
+            road["limit"] = self.road.limit
+        savefile.write_npz(folder / f"{self.name}-road.npz", savefile.TERRAIN_ROAD, road, compressed=True)
         return folder
 
     @classmethod
     def load(cls, folder, name: str) -> Stretch:
         folder = Path(folder)
         road_path = folder / f"{name}-road.npz"
-        try:
-            with np.load(road_path) as z:
-                road = RoughnessMap(z["position"], z["roughness"], limit=z["limit"], source=str(road_path))
-        except (OSError, KeyError, ValueError) as exc:
-            raise DataFormatError(road_path, f"not a terrain road map: {exc}") from None
-        return cls(TerrainDataset.load(folder / f"{name}.npz"), road, name)
+        road, _ = savefile.read_npz(road_path, savefile.TERRAIN_ROAD, _ROAD_MEMBERS)
+        return cls(TerrainDataset.load(folder / f"{name}.npz"),
+                   RoughnessMap(road["position"], road["roughness"], limit=road.get("limit"), source=str(road_path)),
+                   name)
+
+
+_ROAD_MEMBERS = {"position": savefile.Member("f", (None,)), "roughness": savefile.Member("f", (None,)),
+                 "limit": savefile.Member("f", (None,), finite=False, optional=True)}
 
 
 def road_map(drive) -> RoughnessMap:
