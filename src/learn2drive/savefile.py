@@ -135,6 +135,8 @@ def read_json(path, kind: Kind) -> dict:
     """The document of a JSON file of ``kind`` (header fields included), checked: valid JSON object,
     right kind and version, no NaN / Infinity literal nor a number that overflows to inf."""
     data = _read_bytes(path)
+    if data.startswith(b"PK\x03\x04"):
+        raise DataFormatError(path, f"not a {kind.what}: a .npz (zip) archive, where a JSON file belongs")
     try:
         doc = json.loads(data.decode("utf-8"), parse_constant=_refuse_constant)
     except UnicodeDecodeError as exc:

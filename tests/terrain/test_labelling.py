@@ -7,6 +7,7 @@ import pytest
 from conftest import BUMP_X, HALF_TRACK, SPEED, make_straight_drive
 from scipy import signal
 
+from learn2drive import savefile
 from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError, TimestampError
 from learn2drive.shock import design
 from learn2drive.terrain import TerrainDataset
@@ -78,8 +79,11 @@ def test_take_keeps_patches_with_their_events(labelled):
 
 def test_not_a_dataset_is_refused(tmp_path):
     bad = tmp_path / "x.npz"
-    np.savez(bad, points=np.zeros((1, 6)))
-    with pytest.raises(DataFormatError, match="missing"):
+    np.savez(bad, points=np.zeros((1, 6)))  # no header: not written by learn2drive (or before versions)
+    with pytest.raises(DataFormatError, match="no 'format' field.*terrain label"):
+        TerrainDataset.load(bad)
+    savefile.write_npz(bad, savefile.TERRAIN_DATASET, {"points": np.zeros((1, 6))})
+    with pytest.raises(DataFormatError, match="without member"):
         TerrainDataset.load(bad)
     (tmp_path / "y.npz").write_text("not zip")
     with pytest.raises(DataFormatError, match="not a terrain dataset"):
