@@ -99,7 +99,7 @@ def extract_cached(paths, extractor: DescriptorExtractor, *, cache: Path | None 
     cache = cache_dir() if cache is None else Path(cache)
     file = cache / f"desc-{_key(paths, extractor)}.npz"
     if use_cache and file.is_file():
-        with np.load(file) as z:
+        with np.load(file, allow_pickle=False) as z:
             return FeatureSet(z["descriptors"], z["xy"], z["scale"], z["offsets"], extractor.descriptor)
     step = 500
     blocks = [paths[s:s + step] for s in range(0, len(paths), step)]

@@ -196,7 +196,7 @@ def _array_cache(tag: dict, compute):
     key = hashlib.sha256(json.dumps(tag, sort_keys=True, default=str).encode()).hexdigest()[:24]
     file = cache_dir() / f"enc-{key}.npy"
     if file.is_file():
-        return np.load(file)
+        return np.load(file, allow_pickle=False)
     arr = compute()
     file.parent.mkdir(parents=True, exist_ok=True)
     tmp = file.with_suffix(".tmp.npy")
