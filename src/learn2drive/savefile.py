@@ -90,8 +90,8 @@ def check_header(path, doc, kind: Kind) -> None:
         by = f", written by learn2drive {wrote}" if isinstance(wrote, str) else ""
         advice = (f"a newer learn2drive is needed" if version > kind.version else
                   f"re-create it with `{kind.made_by}`")
-        raise DataFormatError(path, f"{kind.what} format_version {version}{by}; this learn2drive ({__version__}) "
-                                    f"reads format_version {kind.version}: {advice}")
+        raise DataFormatError(path, f"{kind.what} format_version {version}{by}; this learn2drive "
+                                    f"({__version__}) reads format_version {kind.version}: {advice}")
 
 
 def _nonfinite(obj, where: str = "") -> str | None:
@@ -145,7 +145,8 @@ def read_json(path, kind: Kind) -> dict:
         raise DataFormatError(path, f"not a {kind.what}: not valid JSON ({exc.msg}); truncated or damaged?",
                               where=f"line {exc.lineno} column {exc.colno}") from None
     except _NonFiniteLiteral as exc:
-        raise DataFormatError(path, f"{exc} is not a number a {kind.what} can hold (JSON has no NaN / inf)") from None
+        raise DataFormatError(path, f"{exc} is not a number a {kind.what} can hold (JSON has no NaN / inf)"
+                              ) from None
     check_header(path, doc, kind)
     bad = _nonfinite(doc)
     if bad:
@@ -161,7 +162,8 @@ def write_npz(path, kind: Kind, arrays: dict, *, meta: dict | None = None, compr
         raise ValueError(f"{path}: {HEADER!r} is the header's member name")
     doc = {**header(kind), "meta": meta or {}}
     text = json.dumps(to_jsonable(doc), allow_nan=False, default=str)  # NaN in meta: null
-    return outputs.savez(path, compressed=compressed, **{HEADER: np.frombuffer(text.encode(), np.uint8)}, **arrays)
+    arrays = {HEADER: np.frombuffer(text.encode(), np.uint8), **arrays}
+    return outputs.savez(path, compressed=compressed, **arrays)
 
 
 def _not_an_archive(path, start: bytes, kind: Kind) -> DataFormatError:
@@ -191,7 +193,8 @@ def read_npz(path, kind: Kind, members: dict[str, Member]) -> tuple[dict[str, np
     except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
         raise DataFormatError(path, f"damaged or truncated archive ({exc})") from None
     except ValueError as exc:  # among them an object array, which only pickle could read
-        raise DataFormatError(path, f"not a {kind.what}: a member is not a plain .npy array ({exc})") from None
+        raise DataFormatError(path, f"not a {kind.what}: a member is not a plain .npy array ({exc})"
+                              ) from None
     doc = _header_doc(path, found.pop(HEADER)) if HEADER in found else None
     check_header(path, doc, kind)
     missing = [k for k, m in members.items() if k not in found and not m.optional]
@@ -226,12 +229,14 @@ def _check_member(path, name: str, value, spec: Member) -> None:
     if value.dtype.kind not in spec.kinds or value.dtype.fields is not None:
         raise DataFormatError(path, f"member {name!r} has dtype {value.dtype}, expected "
                                     f"{' or '.join(_KIND_NAMES[k] for k in spec.kinds)}")
-    if value.ndim != len(spec.shape) or any(w is not None and w != n for w, n in zip(spec.shape, value.shape)):
-        want = "(" + ", ".join("N" if w is None else str(w) for w in spec.shape) + ("," if len(spec.shape) == 1 else "")
-        raise DataFormatError(path, f"member {name!r} has shape {value.shape}, expected {want})")
+    if value.ndim != len(spec.shape) or any(w not in (None, n) for w, n in zip(spec.shape, value.shape)):
+        want = ", ".join("N" if w is None else str(w) for w in spec.shape)
+        want += "," if len(spec.shape) == 1 else ""
+        raise DataFormatError(path, f"member {name!r} has shape {value.shape}, expected ({want})")
     if spec.finite and value.dtype.kind in "fc" and not np.isfinite(value).all():
         first = np.unravel_index(int(np.flatnonzero(~np.isfinite(value))[0]), value.shape)
-        raise DataFormatError(path, f"member {name!r} holds NaN / inf", where=f"{name}{list(map(int, first))}")
+        raise DataFormatError(path, f"member {name!r} holds NaN / inf",
+                              where=f"{name}{[int(i) for i in first]}")
 
 
 _KIND_NAMES = {"f": "float", "i": "signed integer", "u": "unsigned integer", "b": "bool", "c": "complex",

@@ -79,7 +79,8 @@ def _camera_pipeline(classifier: str):
     coder = PyramidCoder(coding=cfg.coding, power=cfg.power)
     X = coder.transform(book.transform(feats))
     clf = cfg.make_classifier().fit(X, labels)
-    return Pipeline([("descriptors", extractor), ("codebook", book), ("coding", coder), ("classifier", clf)]), cfg
+    steps = [("descriptors", extractor), ("codebook", book), ("coding", coder), ("classifier", clf)]
+    return Pipeline(steps), cfg
 
 
 @pytest.fixture(scope="module")
@@ -96,9 +97,10 @@ def good(tmp_path_factory):
     files["dataset"] = data.save(root / "dataset.npz")
     model = RoughnessClassifier(n_sweeps=0, positive_threshold=0.5).fit(data)
     files["terrain_model"] = save_model(model, root / "terrain-model.json")
-    sets = PatchSets(rng.integers(0, 255, (30, 16, 16, 3), dtype=np.uint8), np.repeat(np.arange(10), 3).astype(np.int32),
-                     np.tile(np.arange(3), 10).astype(np.int64), rng.uniform(10, 50, (30, 2)).astype(np.float32),
-                     source="synthetic", params={"patch_size": 16}, stats={"frames": 3})
+    sets = PatchSets(rng.integers(0, 255, (30, 16, 16, 3), dtype=np.uint8),
+                     np.repeat(np.arange(10), 3).astype(np.int32), np.tile(np.arange(3), 10).astype(np.int64),
+                     rng.uniform(10, 50, (30, 2)).astype(np.float32), source="synthetic",
+                     params={"patch_size": 16}, stats={"frames": 3})
     files["patch_sets"] = sets.save(root / "patch-sets.npz")
     files["codebook"] = savefile.write_npz(root / "codebook.npz", savefile.CLUSTER_CENTRES,
                                            {"centres": rng.random((6, 128)).astype(np.float32)})
@@ -198,17 +200,17 @@ def test_a_model_naming_an_untrusted_type_is_refused_before_anything_is_built(tm
     pipe, cfg = _camera_pipeline("linear")
     pipe.steps[3] = ("classifier", _OpensOnBuild(marker))
     evil = save_camera_model(tmp_path / "planted.npz", pipe, cfg)
-    line = assert_refused(run(["camera", "predict", evil, good["image"]]), evil, says="types learn2drive does not load")
+    line = assert_refused(run(["camera", "predict", evil, good["image"]]), evil,
+                          says="types learn2drive does not load")
     assert "_OpensOnBuild" in line
     assert not marker.exists()
 
 
-_SLOW = pytest.mark.slow
+_MORE_CLASSIFIERS = ("hik_map", "hik_exact", "cubic_libsvm", "linear", "knn")
 
 
-@pytest.mark.parametrize("classifier", ["cubic", "forest", pytest.param("hik_map", marks=_SLOW),
-                                        pytest.param("hik_exact", marks=_SLOW), pytest.param("cubic_libsvm", marks=_SLOW),
-                                        pytest.param("linear", marks=_SLOW), pytest.param("knn", marks=_SLOW)])
+@pytest.mark.parametrize("classifier", ["cubic", "forest"] + [pytest.param(c, marks=pytest.mark.slow)
+                                                            for c in _MORE_CLASSIFIERS])
 def test_camera_model_round_trip_predicts_exactly_the_same(classifier, tmp_path):
     """Every classifier a student can use, saved and loaded: the same image vectors, predictions and
     decision scores (or class probabilities) on crops it was not trained on."""
@@ -309,19 +311,22 @@ def _npy(array) -> bytes:
 ])
 def test_dataset_members_with_wrong_values_are_refused(member, value, says, good, tmp_path):
     bad = _rewrite_npz(good["dataset"], tmp_path / "bad.npz", replace={member: _npy(value)})
-    assert_refused(run(["terrain", "fit", bad, "--sweeps", "0", "--out", tmp_path / "m.json"]), bad, says=says)
+    outcome = run(["terrain", "fit", bad, "--sweeps", "0", "--out", tmp_path / "m.json"])
+    assert_refused(outcome, bad, says=says)
     assert not (tmp_path / "m.json").exists()
 
 
 def test_patch_sets_and_codebook_with_wrong_members_are_refused(good, tmp_path):
-    bad = _rewrite_npz(good["patch_sets"], tmp_path / "short.npz", replace={"xy": _npy(np.zeros((29, 2), np.float32))})
+    bad = _rewrite_npz(good["patch_sets"], tmp_path / "short.npz",
+                       replace={"xy": _npy(np.zeros((29, 2), np.float32))})
     assert_refused(run(_consumers(good, "patch_sets", bad)[0]), bad, says="30 patches")
     bad = _rewrite_npz(good["patch_sets"], tmp_path / "float.npz",
                        replace={"patches": _npy(np.zeros((30, 16, 16, 3)))})
     assert_refused(run(_consumers(good, "patch_sets", bad)[0]), bad, says="dtype")
     bad = _rewrite_npz(good["codebook"], tmp_path / "four.npz", replace={"centres": _npy(np.zeros((6, 4)))})
     assert_refused(run(_consumers(good, "codebook", bad)[0]), bad, says="128")
-    bad = _rewrite_npz(good["codebook"], tmp_path / "nan.npz", replace={"centres": _npy(np.full((6, 128), np.nan))})
+    bad = _rewrite_npz(good["codebook"], tmp_path / "nan.npz",
+                       replace={"centres": _npy(np.full((6, 128), np.nan))})
     assert_refused(run(_consumers(good, "codebook", bad)[0]), bad, says="NaN")
 
 
@@ -378,7 +383,8 @@ def test_good_files_load(good):
     """The corpus's good files are good: each loads (so the refusals above are the damage's doing)."""
     assert load_camera_model(good["camera"]).config["K"] == 8
     assert len(TerrainDataset.load(good["dataset"])) == 20
-    assert load_model(good["terrain_model"]).learned_parameters() == json.loads(good["terrain_model"].read_text())["learned"]
+    learned = json.loads(good["terrain_model"].read_text())["learned"]
+    assert load_model(good["terrain_model"]).learned_parameters() == learned
     assert PatchSets.load(good["patch_sets"]).n_sets == 10
     from learn2drive.parallel.cli import load_centres
     assert load_centres(good["codebook"]).shape == (6, 128)

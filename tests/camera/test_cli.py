@@ -48,5 +48,6 @@ def test_errors_are_one_line(tmp_path, capsys):
     assert "unknown preset" in capsys.readouterr().err
     empty = tmp_path / "empty"
     (empty / "vehicles" / "x").mkdir(parents=True)
-    assert main(["camera", "train", "--train-dir", str(empty), "--k", "8", "--out", str(tmp_path / "m.npz")]) == 2
+    assert main(["camera", "train", "--train-dir", str(empty), "--k", "8",
+                 "--out", str(tmp_path / "m.npz")]) == 2
     assert "no vehicles images" in capsys.readouterr().err

@@ -24,8 +24,8 @@ from sklearn.pipeline import Pipeline
 from sklearn.tree import DecisionTreeClassifier
 
 from learn2drive import savefile
-from learn2drive.camera.classifiers import (AdditiveIntersectionMap, IntersectionSVC, LibsvmCubicSVC, LinearSVM,
-                                            PolynomialSVC)
+from learn2drive.camera.classifiers import (AdditiveIntersectionMap, IntersectionSVC, LibsvmCubicSVC,
+                                            LinearSVM, PolynomialSVC)
 from learn2drive.camera.codebook import Codebook
 from learn2drive.camera.coding import PyramidCoder
 from learn2drive.camera.descriptors import DescriptorExtractor
@@ -60,7 +60,8 @@ def save_model(path, pipeline: Pipeline, config) -> Path:
     blob = skops.io.dumps(pipeline)
     meta = {"config": to_jsonable(dataclasses.asdict(config)), "label": config.label,
             "skops": skops.__version__, "scikit-learn": sklearn.__version__}
-    return savefile.write_npz(path, savefile.CAMERA_MODEL, {"pipeline": np.frombuffer(blob, np.uint8)}, meta=meta)
+    return savefile.write_npz(path, savefile.CAMERA_MODEL, {"pipeline": np.frombuffer(blob, np.uint8)},
+                              meta=meta)
 
 
 def load_model(path) -> SavedModel:
@@ -70,8 +71,9 @@ def load_model(path) -> SavedModel:
     try:
         untrusted = sorted(set(skops.io.get_untrusted_types(data=blob)) - set(TRUSTED))
         if untrusted:
+            more = ", ..." if len(untrusted) > 5 else ""
             raise DataFormatError(path, f"refused: the pipeline names types learn2drive does not load "
-                                        f"({', '.join(untrusted[:5])}{', ...' if len(untrusted) > 5 else ''})")
+                                        f"({', '.join(untrusted[:5])}{more})")
         pipe = skops.io.loads(blob, trusted=TRUSTED)
     except (zipfile.BadZipFile, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError,
             ImportError) as exc:  # what skops raises on a damaged or hand-made schema
@@ -118,9 +120,9 @@ def _check_pipeline(path, pipe) -> None:
         estimators += [mapper, last]
         last_in = n_features * (2 * mapper.sample_steps - 1)
     first = clf.steps[0][1] if type(clf) is Pipeline else clf
-    if getattr(first, "n_features_in_", None) != n_features or getattr(last, "n_features_in_", None) != last_in:
-        _fail(path, f"the classifier takes {getattr(first, 'n_features_in_', None)} values, the coding "
-                    f"gives {n_features}")
+    takes = getattr(first, "n_features_in_", None)
+    if (takes, getattr(last, "n_features_in_", None)) != (n_features, last_in):
+        _fail(path, f"the classifier takes {takes} values, the coding gives {n_features}")
     for est in estimators:
         _check_finite(path, est)
     _check_classifier(path, last, last_in)

@@ -103,8 +103,8 @@ class PatchSets:
         """One ``.npz`` (:data:`learn2drive.savefile.PATCH_SETS`, atomic): the arrays, with the source,
         tracker parameters and statistics in its header."""
         return savefile.write_npz(path, savefile.PATCH_SETS,
-                                  {"patches": self.patches, "set_ids": self.set_ids, "frame_ids": self.frame_ids,
-                                   "xy": self.xy},
+                                  {"patches": self.patches, "set_ids": self.set_ids,
+                                   "frame_ids": self.frame_ids, "xy": self.xy},
                                   meta={"source": self.source, "params": self.params, "stats": self.stats})
 
     @classmethod
@@ -112,21 +112,23 @@ class PatchSets:
         """Read a file written by :meth:`save`; a damaged, foreign or pre-versioning file, or one whose
         arrays disagree, is a :class:`DataFormatError` naming ``path``."""
         arrays, meta = savefile.read_npz(path, savefile.PATCH_SETS, _MEMBERS)
-        n = len(arrays["set_ids"])
-        if not len(arrays["patches"]) == len(arrays["frame_ids"]) == len(arrays["xy"]) == n:
-            raise DataFormatError(path, f"{len(arrays['patches'])} patches, {n} set ids, "
-                                        f"{len(arrays['frame_ids'])} frame ids and {len(arrays['xy'])} positions")
+        counts = [len(arrays[k]) for k in ("patches", "set_ids", "frame_ids", "xy")]
+        if len(set(counts)) > 1:
+            raise DataFormatError(path, "{} patches, {} set ids, {} frame ids and {} positions"
+                                  .format(*counts))
         ids = arrays["set_ids"]
-        if n and (ids.min() < 0 or ids.max() >= 2**31):
+        if len(ids) and (ids.min() < 0 or ids.max() >= 2**31):
             raise DataFormatError(path, "set ids must be in 0 .. 2^31 - 1")
         if not all(isinstance(meta.get(k, {}), dict) for k in ("params", "stats")):
             raise DataFormatError(path, "header 'params' and 'stats' must be JSON objects")
-        return cls(arrays["patches"], ids.astype(np.int32), arrays["frame_ids"].astype(np.int64), arrays["xy"],
-                   source=str(meta.get("source", "")), params=meta.get("params", {}), stats=meta.get("stats", {}))
+        return cls(arrays["patches"], ids.astype(np.int32), arrays["frame_ids"].astype(np.int64),
+                   arrays["xy"], source=str(meta.get("source", "")), params=meta.get("params", {}),
+                   stats=meta.get("stats", {}))
 
 
-_MEMBERS = {"patches": savefile.Member("u", (None, None, None, None)), "set_ids": savefile.Member("iu", (None,)),
-            "frame_ids": savefile.Member("iu", (None,)), "xy": savefile.Member("f", (None, 2))}
+_MEMBERS = {"patches": savefile.Member("u", (None, None, None, None)),
+            "set_ids": savefile.Member("iu", (None,)), "frame_ids": savefile.Member("iu", (None,)),
+            "xy": savefile.Member("f", (None, 2))}
 
 
 def iter_frames(source, *, pattern: str = "*", start: int = 0) -> Iterator[tuple[int, np.ndarray]]:

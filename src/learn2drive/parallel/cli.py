@@ -254,8 +254,9 @@ def load_centres(path) -> np.ndarray:
     from learn2drive import savefile
     from learn2drive.errors import DataFormatError
 
-    arrays, _ = savefile.read_npz(path, savefile.CLUSTER_CENTRES, {
-        "centres": savefile.Member("f", (None, None)), "counts": savefile.Member("iu", (None,), optional=True)})
+    arrays, _ = savefile.read_npz(path, savefile.CLUSTER_CENTRES,
+                                  {"centres": savefile.Member("f", (None, None)),
+                                   "counts": savefile.Member("iu", (None,), optional=True)})
     if not len(arrays["centres"]):
         raise DataFormatError(path, "no centres")
     return arrays["centres"]
@@ -281,7 +282,8 @@ def run_encode(args) -> int:
 
     centres = load_centres(args.codebook)
     if centres.shape[1] != 128:
-        raise DataFormatError(args.codebook, f"centres have {centres.shape[1]} values each; SIFT descriptors, 128")
+        raise DataFormatError(args.codebook,
+                              f"centres have {centres.shape[1]} values each, SIFT descriptors 128")
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
         _say(f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on {client.scheduler.address}")

@@ -338,8 +338,9 @@ def save_model(model: _PairwiseRoughness, path) -> Path:
         fitted = {"theta_": model.theta_.tolist(), "mu_": model.mu_, "objective_": model.objective_,
                   "tp_rate_": model.tp_rate_, "fp_rate_": model.fp_rate_, "history_": model.history_.tolist(),
                   "n_train_events_": model.n_train_events_, "n_train_positives_": model.n_train_positives_}
-    return savefile.write_json(path, savefile.TERRAIN_MODEL, {"class": type(model).__name__, "params": params,
-                                                              "fitted": fitted, "learned": model.learned_parameters()})
+    body = {"class": type(model).__name__, "params": params, "fitted": fitted,
+            "learned": model.learned_parameters()}
+    return savefile.write_json(path, savefile.TERRAIN_MODEL, body)
 
 
 _FITTED = {"theta_": list, "mu_": float, "objective_": float, "tp_rate_": float, "fp_rate_": float,
@@ -366,7 +367,8 @@ def load_model(path) -> _PairwiseRoughness:
     for key in ("a", "increments"):
         if params.get(key) is not None:
             params[key] = tuple(params[key]) if isinstance(params[key], list) else params[key]
-    bad = [k for k, t in _FITTED.items() if k in fitted and not _is(fitted[k], t)] + sorted(set(fitted) - set(_FITTED))
+    bad = [k for k, t in _FITTED.items() if k in fitted and not _is(fitted[k], t)]
+    bad += sorted(set(fitted) - set(_FITTED))
     if "theta_" in fitted and "theta_" not in bad and len(fitted["theta_"]) != len(PARAM_NAMES):
         bad.append("theta_")
     if bad or (fitted and set(fitted) != set(_FITTED)):
@@ -381,8 +383,9 @@ def load_model(path) -> _PairwiseRoughness:
         if isinstance(model, ZDifferenceClassifier) and (
                 model.lasers not in ("all", "closest") or not model.radius > 0
                 or not isinstance(model.closest_laser, (int, type(None)))):
-            raise ParameterError(f"need radius > 0 m, lasers 'all' or 'closest' and closest_laser a laser number "
-                                 f"or null, got {model.radius!r}, {model.lasers!r}, {model.closest_laser!r}")
+            raise ParameterError(f"need radius > 0 m, lasers 'all' or 'closest' and closest_laser a laser "
+                                 f"number or null, got {model.radius!r}, {model.lasers!r}, "
+                                 f"{model.closest_laser!r}")
     except (ParameterError, TypeError, ValueError) as exc:
         raise DataFormatError(path, str(exc)) from None
     for k, v in fitted.items():

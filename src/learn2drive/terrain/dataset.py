@@ -201,5 +201,6 @@ class TerrainDataset:
 
 #: The members of a saved dataset (all finite: a NaN point or label is a damaged file).
 _MEMBERS = {"points": savefile.Member("f", (None, 6)), "offsets": savefile.Member("iu", (None,)),
-            "laser": savefile.Member("iu", (None,)), **{f: savefile.Member("f", (None,)) for f in _EVENT_FIELDS},
+            "laser": savefile.Member("iu", (None,)),
+            **{f: savefile.Member("f", (None,)) for f in _EVENT_FIELDS},
             "position": savefile.Member("f", (None, 2))}

@@ -69,9 +69,9 @@ class Stretch:
         folder = Path(folder)
         road_path = folder / f"{name}-road.npz"
         road, _ = savefile.read_npz(road_path, savefile.TERRAIN_ROAD, _ROAD_MEMBERS)
-        return cls(TerrainDataset.load(folder / f"{name}.npz"),
-                   RoughnessMap(road["position"], road["roughness"], limit=road.get("limit"), source=str(road_path)),
-                   name)
+        road_map = RoughnessMap(road["position"], road["roughness"], limit=road.get("limit"),
+                                source=str(road_path))
+        return cls(TerrainDataset.load(folder / f"{name}.npz"), road_map, name)
 
 
 _ROAD_MEMBERS = {"position": savefile.Member("f", (None,)), "roughness": savefile.Member("f", (None,)),
