@@ -88,7 +88,7 @@ def check_header(path, doc, kind: Kind) -> None:
     if version != kind.version:
         wrote = doc.get("learn2drive")
         by = f", written by learn2drive {wrote}" if isinstance(wrote, str) else ""
-        advice = (f"a newer learn2drive is needed" if version > kind.version else
+        advice = ("a newer learn2drive is needed" if version > kind.version else
                   f"re-create it with `{kind.made_by}`")
         raise DataFormatError(path, f"{kind.what} format_version {version}{by}; this learn2drive "
                                     f"({__version__}) reads format_version {kind.version}: {advice}")

@@ -6,7 +6,9 @@ the student's configuration, its member ``pipeline`` the fitted scikit-learn Pip
 trusts by default (scikit-learn estimators, NumPy, SciPy, builtins) and this project's own classes in
 :data:`TRUSTED`; a file naming any other type is refused before any module is imported or any object is
 built. The loaded pipeline is then checked (step types, shapes, finite parameters, tree and support
-vector indices in range), so a crafted file cannot make prediction read outside its arrays.
+vector indices in range), so a crafted file cannot make prediction read outside its arrays. Models
+written before format versions were pickles: they are refused unopened (re-create them with
+``camera train``).
 """
 
 from __future__ import annotations
@@ -115,8 +117,10 @@ def _check_pipeline(path, pipe) -> None:
         if [type(s) for _, s in clf.steps] != [AdditiveIntersectionMap, LinearSVM]:
             _fail(path, "the classifier pipeline is not the intersection map and a linear SVM")
         mapper, last = clf.steps[0][1], clf.steps[1][1]
-        if not isinstance(mapper.sample_steps, int) or not 1 <= mapper.sample_steps <= 16:
-            _fail(path, f"the intersection map's sample_steps {mapper.sample_steps!r} is not 1..16")
+        if not isinstance(mapper.sample_steps, int) or not 1 <= mapper.sample_steps <= 16 \
+                or not isinstance(mapper.sample_interval, (int, float)) or not mapper.sample_interval > 0:
+            _fail(path, f"the intersection map's sample_steps {mapper.sample_steps!r} is not 1..16 or its "
+                        f"sample_interval {mapper.sample_interval!r} not positive")
         estimators += [mapper, last]
         last_in = n_features * (2 * mapper.sample_steps - 1)
     first = clf.steps[0][1] if type(clf) is Pipeline else clf
@@ -146,6 +150,11 @@ def _check_classifier(path, clf, n_features: int) -> None:
     """Shapes and indices that prediction follows without checking them itself."""
     if len(getattr(clf, "classes_", ())) != 2:
         _fail(path, "the classifier does not have two classes")
+    if isinstance(clf, (IntersectionSVC, PolynomialSVC)):
+        try:
+            clf._check_params()
+        except (ParameterError, TypeError, ValueError) as exc:
+            _fail(path, f"the SVM's parameters are invalid ({exc})")
     if type(clf) in (IntersectionSVC, PolynomialSVC):
         sv, coef = getattr(clf, "support_vectors_", None), getattr(clf, "dual_coef_", None)
         if not isinstance(sv, np.ndarray) or not isinstance(coef, np.ndarray) or sv.ndim != 2 \
