@@ -390,3 +390,20 @@ def test_good_files_load(good):
     assert load_centres(good["codebook"]).shape == (6, 128)
     out = run(["terrain", "score", good["terrain_model"], good["dataset"], "--threshold", "0.0228"])
     assert out.code == 0 and out.escaped is None, out.describe()
+
+
+@pytest.mark.slow  # simulates and labels 0.05 miles
+def test_terrain_experiment_labels_again_over_a_stretch_it_cannot_reuse(tmp_path, capsys):
+    """A cached stretch in the experiment's folder that is damaged (or from before format versions) is
+    said and made again, not taken as done and not a failure."""
+    import argparse
+
+    from learn2drive.terrain.cli import _stretch
+
+    name = "desert-0.05mi-seed3"
+    (tmp_path / f"{name}.npz").write_bytes(b"")
+    (tmp_path / f"{name}-road.npz").write_bytes(garbage(100))
+    args = argparse.Namespace(radius=0.3, lasers=2, laser_resolution=1.0, event_length=1.5)
+    stretch = _stretch("desert:0.05:3", args, tmp_path)
+    assert "not reusing" in capsys.readouterr().err
+    assert len(TerrainDataset.load(tmp_path / f"{name}.npz")) == len(stretch.dataset) > 0
