@@ -50,8 +50,10 @@ TERRAIN_ROAD = Kind("learn2drive.terrain-road", 1, "terrain road map", "learn2dr
 PATCH_SETS = Kind("learn2drive.patch-sets", 1, "patch-set file", "learn2drive features extract")
 CLUSTER_CENTRES = Kind("learn2drive.cluster-centres", 1, "codebook (cluster centres)",
                        "learn2drive cluster codebook")
+DESCRIPTOR_SHARD = Kind("learn2drive.descriptor-shard", 1, "descriptor shard",
+                        "learn2drive cluster descriptors")
 KINDS = {k.name: k for k in (CAMERA_MODEL, TERRAIN_MODEL, TERRAIN_DATASET, TERRAIN_ROAD, PATCH_SETS,
-                             CLUSTER_CENTRES)}
+                             CLUSTER_CENTRES, DESCRIPTOR_SHARD)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,7 +180,46 @@ def _not_an_archive(path, start: bytes, kind: Kind) -> DataFormatError:
 
 
 def read_npz(path, kind: Kind, members: dict[str, Member]) -> tuple[dict[str, np.ndarray], dict]:
-    """The arrays of a ``.npz`` of ``kind`` and its header's ``meta``, every member checked."""
+    """The arrays of a ``.npz`` of ``kind`` and its header's ``meta``: the header is checked first,
+    then every member (present, dtype, shape, finite)."""
+    found, meta = _read(path, kind, members)
+    missing = [k for k, m in members.items() if k not in found and not m.optional]
+    if missing:
+        raise DataFormatError(path, f"{kind.what} without member(s) {', '.join(missing)}")
+    for name, value in found.items():
+        _check_member(path, name, value, members[name])
+    return found, meta
+
+
+def check_npz(path, kind: Kind, members: dict[str, Member]) -> dict:
+    """A ``.npz`` of ``kind`` checked without loading its arrays: the header, each member's presence,
+    dtype and shape from its ``.npy`` header, and every member's checksum (streamed; the values'
+    finiteness is checked when :func:`read_npz` reads them). For refusing a file before work starts
+    that others read later, such as a cluster's workers; returns the header's meta."""
+    meta = _read(path, kind, {})[1]
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = {n.removesuffix(".npy"): n for n in zf.namelist()}
+            bad = zf.testzip()
+            if bad is not None:
+                raise DataFormatError(path, f"damaged or truncated archive (bad checksum of {bad})")
+            missing = [k for k, m in members.items() if k not in names and not m.optional]
+            if missing:
+                raise DataFormatError(path, f"{kind.what} without member(s) {', '.join(missing)}")
+            for name, spec in members.items():
+                if name in names:
+                    with zf.open(names[name]) as fh:
+                        version = np.lib.format.read_magic(fh)
+                        read = (np.lib.format.read_array_header_1_0 if version == (1, 0) else
+                                np.lib.format.read_array_header_2_0)
+                        shape, _, dtype = read(fh)
+                    _check_layout(path, name, dtype, shape, spec)
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError) as exc:
+        raise DataFormatError(path, f"member not a readable .npy array ({exc})") from None
+    return meta
+
+
+def _read(path, kind: Kind, members) -> tuple[dict, dict]:
     path = Path(path)
     with open(path, "rb") as fh:
         start = fh.read(8)
@@ -186,22 +227,16 @@ def read_npz(path, kind: Kind, members: dict[str, Member]) -> tuple[dict[str, np
         raise DataFormatError(path, "empty file (0 bytes)")
     if not start.startswith((b"PK\x03\x04", b"PK\x05\x06")):
         raise _not_an_archive(path, start, kind)
-    wanted = {HEADER, *members}
     try:
         with np.load(path, allow_pickle=False) as z:
-            found = {k: z[k] for k in z.files if k in wanted}
+            doc = _header_doc(path, z[HEADER]) if HEADER in z.files else None
+            check_header(path, doc, kind)
+            found = {k: z[k] for k in z.files if k in members}
     except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
         raise DataFormatError(path, f"damaged or truncated archive ({exc})") from None
     except ValueError as exc:  # among them an object array, which only pickle could read
         raise DataFormatError(path, f"not a {kind.what}: a member is not a plain .npy array ({exc})"
                               ) from None
-    doc = _header_doc(path, found.pop(HEADER)) if HEADER in found else None
-    check_header(path, doc, kind)
-    missing = [k for k, m in members.items() if k not in found and not m.optional]
-    if missing:
-        raise DataFormatError(path, f"{kind.what} without member(s) {', '.join(missing)}")
-    for name, value in found.items():
-        _check_member(path, name, value, members[name])
     meta = doc.get("meta", {})
     if not isinstance(meta, dict):
         raise DataFormatError(path, f"header 'meta' must be a JSON object, got {type(meta).__name__}")
@@ -226,17 +261,21 @@ def _header_doc(path, raw) -> dict:
 def _check_member(path, name: str, value, spec: Member) -> None:
     if not isinstance(value, np.ndarray):
         raise DataFormatError(path, f"member {name!r} is not a .npy array")
-    if value.dtype.kind not in spec.kinds or value.dtype.fields is not None:
-        raise DataFormatError(path, f"member {name!r} has dtype {value.dtype}, expected "
-                                    f"{' or '.join(_KIND_NAMES[k] for k in spec.kinds)}")
-    if value.ndim != len(spec.shape) or any(w not in (None, n) for w, n in zip(spec.shape, value.shape)):
-        want = ", ".join("N" if w is None else str(w) for w in spec.shape)
-        want += "," if len(spec.shape) == 1 else ""
-        raise DataFormatError(path, f"member {name!r} has shape {value.shape}, expected ({want})")
+    _check_layout(path, name, value.dtype, value.shape, spec)
     if spec.finite and value.dtype.kind in "fc" and not np.isfinite(value).all():
         first = np.unravel_index(int(np.flatnonzero(~np.isfinite(value))[0]), value.shape)
         raise DataFormatError(path, f"member {name!r} holds NaN / inf",
                               where=f"{name}{[int(i) for i in first]}")
+
+
+def _check_layout(path, name: str, dtype, shape, spec: Member) -> None:
+    if dtype.kind not in spec.kinds or dtype.fields is not None:
+        raise DataFormatError(path, f"member {name!r} has dtype {dtype}, expected "
+                                    f"{' or '.join(_KIND_NAMES[k] for k in spec.kinds)}")
+    if len(shape) != len(spec.shape) or any(w not in (None, n) for w, n in zip(spec.shape, shape)):
+        want = ", ".join("N" if w is None else str(w) for w in spec.shape)
+        want += "," if len(spec.shape) == 1 else ""
+        raise DataFormatError(path, f"member {name!r} has shape {shape}, expected ({want})")
 
 
 _KIND_NAMES = {"f": "float", "i": "signed integer", "u": "unsigned integer", "b": "bool", "c": "complex",

@@ -1,11 +1,11 @@
 """Saved models, datasets and codebooks: nothing in them runs, damaged or foreign files are refused.
 
 Every consumer of a file learn2drive writes (``camera predict``, ``terrain fit``, ``terrain score``,
-``features search``, ``cluster encode``) is given a good file's damaged variants (zero-length, cut at
-several offsets, random bytes, a byte flipped inside, a file of another kind, a future format_version,
-a file from before format versions) and must refuse each with exit 2 and one line naming the file. A
-crafted model that would create a marker file when unpickled or built is refused and the marker never
-appears. Everything is made here in tmp_path; no data is shipped.
+``features search``, ``cluster encode``, ``cluster codebook``) is given a good file's damaged variants
+(zero-length, cut at several offsets, random bytes, a byte flipped inside, a file of another kind, a
+future format_version, a file from before format versions) and must refuse each with exit 2 and one
+line naming the file. A crafted model that would create a marker file when unpickled or built is
+refused and the marker never appears. Everything is made here in tmp_path; no data is shipped.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from learn2drive.camera.modelfile import load_model as load_camera_model
 from learn2drive.camera.modelfile import save_model as save_camera_model
 from learn2drive.errors import DataFormatError
 from learn2drive.features.patchsets import PatchSets
+from learn2drive.parallel import jobs
 from learn2drive.terrain.classifier import RoughnessClassifier, load_model, save_model
 from learn2drive.terrain.dataset import TerrainDataset
 from tests.badinput.harness import assert_refused, garbage, run, truncations
@@ -59,6 +60,18 @@ class _OpensOnBuild:
     def __setstate__(self, state):
         open(state["marker"], "w").close()
         self.marker = state["marker"]
+
+
+@pytest.fixture(autouse=True)
+def no_cluster(monkeypatch):
+    """No case here may get as far as starting a Dask cluster: a bad file is refused before (a worker
+    would log the error with a traceback of its own)."""
+    from learn2drive.parallel import cli as parallel_cli
+
+    def refuse(args):
+        raise AssertionError("a cluster was started for a file that should have been refused")
+
+    monkeypatch.setattr(parallel_cli, "client_from_args", refuse)
 
 
 # ---- good files of every kind, and ways to damage them -------------------------------------------
@@ -104,6 +117,9 @@ def good(tmp_path_factory):
     files["patch_sets"] = sets.save(root / "patch-sets.npz")
     files["codebook"] = savefile.write_npz(root / "codebook.npz", savefile.CLUSTER_CENTRES,
                                            {"centres": rng.random((6, 128)).astype(np.float32)})
+    files["descriptor_shard"] = root / "images-000000.npz"
+    shard = pipe.named_steps["descriptors"].transform(_crops()[0][:4])
+    jobs.FEATURES_NPZ.write(shard, files["descriptor_shard"])
     return files
 
 
@@ -265,10 +281,12 @@ def _consumers(good, key, bad):
         "terrain_model": [["terrain", "score", bad, g["dataset"]]],
         "patch_sets": [["features", "search", bad, "--feature", "hog", "--jobs", "1"]],
         "codebook": [["cluster", "encode", g["image"], "--codebook", bad, "--out", out]],
+        "descriptor_shard": [["cluster", "codebook", bad, "--k", "2", "--out", out]],
     }[key]
 
 
-@pytest.mark.parametrize("key", ["camera", "dataset", "terrain_model", "patch_sets", "codebook"])
+@pytest.mark.parametrize("key", ["camera", "dataset", "terrain_model", "patch_sets", "codebook",
+                                 "descriptor_shard"])
 def test_damaged_and_foreign_files_are_refused_in_one_line(key, good, tmp_path):
     variants = _variants(good, key, tmp_path)
     assert len(variants) >= 12
@@ -280,10 +298,11 @@ def test_damaged_and_foreign_files_are_refused_in_one_line(key, good, tmp_path):
             assert not Path(str(bad) + ".out").exists(), case
 
 
-@pytest.mark.parametrize("key", ["camera", "dataset", "patch_sets", "codebook"])
+@pytest.mark.parametrize("key", ["camera", "dataset", "patch_sets", "codebook", "descriptor_shard"])
 def test_future_unversioned_and_incomplete_archives_are_refused(key, good, tmp_path):
     src = good[key]
-    member = {"camera": "pipeline", "dataset": "offsets", "patch_sets": "xy", "codebook": "centres"}[key]
+    member = {"camera": "pipeline", "dataset": "offsets", "patch_sets": "xy", "codebook": "centres",
+              "descriptor_shard": "descriptors"}[key]
     future = _rewrite_npz(src, tmp_path / "future.npz", header=_future)
     line = assert_refused(run(_consumers(good, key, future)[0]), future, says="format_version 2")
     assert "reads format_version 1" in line and "9.0" in line

@@ -263,9 +263,12 @@ def load_centres(path) -> np.ndarray:
 
 
 def run_codebook(args) -> int:
+    from learn2drive import savefile
     from learn2drive.parallel import jobs
 
     files = _shard_files(args.shards)
+    for f in files:  # a foreign or damaged shard is refused here, not in a worker
+        savefile.check_npz(f, savefile.DESCRIPTOR_SHARD, jobs.FEATURE_MEMBERS)
     with client_from_args(args) as client:
         _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
         book = jobs.fit_codebook(files, args.k, client, seed=args.seed, max_iter=args.max_iter)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from dask.base import tokenize
 
+from learn2drive import savefile
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.parallel.kmeans import DistributedKMeans
 from learn2drive.parallel.shards import Codec, map_shard_batches, map_shards
@@ -291,21 +292,30 @@ def image_shards(paths, size: int, *, prefix: str = "images") -> list[tuple[str,
     return [(f"{prefix}-{s:06d}", paths[s:s + int(size)]) for s in range(0, len(paths), int(size))]
 
 
+#: The members of a descriptor shard (its descriptor kind, SIFT or RootSIFT, is in the header).
+FEATURE_MEMBERS = {"descriptors": savefile.Member("u", (None, 128)), "xy": savefile.Member("f", (None, 2)),
+                   "scale": savefile.Member("f", (None,)), "offsets": savefile.Member("iu", (None,))}
+
+
 def _write_features(feats, path: Path) -> None:
-    with open(path, "wb") as fh:
-        np.savez(fh, descriptors=feats.descriptors, xy=feats.xy, scale=feats.scale, offsets=feats.offsets,
-                 kind=np.array(feats.kind))
+    savefile.write_npz(path, savefile.DESCRIPTOR_SHARD, {"descriptors": feats.descriptors, "xy": feats.xy,
+                                                         "scale": feats.scale, "offsets": feats.offsets},
+                       meta={"kind": feats.kind})
 
 
 def read_features(path):
-    """A :class:`~learn2drive.camera.descriptors.FeatureSet` written by :func:`extract_descriptors`."""
-    from learn2drive.camera.descriptors import FeatureSet
+    """A :class:`~learn2drive.camera.descriptors.FeatureSet` written by :func:`extract_descriptors`
+    (a versioned learn2drive ``.npz``: :data:`learn2drive.savefile.DESCRIPTOR_SHARD`)."""
+    from learn2drive.camera.descriptors import DESCRIPTORS, FeatureSet
 
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return FeatureSet(z["descriptors"], z["xy"], z["scale"], z["offsets"], str(z["kind"]))
-    except (OSError, KeyError, ValueError) as exc:
-        raise DataFormatError(path, f"not a descriptor shard: {exc}") from exc
+    z, meta = savefile.read_npz(path, savefile.DESCRIPTOR_SHARD, FEATURE_MEMBERS)
+    n, offsets = len(z["descriptors"]), z["offsets"]
+    if not (len(z["xy"]) == len(z["scale"]) == n and len(offsets) and offsets[0] == 0 and offsets[-1] == n
+            and (np.diff(offsets.astype(np.int64)) >= 0).all()) or meta.get("kind") not in DESCRIPTORS:
+        raise DataFormatError(path, f"descriptor shard arrays disagree ({n} descriptors, {len(z['xy'])} "
+                                    f"positions, offsets up to {offsets[-1] if len(offsets) else None}) "
+                                    f"or its kind {meta.get('kind')!r} is not one of {DESCRIPTORS}")
+    return FeatureSet(z["descriptors"], z["xy"], z["scale"], offsets.astype(np.int64), meta["kind"])
 
 
 #: A :class:`~learn2drive.camera.descriptors.FeatureSet` as ``.npz``.
