@@ -6,3 +6,7 @@ thesis live in their own subpackages as they land (``shock``/``speed``, ``terrai
 """
 
 __version__ = "0.1.0"
+
+from learn2drive import numba_cache as _numba_cache  # noqa: E402  (before any module imports numba)
+
+_numba_cache.configure()

@@ -51,13 +51,13 @@ import json
 import os
 import re
 import shutil
-import tempfile
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from learn2drive import outputs
 from learn2drive.errors import MissingStreamError, ParameterError
 from learn2drive.io.drive import Drive, PointCloud, TimeSeries
 from learn2drive.io.ros import (
@@ -371,16 +371,13 @@ def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, over
     ``progress(written, total)`` after each message, or ``True`` for a tqdm bar. Frames are loaded
     one at a time, in time order across streams, so a long drive never has to fit in memory.
     """
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-
     if not isinstance(drive, Drive):
         raise ParameterError(f"write_mcap takes a Drive, not {type(drive).__name__}")
     path = Path(path)
     topic_of = _topics_of(drive, topics)
     for name, s in drive.streams.items():
         _check_times(name, s.t)
-    if path.exists() and not overwrite:
-        raise ParameterError(f"{path} exists; pass overwrite=True to replace it")
+    check_target(path, overwrite=overwrite, flag="overwrite=True")
 
     msgs = _Messages()
     plans = [_plan_stream(msgs, name, s, topic_of[name]) for name, s in drive.streams.items()]
@@ -395,47 +392,113 @@ def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, over
                                              for p in plans)
     report = _progress(progress, total)
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    bag = tmp / (path.stem or "drive")
-    try:
-        writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
-        if compress:
-            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        with writer:
-            conn = {}
-            for topic, msgtype in [(DESCRIPTOR_TOPIC, "std_msgs/msg/String"),
-                                   *([(TF_STATIC, "tf2_msgs/msg/TFMessage")] if drive.transforms else []),
-                                   *[(p["desc"]["topic"], p["desc"]["msgtype"]) for p in plans],
-                                   *[(p["desc"]["exact_topic"], "std_msgs/msg/String") for p in plans
-                                     if p["desc"]["exact_topic"]],
-                                   *[(p["desc"]["time_topic"], MULTIARRAY) for p in plans if p["desc"]["time_topic"]]]:
-                conn[topic] = writer.add_connection(topic, msgtype, typestore=msgs.store)
-            ns0 = sec0 * 1_000_000_000 + nsec0
-            done = 0
-            writer.write(conn[DESCRIPTOR_TOPIC], ns0, msgs.serialize(msgs.string(json.dumps(desc)),
-                                                                     "std_msgs/msg/String"))
-            if drive.transforms:
-                writer.write(conn[TF_STATIC], ns0, msgs.serialize(msgs.tf_static(drive, msgs.header(sec0, nsec0, "")),
-                                                                  "tf2_msgs/msg/TFMessage"))
-            done = 1 + bool(drive.transforms)
-            report(done)
-            gens = [_stream_messages(k, p) for k, p in enumerate(plans)]
-            for ns, _, topic, msgtype, msg in heapq.merge(*gens, key=lambda x: (x[0], x[1])):
-                writer.write(conn[topic], ns, msgs.serialize(msg, msgtype))
-                done += 1
-                report(done)
-        produced = bag / f"{bag.name}.mcap"
-        if path.exists():
+    folder = path.suffix != ".mcap"
+    with outputs.atomic_path(path, directory=folder) as tmp:
+        # rosbags names the storage file and its metadata after the bag folder, so the bag is built
+        # under its final name inside a work folder that the next write of ``path`` removes if this
+        # process dies (the temporaries' own names would make every run's bytes differ)
+        work = outputs.temporary_name(path)
+        bag = work / (path.stem or "drive")
+        try:
+            work.mkdir()
+            _write_bag(bag, drive, msgs, plans, desc, compress, sec0, nsec0, report)
+            os.replace(bag if folder else bag / f"{bag.name}.mcap", tmp)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+            report(None)
+        check_target(path, overwrite=overwrite, flag="overwrite=True")  # still ours to replace
+        if path.exists() and path.is_dir() != folder:  # a bag of the other kind
             shutil.rmtree(path) if path.is_dir() else path.unlink()
-        if path.suffix == ".mcap":
-            os.replace(produced, path)
-        else:
-            os.replace(bag, path)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-        report(None)
     return path
+
+
+#: The first bytes of the files ``overwrite`` may replace: MCAP, and ROS 1 bags.
+_MAGIC = (b"\x89MCAP0\r\n", b"#ROSBAG V2.0\n")
+
+
+def _bag_folder_files(path: Path) -> set[str] | None:
+    """The storage files a rosbag2 folder's ``metadata.yaml`` lists, or None when it is not one."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+
+    try:
+        info = YAML(typ="safe").load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        files = info["rosbag2_bagfile_information"]["relative_file_paths"]
+    except (YAMLError, KeyError, TypeError, OSError, UnicodeDecodeError):
+        return None
+    return {str(f) for f in files} if isinstance(files, list) else None
+
+
+def replaceable(path: Path) -> bool:
+    """Whether ``overwrite`` may remove ``path``: nothing there, an MCAP or ROS bag file, an empty
+    folder, or a rosbag2 folder holding its ``metadata.yaml`` and the ``.db3`` / ``.mcap`` files it
+    lists, nothing else -- never a folder with anything else in it, nor a symbolic link."""
+    path = Path(path)
+    if path.is_symlink() or not path.exists():
+        return not path.is_symlink()
+    if path.is_file():
+        with path.open("rb") as fh:
+            head = fh.read(16)
+        return head.startswith(_MAGIC)
+    if not path.is_dir():
+        return False
+    entries = {e.name: e for e in path.iterdir()}
+    if not entries:
+        return True
+    listed = _bag_folder_files(path) if "metadata.yaml" in entries else None
+    if listed is None:
+        return False
+    storage = set(entries) - {"metadata.yaml"}
+    return storage <= listed and all(entries[n].is_file() and not entries[n].is_symlink()
+                                     and n.endswith((".db3", ".mcap")) for n in storage)
+
+
+def check_target(path: Path, *, overwrite: bool, flag: str = "--overwrite") -> None:
+    """Refuse an existing ``path`` unless ``overwrite`` and :func:`replaceable` (``flag`` names the
+    option in the message)."""
+    path = Path(path)
+    if not (path.exists() or path.is_symlink()):
+        return
+    if not overwrite:
+        raise ParameterError(f"{path} exists; pass {flag} to replace it")
+    if not replaceable(path):
+        what = ("a symbolic link" if path.is_symlink() else
+                "a folder that is not a rosbag2 bag (metadata.yaml and the .db3 / .mcap files it lists, "
+                "nothing else)" if path.is_dir() else "not an MCAP or bag file")
+        raise ParameterError(f"{path} is {what}; {flag} replaces only a drive learn2drive wrote: "
+                             "remove it yourself or choose another path")
+
+
+def _write_bag(bag: Path, drive: Drive, msgs: _Messages, plans: list[dict], desc: dict, compress: bool,
+               sec0: int, nsec0: int, report) -> None:
+    """The rosbag2 folder ``bag`` (metadata.yaml + ``<name>.mcap``) with every message of ``drive``."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    if compress:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with writer:
+        conn = {}
+        for topic, msgtype in [(DESCRIPTOR_TOPIC, "std_msgs/msg/String"),
+                               *([(TF_STATIC, "tf2_msgs/msg/TFMessage")] if drive.transforms else []),
+                               *[(p["desc"]["topic"], p["desc"]["msgtype"]) for p in plans],
+                               *[(p["desc"]["exact_topic"], "std_msgs/msg/String") for p in plans
+                                 if p["desc"]["exact_topic"]],
+                               *[(p["desc"]["time_topic"], MULTIARRAY) for p in plans if p["desc"]["time_topic"]]]:
+            conn[topic] = writer.add_connection(topic, msgtype, typestore=msgs.store)
+        ns0 = sec0 * 1_000_000_000 + nsec0
+        writer.write(conn[DESCRIPTOR_TOPIC], ns0, msgs.serialize(msgs.string(json.dumps(desc)),
+                                                                 "std_msgs/msg/String"))
+        if drive.transforms:
+            writer.write(conn[TF_STATIC], ns0, msgs.serialize(msgs.tf_static(drive, msgs.header(sec0, nsec0, "")),
+                                                              "tf2_msgs/msg/TFMessage"))
+        done = 1 + bool(drive.transforms)
+        report(done)
+        gens = [_stream_messages(k, p) for k, p in enumerate(plans)]
+        for ns, _, topic, msgtype, msg in heapq.merge(*gens, key=lambda x: (x[0], x[1])):
+            writer.write(conn[topic], ns, msgs.serialize(msg, msgtype))
+            done += 1
+            report(done)
 
 
 def _progress(progress, total: int) -> Callable[[int | None], None]:

@@ -6,7 +6,6 @@ import sys
 import time
 from pathlib import Path
 
-from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MILE
 
 
@@ -34,12 +33,11 @@ def register(sub) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from learn2drive.io.mcap_writer import write_mcap
+    from learn2drive.io.mcap_writer import check_target, write_mcap
     from learn2drive.sim.sensors import laser_set
     from learn2drive.sim.simulate import simulate
 
-    if args.out.exists() and not args.overwrite:
-        raise ParameterError(f"{args.out} exists; pass --overwrite to replace it")
+    check_target(args.out, overwrite=args.overwrite)  # before minutes of simulation, not after
     bars = []  # made on the first report, so that a parameter error prints no bar
 
     def progress(fraction: float, stage: str) -> None:
