@@ -64,16 +64,19 @@ def _fsync_file(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(target: Path | str, *, directory: bool = False) -> Iterator[Path]:
+def atomic_path(target: Path | str, *, directory: bool = False, clean: bool = True) -> Iterator[Path]:
     """Yield a temporary path to write; on success it replaces ``target``, on error it is removed.
 
     ``directory=True`` is for outputs that are folders (a rosbag2 bag): the temporary is a folder
     path not yet created, and it replaces ``target`` only if ``target`` does not exist by then
-    (callers decide beforehand whether an existing target may be removed).
+    (callers decide beforehand whether an existing target may be removed). ``clean=False`` skips the
+    look for dead processes' temporaries of ``target`` (a listing of its folder), for writers of many
+    files into one folder that call :func:`remove_stale_temporaries` for the folder once.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(target.parent, target.name)
+    if clean:
+        remove_stale_temporaries(target.parent, target.name)
     tmp = temporary_name(target)
     try:
         yield tmp
@@ -97,8 +100,8 @@ def atomic_path(target: Path | str, *, directory: bool = False) -> Iterator[Path
         raise
 
 
-def write_bytes(path: Path | str, data: bytes) -> Path:
-    with atomic_path(path) as tmp:
+def write_bytes(path: Path | str, data: bytes, *, clean: bool = True) -> Path:
+    with atomic_path(path, clean=clean) as tmp:
         tmp.write_bytes(data)
     return Path(path)
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import pickle
 import sys
 import time
@@ -11,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2drive import outputs
 from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.jsonable import to_jsonable
 
 
 def _progress(what: str):
@@ -113,8 +114,7 @@ def run_teach(args) -> int:
                        "best_iou_per_labelled_car": [max((box_iou(c, b) for c in cars), default=0.0) for b in labelled]})
         progress(i + 1, len(frames))
     counts = write_windows(WindowSet.concatenate(sets), out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "teacher.json").write_text(json.dumps({"frames": report, "windows": counts}, indent=2))
+    outputs.write_json(out / "teacher.json", to_jsonable({"frames": report, "windows": counts}))
     for r in report:
         ious = ", ".join(f"{v:.2f}" for v in r["best_iou_per_labelled_car"]) or "-"
         print(f"{r['frame']}: {r['clusters']} clusters, {len(r['cars'])} car boxes; labelled cars' best IoU: {ious}")
@@ -134,9 +134,9 @@ def run_table(args) -> int:
     result = table_5_1(train_dir, test_dir, [PRESETS[n] for n in names], progress=_progress("table rows"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table_5_1.json").write_text(json.dumps(result.as_dict(), indent=2, default=str))
+    outputs.write_json(out / "table_5_1.json", to_jsonable(result.as_dict()), default=str)
     md = table_markdown(result)
-    (out / "table_5_1.md").write_text(md + "\n")
+    outputs.write_text(out / "table_5_1.md", md + "\n")
     print(md)
     return 0
 
@@ -156,22 +156,22 @@ def run_figures(args) -> int:
     done = []
     if "5.7" in which:
         curves = [ex.learning_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.7"))]
-        figs.fig_5_7(curves).savefig(out / "fig_5_7.png", dpi=120)
-        (out / "fig_5_7.json").write_text(json.dumps([c.as_dict() for c in curves], indent=2, default=str))
+        outputs.save_figure(figs.fig_5_7(curves), out / "fig_5_7.png", dpi=120)
+        outputs.write_json(out / "fig_5_7.json", to_jsonable([c.as_dict() for c in curves]), default=str)
         done.append("5.7")
     if "5.8" in which:
         curve = ex.segment_size_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.8"))
-        figs.fig_5_8(curve).savefig(out / "fig_5_8.png", dpi=120)
-        (out / "fig_5_8.json").write_text(json.dumps(curve.as_dict(), indent=2, default=str))
+        outputs.save_figure(figs.fig_5_8(curve), out / "fig_5_8.png", dpi=120)
+        outputs.write_json(out / "fig_5_8.json", to_jsonable(curve.as_dict()), default=str)
         done.append("5.8")
     if "5.9" in which:
         curve = ex.label_noise_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.9"))
-        figs.fig_5_9(curve).savefig(out / "fig_5_9.png", dpi=120)
-        (out / "fig_5_9.json").write_text(json.dumps(curve.as_dict(), indent=2, default=str))
+        outputs.save_figure(figs.fig_5_9(curve), out / "fig_5_9.png", dpi=120)
+        outputs.write_json(out / "fig_5_9.json", to_jsonable(curve.as_dict()), default=str)
         done.append("5.9")
     if "5.4" in which:
         patches = ex.codebook_patches(train_dir, dataclasses.replace(cfg, K=min(cfg.K, 400)))
-        figs.fig_5_4(patches).savefig(out / "fig_5_4.png", dpi=150)
+        outputs.save_figure(figs.fig_5_4(patches), out / "fig_5_4.png", dpi=150)
         done.append("5.4")
     print(f"figures {', '.join(done)} -> {out}")
     return 0

@@ -12,11 +12,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from learn2drive import outputs
 from learn2drive.cache import cache_dir as part_cache_dir
 from learn2drive.camera.descriptors import DescriptorExtractor, FeatureSet
 from learn2drive.errors import DataFormatError, ParameterError
@@ -99,8 +100,11 @@ def extract_cached(paths, extractor: DescriptorExtractor, *, cache: Path | None 
     cache = cache_dir() if cache is None else Path(cache)
     file = cache / f"desc-{_key(paths, extractor)}.npz"
     if use_cache and file.is_file():
-        with np.load(file) as z:
-            return FeatureSet(z["descriptors"], z["xy"], z["scale"], z["offsets"], extractor.descriptor)
+        try:
+            with np.load(file, allow_pickle=False) as z:
+                return FeatureSet(z["descriptors"], z["xy"], z["scale"], z["offsets"], extractor.descriptor)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            pass  # a damaged entry (say, from before cache writes were atomic) is computed again
     step = 500
     blocks = [paths[s:s + step] for s in range(0, len(paths), step)]
     if n_jobs == 1:
@@ -115,8 +119,5 @@ def extract_cached(paths, extractor: DescriptorExtractor, *, cache: Path | None 
     feats = FeatureSet.concatenate(parts)
     if not use_cache:
         return feats
-    cache.mkdir(parents=True, exist_ok=True)
-    tmp = file.with_suffix(".tmp.npz")
-    np.savez(tmp, descriptors=feats.descriptors, xy=feats.xy, scale=feats.scale, offsets=feats.offsets)
-    os.replace(tmp, file)
+    outputs.savez(file, descriptors=feats.descriptors, xy=feats.xy, scale=feats.scale, offsets=feats.offsets)
     return feats

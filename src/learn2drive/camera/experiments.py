@@ -13,13 +13,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 from sklearn.pipeline import Pipeline
 
+from learn2drive import outputs
 from learn2drive.camera.classifiers import CLASSIFIERS, make_classifier
 from learn2drive.camera.codebook import THESIS_K, Codebook
 from learn2drive.camera.coding import CODINGS, PyramidCoder
@@ -196,12 +196,12 @@ def _array_cache(tag: dict, compute):
     key = hashlib.sha256(json.dumps(tag, sort_keys=True, default=str).encode()).hexdigest()[:24]
     file = cache_dir() / f"enc-{key}.npy"
     if file.is_file():
-        return np.load(file)
+        try:
+            return np.load(file, allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            pass  # a damaged entry (say, from before cache writes were atomic) is computed again
     arr = compute()
-    file.parent.mkdir(parents=True, exist_ok=True)
-    tmp = file.with_suffix(".tmp.npy")
-    np.save(tmp, arr)
-    os.replace(tmp, file)
+    outputs.save_array(file, arr)
     return arr
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from learn2drive import outputs
 from learn2drive.camera.descriptors import FeatureSet
 from learn2drive.errors import DataFormatError, ParameterError
 
@@ -116,12 +117,16 @@ def write_windows(windows: WindowSet, folder, *, name: str = "laser") -> dict[st
     (the layout :func:`learn2drive.camera.dataset.load_crops` reads). Returns counts per class."""
     folder = Path(folder)
     counts = {"vehicles": 0, "non-vehicles": 0}
+    for cls in counts:  # once a folder, not once a window
+        outputs.remove_stale_temporaries(folder / cls / name)
     for i, (c, lab, src) in enumerate(zip(windows.crops, windows.labels, windows.source)):
         cls = "vehicles" if lab == 1 else "non-vehicles"
         d = folder / cls / name
-        d.mkdir(parents=True, exist_ok=True)
         img = cv2.cvtColor(c, cv2.COLOR_RGB2BGR) if c.ndim == 3 else c
-        if not cv2.imwrite(str(d / f"{Path(src).stem}_{i:05d}.png"), img):
-            raise DataFormatError(d, "could not write a window image (disk full or not writable?)")
+        target = d / f"{Path(src).stem}_{i:05d}.png"
+        ok, png = cv2.imencode(".png", img)
+        if not ok:
+            raise DataFormatError(target, f"could not encode a window image of shape {img.shape} as PNG")
+        outputs.write_bytes(target, png.tobytes(), clean=False)
         counts[cls] += 1
     return counts

@@ -7,7 +7,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from learn2drive import outputs
 from learn2drive.errors import ParameterError
+from learn2drive.jsonable import to_jsonable
 
 
 def register(sub) -> None:
@@ -75,7 +77,8 @@ def _extract(args) -> int:
     params = TrackerParams(patch_size=args.patch_size, max_corners=args.max_corners)
     with tqdm(desc="frames", unit="frame") as bar:
         sets = patch_sets_from(args.source, params, mask_path=args.mask, pattern=args.pattern, progress=bar.update)
-    sets.save(args.out)
+    with outputs.atomic_path(args.out) as tmp:
+        sets.save(tmp)
     print(f"{sets.n_sets} sets, {len(sets.set_ids)} patches -> {args.out}")
     print(json.dumps(sets.stats))
     return 0
@@ -94,8 +97,7 @@ def _search(args) -> int:
           f"{len(r.history)} settings scored, {r.invalid} inconsistent skipped")
     print(json.dumps(r.best))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(r.to_dict(), indent=1))
+        outputs.write_json(args.out, to_jsonable(r.to_dict()), indent=1)
     return 0
 
 
@@ -134,8 +136,7 @@ def _experiment(args) -> int:
                                       reuse_searches=args.reuse_searches, scale_invariant=args.scale_invariant)
     result = experiment.run(cfg, progress=lambda line: print(line, flush=True))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(result, indent=1))
+    outputs.write_json(out / "results.json", to_jsonable(result), indent=1)
     for p in figures.save_all(result, out):
         print(f"figure: {p}")
     print("\n".join(result["verdict"]))

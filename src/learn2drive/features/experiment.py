@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from learn2drive import cache
+from learn2drive import cache, outputs
 from learn2drive.errors import DataFormatError
 from learn2drive.features import sift
 from learn2drive.features.evaluation import (Comparison, cars_task, correspondence_task, curves, graffiti_matching,
@@ -65,7 +65,8 @@ def cached_patch_sets(source, params: TrackerParams, cache_dir, *, mask_path=Non
     if path.exists():
         return PatchSets.load(path)
     sets = patch_sets_from(source, params, mask_path=mask_path, pattern=pattern, progress=progress)
-    sets.save(path)
+    with outputs.atomic_path(path) as tmp:
+        sets.save(tmp)
     return sets
 
 

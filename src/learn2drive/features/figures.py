@@ -7,6 +7,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from learn2drive import outputs  # noqa: E402
+
 
 def comparison_figure(comparison: dict):
     """Accuracy vs grid resolution and vs training examples per class, mean ± std over trials."""
@@ -53,11 +55,11 @@ def save_all(result: dict, out_dir) -> list:
     for c in result.get("comparisons", []):
         fig = comparison_figure(c)
         paths.append(out / (re.sub(r"[^a-z0-9]+", "_", f"{c['task']} {c['feature']}").strip("_") + ".png"))
-        fig.savefig(paths[-1], dpi=110)
+        outputs.save_figure(fig, paths[-1], dpi=110)
         plt.close(fig)
     if "rotation" in result:
         fig = rotation_figure(result["rotation"])
         paths.append(out / "rotation_sift.png")
-        fig.savefig(paths[-1], dpi=110)
+        outputs.save_figure(fig, paths[-1], dpi=110)
         plt.close(fig)
     return paths

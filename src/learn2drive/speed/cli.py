@@ -4,13 +4,13 @@ printing its table."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from learn2drive import outputs
 from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
@@ -33,8 +33,7 @@ def _progress(msg: str) -> None:
 
 
 def _write(out: Path, name: str, payload, fig=None) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps(to_jsonable(payload), indent=1))
+    outputs.write_json(out / f"{name}.json", to_jsonable(payload), indent=1)
     if fig is not None:
         _figures().save(fig, out / f"{name}.png")
     _progress(f"wrote {out / name}.json" + (" and .png" if fig is not None else ""))

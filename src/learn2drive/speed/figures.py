@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 
+from learn2drive import outputs  # noqa: E402
 from learn2drive.io import MILE, MPH, G  # noqa: E402
 from learn2drive.shock import RoughnessMap  # noqa: E402
 from learn2drive.speed.experiments import (  # noqa: E402
@@ -153,5 +154,5 @@ def real(result: RealResult):
 
 
 def save(fig, path) -> None:
-    fig.savefig(path, dpi=110)
+    outputs.save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 
+from learn2drive import outputs
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
 from learn2drive.io import G, MPH, open_drive
@@ -162,7 +163,8 @@ def run_fit(args) -> int:
              ZDifferenceClassifier(**common, lasers="all" if args.model == "zdiff-all" else "closest"))
     model.fit(data)
     model.set_params(progress=None)
-    save_model(model, args.out)
+    with outputs.atomic_path(args.out) as tmp:
+        save_model(model, tmp)
     _say(f"wrote {args.out}: TP - {model.lam:g} FP = {model.objective_:.4f} on {len(data)} training events "
          f"({model.n_train_positives_} positive)")
     return 0
@@ -229,7 +231,7 @@ def run_experiment(args) -> int:
                "restarts": args.restarts}
 
     drift = ex.z_drift(test, seed=args.seed)
-    figures.fig_3_3(drift).savefig(out / "fig_3_3.png", dpi=120)
+    outputs.save_figure(figures.fig_3_3(drift), out / "fig_3_3.png", dpi=120)
     results["fig_3_3"] = dataclasses.asdict(drift)
 
     t0 = time.perf_counter()
@@ -238,9 +240,10 @@ def run_experiment(args) -> int:
     models["self-supervised"].set_params(progress=None)
     results["fit_seconds"] = time.perf_counter() - t0
     for name, model in models.items():
-        save_model(model, out / f"model-{name.replace(', ', '-').replace(' ', '-')}.json")
+        with outputs.atomic_path(out / f"model-{name.replace(', ', '-').replace(' ', '-')}.json") as tmp:
+            save_model(model, tmp)
     roc = ex.roc_experiment(models, train, test, threshold=threshold)
-    figures.fig_3_5(roc).savefig(out / "fig_3_5.png", dpi=120)
+    outputs.save_figure(figures.fig_3_5(roc), out / "fig_3_5.png", dpi=120)
     results["fig_3_5"] = {"table": roc.table(), "wins_0_to_20pct": roc.wins_everywhere(), "params": roc.params,
                           "n_test": roc.n_test, "n_test_positive": roc.n_test_positive, "n_train": roc.n_train,
                           "n_train_positive": roc.n_train_positive,
@@ -250,7 +253,7 @@ def run_experiment(args) -> int:
     print(f"self-supervised above both baselines for FPR 0-20 %: {roc.wins_everywhere()}")
 
     trade = ex.proactive_experiment(train_s, test_s, train, test, models["self-supervised"])
-    figures.fig_3_6(trade).savefig(out / "fig_3_6.png", dpi=120)
+    outputs.save_figure(figures.fig_3_6(trade), out / "fig_3_6.png", dpi=120)
     results["fig_3_6"] = {"table": trade.table(), "base_time_s": trade.base_time_s, "base_l4": trade.base_l4,
                           "predicted_ruggedness_g_per_mph": trade.predicted_ruggedness_g_per_mph,
                           "rugged_fraction": trade.rugged_fraction, "best_cut_at_equal_time": trade.best_cut()}
@@ -260,11 +263,11 @@ def run_experiment(args) -> int:
 
     if not args.no_online:
         online = ex.online_experiment(train, test, threshold=threshold, seed=args.seed, progress=_Bar("online"))
-        figures.fig_online(online).savefig(out / "fig_online.png", dpi=120)
+        outputs.save_figure(figures.fig_online(online), out / "fig_online.png", dpi=120)
         results["online"] = dataclasses.asdict(online)
         print("\nOnline learning: held-out score against miles driven")
         print(_table([{"miles": float(m), "auroc": float(a), "tp_minus_5fp": float(t), "positives_seen": int(p)}
                       for m, a, t, p in zip(online.miles, online.auroc, online.tp_minus_5fp, online.positives_seen)]))
-    (out / "results.json").write_text(json.dumps(to_jsonable(results), indent=2))
+    outputs.write_json(out / "results.json", to_jsonable(results))
     _say(f"wrote {out}/results.json and figures")
     return 0

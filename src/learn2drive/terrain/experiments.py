@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.metrics import roc_auc_score, roc_curve
 
+from learn2drive import outputs
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MILE
 from learn2drive.shock import RoughnessMap, extract_shock
@@ -53,11 +54,13 @@ class Stretch:
     name: str
 
     def save(self, folder) -> Path:
+        """``<name>-road.npz`` then ``<name>.npz``, each written whole or not at all (the dataset's
+        meta is what a resumed experiment checks, so it goes last)."""
         folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        self.dataset.save(folder / f"{self.name}.npz")
-        np.savez_compressed(folder / f"{self.name}-road.npz", position=self.road.position,
-                            roughness=self.road.roughness, limit=self.road.limit)
+        outputs.savez(folder / f"{self.name}-road.npz", compressed=True, position=self.road.position,
+                      roughness=self.road.roughness, limit=self.road.limit)
+        with outputs.atomic_path(folder / f"{self.name}.npz") as tmp:
+            self.dataset.save(tmp)
         return folder
 
     @classmethod
