@@ -127,31 +127,17 @@ def save_figure(fig, path: Path | str, **kwargs) -> Path:
     return path
 
 
-#: Every member of a written ``.npz`` carries this zip time stamp (the earliest zip can hold), so the
-#: same arrays give the same bytes; ``np.savez`` stamps the wall clock, which no run can reproduce.
-_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
-
-
 def savez(path: Path | str, *, compressed: bool = False, **arrays) -> Path:
-    """``np.savez`` (or ``savez_compressed``) through a temporary, byte for byte the same for the same
-    arrays; object arrays are refused, so the file loads with ``allow_pickle=False``."""
-    import zipfile
-
+    """``np.savez`` (or ``savez_compressed``) through a temporary; object arrays are refused, so
+    the file loads with ``allow_pickle=False``."""
     import numpy as np
 
-    arrays = {key: np.asanyarray(value) for key, value in arrays.items()}
     for key, value in arrays.items():
-        if value.dtype.hasobject:
+        if np.asarray(value).dtype.hasobject:
             raise TypeError(f"{path}: array {key!r} holds Python objects, which only pickle could save")
-    method = zipfile.ZIP_DEFLATED if compressed else zipfile.ZIP_STORED
     with atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=method, allowZip64=True) as zf:
-            for key, value in arrays.items():
-                info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_EPOCH)
-                info.compress_type = method
-                info.external_attr = 0o600 << 16
-                with zf.open(info, "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, value, allow_pickle=False)
+        with open(tmp, "wb") as fh:
+            (np.savez_compressed if compressed else np.savez)(fh, **arrays)
     return Path(path)
 
 

@@ -484,14 +484,15 @@ def _write_bag(bag: Path, drive: Drive, msgs: _Messages, plans: list[dict], desc
                                *[(p["desc"]["topic"], p["desc"]["msgtype"]) for p in plans],
                                *[(p["desc"]["exact_topic"], "std_msgs/msg/String") for p in plans
                                  if p["desc"]["exact_topic"]],
-                               *[(p["desc"]["time_topic"], MULTIARRAY) for p in plans if p["desc"]["time_topic"]]]:
+                               *[(p["desc"]["time_topic"], MULTIARRAY) for p in plans
+                                 if p["desc"]["time_topic"]]]:
             conn[topic] = writer.add_connection(topic, msgtype, typestore=msgs.store)
         ns0 = sec0 * 1_000_000_000 + nsec0
         writer.write(conn[DESCRIPTOR_TOPIC], ns0, msgs.serialize(msgs.string(json.dumps(desc)),
                                                                  "std_msgs/msg/String"))
         if drive.transforms:
-            writer.write(conn[TF_STATIC], ns0, msgs.serialize(msgs.tf_static(drive, msgs.header(sec0, nsec0, "")),
-                                                              "tf2_msgs/msg/TFMessage"))
+            tf = msgs.tf_static(drive, msgs.header(sec0, nsec0, ""))
+            writer.write(conn[TF_STATIC], ns0, msgs.serialize(tf, "tf2_msgs/msg/TFMessage"))
         done = 1 + bool(drive.transforms)
         report(done)
         gens = [_stream_messages(k, p) for k, p in enumerate(plans)]
