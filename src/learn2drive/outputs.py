@@ -50,12 +50,17 @@ def remove_stale_temporaries(folder: Path, name: str | None = None) -> list[Path
         m = _TMP.match(entry.name)
         if not m or (name is not None and m["name"] != name) or _pid_alive(int(m["pid"])):
             continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry, ignore_errors=True)
-        else:
-            entry.unlink(missing_ok=True)
+        _remove(entry)
         removed.append(entry)
     return removed
+
+
+def _remove(path: Path) -> None:
+    """Remove a file or a folder (not what a symbolic link points to); nothing there is fine."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _fsync_file(path: Path) -> None:
@@ -68,10 +73,11 @@ def atomic_path(target: Path | str, *, directory: bool = False, clean: bool = Tr
     """Yield a temporary path to write; on success it replaces ``target``, on error it is removed.
 
     ``directory=True`` is for outputs that are folders (a rosbag2 bag): the temporary is a folder
-    path not yet created, and it replaces ``target`` only if ``target`` does not exist by then
-    (callers decide beforehand whether an existing target may be removed). ``clean=False`` skips the
-    look for dead processes' temporaries of ``target`` (a listing of its folder), for writers of many
-    files into one folder that call :func:`remove_stale_temporaries` for the folder once.
+    path not yet created; an existing ``target`` is renamed aside, the temporary renamed into its
+    place, then the old one removed (callers decide beforehand whether ``target`` may be replaced).
+    ``clean=False`` skips the look for dead processes' temporaries of ``target`` (a listing of its
+    folder), for writers of many files into one folder that call :func:`remove_stale_temporaries`
+    for the folder once.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -81,19 +87,25 @@ def atomic_path(target: Path | str, *, directory: bool = False, clean: bool = Tr
     try:
         yield tmp
         if directory:
-            if target.exists():
-                shutil.rmtree(target)
-            os.replace(tmp, target)
+            # the old folder goes aside in one rename, so a kill never leaves half of it in place
+            aside = temporary_name(target) if target.exists() or target.is_symlink() else None
+            if aside is not None:
+                os.replace(target, aside)
+            try:
+                os.replace(tmp, target)
+            except BaseException:
+                if aside is not None:
+                    os.replace(aside, target)
+                raise
+            if aside is not None:
+                _remove(aside)
         else:
             if not tmp.exists():
                 raise FileNotFoundError(f"{target}: nothing was written")
             _fsync_file(tmp)
             os.replace(tmp, target)
     except BaseException as exc:
-        if tmp.is_dir() and not tmp.is_symlink():
-            shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            tmp.unlink(missing_ok=True)
+        _remove(tmp)
         if isinstance(exc, OSError) and (not exc.filename or str(exc.filename) == str(tmp)):
             # name the output the user asked for, not the temporary (a full disk, a read-only folder)
             raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc

@@ -53,7 +53,9 @@ class _Child:
         self.marker = marker
         self.reader = threading.Thread(target=self._drain, daemon=True)
         self.reader.start()
-        if callable(marker):
+        if marker is None:
+            self.seen.set()
+        elif callable(marker):
             threading.Thread(target=self._poll, daemon=True).start()
 
     def _poll(self):
@@ -65,7 +67,7 @@ class _Child:
     def _drain(self):
         for chunk in iter(lambda: self.proc.stderr.read1(4096), b""):
             self.err += chunk
-            if self.marker is None or (isinstance(self.marker, bytes) and self.marker in self.err):
+            if isinstance(self.marker, bytes) and self.marker in self.err:
                 self.seen.set()
         self.seen.set()
 
@@ -75,11 +77,12 @@ class _Child:
         return code
 
     def kill_after(self, delay: float) -> bool:
-        """SIGKILL the whole group ``delay`` s after the marker (or the start); False if it ended first."""
+        """SIGKILL the whole group ``delay`` s after the marker (or the start); False if it ended first
+        (and then it must have succeeded)."""
         self.seen.wait(600)
         try:
-            self.proc.wait(delay)
-            self.reader.join()
+            code = self.wait(delay)
+            assert code == 0, self.err.decode(errors="replace")
             return False
         except subprocess.TimeoutExpired:
             os.killpg(self.proc.pid, signal.SIGKILL)  # the command and any worker it started
@@ -111,9 +114,10 @@ def _hidden(folder: Path) -> list[str]:
 
 
 def _kill_then_finish(argv, tmp: Path, out_name: str | None, kills: list[tuple], ref: dict, ref_cache: dict,
-                      monkeypatch, *, whole: set[str]):
+                      monkeypatch, *, whole: set[str], together: bool = False):
     """Run ``argv`` once per ``(marker, delay)`` of ``kills``, each SIGKILLed ``delay`` s after
-    ``marker`` (see :class:`_Child`; None: the start); between kills every target in ``whole`` is absent or complete.
+    ``marker`` (see :class:`_Child`; None: the start); between kills every target in ``whole`` is
+    absent or complete (``together``: all of them, or none, as the files of one rosbag2 folder).
     Then a run to the end in this process must give ``ref`` and ``ref_cache`` byte for byte and
     leave no temporary."""
     work, cache = tmp / "work", tmp / "cache"
@@ -125,6 +129,8 @@ def _kill_then_finish(argv, tmp: Path, out_name: str | None, kills: list[tuple],
         now = _files(work)
         for name in whole & set(now):
             assert now[name] == ref[name], f"{name} half-written after a kill"
+        if together:
+            assert whole & set(now) in (set(), whole), f"part of {sorted(whole)} after a kill"
         for name, data in _files(cache).items():
             if not Path(name).name.startswith("."):
                 assert data == ref_cache[name], f"cache {name} half-written after a kill"
@@ -191,13 +197,15 @@ def test_camera_train_killed_at_random_points(tmp_path, monkeypatch):
 @pytest.mark.slow
 @pytest.mark.parametrize("out_name", ["drive.mcap", "drive"])
 def test_sim_killed_at_random_points(tmp_path, monkeypatch, out_name):
-    argv = [*SIM, "--no-progress", "-o"]
+    argv = [*SIM, "--no-progress", "--overwrite", "-o"]  # a run that was not killed is replaced
     ref, _, took = _reference(argv, tmp_path, out_name)
-    whole = {n for n in ref if not n.startswith(".")}
-    # random points over the whole run, then twice while it writes the MCAP (after "simulated ...")
+    bag = {"drive/drive.mcap", "drive/metadata.yaml"}
+    assert set(ref) == ({"drive.mcap"} if out_name == "drive.mcap" else bag)
+    # twice while it writes the MCAP (once its work folder shows), then at random points over the run
     rng = random.Random(5)
-    kills = _delays(2, 3, took) + [(b"simulated ", rng.uniform(0.0, 2.0)) for _ in range(2)]
-    _kill_then_finish(argv, tmp_path, out_name, kills, ref, {}, monkeypatch, whole=whole)
+    writing = lambda: _hidden(tmp_path / "work") != []  # noqa: E731
+    kills = [(writing, rng.uniform(0.0, 2.0)) for _ in range(2)] + _delays(2, 3, took)
+    _kill_then_finish(argv, tmp_path, out_name, kills, ref, {}, monkeypatch, whole=set(ref), together=True)
 
 
 # ---- terrain label --------------------------------------------------------------------------------------
@@ -219,7 +227,8 @@ def test_terrain_label_killed_at_random_points(tmp_path, monkeypatch, small_log)
 
     ref, _, took = _reference(label, tmp_path, None)
     assert set(ref) == {"labels/log.npz", "labels/log-road.npz"}
-    kills = _delays(3, 3, took) + [(b"laser frames: 1", 0.5)]
+    # as soon as its first output file shows (while it writes), then at random points over the run
+    kills = [(lambda: any((tmp_path / "work" / "labels").glob("*")), 0.0), *_delays(3, 3, took)]
     _kill_then_finish(label, tmp_path, None, kills, ref, {}, monkeypatch, whole=set(ref))
 
 

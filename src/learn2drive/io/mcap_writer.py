@@ -407,8 +407,10 @@ def write_mcap(drive: Drive, path, *, topics: dict[str, str] | None = None, over
             shutil.rmtree(work, ignore_errors=True)
             report(None)
         check_target(path, overwrite=overwrite, flag="overwrite=True")  # still ours to replace
-        if path.exists() and path.is_dir() != folder:  # a bag of the other kind
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        if path.is_dir() and not folder:  # a rosbag2 folder where the .mcap file goes: aside, then away
+            aside = outputs.temporary_name(path)
+            os.replace(path, aside)
+            shutil.rmtree(aside)
     return path
 
 

@@ -24,7 +24,8 @@ def register(sub) -> None:
                    help="degrees between a laser's beams over its 90-degree view (default: 0.5, 181 beams)")
     p.add_argument("--driver", choices=("human", "limit"), default="human",
                    help="human-driver model, or the speed limits alone (default: human)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output: an MCAP file or a rosbag2 folder (nothing else is removed)")
     p.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
     p.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     p.set_defaults(func=run)
