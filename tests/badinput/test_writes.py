@@ -42,7 +42,8 @@ def _env(cache: Path) -> dict:
 
 class _Child:
     """``learn2drive ARGV`` in its own process group; stderr is drained (progress bars would fill the
-    pipe) and watched for a marker: bytes it prints, or a condition polled every few milliseconds."""
+    pipe) and watched for a marker: bytes it prints, or a condition on its pid polled every few
+    milliseconds."""
 
     def __init__(self, argv, cache: Path, cwd: Path, marker=None):
         self.proc = subprocess.Popen([sys.executable, "-c", CLI, *map(str, argv)], cwd=cwd, env=_env(cache),
@@ -60,7 +61,7 @@ class _Child:
 
     def _poll(self):
         while self.proc.poll() is None and not self.seen.is_set():
-            if self.marker():
+            if self.marker(self.proc.pid):
                 self.seen.set()
             time.sleep(0.002)
 
@@ -180,7 +181,7 @@ def test_camera_train_killed_once_then_rerun_gives_the_same_bytes(tmp_path, monk
     ref, ref_cached = _files(ref_out), _files(ref_cache)
     assert set(ref) == {"model.pkl"} and ref_cached
     # killed at a seeded point just after its descriptors are done: around the cache write
-    kill = (lambda: any((tmp_path / "cache").rglob("*.npz")), random.Random(17).uniform(0.0, 0.05))
+    kill = (lambda pid: any((tmp_path / "cache").rglob("*.npz")), random.Random(17).uniform(0.0, 0.05))
     _kill_then_finish(_train(crops), tmp_path, "model.pkl", [kill], ref, ref_cached, monkeypatch, whole=set())
 
 
@@ -188,7 +189,7 @@ def test_camera_train_killed_once_then_rerun_gives_the_same_bytes(tmp_path, monk
 def test_camera_train_killed_at_random_points(tmp_path, monkeypatch):
     crops = _crops(tmp_path / "crops")
     ref, ref_cache, took = _reference(_train(crops), tmp_path, "model.pkl")
-    kills = [(lambda: any((tmp_path / "cache").rglob("*.npz")), 0.0), *_delays(1, 3, took)]
+    kills = [(lambda pid: any((tmp_path / "cache").rglob("*.npz")), 0.0), *_delays(1, 3, took)]
     _kill_then_finish(_train(crops), tmp_path, "model.pkl", kills, ref, ref_cache, monkeypatch, whole=set())
 
 
@@ -201,10 +202,10 @@ def test_sim_killed_at_random_points(tmp_path, monkeypatch, out_name):
     ref, _, took = _reference(argv, tmp_path, out_name)
     bag = {"drive/drive.mcap", "drive/metadata.yaml"}
     assert set(ref) == ({"drive.mcap"} if out_name == "drive.mcap" else bag)
-    # twice while it writes the MCAP (once its work folder shows), then at random points over the run
+    # twice while it writes the MCAP (once its own work folder shows), then at random points over the run
     rng = random.Random(5)
-    writing = lambda: _hidden(tmp_path / "work") != []  # noqa: E731
-    kills = [(writing, rng.uniform(0.0, 2.0)) for _ in range(2)] + _delays(2, 3, took)
+    writing = lambda pid: any(f".{pid}." in name for name in _hidden(tmp_path / "work"))  # noqa: E731
+    kills = [(writing, rng.uniform(0.0, 0.4)) for _ in range(2)] + _delays(2, 3, took)
     _kill_then_finish(argv, tmp_path, out_name, kills, ref, {}, monkeypatch, whole=set(ref), together=True)
 
 
@@ -228,7 +229,7 @@ def test_terrain_label_killed_at_random_points(tmp_path, monkeypatch, small_log)
     ref, _, took = _reference(label, tmp_path, None)
     assert set(ref) == {"labels/log.npz", "labels/log-road.npz"}
     # as soon as its first output file shows (while it writes), then at random points over the run
-    kills = [(lambda: any((tmp_path / "work" / "labels").glob("*")), 0.0), *_delays(3, 3, took)]
+    kills = [(lambda pid: any((tmp_path / "work" / "labels").glob("*")), 0.0), *_delays(3, 3, took)]
     _kill_then_finish(label, tmp_path, None, kills, ref, {}, monkeypatch, whole=set(ref))
 
 
