@@ -29,7 +29,7 @@ def _writable(folder: Path) -> bool:
 
 def _in_tree_writable(package: Path) -> bool:
     """Whether numba can cache beside every learn2drive module (``<package>/**/__pycache__``)."""
-    folders = [package, *(p.parent for p in package.glob("*/__init__.py"))]
+    folders = [p.parent for p in package.rglob("__init__.py")] or [package]
     return all(_writable(f / "__pycache__") for f in folders)
 
 
