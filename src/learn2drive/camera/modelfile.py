@@ -14,6 +14,7 @@ written before format versions were pickles: they are refused unopened (re-creat
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import zipfile
 from pathlib import Path
@@ -59,11 +60,48 @@ def save_model(path, pipeline: Pipeline, config) -> Path:
     """Write ``pipeline`` (fitted) and its ``config`` (a StudentConfig) to ``path`` (atomic)."""
     import sklearn
 
-    blob = skops.io.dumps(pipeline)
+    blob = _stable_skops(skops.io.dumps(pipeline))
     meta = {"config": to_jsonable(dataclasses.asdict(config)), "label": config.label,
             "skops": skops.__version__, "scikit-learn": sklearn.__version__}
     return savefile.write_npz(path, savefile.CAMERA_MODEL, {"pipeline": np.frombuffer(blob, np.uint8)},
                               meta=meta)
+
+
+def _stable_skops(blob: bytes) -> bytes:
+    """The same skops archive, made reproducible: skops names objects and array members by ``id()``
+    and stamps members with the time of writing, so the same fitted pipeline gave other bytes on
+    every run. Ids are renumbered in order of first appearance in the schema (consistently for
+    ``__id__`` and the ``N.npy`` member names) and every member is stamped 1980-01-01."""
+    src = zipfile.ZipFile(io.BytesIO(blob))
+    schema = json.loads(src.read("schema.json"))
+    ids: dict[int, int] = {}
+
+    def renumber(node):
+        if isinstance(node, dict):
+            for key, value in node.items():
+                if key == "__id__" and isinstance(value, int):
+                    node[key] = ids.setdefault(value, len(ids))
+                elif key == "file" and isinstance(value, str) and value[:-4].isdigit() and value.endswith(".npy"):
+                    node[key] = f"{ids.setdefault(int(value[:-4]), len(ids))}.npy"
+                else:
+                    renumber(value)
+        elif isinstance(node, list):
+            for value in node:
+                renumber(value)
+
+    renumber(schema)
+    members = {"schema.json": json.dumps(schema, indent=2).encode()}
+    for name in src.namelist():
+        if name != "schema.json":
+            stem = name[:-4]
+            new = f"{ids.setdefault(int(stem), len(ids))}.npy" if stem.isdigit() and name.endswith(".npy") else name
+            members[new] = src.read(name)
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as dst:
+        for name in ["schema.json"] + sorted(n for n in members if n != "schema.json"):
+            dst.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), members[name],
+                         compress_type=zipfile.ZIP_DEFLATED)
+    return out.getvalue()
 
 
 def load_model(path) -> SavedModel:

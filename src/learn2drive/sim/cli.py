@@ -6,7 +6,6 @@ import sys
 import time
 from pathlib import Path
 
-from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MILE
 
 
@@ -25,7 +24,8 @@ def register(sub) -> None:
                    help="degrees between a laser's beams over its 90-degree view (default: 0.5, 181 beams)")
     p.add_argument("--driver", choices=("human", "limit"), default="human",
                    help="human-driver model, or the speed limits alone (default: human)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output: an MCAP file or a rosbag2 folder (nothing else is removed)")
     p.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
     p.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     p.set_defaults(func=run)
@@ -34,12 +34,11 @@ def register(sub) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from learn2drive.io.mcap_writer import write_mcap
+    from learn2drive.io.mcap_writer import check_target, write_mcap
     from learn2drive.sim.sensors import laser_set
     from learn2drive.sim.simulate import simulate
 
-    if args.out.exists() and not args.overwrite:
-        raise ParameterError(f"{args.out} exists; pass --overwrite to replace it")
+    check_target(args.out, overwrite=args.overwrite)  # before minutes of simulation, not after
     bars = []  # made on the first report, so that a parameter error prints no bar
 
     def progress(fraction: float, stage: str) -> None:

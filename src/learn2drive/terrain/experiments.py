@@ -54,14 +54,15 @@ class Stretch:
     name: str
 
     def save(self, folder) -> Path:
-        """``NAME.npz`` (the dataset) and ``NAME-road.npz`` (the road map) in ``folder``, each a
-        versioned learn2drive file written atomically."""
+        """``NAME-road.npz`` (the road map), then ``NAME.npz`` (the dataset) in ``folder``, each a
+        versioned learn2drive file written whole or not at all; the dataset's meta is what a resumed
+        experiment checks, so it goes last."""
         folder = Path(folder)
-        self.dataset.save(folder / f"{self.name}.npz")
         road = {"position": self.road.position, "roughness": self.road.roughness}
         if self.road.limit is not None:
             road["limit"] = self.road.limit
         savefile.write_npz(folder / f"{self.name}-road.npz", savefile.TERRAIN_ROAD, road, compressed=True)
+        self.dataset.save(folder / f"{self.name}.npz")
         return folder
 
     @classmethod

@@ -12,7 +12,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from learn2drive.io import MILE, MPH, G
+from learn2drive.io import MILE, G
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save, sim_drive
 from learn2drive.report.registry import DRIVE, Experiment, Outcome, Table, register
