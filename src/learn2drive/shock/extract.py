@@ -17,7 +17,7 @@ import warnings
 
 import numpy as np
 
-from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError
+from learn2drive.errors import DataFormatError, MissingStreamError, ParameterError, TimestampError
 from learn2drive.io import MPH, Drive, G, TimeSeries
 from learn2drive.shock.filters import BandClippedWarning, BandPass, FilterSpec, design
 
@@ -27,6 +27,31 @@ MIN_SPEED = 1.0 * MPH
 #: Readings slower than this (m/s) are left out of roughness maps: there the IMU's noise and the
 #: driveline's vibration, not the road, dominate |shock|, and |shock| / speed grows without bound.
 MAP_MIN_SPEED = 5.0 * MPH
+
+#: No accelerometer on a vehicle reads more (m/s^2): high-g MEMS parts saturate at a few hundred G. A
+#: larger value is a damaged reading, refused rather than filtered into an infinite shock RMS.
+MAX_ACCEL = 1000.0 * G
+
+#: No road vehicle is faster (m/s, 720 km/h); a larger speed is a damaged reading.
+MAX_SPEED = 200.0
+
+
+def check_finite(source: str, what: str, values, t, *, limit: float | None = None,
+                 allow_nan: bool = False) -> None:
+    """Refuse the first sample of ``values`` that is infinite (or NaN, unless ``allow_nan``) or whose
+    magnitude exceeds ``limit``, naming ``source``, the sample and its time ``t``."""
+    v = np.asarray(values, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        bad = np.isinf(v) if allow_nan else ~np.isfinite(v)
+        if limit is not None:
+            bad |= np.abs(v) > limit
+    if v.ndim > 1:
+        bad = bad.reshape(len(v), -1).any(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        value = v[i] if v.ndim == 1 else v[i].tolist()
+        beyond = f" (beyond {limit:g})" if limit is not None and np.all(np.isfinite(value)) else ""
+        raise DataFormatError(source, f"impossible {what} {value}{beyond}", where=f"sample {i}, t={t[i]:.6f}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,9 +93,7 @@ def filter_with_gaps(t, x, bandpass: BandPass, gaps: list[Gap], *, source: str =
     bounds = [0] + [g.index for g in gaps] + [len(x)]
     for a, b in zip(bounds[:-1], bounds[1:]):
         piece = x[a:b]
-        if not np.isfinite(piece).all():
-            i = a + int(np.flatnonzero(~np.isfinite(piece))[0])
-            raise DataFormatError(source, "non-finite acceleration", where=f"sample {i}, t={t[i]:.6f}")
+        check_finite(source, "acceleration", piece, t[a:b], limit=MAX_ACCEL)
         if b - a < bandpass.length:
             notes.append(f"samples {a}-{b - 1} (t={t[a]:.3f}-{t[b - 1]:.3f}) are fewer than the filter's "
                          f"{bandpass.length}: no shock there")
@@ -166,6 +189,9 @@ def extract_shock(drive: Drive, *, preset: str | FilterSpec = "thesis", imu: str
     if len(stream) < 2:
         raise DataFormatError(source, f"{len(stream)} IMU sample(s): too few to filter")
     t = stream.t
+    if not np.isfinite(t).all():
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise TimestampError(source, f"non-finite time {t[i]}", where=f"sample {i}")
     fs, gaps = find_gaps(t, factor=gap_factor, source=source)
     notes = [f"IMU gap: {g}" for g in gaps]
     with warnings.catch_warnings(record=True) as caught:
@@ -180,6 +206,8 @@ def extract_shock(drive: Drive, *, preset: str | FilterSpec = "thesis", imu: str
     shock, more = filter_with_gaps(t, stream["accel"][:, 2], bandpass, gaps, source=source)
     notes += more
     speed_stream = _speed_stream(drive, speed)
+    check_finite(speed_stream.source or f"{drive.name}:speed", "speed", speed_stream["speed"], speed_stream.t,
+                 limit=MAX_SPEED, allow_nan=True)
     speed = _interp(speed_stream, "speed", t)
     if "distance" in speed_stream:
         distance = _interp(speed_stream, "distance", t)
@@ -229,6 +257,11 @@ class RoughnessMap:
             if arr is not None and len(arr) != n:
                 raise DataFormatError(self.source or "roughness map",
                                       f"{name} has {len(arr)} values for {n} positions")
+        for name in ("position", "human_speed"):
+            arr = getattr(self, name)
+            if arr is not None:
+                check_finite(self.source or "roughness map", name, arr, self.position,
+                             allow_nan=name != "position")
         step = np.diff(self.position)
         if not (step > 0).all():
             i = int(np.flatnonzero(step <= 0)[0]) + 1

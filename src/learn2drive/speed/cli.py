@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2drive.cli import checks
 from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
@@ -68,6 +69,16 @@ def _road(spec: str, args, seed: int | None = None) -> ex.Road:
     return road
 
 
+def _check(args, **rules) -> None:
+    """Refuse bad options before any work: those every experiment shares (when it has them), and ``rules``."""
+    common = {"out": checks.out_dir, "miles": checks.positive, "seed": checks.nonnegative,
+              "alpha": checks.positive, "beta": checks.positive, "learn_seed": checks.nonnegative}
+    checks.options(args, **{k: v for k, v in common.items() if hasattr(args, k)}, **rules)
+    drive = getattr(args, "drive", None)
+    if drive is not None and not drive.startswith("sim:"):
+        checks.input_path("--drive", drive)
+
+
 def _need_map(road: ex.Road):
     if road.map is None:
         raise ParameterError(f"{road.name}: {'; '.join(road.notes[-1:])}")
@@ -76,6 +87,7 @@ def _need_map(road: ex.Road):
 
 # -- subcommands ---------------------------------------------------------------------------------------
 def run_filter_response(args) -> int:
+    _check(args, rates=checks.positive)
     res = ex.filter_response(rates=args.rates)
     _print("shock filters: measured response", res.rows())
     _write(args.out, "filter_response", {"filters": res.rows()}, _figures().filter_response(res))
@@ -83,6 +95,7 @@ def run_filter_response(args) -> int:
 
 
 def run_map(args) -> int:
+    _check(args)
     road = _road(args.drive, args)
     m = _need_map(road)
     summary = road.shock.summary()
@@ -93,6 +106,7 @@ def run_map(args) -> int:
 
 
 def run_fit(args) -> int:
+    _check(args, train_fraction=checks.fraction)
     road = _road(args.drive, args)
     _progress("coordinate descent on (alpha, beta)")
     res = ex.fit_experiment(road, train_fraction=args.train_fraction)
@@ -102,6 +116,7 @@ def run_fit(args) -> int:
 
 
 def run_events(args) -> int:
+    _check(args)
     planner = _planner(args)
     results = []
     for route in (args.easy, args.hard):
@@ -114,6 +129,7 @@ def run_events(args) -> int:
 
 
 def run_slowdown(args) -> int:
+    _check(args)
     road = _road(f"sim:{args.route}", args)
     res = ex.where_slowed(_need_map(road), _planner(args), name=args.route)
     _print("where the planner slowed", [res.row()])
@@ -122,6 +138,7 @@ def run_slowdown(args) -> int:
 
 
 def run_tradeoff(args) -> int:
+    _check(args, betas=checks.at_least(1))
     t0 = time.perf_counter()
     teacher = _road(f"sim:{args.learn_on}", args, seed=args.learn_seed)
     _progress(f"learning (alpha, beta) from the human on {teacher.name}")
@@ -154,6 +171,7 @@ def run_tradeoff(args) -> int:
 
 
 def run_closed_loop(args) -> int:
+    _check(args)
     planners = {"race (0.25 G, 1 mph/s)": VelocityPlanner.preset("race"),
                 f"({args.alpha:g} G, {args.beta:g} mph/s)": _planner(args)}
     if args.learned:
@@ -173,6 +191,7 @@ def run_closed_loop(args) -> int:
 
 
 def run_real(args) -> int:
+    _check(args, data=checks.input_dir)
     res = ex.real_data(args.data, preset=args.preset, progress=_progress)
     if res.comma:
         _print("comma2k19 segment (race planner 0.25 G, 1 mph/s; limit = the human's top speed)", [res.comma])

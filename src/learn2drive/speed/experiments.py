@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.errors import DataFormatError, Learn2DriveError, ParameterError
 from learn2drive.io import MILE, MPH, G, Drive, open_drive
 from learn2drive.shock import (
     BandClippedWarning,
@@ -367,24 +367,45 @@ def _drive_row(road: Road, planner: VelocityPlanner) -> dict:
             "race_tracking_mph": track, "human_mean_mph": float(np.nanmean(tr.speed) / MPH)}
 
 
+def _usable_row(road: Road, planner: VelocityPlanner) -> dict:
+    """:func:`_drive_row`, refused when a number in it is not finite (a drive with no computable shock)."""
+    row = _drive_row(road, planner)
+    bad = [k for k, v in row.items() if isinstance(v, float) and not np.isfinite(v)]
+    if bad:
+        raise DataFormatError(road.shock.source or road.name, f"no finite {', '.join(bad)} (too little "
+                                                              "filtered shock or known speed)")
+    return row
+
+
 def real_data(data: str | Path, *, preset: str | FilterSpec = "thesis", train_fraction: float = 0.5,
               progress: Progress = _quiet) -> RealResult:
     """Run filter and planner on ``data``/imu/comma2k19 (100 Hz) and every ``data``/imu/kitti_oxts drive
     (10 Hz, band clipped), then fit (alpha, beta) to the KITTI human over all drives (first part of each
-    drive's route to train, the rest to test) and compare with the best constant speed."""
+    drive's route to train, the rest to test) and compare with the best constant speed.
+
+    A damaged drive is skipped and listed, by name, with what is wrong; a folder holding neither kind
+    of drive, or only damaged ones, is refused."""
     data = Path(data)
     if not data.is_dir():
         raise DataFormatError(data, "no such data folder")
+    comma_glob, kitti_glob = ("imu", "comma2k19", "*", "*", "*"), ("imu", "kitti_oxts", "*_oxts")
+    segs = sorted(glob.glob(str(data.joinpath(*comma_glob))))
+    segs = [s for s in segs if Path(s, "processed_log").is_dir()]
+    folders = sorted(glob.glob(str(data.joinpath(*kitti_glob))))
+    if not segs and not folders:
+        raise DataFormatError(data, f"no drive found: looked for comma2k19 segments "
+                                    f"({'/'.join(comma_glob)}/processed_log) and KITTI oxts drives "
+                                    f"({'/'.join(kitti_glob)})")
     race = VelocityPlanner.preset("race")
     skipped: list[str] = []
     comma = None
-    segs = sorted(glob.glob(str(data / "imu" / "comma2k19" / "*" / "*" / "*")))
-    segs = [s for s in segs if Path(s, "processed_log").is_dir()]
     if segs:
         progress(f"comma2k19 {Path(segs[0]).parent.name}")
-        comma = _drive_row(road_from_drive(open_drive(segs[0]), preset=preset), race)
+        try:
+            comma = _usable_row(road_from_drive(open_drive(segs[0]), preset=preset), race)
+        except (Learn2DriveError, OSError) as exc:
+            skipped.append(f"{segs[0]}: {_reason(exc)}")
     kitti_rows, roads = [], []
-    folders = sorted(glob.glob(str(data / "imu" / "kitti_oxts" / "*_oxts")))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BandClippedWarning)  # every oxts drive is 10 Hz: noted per row
         for i, folder in enumerate(folders):
@@ -392,16 +413,26 @@ def real_data(data: str | Path, *, preset: str | FilterSpec = "thesis", train_fr
             try:
                 road = road_from_drive(open_drive(folder), preset=preset)
                 road.trace.cut(train_fraction)
-            except DataFormatError as exc:
-                skipped.append(f"{Path(folder).name}: {exc}")
+                row = _usable_row(road, race)
+            except (Learn2DriveError, OSError) as exc:
+                skipped.append(f"{Path(folder).name}: {_reason(exc)}")
                 continue
             roads.append(road)
-            kitti_rows.append(_drive_row(road, race))
+            kitti_rows.append(row)
+    if comma is None and not roads:
+        raise DataFormatError(data, f"none of its {len(segs) + len(folders)} drive(s) is usable; "
+                                    f"first: {skipped[0]}")
     fit = None
     if roads:
         progress(f"fitting to the KITTI human over {len(roads)} drives")
         fit = fit_experiment(roads, train_fraction=train_fraction)
     return RealResult(comma, kitti_rows, fit, skipped)
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, OSError):
+        return f"{exc.filename or ''}: {exc.strerror or exc}"
+    return str(exc)
 
 
 __all__ = [

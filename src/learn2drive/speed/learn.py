@@ -24,6 +24,7 @@ import numpy as np
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MPH
 from learn2drive.shock import ShockSeries
+from learn2drive.shock.extract import check_finite
 from learn2drive.speed.model import VelocityPlanner
 
 #: Weight on |v_h - v_r| where the planner is faster than the human (thesis: 3).
@@ -53,6 +54,11 @@ class HumanTrace:
                                                                      f"values for {n} samples")
         if n < 2:
             raise DataFormatError(self.source or "human trace", f"{n} sample(s): a trace needs two")
+        if not np.isfinite(self.t).all():
+            i = int(np.flatnonzero(~np.isfinite(self.t))[0])
+            raise DataFormatError(self.source or "human trace", f"non-finite time {self.t[i]}", where=f"sample {i}")
+        for name in ("position", "speed", "shock", "limit"):  # NaN marks an unknown value; inf is damage
+            check_finite(self.source or "human trace", name, getattr(self, name), self.t, allow_nan=True)
 
     def __len__(self) -> int:
         return len(self.t)

@@ -153,6 +153,9 @@ class VelocityPlanner(BaseEstimator):
             raise ParameterError(f"speed limit must be positive, not {lim} (step {self.steps_})")
         if not (math.isfinite(dt) and dt >= 0):
             raise ParameterError(f"dt must be finite and >= 0, not {dt} (step {self.steps_})")
+        if math.isinf(shock) or math.isinf(speed):
+            raise DataFormatError("planner input", f"infinite {'shock' if math.isinf(shock) else 'speed'}",
+                                  where=f"step {self.steps_}")
         if self.nan_policy == "raise" and (math.isnan(shock) or math.isnan(speed)):
             raise DataFormatError("planner input", f"NaN {'shock' if math.isnan(shock) else 'speed'}",
                                   where=f"step {self.steps_}")
@@ -187,6 +190,10 @@ class VelocityPlanner(BaseEstimator):
         if not (limit > 0).all():
             i = int(np.flatnonzero(~(limit > 0))[0])
             raise DataFormatError(source, f"speed limit {limit[i]} is not positive", where=f"sample {i}")
+        for name, arr in (("shock", shock), ("speed", speed)):
+            if np.isinf(arr).any():
+                i = int(np.flatnonzero(np.isinf(arr))[0])
+                raise DataFormatError(source, f"infinite {name} {arr[i]}", where=f"sample {i}")
         hold = self.nan_policy == "hold"
         if not hold:
             bad = np.isnan(shock) | np.isnan(speed)
