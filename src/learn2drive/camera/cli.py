@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2drive.cli import checks
 from learn2drive.errors import DataFormatError, ParameterError
 
 
@@ -78,10 +79,33 @@ def register(sub) -> None:
     pr.set_defaults(func=run_predict)
 
 
+def _label_boxes(source, boxes, places: list[str]) -> list[np.ndarray]:
+    """The labelled cars' 2-D boxes, each checked: a NaN or inverted box is refused, naming ``source`` and
+    the box's place, rather than scored as an IoU of 0."""
+    out = []
+    for box, place in zip(boxes, places):
+        b = np.asarray(box, np.float64)
+        if b.shape != (4,) or not (np.isfinite(b).all() and b[2] > b[0] and b[3] > b[1]):
+            raise DataFormatError(source, f"labelled car box {b.tolist()} is not a finite box with x0 < x1 and "
+                                          "y0 < y1", where=place)
+        out.append(b)
+    return out
+
+
+def _kitti_label_lines(path: Path) -> list[str]:
+    """``line N`` of each non-blank line of a KITTI label file: the reader makes one box of each."""
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="ascii", errors="replace").splitlines()
+    return [f"line {n}" for n, line in enumerate(text, 1) if line.split()]
+
+
 def run_teach(args) -> int:
     from learn2drive.camera.teacher import CameraModel, box_iou, teach_frame
     from learn2drive.camera.windows import WindowSet, labelled_windows, write_windows
 
+    checks.options(args, positional=("path",), path=checks.input_path, out=checks.out_dir,
+                   frames=checks.nonnegative, max_negatives=checks.nonnegative, seed=checks.nonnegative)
     path, out = Path(args.path), Path(args.out)
     report, sets = [], []
     frames = []  # (name, xyz, image, camera, labelled car boxes)
@@ -90,8 +114,12 @@ def run_teach(args) -> int:
         drive = open_drive(path, format="nuscenes_sweep")
         cam = CameraModel.from_drive(drive)
         image = drive["cam_front"][0]
-        labelled = [b.box2d for b in drive["cam_front_boxes"][0] if b.label == "car"] if "cam_front_boxes" in drive else []
-        frames.append((drive.name, drive["lidar_top"][0].xyz, image, cam, labelled))
+        boxes = list(enumerate(drive["cam_front_boxes"][0])) if "cam_front_boxes" in drive else []
+        labelled = _label_boxes(drive["cam_front_boxes"].source or drive.name if boxes else drive.name,
+                                [b.box2d for _, b in boxes if b.label == "car"],
+                                [f"box {k}" for k, b in boxes if b.label == "car"])
+        scan = drive["lidar_top"].source or str(path)
+        frames.append((drive.name, drive["lidar_top"][0].xyz, image, cam, labelled, scan))
     else:
         from learn2drive.io.kitti import read_object_frame
         base = path / "training" if (path / "training").is_dir() else path
@@ -102,10 +130,15 @@ def run_teach(args) -> int:
             fr = read_object_frame(base, f)
             image = fr.load_image()
             cam = CameraModel.from_kitti(fr.calib, (image.shape[1], image.shape[0]))
-            frames.append((f"{f:06d}", fr.points.xyz, image, cam, [b.box2d for b in fr.boxes if b.label == "Car"]))
+            label_file = base / "label_2" / f"{f:06d}.txt"
+            lines = _kitti_label_lines(label_file)
+            cars = [k for k, b in enumerate(fr.boxes) if b.label == "Car"]
+            labelled = _label_boxes(label_file, [fr.boxes[k].box2d for k in cars],
+                                    [lines[k] if k < len(lines) else f"box {k}" for k in cars])
+            frames.append((f"{f:06d}", fr.points.xyz, image, cam, labelled, str(base / "velodyne" / f"{f:06d}.bin")))
     progress = _progress("teaching")
-    for i, (name, xyz, image, cam, labelled) in enumerate(frames):
-        res = teach_frame(xyz, cam, seed=args.seed)
+    for i, (name, xyz, image, cam, labelled, scan) in enumerate(frames):
+        res = teach_frame(xyz, cam, seed=args.seed, source=scan)
         cars = res.car_boxes
         sets.append(labelled_windows(image, cars, max_negatives=args.max_negatives, seed=args.seed, source=name))
         report.append({"frame": name, "clusters": len(res.clusters), "cars": [np.round(b, 1).tolist() for b in cars],
@@ -122,10 +155,18 @@ def run_teach(args) -> int:
     return 0
 
 
+def _check(args, **rules) -> None:
+    """Refuse bad options of table / figures / train / predict before any work."""
+    common = {"data": checks.input_dir, "k": checks.at_least(2), "train_dir": checks.input_dir}
+    checks.options(args, positional=("model", "images"), **{k: v for k, v in common.items() if hasattr(args, k)},
+                   **rules)
+
+
 def run_table(args) -> int:
     from learn2drive.camera.experiments import PRESETS, data_folders, table_5_1
     from learn2drive.camera.figures import table_markdown
 
+    _check(args, out=checks.out_dir)
     names = [n.strip() for n in args.rows.split(",") if n.strip()]
     bad = [n for n in names if n not in PRESETS]
     if bad:
@@ -145,6 +186,7 @@ def run_figures(args) -> int:
     from learn2drive.camera import experiments as ex
     from learn2drive.camera import figures as figs
 
+    _check(args, out=checks.out_dir)
     cfg = _config(args)
     train_dir, test_dir = ex.data_folders(_data_root(args))
     out = Path(args.out)
@@ -183,6 +225,7 @@ def run_train(args) -> int:
     from learn2drive.camera.coding import PyramidCoder
     from learn2drive.camera.experiments import data_folders, encode, fit_codebook, load_split
 
+    _check(args, out=checks.out_file)
     cfg = _config(args)
     train_dir = Path(args.train_dir) if args.train_dir else data_folders(_data_root(args))[0]
     t0 = time.perf_counter()
@@ -205,6 +248,7 @@ def run_predict(args) -> int:
     from learn2drive.camera.descriptors import read_gray
     from learn2drive.camera.windows import drop_empty
 
+    _check(args, model=checks.input_file, images=checks.input_file)
     with open(args.model, "rb") as fh:
         saved = pickle.load(fh)
     pipe = saved["pipeline"]

@@ -33,6 +33,19 @@ class CameraModel:
     size: tuple[int, int]
     source: str = ""
 
+    def __post_init__(self):
+        P = np.asarray(self.P, np.float64)
+        where = self.source or "camera calibration"
+        if P.shape != (3, 4) or not np.isfinite(P).all():
+            raise DataFormatError(where, f"the laser-to-image projection must be a finite 3 x 4 matrix, got "
+                                         f"{P.shape if P.shape != (3, 4) else 'non-finite values'}")
+        if np.linalg.matrix_rank(P[:, :3]) < 3:
+            raise DataFormatError(where, "the laser-to-image projection is degenerate (rank < 3): a damaged "
+                                         "calibration")
+        if len(self.size) != 2 or min(self.size) < 1:
+            raise DataFormatError(where, f"image size must be two positive numbers, got {self.size}")
+        self.P = P
+
     @classmethod
     def from_kitti(cls, calib, image_size: tuple[int, int], *, camera: int = 2) -> CameraModel:
         """From a KITTI object frame's :class:`learn2drive.io.kitti_calib.ObjectCalib` (P2 R0_rect Tr_velo_to_cam)."""
@@ -138,14 +151,15 @@ def local_ground(xyz: np.ndarray, plane: GroundPlane, *, cell: float = 1.0, wind
 
 
 def fit_ground(xyz: np.ndarray, *, sensor_height: float = 1.73, threshold: float = 0.15, max_range: float = 40.0,
-               seed: int = 0) -> GroundPlane:
+               seed: int = 0, source: str = "point cloud") -> GroundPlane:
     """RANSAC plane through the low points near the car (``sensor_height``: laser above the road, 1.73 m
     on the KITTI car, 1.84 m on nuScenes')."""
     xyz = np.asarray(xyz, np.float64)
     r = np.hypot(xyz[:, 0], xyz[:, 1])
     low = xyz[(r < max_range) & (r > 2.0) & (xyz[:, 2] < -sensor_height + 1.0)]
     if len(low) < 50:
-        raise DataFormatError("point cloud", f"only {len(low)} points near the expected road height: cannot find the ground")
+        raise DataFormatError(source, f"only {len(low)} of its {len(xyz)} points near the expected road height "
+                                      "(50 needed): cannot find the ground")
     model = RANSACRegressor(LinearRegression(), residual_threshold=threshold, max_trials=200, random_state=seed)
     model.fit(low[:, :2], low[:, 2])
     est = model.estimator_
@@ -186,14 +200,14 @@ def cluster_features(points: np.ndarray, height: np.ndarray) -> np.ndarray:
 
 def segment(xyz: np.ndarray, *, ground: GroundPlane | None = None, ground_margin: float = 0.2,
             max_height: float = 3.0, max_range: float = 80.0, eps: float = 0.6, min_points: int = 5,
-            seed: int = 0) -> tuple[list[Cluster], GroundPlane]:
+            seed: int = 0, source: str = "point cloud") -> tuple[list[Cluster], GroundPlane]:
     """Remove the ground (points within ``ground_margin`` of the plane) and what is above ``max_height``
     or beyond ``max_range``; cluster the rest with DBSCAN (``eps`` m, ``min_points``)."""
     if eps <= 0 or min_points < 1 or ground_margin < 0:
         raise ParameterError("eps must be positive, min_points >= 1 and ground_margin >= 0")
     xyz = np.asarray(xyz, np.float64)[:, :3]
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
-    ground = fit_ground(xyz, seed=seed) if ground is None else ground
+    ground = fit_ground(xyz, seed=seed, source=source) if ground is None else ground
     h = ground.height(xyz)
     r = np.hypot(xyz[:, 0], xyz[:, 1])
     keep = (h > ground_margin) & (h < max_height) & (r < max_range) & (r > 2.5)
@@ -407,14 +421,29 @@ def cluster_box(cluster: Cluster, camera: CameraModel, *, complete: bool = False
     return camera.box_of(box3d)
 
 
+#: No laser return is further (m); a larger or infinite coordinate is a damaged point. (NaN marks a
+#: point without a return in some formats and is left out.)
+MAX_RANGE = 10_000.0
+
+
 def teach_frame(xyz: np.ndarray, camera: CameraModel, *, classifier: ClusterClassifier | None = None,
-                seed: int = 0, **segment_options) -> TeacherFrame:
-    """Run the laser teacher on one scan: keep the points the camera sees, segment, classify, project."""
-    xyz = np.asarray(xyz, np.float64)[:, :3]
+                seed: int = 0, source: str = "point cloud", **segment_options) -> TeacherFrame:
+    """Run the laser teacher on one scan (``source`` names it in errors): keep the points the camera
+    sees, segment, classify, project."""
+    xyz = np.asarray(xyz, np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] < 3:
+        raise DataFormatError(source, f"points must be N x 3 (x, y, z), got shape {xyz.shape}")
+    xyz = xyz[:, :3]
+    with np.errstate(invalid="ignore"):
+        bad = (np.abs(xyz) > MAX_RANGE).any(axis=1) | np.isinf(xyz).any(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataFormatError(source, f"impossible laser point {xyz[i].tolist()} (beyond {MAX_RANGE:g} m)",
+                              where=f"point {i}")
     uv, depth = camera.project(xyz)
     w, h = camera.size
     seen = (depth > 1.0) & (uv[:, 0] >= -50) & (uv[:, 0] < w + 50) & (uv[:, 1] >= -50) & (uv[:, 1] < h + 50)
-    clusters, ground = segment(xyz[seen], seed=seed, **segment_options)
+    clusters, ground = segment(xyz[seen], seed=seed, source=source, **segment_options)
     clf = classifier if classifier is not None else ClusterClassifier().fit(None)
     clusters = split_oversized(clusters, clf, eps=segment_options.get("eps", 0.6),
                                min_points=segment_options.get("min_points", 5))

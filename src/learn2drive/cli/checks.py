@@ -132,5 +132,11 @@ def out_file(name: str, value) -> None:
     _creatable(name, path.parent if str(path.parent) else Path("."), path)
 
 
+def out_path(name: str, value) -> None:
+    """An output that may be a file or a folder (an MCAP file or a rosbag2 folder): its folder can be made."""
+    path = Path(value)
+    _creatable(name, path.parent if str(path.parent) else Path("."), path)
+
+
 __all__ = ["at_least", "finite", "fraction", "input_dir", "input_file", "input_path", "nonnegative",
-           "number", "options", "out_dir", "out_file", "positive"]
+           "number", "options", "out_dir", "out_file", "out_path", "positive"]

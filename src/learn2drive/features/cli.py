@@ -7,7 +7,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from learn2drive.cli import checks
 from learn2drive.errors import ParameterError
+
+_POSITIONAL = ("source", "patch_sets", "sequence", "image", "results")
 
 
 def register(sub) -> None:
@@ -71,6 +74,8 @@ def register(sub) -> None:
 
 
 def _extract(args) -> int:
+    checks.options(args, positional=_POSITIONAL, source=checks.input_path, out=checks.out_file,
+                   mask=checks.input_file, patch_size=checks.at_least(4), max_corners=checks.at_least(1))
     from learn2drive.features.patchsets import TrackerParams, patch_sets_from
     params = TrackerParams(patch_size=args.patch_size, max_corners=args.max_corners)
     with tqdm(desc="frames", unit="frame") as bar:
@@ -82,6 +87,10 @@ def _extract(args) -> int:
 
 
 def _search(args) -> int:
+    checks.options(args, positional=_POSITIONAL, patch_sets=checks.input_file, out=checks.out_file,
+                   passes=checks.at_least(1), random=checks.at_least(1), sets=checks.at_least(2),
+                   per_set=checks.at_least(2), gamma=checks.nonnegative, jobs=checks.at_least(1),
+                   seed=checks.nonnegative)
     from learn2drive.features.objective import ObjectiveData
     from learn2drive.features.patchsets import PatchSets
     from learn2drive.features.search import search
@@ -100,6 +109,8 @@ def _search(args) -> int:
 
 
 def _sfm(args) -> int:
+    checks.options(args, positional=_POSITIONAL, patch_sets=checks.input_file, sequence=checks.input_dir,
+                   tolerance=checks.positive)
     from learn2drive.features.patchsets import PatchSets
     from learn2drive.features.sfm import check_patch_sets, load_reconstruction
     a = check_patch_sets(PatchSets.load(args.patch_sets), load_reconstruction(args.sequence), tolerance=args.tolerance)
@@ -108,6 +119,7 @@ def _sfm(args) -> int:
 
 
 def _sift_check(args) -> int:
+    checks.options(args, positional=_POSITIONAL, image=checks.input_file)
     import cv2
 
     from learn2drive.errors import DataFormatError
@@ -120,6 +132,8 @@ def _sift_check(args) -> int:
 
 
 def _experiment(args) -> int:
+    checks.options(args, data=checks.input_dir, out=checks.out_dir, trials=checks.at_least(1),
+                   jobs=checks.at_least(1), seed=checks.nonnegative, reuse_searches=checks.input_file)
     from learn2drive.features import experiment, figures
     from learn2drive.io import shared_data_root
     feats = tuple(f.strip() for f in args.features.split(",") if f.strip())
@@ -144,15 +158,64 @@ def _experiment(args) -> int:
 
 
 def _verdict(args) -> int:
+    checks.options(args, positional=_POSITIONAL, results=checks.input_file, figures=checks.out_dir)
     from learn2drive.errors import DataFormatError
     from learn2drive.features import experiment, figures
     try:
-        result = json.loads(Path(args.results).read_text())
+        result = json.loads(Path(args.results).read_text(), parse_constant=_no_constant)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DataFormatError(args.results, f"not an experiment result: {exc}") from None
+    _check_result(result, args.results)
+    try:
         lines = experiment.verdict(result["comparisons"])
-    except (ValueError, KeyError, StopIteration) as exc:
-        raise DataFormatError(args.results, f"not an experiment result: {exc!r}") from exc
+    except StopIteration:
+        raise DataFormatError(args.results, "a comparison's table lacks its (own) or (other) row") from None
+    except KeyError as exc:
+        raise DataFormatError(args.results, f"a comparison has no table row or curve {exc}") from None
     print("\n".join(lines))
     if args.figures:
         for p in figures.save_all(result, args.figures):
             print(f"figure: {p}")
     return 0
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number a result may hold")
+
+
+def _check_result(result, path) -> None:
+    """The fields of a results.json that ``verdict`` and the figures read, with their types: a damaged
+    or foreign file is refused naming the field, never a traceback or a NaN sentence."""
+    from learn2drive.errors import DataFormatError
+
+    def need(cond: bool, where: str, what: str) -> None:
+        if not cond:
+            raise DataFormatError(path, f"not an experiment result: {where} {what}")
+
+    def numbers(value, where: str) -> None:
+        need(isinstance(value, list) and len(value) > 0 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value), where,
+            "must be a non-empty list of numbers")
+
+    need(isinstance(result, dict) and isinstance(result.get("comparisons"), list), "'comparisons'",
+         "must be a list")
+    for i, c in enumerate(result["comparisons"]):
+        at = f"comparisons[{i}]"
+        need(isinstance(c, dict), at, "must be an object")
+        for key in ("task", "feature"):
+            need(isinstance(c.get(key), str), f"{at}.{key}", "must be a string")
+        for key, fields in (("table", ("grid", "accuracy_mean", "accuracy_std")),
+                            ("curves", ("acc_vs_grid_mean", "acc_vs_grid_std", "acc_vs_examples_mean",
+                                        "acc_vs_examples_std", "grids", "examples"))):
+            need(isinstance(c.get(key), list) and len(c[key]) > 0, f"{at}.{key}", "must be a non-empty list")
+            for j, row in enumerate(c[key]):
+                need(isinstance(row, dict) and isinstance(row.get("params" if key == "table" else "label"), str),
+                     f"{at}.{key}[{j}]", "must be an object with a name")
+                for f in fields:
+                    if f in ("grid",):
+                        need(isinstance(row.get(f), int), f"{at}.{key}[{j}].{f}", "must be an integer")
+                    elif key == "table":
+                        need(isinstance(row.get(f), (int, float)) and not isinstance(row.get(f), bool),
+                             f"{at}.{key}[{j}].{f}", "must be a number")
+                    else:
+                        numbers(row.get(f), f"{at}.{key}[{j}].{f}")

@@ -171,8 +171,21 @@ def iter_frames(source, *, pattern: str = "*", start: int = 0) -> Iterator[tuple
             i += 1
         if i == 0:
             raise DataFormatError(source, "video has no decodable frames")
+        listed = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        if i < listed - _count_slack(source, listed):
+            raise DataFormatError(source, f"decoding stopped after {i} of the {listed} frames the container "
+                                          "lists: the file is truncated or damaged", where=f"frame {i}")
     finally:
         cap.release()
+
+
+#: Containers whose frame count is read from a sample table, so exact; others' may be an estimate
+#: (duration x rate) and are allowed 1 % + 1 frame of slack.
+_EXACT_COUNT_SUFFIXES = (".mp4", ".m4v", ".mov", ".3gp")
+
+
+def _count_slack(source: Path, listed: int) -> int:
+    return 0 if source.suffix.lower() in _EXACT_COUNT_SUFFIXES else 1 + listed // 100
 
 
 def read_mask(path, shape=None) -> np.ndarray:

@@ -12,11 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from learn2drive.errors import ParameterError
+from learn2drive.cli import checks
+from learn2drive.errors import DataFormatError, ParameterError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -165,12 +167,22 @@ def _say(text: str) -> None:
     print(f"[cluster] {text}", file=sys.stderr, flush=True)
 
 
+def _check(args, **rules) -> None:
+    """Refuse bad options before a cluster is started: those the command has of the shared ones, and ``rules``."""
+    common = {"miles": checks.positive, "lasers": checks.nonnegative, "seed": checks.nonnegative,
+              "mask": checks.input_file, "codebook": checks.input_file}
+    checks.options(args, positional=("drives", "videos"),
+                   **{k: v for k, v in common.items() if hasattr(args, k)}, **rules)
+
+
 def _runs(args) -> list[dict]:
     return [{"route": args.route, "miles": args.miles, "seed": s} for s in args.seeds]
 
 
 def run_simulate(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir)
 
     with client_from_args(args) as client:
         _say(f"simulating {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
@@ -181,6 +193,8 @@ def run_simulate(args) -> int:
 
 def run_label(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir, drives=checks.input_path)
 
     if bool(args.drives) == bool(args.route or args.seeds):
         raise ParameterError("give either logged drives or --route with --seeds, not both or neither")
@@ -199,6 +213,8 @@ def run_label(args) -> int:
 
 def run_patch_sets(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir, videos=checks.input_path)
 
     videos = [str(Path(v).resolve()) for v in args.videos]
     mask = str(Path(args.mask).resolve()) if args.mask else None
@@ -220,6 +236,8 @@ def _extractor(descriptor: str):
 
 def run_descriptors(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir)
 
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
@@ -250,6 +268,8 @@ def _save_centres(path: Path, centres: np.ndarray, **extra) -> None:
 def run_codebook(args) -> int:
     from learn2drive.parallel import jobs
 
+    _check(args, out=checks.out_file)
+
     files = _shard_files(args.shards)
     with client_from_args(args) as client:
         _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
@@ -263,11 +283,17 @@ def run_encode(args) -> int:
     from learn2drive.camera.coding import PyramidCoder
     from learn2drive.parallel import jobs
 
+    _check(args, out=checks.out_dir)
+
     try:
         with np.load(args.codebook, allow_pickle=False) as z:
             centres = z["centres"]
-    except (OSError, KeyError, ValueError) as exc:
-        raise ParameterError(f"{args.codebook}: not a codebook file with 'centres' ({exc})") from None
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DataFormatError(args.codebook, f"not a codebook file with 'centres' ({exc or type(exc).__name__})"
+                              ) from None
+    if centres.ndim != 2 or len(centres) < 2 or centres.dtype.kind not in "fiu" or not np.isfinite(centres).all():
+        raise DataFormatError(args.codebook, f"'centres' must be a finite K x D array with K >= 2, got "
+                                             f"{centres.dtype} {centres.shape}")
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
         _say(f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on {client.scheduler.address}")
@@ -296,6 +322,8 @@ def run_info(args) -> int:
 
 def run_kmeans(args) -> int:
     from learn2drive.parallel.kmeans import DistributedKMeans
+
+    _check(args, out=checks.out_file)
 
     missing = [s for s in args.shards if not Path(s).is_file()]
     if missing:

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from learn2drive.cli import checks
 from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MILE
 
@@ -38,6 +39,8 @@ def run(args) -> int:
     from learn2drive.sim.sensors import laser_set
     from learn2drive.sim.simulate import simulate
 
+    checks.options(args, miles=checks.positive, seed=checks.nonnegative, lasers=checks.nonnegative,
+                   laser_resolution=checks.positive, out=checks.out_path)
     if args.out.exists() and not args.overwrite:
         raise ParameterError(f"{args.out} exists; pass --overwrite to replace it")
     bars = []  # made on the first report, so that a parameter error prints no bar

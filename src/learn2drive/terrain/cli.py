@@ -15,7 +15,8 @@ import time
 from pathlib import Path
 
 
-from learn2drive.errors import ParameterError
+from learn2drive.cli import checks
+from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
 from learn2drive.io import G, MPH, open_drive
 from learn2drive.terrain import experiments as ex
@@ -49,7 +50,7 @@ def _table(rows: list[dict]) -> str:
     if not rows:
         return "(none)"
     cols = list(rows[0])
-    fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else str(v)  # noqa: E731
+    fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else "n/a" if v is None else str(v)  # noqa: E731
     cells = [[fmt(r[c]) for c in cols] for r in rows]
     width = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
     line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, width)).rstrip()  # noqa: E731
@@ -60,6 +61,19 @@ def _threshold(args) -> float:
     if not args.threshold > 0:
         raise ParameterError(f"--threshold must be > 0 G/mph, got {args.threshold}")
     return args.threshold * G / MPH
+
+
+#: The rules of the options the terrain commands share (each command checks those it has).
+_RULES = {"miles": checks.positive, "seed": checks.nonnegative, "lasers": checks.at_least(1),
+          "laser_resolution": checks.positive, "radius": checks.positive, "event_length": checks.positive,
+          "threshold": checks.positive, "sweeps": checks.at_least(1), "restarts": checks.at_least(1),
+          "max_points": checks.nonnegative, "log": checks.input_path}
+
+
+def _check(args, **rules) -> None:
+    """Refuse bad options before any work: the shared ones this command has, and ``rules``."""
+    checks.options(args, positional=("dataset", "model"),
+                   **{k: v for k, v in _RULES.items() if hasattr(args, k)}, **rules)
 
 
 def _label_config(args) -> LabelConfig:
@@ -132,6 +146,7 @@ def register(sub) -> None:
 
 
 def run_label(args) -> int:
+    _check(args, out=checks.out_dir)
     out = Path(args.out)
     if args.sim:
         bar = _Bar(f"{args.sim} {args.miles:g} mi")
@@ -153,9 +168,20 @@ def _load(path, max_points: int, seed: int) -> TerrainDataset:
     return ex.thin(TerrainDataset.load(path), max_points or None, seed)
 
 
+def _learnable(data: TerrainDataset, threshold: float, source) -> None:
+    """A classifier learns only from both kinds of event: refuse ``source`` (named) when one is absent."""
+    n_pos = int(data.labels(threshold).sum())
+    if n_pos == 0 or n_pos == len(data):
+        raise DataFormatError(source, f"{n_pos} of {len(data)} events are positive at "
+                                      f"{threshold * MPH / G:g} G/mph: learning needs positive and negative "
+                                      "events (another --threshold, or a longer or rougher drive)")
+
+
 def run_fit(args) -> int:
+    _check(args, dataset=checks.input_file, out=checks.out_file)
     threshold = _threshold(args)
     data = _load(args.dataset, args.max_points, args.seed)
+    _learnable(data, threshold, args.dataset)
     common = dict(positive_threshold=threshold, n_sweeps=args.sweeps, random_state=args.seed,
                   progress=_Bar("coordinate descent"))
     model = (RoughnessClassifier(**common) if args.model == "self-supervised" else
@@ -171,30 +197,32 @@ def run_fit(args) -> int:
 def run_score(args) -> int:
     from sklearn.metrics import roc_auc_score
 
+    _check(args, model=checks.input_file, dataset=checks.input_file)
     model = load_model(args.model)
     data = _load(args.dataset, args.max_points, 0)
     truth = data.labels(_threshold(args))
     score = model.decision_function(data)
     pred = score > model.mu_
+    # a rate over no event is undefined: None (JSON null, "n/a" in the table), never NaN
     row = {"events": len(data), "positives": int(truth.sum()),
-           "auroc": float(roc_auc_score(truth, score)) if 0 < truth.sum() < len(truth) else float("nan"),
-           "tp_rate": float(pred[truth].mean()) if truth.any() else float("nan"),
-           "fp_rate": float(pred[~truth].mean()) if (~truth).any() else float("nan")}
-    row["tp_minus_5fp"] = row["tp_rate"] - model.lam * row["fp_rate"]
+           "auroc": float(roc_auc_score(truth, score)) if 0 < truth.sum() < len(truth) else None,
+           "tp_rate": float(pred[truth].mean()) if truth.any() else None,
+           "fp_rate": float(pred[~truth].mean()) if (~truth).any() else None}
+    row["tp_minus_5fp"] = (None if row["tp_rate"] is None or row["fp_rate"] is None
+                           else row["tp_rate"] - model.lam * row["fp_rate"])
+    if None in row.values():
+        _say(f"{args.dataset}: {row['positives']} of {len(data)} events are positive at {args.threshold:g} G/mph: "
+             "rates over no event are n/a")
     print(json.dumps(to_jsonable(row), indent=2) if args.json else _table([row]))
     return 0
 
 
 def _stretch(spec: str, args, out: Path) -> ex.Stretch:
     """A stretch from ROUTE:MILES:SEED (simulated once, then reused from ``out``) or a saved dataset."""
-    if spec.endswith(".npz"):
+    route, miles, seed = _stretch_spec(spec)
+    if route is None:
         path = Path(spec)
         return ex.Stretch.load(path.parent, path.stem)
-    try:
-        route, miles, seed = spec.split(":")
-        miles, seed = float(miles), int(seed)
-    except ValueError:
-        raise ParameterError(f"stretch must be ROUTE:MILES:SEED or a .npz dataset, not {spec!r}") from None
     name = f"{route}-{miles:g}mi-seed{seed}"
     if (out / f"{name}.npz").exists() and (out / f"{name}-road.npz").exists():
         stretch = ex.Stretch.load(out, name)
@@ -213,14 +241,38 @@ def _stretch(spec: str, args, out: Path) -> ex.Stretch:
     return stretch
 
 
+def _stretch_spec(spec: str) -> tuple[str | None, float, int]:
+    """ROUTE:MILES:SEED as (route, miles, seed), or (None, 0, 0) for a dataset .npz; refused if neither."""
+    if spec.endswith(".npz"):
+        return None, 0.0, 0
+    try:
+        route, miles, seed = spec.split(":")
+        miles, seed = float(miles), int(seed)
+    except ValueError:
+        raise ParameterError(f"stretch must be ROUTE:MILES:SEED or a .npz dataset, not {spec!r}") from None
+    checks.positive(f"miles of {spec}", miles)
+    checks.nonnegative(f"seed of {spec}", seed)
+    return route, miles, seed
+
+
 def run_experiment(args) -> int:
     from learn2drive.terrain import figures
 
+    _check(args, out=checks.out_dir)
+    for option in ("train", "test"):
+        spec = getattr(args, option)
+        if _stretch_spec(spec)[0] is None:
+            checks.input_file(f"--{option}", spec)
+            road = Path(spec).with_name(f"{Path(spec).stem}-road.npz")
+            if not road.is_file():
+                raise ParameterError(f"{road}: missing, the road map 'terrain label' writes beside {spec} "
+                                     f"(--{option})")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     threshold = _threshold(args)
     train_s, test_s = _stretch(args.train, args, out), _stretch(args.test, args, out)
     train, test = (ex.thin(s.dataset, args.max_points or None, args.seed) for s in (train_s, test_s))
+    _learnable(train, threshold, args.train)
     _say(f"train {train_s.name}: {len(train)} events, {train.n_points} points, {int(train.labels(threshold).sum())} "
          f"positive; test {test_s.name}: {len(test)} events, {test.n_points} points, "
          f"{int(test.labels(threshold).sum())} positive")
