@@ -36,7 +36,7 @@ MAX_ACCEL = 1000.0 * G
 MAX_SPEED = 200.0
 
 
-def check_finite(source: str, what: str, values, t, *, limit: float | None = None,
+def check_finite(source: str, what: str, values, t, *, limit: float | None = None, unit: str = "",
                  allow_nan: bool = False) -> None:
     """Refuse the first sample of ``values`` that is infinite (or NaN, unless ``allow_nan``) or whose
     magnitude exceeds ``limit``, naming ``source``, the sample and its time ``t``."""
@@ -50,7 +50,7 @@ def check_finite(source: str, what: str, values, t, *, limit: float | None = Non
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         value = v[i] if v.ndim == 1 else v[i].tolist()
-        beyond = f" (beyond {limit:g})" if limit is not None and np.all(np.isfinite(value)) else ""
+        beyond = f" (beyond {limit:g} {unit})" if limit is not None and np.all(np.isfinite(value)) else ""
         raise DataFormatError(source, f"impossible {what} {value}{beyond}", where=f"sample {i}, t={t[i]:.6f}")
 
 
@@ -88,12 +88,12 @@ def filter_with_gaps(t, x, bandpass: BandPass, gaps: list[Gap], *, source: str =
                      ) -> tuple[np.ndarray, list[str]]:
     """Filter each gap-free piece of ``x`` separately; pieces shorter than the filter become NaN."""
     x = np.asarray(x, dtype=np.float64)
+    check_finite(source, "acceleration", x, t, limit=MAX_ACCEL, unit="m/s^2")
     out = np.full(len(x), np.nan)
     notes = []
     bounds = [0] + [g.index for g in gaps] + [len(x)]
     for a, b in zip(bounds[:-1], bounds[1:]):
         piece = x[a:b]
-        check_finite(source, "acceleration", piece, t[a:b], limit=MAX_ACCEL)
         if b - a < bandpass.length:
             notes.append(f"samples {a}-{b - 1} (t={t[a]:.3f}-{t[b - 1]:.3f}) are fewer than the filter's "
                          f"{bandpass.length}: no shock there")
@@ -207,7 +207,7 @@ def extract_shock(drive: Drive, *, preset: str | FilterSpec = "thesis", imu: str
     notes += more
     speed_stream = _speed_stream(drive, speed)
     check_finite(speed_stream.source or f"{drive.name}:speed", "speed", speed_stream["speed"], speed_stream.t,
-                 limit=MAX_SPEED, allow_nan=True)
+                 limit=MAX_SPEED, unit="m/s", allow_nan=True)
     speed = _interp(speed_stream, "speed", t)
     if "distance" in speed_stream:
         distance = _interp(speed_stream, "distance", t)

@@ -1,0 +1,500 @@
+"""Every part command refuses bad input with one clear line, before any work, and never exits 0 with
+nonsense: out-of-range and non-finite options, wrong or missing paths, damaged videos, frames, scans,
+labels, calibrations and drive folders, impossible sensor readings. The corpus is made here, in
+tmp_path, from small synthetic files or from copies of the shared sample data (never shipped)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from learn2drive.errors import DataFormatError, TimestampError
+from tests.badinput.harness import assert_finite_output, assert_refused, assert_refused_or_finite, run
+from tests.features.conftest import moving_frames
+from tests.shock.synthetic import drive as synthetic_drive
+
+
+@pytest.fixture()
+def paths(tmp_path):
+    """A file, a folder, a missing path and a path under a regular file, for the path cases."""
+    (tmp_path / "a_file.bin").write_bytes(b"\x00" * 64)
+    (tmp_path / "a_folder").mkdir()
+    return {"file": tmp_path / "a_file.bin", "dir": tmp_path / "a_folder", "missing": tmp_path / "missing.bin",
+            "under_file": tmp_path / "a_file.bin" / "out" / "x.npz", "tmp": tmp_path}
+
+
+# ---- options out of range, and NaN / inf given as a number: refused before any work, naming the option
+
+BAD_OPTIONS = [
+    # (argv, option named in the error); {file} is an existing file, {out} an output that must not appear
+    ("speed filter-response --rates 0 --out {out}", "--rates"),
+    ("speed filter-response --rates 100 nan --out {out}", "--rates"),
+    ("speed map --drive sim:easy --miles -1 --out {out}", "--miles"),
+    ("speed map --drive sim:easy --miles nan --out {out}", "--miles"),
+    ("speed map --drive sim:easy --miles inf --out {out}", "--miles"),
+    ("speed map --drive sim:easy --seed -1 --out {out}", "--seed"),
+    ("speed fit --drive sim:easy --train-fraction 1.5 --out {out}", "--train-fraction"),
+    ("speed fit --drive sim:easy --train-fraction 0 --out {out}", "--train-fraction"),
+    ("speed fit --drive sim:easy --train-fraction nan --out {out}", "--train-fraction"),
+    ("speed events --alpha -0.25 --out {out}", "--alpha"),
+    ("speed events --beta nan --out {out}", "--beta"),
+    ("speed slowdown --alpha 0 --out {out}", "--alpha"),
+    ("speed tradeoff --betas 0 --out {out}", "--betas"),
+    ("speed tradeoff --learn-seed -1 --out {out}", "--learn-seed"),
+    ("speed closed-loop --miles 0 --out {out}", "--miles"),
+    ("speed closed-loop --learn-seed -3 --out {out}", "--learn-seed"),
+    ("terrain label --sim rough --miles -1 --out {out}", "--miles"),
+    ("terrain label --sim rough --lasers 0 --out {out}", "--lasers"),
+    ("terrain label --sim rough --laser-resolution 0 --out {out}", "--laser-resolution"),
+    ("terrain label --sim rough --radius -0.3 --out {out}", "--radius"),
+    ("terrain label --sim rough --event-length nan --out {out}", "--event-length"),
+    ("terrain label --sim rough --seed -1 --out {out}", "--seed"),
+    ("terrain fit {file} --sweeps 0 --out {out}", "--sweeps"),
+    ("terrain fit {file} --threshold 0 --out {out}", "--threshold"),
+    ("terrain fit {file} --max-points -1 --out {out}", "--max-points"),
+    ("terrain fit {file} --seed -2 --out {out}", "--seed"),
+    ("terrain score {file} {file} --threshold nan", "--threshold"),
+    ("terrain score {file} {file} --max-points -5", "--max-points"),
+    ("terrain experiment --restarts 0 --out {out}", "--restarts"),
+    ("terrain experiment --sweeps 0 --out {out}", "--sweeps"),
+    ("terrain experiment --radius -1 --out {out}", "--radius"),
+    ("terrain experiment --lasers 0 --out {out}", "--lasers"),
+    ("terrain experiment --train rough:-1:2 --out {out}", "rough:-1:2"),
+    ("terrain experiment --test rough:1:-2 --out {out}", "rough:1:-2"),
+    ("terrain experiment --test rough:one:2 --out {out}", "rough:one:2"),
+    ("features extract {file} --patch-size 0 --out {out}", "--patch-size"),
+    ("features extract {file} --max-corners 0 --out {out}", "--max-corners"),
+    ("features search {file} --feature hog --sets 1", "--sets"),
+    ("features search {file} --feature hog --per-set 1", "--per-set"),
+    ("features search {file} --feature sift --gamma nan", "--gamma"),
+    ("features search {file} --feature hog --jobs 0", "--jobs"),
+    ("features search {file} --feature hog --passes 0", "--passes"),
+    ("features search {file} --feature hog --seed -1", "--seed"),
+    ("features sfm-check {file} {tmp} --tolerance -1", "--tolerance"),
+    ("features experiment --trials 0 --out {out}", "--trials"),
+    ("features experiment --jobs 0 --out {out}", "--jobs"),
+    ("features experiment --seed -1 --out {out}", "--seed"),
+    ("camera teach {tmp} --max-negatives -1 --out {out}", "--max-negatives"),
+    ("camera teach {tmp} --seed -1 --out {out}", "--seed"),
+    ("camera teach {tmp} --frames 0 -1 --out {out}", "--frames"),
+    ("camera train --k 0 --out {out}", "--k"),
+    ("camera figures --k 1 --out {out}", "--k"),
+    ("sim --miles -1 -o {out}", "--miles"),
+    ("sim --miles nan -o {out}", "--miles"),
+    ("sim --lasers -1 -o {out}", "--lasers"),
+    ("sim --laser-resolution 0 -o {out}", "--laser-resolution"),
+    ("sim --seed -1 -o {out}", "--seed"),
+    ("cluster simulate --route rough --seeds 1 --miles -1 --out {out}", "--miles"),
+    ("cluster simulate --route rough --seeds 1 --lasers -1 --out {out}", "--lasers"),
+    ("cluster label --route rough --seeds 1 --miles nan --out {out}", "--miles"),
+    ("cluster codebook {file} --k 2 --seed -1 --out {out}", "--seed"),
+    ("cluster kmeans {file} --k 2 --seed -1 --out {out}", "--seed"),
+]
+
+
+@pytest.mark.parametrize("argv, option", BAD_OPTIONS, ids=[a for a, _ in BAD_OPTIONS])
+def test_an_option_out_of_range_is_refused_before_any_work(argv, option, paths):
+    out = paths["tmp"] / "out"
+    outcome = run(argv.format(file=paths["file"], tmp=paths["tmp"], out=out).split())
+    assert_refused(outcome, option)
+    assert not out.exists(), "work started (the output appeared) before the option was checked"
+
+
+# ---- paths: missing, a folder where a file belongs and the reverse, an output under a regular file
+
+BAD_PATHS = [
+    # (argv, the path the error must name); see the ``paths`` fixture for the keys
+    ("speed map --drive {missing} --out {dir}", "missing"),
+    ("speed map --drive sim:easy --out {file}", "file"),
+    ("speed map --drive sim:easy --out {under_file}", "under_file"),
+    ("speed filter-response --out {under_file}", "under_file"),
+    ("speed real --data {missing} --out {dir}", "missing"),
+    ("speed real --data {file} --out {dir}", "file"),
+    ("terrain label --log {missing} --out {dir}", "missing"),
+    ("terrain label --sim rough --out {file}", "file"),
+    ("terrain label --sim rough --out {under_file}", "under_file"),
+    ("terrain fit {missing} --out {tmp}/m.json", "missing"),
+    ("terrain fit {dir} --out {tmp}/m.json", "dir"),
+    ("terrain fit {file} --out {dir}", "dir"),
+    ("terrain fit {file} --out {under_file}", "under_file"),
+    ("terrain score {dir} {file}", "dir"),
+    ("terrain score {file} {missing}", "missing"),
+    ("terrain experiment --train {missing}.npz --out {dir}", "missing"),
+    ("terrain experiment --out {file}", "file"),
+    ("features extract {missing} --out {tmp}/p.npz", "missing"),
+    ("features extract {dir} --out {tmp}/p.npz", "dir"),
+    ("features extract {file} --out {dir}", "dir"),
+    ("features extract {file} --out {under_file}", "under_file"),
+    ("features extract {file} --mask {dir} --out {tmp}/p.npz", "dir"),
+    ("features search {dir} --feature hog", "dir"),
+    ("features search {missing} --feature hog", "missing"),
+    ("features search {file} --feature hog --out {under_file}", "under_file"),
+    ("features sfm-check {file} {file}", "file"),
+    ("features sfm-check {dir} {dir}", "dir"),
+    ("features sift-check {dir}", "dir"),
+    ("features sift-check {missing}", "missing"),
+    ("features sift-check {file}", "file"),
+    ("features experiment --data {file} --out {dir}", "file"),
+    ("features experiment --data {dir} --out {file}", "file"),
+    ("features experiment --data {dir} --reuse-searches {dir} --out {tmp}/x", "dir"),
+    ("features verdict {missing}", "missing"),
+    ("features verdict {dir}", "dir"),
+    ("features verdict {file}", "file"),
+    ("features verdict {file} --figures {under_file}", "under_file"),
+    ("camera teach {missing} --out {dir}", "missing"),
+    ("camera teach {dir} --out {file}", "file"),
+    ("camera teach {dir} --out {dir}", "dir"),
+    ("camera table --data {missing} --out {dir}", "missing"),
+    ("camera table --data {file} --out {dir}", "file"),
+    ("camera figures --data {dir} --out {under_file}", "under_file"),
+    ("camera train --data {dir} --out {dir}", "dir"),
+    ("camera train --train-dir {file} --out {tmp}/m.bin", "file"),
+    ("camera predict {missing} {file}", "missing"),
+    ("camera predict {dir} {file}", "dir"),
+    ("camera predict {file} {missing}", "missing"),
+    ("camera predict {file} {file} {dir}", "dir"),
+    ("sim --miles 0.1 -o {under_file}", "under_file"),
+    ("cluster simulate --route rough --seeds 1 --out {file}", "file"),
+    ("cluster label {missing} --out {dir}", "missing"),
+    ("cluster patch-sets {missing} --out {dir}", "missing"),
+    ("cluster patch-sets {file} --mask {missing} --out {dir}", "missing"),
+    ("cluster descriptors {missing} --out {dir}", "missing"),
+    ("cluster codebook {missing} --k 2 --out {tmp}/c.npz", "missing"),
+    ("cluster codebook {file} --k 2 --out {dir}", "dir"),
+    ("cluster encode {dir} --codebook {missing} --out {tmp}/e", "missing"),
+    ("cluster encode {dir} --codebook {file} --out {tmp}/e", "file"),
+    ("cluster kmeans {missing} --k 2 --out {tmp}/k.npz", "missing"),
+    ("cluster kmeans {file} --k 2 --out {under_file}", "under_file"),
+]
+
+
+@pytest.mark.parametrize("argv, which", BAD_PATHS, ids=[a for a, _ in BAD_PATHS])
+def test_a_wrong_path_is_named(argv, which, paths):
+    outcome = run(argv.format(**{k: v for k, v in paths.items()}).split())
+    assert_refused(outcome, paths[which])
+
+
+# ---- speed real: a folder with no drive, or with damaged drives only
+
+def _kitti_drives(shared_data, root, names):
+    base = root / "imu" / "kitti_oxts"
+    base.mkdir(parents=True)
+    for name in names:
+        shutil.copytree(shared_data / "imu" / "kitti_oxts" / name, base / name)
+    return base
+
+
+def test_speed_real_on_an_empty_folder_says_what_it_looked_for(tmp_path):
+    line = assert_refused(run(["speed", "real", "--data", tmp_path, "--out", tmp_path / "out"]), tmp_path,
+                          says="no drive found")
+    assert "kitti_oxts" in line and "comma2k19" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_speed_real_on_damaged_drives_only_is_refused_naming_them(shared_data, tmp_path):
+    base = _kitti_drives(shared_data, tmp_path, ["2011_09_26_drive_0001_oxts", "2011_09_26_drive_0002_oxts"])
+    (base / "2011_09_26_drive_0001_oxts" / "data" / "0000000005.txt").write_text("1 2 3\n")
+    (base / "2011_09_26_drive_0002_oxts" / "timestamps.txt").write_bytes(b"")
+    line = assert_refused(run(["speed", "real", "--data", tmp_path, "--out", tmp_path / "out"]), tmp_path,
+                          says="none of its 2 drive(s) is usable")
+    assert "0000000005.txt" in line
+
+
+@pytest.mark.slow
+def test_speed_real_reports_each_damaged_drive_by_name_and_uses_the_rest(shared_data, tmp_path):
+    base = _kitti_drives(shared_data, tmp_path, ["2011_09_26_drive_0001_oxts", "2011_09_26_drive_0002_oxts"])
+    (base / "2011_09_26_drive_0002_oxts" / "data" / "0000000007.txt").write_text("garbage\n")
+    outcome = run(["speed", "real", "--data", tmp_path, "--out", tmp_path / "out"])
+    assert outcome.code == 0, outcome.describe()
+    assert_finite_output(outcome)
+    assert "1 used, 1 skipped" in outcome.stdout
+    assert "skipped: 2011_09_26_drive_0002_oxts" in outcome.stdout and "0000000007.txt" in outcome.stdout
+
+
+# ---- impossible readings never become an infinite result
+
+def test_a_1e300_accelerometer_reading_is_refused_naming_the_drive_and_time(shared_data, tmp_path):
+    folder = tmp_path / "2011_09_26_drive_0001_oxts"
+    shutil.copytree(shared_data / "imu" / "kitti_oxts" / folder.name, folder)
+    packet = folder / "data" / "0000000050.txt"
+    values = packet.read_text().split()
+    values[11:17] = ["1e300"] * 6  # ax ay az af al au
+    packet.write_text(" ".join(values) + "\n")
+    outcome = run(["speed", "map", "--drive", folder, "--out", tmp_path / "out"])
+    line = assert_refused(outcome, folder)
+    assert "50" in line  # the packet / sample
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("value", [1e300, -1e300, np.inf, np.nan])
+def test_shock_entry_refuses_impossible_acceleration(value):
+    from learn2drive.shock import extract_shock
+
+    d = synthetic_drive(10.0, seconds=10.0)
+    d["imu"]["accel"][500, 2] = value  # after construction: the part's own check, not a reader's
+    with pytest.raises(DataFormatError, match=r"synthetic imu \(sample 500, t=5\.000000\): impossible acceleration"):
+        extract_shock(d)
+
+
+@pytest.mark.parametrize("value", [np.inf, 1e6])
+def test_shock_entry_refuses_impossible_speed(value):
+    from learn2drive.shock import extract_shock
+
+    d = synthetic_drive(10.0, seconds=10.0)
+    d["pose"]["speed"][300] = value
+    with pytest.raises(DataFormatError, match=r"synthetic pose \(sample 300, t=3\.000000\): impossible speed"):
+        extract_shock(d)
+
+
+def test_shock_entry_refuses_non_finite_time():
+    from learn2drive.shock import extract_shock
+
+    d = synthetic_drive(10.0, seconds=10.0)
+    d["imu"].t[100] = np.inf
+    with pytest.raises(TimestampError, match=r"synthetic imu \(sample 100\)"):
+        extract_shock(d)
+
+
+def test_planner_trace_and_map_refuse_infinite_values():
+    from learn2drive.shock import RoughnessMap
+    from learn2drive.speed.learn import HumanTrace
+    from learn2drive.speed.model import VelocityPlanner
+
+    planner = VelocityPlanner()
+    with pytest.raises(DataFormatError, match=r"drive x \(sample 2\): infinite shock"):
+        planner.plan([0.0, 0.1, np.inf], [10.0, 10.0, 10.0], dt=0.01, source="drive x")
+    with pytest.raises(DataFormatError, match="infinite speed"):
+        planner.step(0.1, -np.inf, 0.01)
+    n = 5
+    ok = dict(t=np.arange(n, dtype=float), position=np.arange(n, dtype=float), speed=np.full(n, 10.0),
+              shock=np.zeros(n), limit=np.full(n, 20.0), source="trace y")
+    with pytest.raises(DataFormatError, match=r"trace y \(sample 3, t=3\.000000\): impossible shock inf"):
+        HumanTrace(**{**ok, "shock": np.array([0, 0, 0, np.inf, 0.0])})
+    HumanTrace(**{**ok, "speed": np.array([10, np.nan, 10, 10, 10.0])})  # NaN: an unknown speed, allowed
+    with pytest.raises(DataFormatError, match=r"map z \(sample 4"):
+        RoughnessMap(np.array([0, 1, 2, 3, np.inf]), np.zeros(n), source="map z")
+
+
+# ---- features extract: damaged videos and frame folders
+
+def _avi(path, n=30):
+    frames = moving_frames(n=n, h=64, w=80)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25, (80, 64))
+    assert writer.isOpened()
+    for f in frames:
+        writer.write(f)
+    writer.release()
+    return frames
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.9])
+def test_a_truncated_video_is_refused_not_half_used(tmp_path, fraction):
+    good = tmp_path / "good.avi"
+    _avi(good)
+    cut = tmp_path / f"cut_{fraction}.avi"
+    data = good.read_bytes()
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    out = tmp_path / "sets.npz"
+    assert_refused(run(["features", "extract", cut, "--out", out, "--max-corners", "30"]), cut, says="truncated")
+    assert not out.exists()
+
+
+def test_a_whole_small_video_is_accepted(tmp_path):
+    good = tmp_path / "good.avi"
+    _avi(good)
+    outcome = run(["features", "extract", good, "--out", tmp_path / "sets.npz", "--max-corners", "30"])
+    assert outcome.code == 0, outcome.describe()
+    assert_finite_output(outcome)
+
+
+@pytest.mark.parametrize("content", [b"", b"\x00" * 8, "garbage"])
+def test_a_zero_length_or_garbage_video_is_refused(tmp_path, content):
+    from tests.badinput.harness import garbage
+
+    video = tmp_path / "clip.mp4"
+    video.write_bytes(garbage(20000, seed=3) if content == "garbage" else content)
+    assert_refused(run(["features", "extract", video, "--out", tmp_path / "sets.npz"]), video)
+
+
+def test_an_undecodable_frame_in_a_folder_is_named(tmp_path):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, f in enumerate(moving_frames(n=6, h=64, w=80)):
+        cv2.imwrite(str(frames / f"{i:04d}.png"), f)
+    (frames / "0003.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00" * 40)
+    assert_refused(run(["features", "extract", frames, "--out", tmp_path / "sets.npz"]), frames / "0003.png",
+                   says="frame 3")
+
+
+def test_a_frames_folder_without_images_is_refused(tmp_path):
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / "notes.txt").write_text("no images here")
+    assert_refused(run(["features", "extract", tmp_path / "frames", "--out", tmp_path / "s.npz"]),
+                   tmp_path / "frames")
+
+
+# ---- features verdict: a results.json that is not one
+
+@pytest.mark.parametrize("text, says", [
+    ('{"comparisons": [1]}', "comparisons[0]"),
+    ('{"comparisons": "x"}', "comparisons"),
+    ('[]', "comparisons"),
+    ('{"comparisons": [{"task": "cars", "feature": "hog", "table": [], "curves": []}]}', "table"),
+    ('{"comparisons": [{"task": "cars", "feature": "hog", "table": [{"params": "a (own)", "grid": 2, '
+     '"accuracy_mean": NaN, "accuracy_std": 0}], "curves": []}]}', "NaN"),
+    ('{"comparisons": [{"task": "cars", "feature": "hog", "table": [{"params": "a", "grid": 2, '
+     '"accuracy_mean": 0.5, "accuracy_std": 0}], "curves": [{"label": "a", "grids": [2], "examples": [4], '
+     '"acc_vs_grid_mean": [0.5], "acc_vs_grid_std": [0], "acc_vs_examples_mean": [0.5], '
+     '"acc_vs_examples_std": [0]}]}]}', "(own)"),
+    ("\xff\xfe{", "not an experiment result"),
+])
+def test_features_verdict_refuses_a_damaged_result(tmp_path, text, says):
+    path = tmp_path / "results.json"
+    path.write_bytes(text.encode("latin-1"))
+    assert_refused(run(["features", "verdict", path]), path, says=says)
+
+
+# ---- camera teach: the scan, label, image and calibration of a KITTI object frame
+
+@pytest.fixture()
+def kitti_object(shared_data, tmp_path):
+    """A copy of the shared KITTI object frames (tmp_path only), to damage."""
+    root = tmp_path / "object"
+    shutil.copytree(shared_data / "lidar" / "kitti_object" / "data" / "object" / "training", root / "training")
+    return root / "training"
+
+
+def _teach(root, out):
+    return run(["camera", "teach", root, "--frames", "1", "--out", out, "--max-negatives", "5"])
+
+
+def test_a_nan_label_box_is_refused_naming_file_and_line(kitti_object, tmp_path):
+    label = kitti_object / "label_2" / "000001.txt"
+    lines = label.read_text().splitlines()
+    n = next(i for i, line in enumerate(lines) if line.startswith("Car"))
+    fields = lines[n].split()
+    fields[4] = "nan"
+    lines[n] = " ".join(fields)
+    label.write_text("\n".join(lines) + "\n")
+    assert_refused(_teach(kitti_object, tmp_path / "out"), label, says=f"line {n + 1}")
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_inverted_label_box_is_refused(kitti_object, tmp_path):
+    label = kitti_object / "label_2" / "000001.txt"
+    lines = label.read_text().splitlines()
+    n = next(i for i, line in enumerate(lines) if line.startswith("Car"))
+    f = lines[n].split()
+    f[4], f[6] = f[6], f[4]  # x0 and x1 swapped
+    lines[n] = " ".join(f)
+    label.write_text("\n".join(lines) + "\n")
+    assert_refused(_teach(kitti_object, tmp_path / "out"), label, says=f"line {n + 1}")
+
+
+@pytest.mark.parametrize("damage", ["empty", "garbage", "far"])
+def test_an_empty_or_garbage_scan_is_named(kitti_object, tmp_path, damage):
+    scan = kitti_object / "velodyne" / "000001.bin"
+    if damage == "empty":
+        scan.write_bytes(b"")
+    elif damage == "garbage":
+        scan.write_bytes(np.random.default_rng(1).integers(0, 256, 16 * 4000, dtype=np.uint8).tobytes())
+    else:  # finite, but kilometres away: no ground near the car
+        scan.write_bytes(np.full((4000, 4), 5000.0, np.float32).tobytes())
+    assert_refused(_teach(kitti_object, tmp_path / "out"), scan)
+
+
+def test_a_missing_image_is_named(kitti_object, tmp_path):
+    image = kitti_object / "image_2" / "000001.png"
+    image.unlink()
+    assert_refused(_teach(kitti_object, tmp_path / "out"), image)
+
+
+@pytest.mark.parametrize("p2", ["0 0 0 0 0 0 0 0 0 0 0 0", "nan 0 609 44 0 721 172 0.2 0 0 1 0.003"])
+def test_a_damaged_calibration_is_named(kitti_object, tmp_path, p2):
+    calib = kitti_object / "calib" / "000001.txt"
+    lines = [f"P2: {p2}" if line.startswith("P2:") else line for line in calib.read_text().splitlines()]
+    calib.write_text("\n".join(lines) + "\n")
+    assert_refused(_teach(kitti_object, tmp_path / "out"), calib)
+
+
+def test_a_missing_calibration_or_scan_is_named(kitti_object, tmp_path):
+    calib = kitti_object / "calib" / "000001.txt"
+    calib.unlink()
+    assert_refused(_teach(kitti_object, tmp_path / "out"), calib)
+    assert_refused(run(["camera", "teach", kitti_object, "--frames", "9", "--out", tmp_path / "out"]),
+                   kitti_object / "velodyne" / "000009.bin")
+
+
+def test_camera_teach_on_a_folder_without_scans(tmp_path):
+    assert_refused(run(["camera", "teach", tmp_path, "--out", tmp_path / "out"]), tmp_path / "velodyne")
+
+
+# ---- terrain: a dataset that cannot teach, a score with no positives, a missing companion
+
+def _dataset(path, ruggedness, seed=0):
+    """A small labelled dataset (ruggedness in SI, 1/s): patches whose height spread grows with it."""
+    from learn2drive.terrain.dataset import TerrainDataset
+
+    rng = np.random.default_rng(seed)
+    rug = np.asarray(ruggedness, float)
+    patches = [np.column_stack([rng.normal(size=(20, 2)), rng.normal(scale=0.02 + 0.05 * r, size=20),
+                                np.zeros((20, 3))]) for r in rug for _ in range(2)]
+    TerrainDataset.from_patches(patches[0::2], patches[1::2], rug, speed=np.full(len(rug), 10.0)).save(path)
+    return path
+
+
+def test_terrain_fit_on_a_dataset_without_positives_names_it(tmp_path):
+    data = _dataset(tmp_path / "calm.npz", np.full(12, 0.001))
+    assert_refused(run(["terrain", "fit", data, "--out", tmp_path / "m.json"]), data, says="0 of 12 events")
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_terrain_score_without_positives_prints_no_nan(tmp_path):
+    rug = np.r_[np.full(10, 0.001), np.full(10, 2.0)]  # SI (1/s): 0.01 G/mph is 0.22
+    train = _dataset(tmp_path / "train.npz", rug)
+    model = tmp_path / "m.json"
+    fitted = run(["terrain", "fit", train, "--out", model, "--sweeps", "1", "--threshold", "0.01"])
+    assert fitted.code == 0, fitted.describe()
+    calm = _dataset(tmp_path / "calm.npz", np.full(8, 0.001), seed=1)
+    for extra in ([], ["--json"]):
+        outcome = run(["terrain", "score", model, calm, "--threshold", "0.01", *extra])
+        assert outcome.code == 0, outcome.describe()
+        assert_finite_output(outcome)
+        assert "calm.npz" in outcome.stderr and "n/a" in outcome.stderr
+    assert json.loads(outcome.stdout)["auroc"] is None
+
+
+def test_terrain_experiment_names_a_missing_road_map(tmp_path):
+    data = _dataset(tmp_path / "stretch.npz", np.full(6, 0.3))
+    assert_refused(run(["terrain", "experiment", "--train", data, "--out", tmp_path / "out"]),
+                   tmp_path / "stretch-road.npz", says="missing")
+
+
+# ---- cluster encode: a codebook that is not one
+
+@pytest.mark.parametrize("kind", ["empty", "truncated", "nan", "one centre", "text"])
+def test_cluster_encode_refuses_a_damaged_codebook(tmp_path, kind):
+    book = tmp_path / "book.npz"
+    if kind in ("nan", "one centre", "truncated"):
+        centres = np.full((3, 4), np.nan) if kind == "nan" else np.ones((1 if kind == "one centre" else 3, 4))
+        np.savez(book, centres=centres)
+        if kind == "truncated":
+            book.write_bytes(book.read_bytes()[:60])
+    else:
+        book.write_bytes(b"" if kind == "empty" else b"centres = 1, 2, 3\n")
+    images = tmp_path / "images"
+    images.mkdir()
+    assert_refused(run(["cluster", "encode", images, "--codebook", book, "--out", tmp_path / "codes"]), book)
+
+
+# ---- accepted input stays finite
+
+def test_filter_response_prints_only_finite_numbers(tmp_path):
+    outcome = run(["speed", "filter-response", "--rates", "100", "10", "--out", tmp_path / "out"])
+    assert_refused_or_finite(outcome, tmp_path / "out")
+    assert outcome.code == 0
+    assert json.loads((tmp_path / "out" / "filter_response.json").read_text())
