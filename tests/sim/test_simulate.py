@@ -165,7 +165,7 @@ def test_cli_writes_an_mcap_that_opens(tmp_path, capsys):
     drive = open_drive(out)
     assert {"imu", "pose", "laser"} <= set(drive.streams)
     assert main(["sim", "--route", "flat", "--miles", "0", "-o", str(tmp_path / "e.mcap")]) == 2
-    assert "miles must be positive" in capsys.readouterr().err
+    assert "--miles must be a finite number > 0" in capsys.readouterr().err
     assert not (tmp_path / "e.mcap").exists()
 
 
