@@ -169,6 +169,8 @@ def run_table(args) -> int:
     _check(args, out=checks.out_dir)
     names = [n.strip() for n in args.rows.split(",") if n.strip()]
     bad = [n for n in names if n not in PRESETS]
+    if not names:
+        raise ParameterError(f"--rows names no preset ({args.rows!r}); presets: {', '.join(PRESETS)}")
     if bad:
         raise ParameterError(f"unknown preset(s) {bad}; presets: {', '.join(PRESETS)}")
     train_dir, test_dir = data_folders(_data_root(args))
@@ -188,13 +190,13 @@ def run_figures(args) -> int:
 
     _check(args, out=checks.out_dir)
     cfg = _config(args)
-    train_dir, test_dir = ex.data_folders(_data_root(args))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     which = {w.strip() for w in args.which.split(",")}
     unknown = which - {"5.4", "5.7", "5.8", "5.9"}
     if unknown:
         raise ParameterError(f"figures are 5.4, 5.7, 5.8 and 5.9, not {sorted(unknown)}")
+    train_dir, test_dir = ex.data_folders(_data_root(args))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     done = []
     if "5.7" in which:
         curves = [ex.learning_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.7"))]

@@ -250,6 +250,10 @@ def _stretch_spec(spec: str) -> tuple[str | None, float, int]:
         miles, seed = float(miles), int(seed)
     except ValueError:
         raise ParameterError(f"stretch must be ROUTE:MILES:SEED or a .npz dataset, not {spec!r}") from None
+    from learn2drive.sim.simulate import PRESETS
+
+    if route not in PRESETS:
+        raise ParameterError(f"unknown route {route!r} in {spec}; routes: {', '.join(PRESETS)}")
     checks.positive(f"miles of {spec}", miles)
     checks.nonnegative(f"seed of {spec}", seed)
     return route, miles, seed
