@@ -6,6 +6,7 @@ tmp_path, from small synthetic files or from copies of the shared sample data (n
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import cv2
@@ -188,6 +189,39 @@ def test_a_wrong_path_is_named(argv, which, paths):
     assert_refused(outcome, paths[which])
 
 
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads every file")
+def test_an_unreadable_input_says_permission_denied(tmp_path):
+    data = tmp_path / "data.npz"
+    data.write_bytes(b"x")
+    data.chmod(0)
+    folder = tmp_path / "drives"
+    folder.mkdir()
+    folder.chmod(0)
+    try:
+        assert_refused(run(["terrain", "fit", data, "--out", tmp_path / "m.json"]), data, says="permission denied")
+        assert_refused(run(["speed", "real", "--data", folder, "--out", tmp_path / "o"]), folder,
+                       says="permission denied")
+        assert_refused(run(["sim", "--miles", "0.1", "-o", folder / "d.mcap"]), folder, says="permission denied")
+    finally:
+        folder.chmod(0o755)
+
+
+def test_checks_say_permission_denied_where_access_is_refused(tmp_path, monkeypatch):
+    """The same, run as root too: the access test itself is made to refuse."""
+    from learn2drive.cli import checks
+
+    (tmp_path / "data.npz").write_bytes(b"x")
+    monkeypatch.setattr(checks.os, "access", lambda path, mode: False)
+    assert_refused(run(["terrain", "fit", tmp_path / "data.npz", "--out", tmp_path / "sub" / "m.json"]),
+                   tmp_path / "data.npz", says="permission denied")
+    assert_refused(run(["speed", "real", "--data", tmp_path, "--out", tmp_path / "o"]), tmp_path,
+                   says="permission denied")
+    monkeypatch.setattr(checks.os, "access", lambda path, mode: not (mode & os.W_OK))
+    line = assert_refused(run(["sim", "--miles", "0.1", "-o", tmp_path / "new" / "d.mcap"]), tmp_path / "new",
+                          says="permission denied")
+    assert f"in {tmp_path} " in line
+
+
 # ---- speed real: a folder with no drive, or with damaged drives only
 
 def _kitti_drives(shared_data, root, names):
@@ -311,6 +345,18 @@ def test_a_truncated_video_is_refused_not_half_used(tmp_path, fraction):
     out = tmp_path / "sets.npz"
     assert_refused(run(["features", "extract", cut, "--out", out, "--max-corners", "30"]), cut, says="truncated")
     assert not out.exists()
+
+
+@pytest.mark.slow  # starts Dask (threads)
+def test_cluster_patch_sets_refuse_a_truncated_video_in_every_window(tmp_path):
+    good = tmp_path / "good.avi"
+    _avi(good, n=40)
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(good.read_bytes()[:good.stat().st_size // 2])
+    for extra in ([], ["--frames-per-shard", "10"]):
+        outcome = run(["cluster", "patch-sets", cut, "--out", tmp_path / f"sets{len(extra)}", "--scheduler",
+                       "threads", *extra])
+        assert_refused(outcome, cut, says="truncated")
 
 
 def test_a_whole_small_video_is_accepted(tmp_path):
