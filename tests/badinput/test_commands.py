@@ -24,8 +24,9 @@ def paths(tmp_path):
     """A file, a folder, a missing path and a path under a regular file, for the path cases."""
     (tmp_path / "a_file.bin").write_bytes(b"\x00" * 64)
     (tmp_path / "a_folder").mkdir()
-    return {"file": tmp_path / "a_file.bin", "dir": tmp_path / "a_folder", "missing": tmp_path / "missing.bin",
-            "under_file": tmp_path / "a_file.bin" / "out" / "x.npz", "tmp": tmp_path}
+    return {"file": tmp_path / "a_file.bin", "dir": tmp_path / "a_folder",
+            "missing": tmp_path / "missing.bin", "under_file": tmp_path / "a_file.bin" / "out" / "x.npz",
+            "tmp": tmp_path}
 
 
 # ---- options out of range, and NaN / inf given as a number: refused before any work, naming the option
@@ -198,10 +199,12 @@ def test_an_unreadable_input_says_permission_denied(tmp_path):
     folder.mkdir()
     folder.chmod(0)
     try:
-        assert_refused(run(["terrain", "fit", data, "--out", tmp_path / "m.json"]), data, says="permission denied")
+        assert_refused(run(["terrain", "fit", data, "--out", tmp_path / "m.json"]), data,
+                       says="permission denied")
         assert_refused(run(["speed", "real", "--data", folder, "--out", tmp_path / "o"]), folder,
                        says="permission denied")
-        assert_refused(run(["sim", "--miles", "0.1", "-o", folder / "d.mcap"]), folder, says="permission denied")
+        assert_refused(run(["sim", "--miles", "0.1", "-o", folder / "d.mcap"]), folder,
+                       says="permission denied")
     finally:
         folder.chmod(0o755)
 
@@ -280,7 +283,8 @@ def test_shock_entry_refuses_impossible_acceleration(value):
 
     d = synthetic_drive(10.0, seconds=10.0)
     d["imu"]["accel"][500, 2] = value  # after construction: the part's own check, not a reader's
-    with pytest.raises(DataFormatError, match=r"synthetic imu \(sample 500, t=5\.000000\): impossible acceleration"):
+    with pytest.raises(DataFormatError,
+                       match=r"synthetic imu \(sample 500, t=5\.000000\): impossible acceleration"):
         extract_shock(d)
 
 
@@ -290,7 +294,8 @@ def test_shock_entry_refuses_impossible_speed(value):
 
     d = synthetic_drive(10.0, seconds=10.0)
     d["pose"]["speed"][300] = value
-    with pytest.raises(DataFormatError, match=r"synthetic pose \(sample 300, t=3\.000000\): impossible speed"):
+    with pytest.raises(DataFormatError, match=r"synthetic pose \(sample 300, t=3\.000000\): impossible speed"
+                       ):
         extract_shock(d)
 
 
@@ -343,7 +348,8 @@ def test_a_truncated_video_is_refused_not_half_used(tmp_path, fraction):
     data = good.read_bytes()
     cut.write_bytes(data[:int(len(data) * fraction)])
     out = tmp_path / "sets.npz"
-    assert_refused(run(["features", "extract", cut, "--out", out, "--max-corners", "30"]), cut, says="truncated")
+    assert_refused(run(["features", "extract", cut, "--out", out, "--max-corners", "30"]), cut,
+                   says="truncated")
     assert not out.exists()
 
 
@@ -420,7 +426,8 @@ def test_features_verdict_refuses_a_damaged_result(tmp_path, text, says):
 def kitti_object(shared_data, tmp_path):
     """A copy of the shared KITTI object frames (tmp_path only), to damage."""
     root = tmp_path / "object"
-    shutil.copytree(shared_data / "lidar" / "kitti_object" / "data" / "object" / "training", root / "training")
+    shutil.copytree(shared_data / "lidar" / "kitti_object" / "data" / "object" / "training",
+                    root / "training")
     return root / "training"
 
 

@@ -86,8 +86,8 @@ def _label_boxes(source, boxes, places: list[str]) -> list[np.ndarray]:
     for box, place in zip(boxes, places):
         b = np.asarray(box, np.float64)
         if b.shape != (4,) or not (np.isfinite(b).all() and b[2] > b[0] and b[3] > b[1]):
-            raise DataFormatError(source, f"labelled car box {b.tolist()} is not a finite box with x0 < x1 and "
-                                          "y0 < y1", where=place)
+            raise DataFormatError(source, f"labelled car box {b.tolist()} is not a finite box with "
+                                          "x0 < x1 and y0 < y1", where=place)
         out.append(b)
     return out
 
@@ -135,7 +135,8 @@ def run_teach(args) -> int:
             cars = [k for k, b in enumerate(fr.boxes) if b.label == "Car"]
             labelled = _label_boxes(label_file, [fr.boxes[k].box2d for k in cars],
                                     [lines[k] if k < len(lines) else f"box {k}" for k in cars])
-            frames.append((f"{f:06d}", fr.points.xyz, image, cam, labelled, str(base / "velodyne" / f"{f:06d}.bin")))
+            scan = str(base / "velodyne" / f"{f:06d}.bin")
+            frames.append((f"{f:06d}", fr.points.xyz, image, cam, labelled, scan))
     progress = _progress("teaching")
     for i, (name, xyz, image, cam, labelled, scan) in enumerate(frames):
         res = teach_frame(xyz, cam, seed=args.seed, source=scan)
@@ -158,8 +159,8 @@ def run_teach(args) -> int:
 def _check(args, **rules) -> None:
     """Refuse bad options of table / figures / train / predict before any work."""
     common = {"data": checks.input_dir, "k": checks.at_least(2), "train_dir": checks.input_dir}
-    checks.options(args, positional=("model", "images"), **{k: v for k, v in common.items() if hasattr(args, k)},
-                   **rules)
+    checks.options(args, positional=("model", "images"),
+                   **{k: v for k, v in common.items() if hasattr(args, k)}, **rules)
 
 
 def run_table(args) -> int:

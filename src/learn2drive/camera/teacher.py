@@ -158,8 +158,8 @@ def fit_ground(xyz: np.ndarray, *, sensor_height: float = 1.73, threshold: float
     r = np.hypot(xyz[:, 0], xyz[:, 1])
     low = xyz[(r < max_range) & (r > 2.0) & (xyz[:, 2] < -sensor_height + 1.0)]
     if len(low) < 50:
-        raise DataFormatError(source, f"only {len(low)} of its {len(xyz)} points near the expected road height "
-                                      "(50 needed): cannot find the ground")
+        raise DataFormatError(source, f"only {len(low)} of its {len(xyz)} points near the expected road "
+                                      "height (50 needed): cannot find the ground")
     model = RANSACRegressor(LinearRegression(), residual_threshold=threshold, max_trials=200, random_state=seed)
     model.fit(low[:, :2], low[:, 2])
     est = model.estimator_

@@ -209,8 +209,9 @@ def _check_result(result, path) -> None:
                                         "acc_vs_examples_std", "grids", "examples"))):
             need(isinstance(c.get(key), list) and len(c[key]) > 0, f"{at}.{key}", "must be a non-empty list")
             for j, row in enumerate(c[key]):
-                need(isinstance(row, dict) and isinstance(row.get("params" if key == "table" else "label"), str),
-                     f"{at}.{key}[{j}]", "must be an object with a name")
+                name = "params" if key == "table" else "label"
+                need(isinstance(row, dict) and isinstance(row.get(name), str), f"{at}.{key}[{j}]",
+                     "must be an object with a name")
                 for f in fields:
                     if f in ("grid",):
                         need(isinstance(row.get(f), int), f"{at}.{key}[{j}].{f}", "must be an integer")

@@ -168,7 +168,7 @@ def _say(text: str) -> None:
 
 
 def _check(args, **rules) -> None:
-    """Refuse bad options before a cluster is started: those the command has of the shared ones, and ``rules``."""
+    """Refuse bad options before a cluster is started: the shared ones the command has, and ``rules``."""
     common = {"miles": checks.positive, "lasers": checks.nonnegative, "seed": checks.nonnegative,
               "mask": checks.input_file, "codebook": checks.input_file}
     checks.options(args, positional=("drives", "videos"),
@@ -289,9 +289,10 @@ def run_encode(args) -> int:
         with np.load(args.codebook, allow_pickle=False) as z:
             centres = z["centres"]
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise DataFormatError(args.codebook, f"not a codebook file with 'centres' ({exc or type(exc).__name__})"
-                              ) from None
-    if centres.ndim != 2 or len(centres) < 2 or centres.dtype.kind not in "fiu" or not np.isfinite(centres).all():
+        why = str(exc) or type(exc).__name__
+        raise DataFormatError(args.codebook, f"not a codebook file with 'centres' ({why})") from None
+    if (centres.ndim != 2 or len(centres) < 2 or centres.dtype.kind not in "fiu"
+            or not np.isfinite(centres).all()):
         raise DataFormatError(args.codebook, f"'centres' must be a finite K x D array with K >= 2, got "
                                              f"{centres.dtype} {centres.shape}")
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)

@@ -56,7 +56,8 @@ class HumanTrace:
             raise DataFormatError(self.source or "human trace", f"{n} sample(s): a trace needs two")
         if not np.isfinite(self.t).all():
             i = int(np.flatnonzero(~np.isfinite(self.t))[0])
-            raise DataFormatError(self.source or "human trace", f"non-finite time {self.t[i]}", where=f"sample {i}")
+            raise DataFormatError(self.source or "human trace", f"non-finite time {self.t[i]}",
+                                  where=f"sample {i}")
         for name in ("position", "speed", "shock", "limit"):  # NaN marks an unknown value; inf is damage
             check_finite(self.source or "human trace", name, getattr(self, name), self.t, allow_nan=True)
 

@@ -211,8 +211,8 @@ def run_score(args) -> int:
     row["tp_minus_5fp"] = (None if row["tp_rate"] is None or row["fp_rate"] is None
                            else row["tp_rate"] - model.lam * row["fp_rate"])
     if None in row.values():
-        _say(f"{args.dataset}: {row['positives']} of {len(data)} events are positive at {args.threshold:g} G/mph: "
-             "rates over no event are n/a")
+        _say(f"{args.dataset}: {row['positives']} of {len(data)} events are positive at {args.threshold:g} "
+             "G/mph: rates over no event are n/a")
     print(json.dumps(to_jsonable(row), indent=2) if args.json else _table([row]))
     return 0
 
