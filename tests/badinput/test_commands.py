@@ -467,7 +467,23 @@ def test_an_empty_or_garbage_scan_is_named(kitti_object, tmp_path, damage):
         scan.write_bytes(np.random.default_rng(1).integers(0, 256, 16 * 4000, dtype=np.uint8).tobytes())
     else:  # finite, but kilometres away: no ground near the car
         scan.write_bytes(np.full((4000, 4), 5000.0, np.float32).tobytes())
-    assert_refused(_teach(kitti_object, tmp_path / "out"), scan)
+    assert_refused(_teach(kitti_object, tmp_path / "out"), scan,
+                   says={"empty": "no points", "garbage": None, "far": "view"}[damage])
+
+
+@pytest.mark.parametrize("damage, says", [("empty", "no points"), ("far", "view"), ("garbage", None)])
+def test_a_damaged_nuscenes_sweep_is_named(shared_data, tmp_path, damage, says):
+    sweep = tmp_path / "sweep"
+    shutil.copytree(shared_data / "lidar" / "nuscenes_sweep", sweep)
+    scan = next(sweep.glob("*.pcd.bin"))
+    if damage == "empty":
+        scan.write_bytes(b"")
+    elif damage == "far":
+        scan.write_bytes(np.full((5000, 5), 3000.0, np.float32).tobytes())
+    else:
+        scan.write_bytes(np.random.default_rng(2).integers(0, 256, 20 * 5000, dtype=np.uint8).tobytes())
+    outcome = run(["camera", "teach", sweep, "--out", tmp_path / "out", "--max-negatives", "5"])
+    assert_refused(outcome, scan, says=says)
 
 
 def test_a_missing_image_is_named(kitti_object, tmp_path):

@@ -108,16 +108,16 @@ def run_teach(args) -> int:
                    frames=checks.nonnegative, max_negatives=checks.nonnegative, seed=checks.nonnegative)
     path, out = Path(args.path), Path(args.out)
     report, sets = [], []
-    frames = []  # (name, xyz, image, camera, labelled car boxes)
+    frames = []  # (name, xyz, image, camera, labelled car boxes, scan file)
     if path.name.endswith(".pcd.bin") or (path.is_dir() and any(path.glob("*.pcd.bin"))):
         from learn2drive.io import open_drive
         drive = open_drive(path, format="nuscenes_sweep")
         cam = CameraModel.from_drive(drive)
         image = drive["cam_front"][0]
-        boxes = list(enumerate(drive["cam_front_boxes"][0])) if "cam_front_boxes" in drive else []
-        labelled = _label_boxes(drive["cam_front_boxes"].source or drive.name if boxes else drive.name,
-                                [b.box2d for _, b in boxes if b.label == "car"],
-                                [f"box {k}" for k, b in boxes if b.label == "car"])
+        has_boxes = "cam_front_boxes" in drive
+        cars = [(k, b) for k, b in enumerate(drive["cam_front_boxes"][0] if has_boxes else []) if b.label == "car"]
+        labelled = _label_boxes((has_boxes and drive["cam_front_boxes"].source) or drive.name,
+                                [b.box2d for _, b in cars], [f"box {k}" for k, _ in cars])
         scan = drive["lidar_top"].source or str(path)
         frames.append((drive.name, drive["lidar_top"][0].xyz, image, cam, labelled, scan))
     else:

@@ -213,7 +213,7 @@ def _check_result(result, path) -> None:
                 need(isinstance(row, dict) and isinstance(row.get(name), str), f"{at}.{key}[{j}]",
                      "must be an object with a name")
                 for f in fields:
-                    if f in ("grid",):
+                    if f == "grid":
                         need(isinstance(row.get(f), int), f"{at}.{key}[{j}].{f}", "must be an integer")
                     elif key == "table":
                         need(isinstance(row.get(f), (int, float)) and not isinstance(row.get(f), bool),
