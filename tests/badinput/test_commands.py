@@ -365,12 +365,15 @@ def test_cluster_patch_sets_refuse_a_truncated_video_in_every_window(tmp_path):
         assert_refused(outcome, cut, says="truncated")
 
 
-def test_a_whole_small_video_is_accepted(tmp_path):
+def test_a_whole_small_video_is_accepted_and_too_few_views_are_named(tmp_path):
     good = tmp_path / "good.avi"
     _avi(good)
-    outcome = run(["features", "extract", good, "--out", tmp_path / "sets.npz", "--max-corners", "30"])
+    sets = tmp_path / "sets.npz"
+    outcome = run(["features", "extract", good, "--out", sets, "--max-corners", "30"])
     assert outcome.code == 0, outcome.describe()
     assert_finite_output(outcome)
+    assert_refused(run(["features", "search", sets, "--feature", "hog", "--per-set", "1000"]), sets,
+                   says="--per-set 1000")
 
 
 @pytest.mark.parametrize("content", [b"", b"\x00" * 8, "garbage"])
