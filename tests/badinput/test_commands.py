@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 
 import cv2
@@ -400,6 +401,69 @@ def test_a_frames_folder_without_images_is_refused(tmp_path):
     (tmp_path / "frames" / "notes.txt").write_text("no images here")
     assert_refused(run(["features", "extract", tmp_path / "frames", "--out", tmp_path / "s.npz"]),
                    tmp_path / "frames")
+
+
+# ---- features sfm-check / sift-check: a damaged reconstruction, an image SIFT cannot use
+
+SFM_FILES = ("motion.yaml", "visible_view_indexes", "camera_intrinsics_per_view", "view_indexes_per_point",
+             "structure.ply")
+
+
+def _damage_sfm(seq, damage):
+    if damage == "missing":
+        (seq / "view_indexes_per_point").unlink()
+        return seq
+    path = seq / "motion.yaml"
+    text = path.read_text()
+    if damage == "bad number":  # the pose pattern matches it; float() does not
+        path.write_text(re.sub(r"(position:\s*x:\s*)[-\d.eE+]+", r"\g<1>1.2.3", text, count=1))
+        return path
+    if damage == "zero quaternion":
+        path.write_text(re.sub(r"orientation:\s*x:\s*\S+\s*y:\s*\S+\s*z:\s*\S+\s*w:\s*\S+",
+                               "orientation:\n    x: 0\n    y: 0\n    z: 0\n    w: 0", text, count=1))
+        return path
+    if damage == "ply vertices":
+        path = seq / "structure.ply"
+        lines = path.read_text().splitlines()
+        start = lines.index("end_header") + 1
+        lines[start + 3] = "garbage here"
+        path.write_text("\n".join(lines) + "\n")
+        return path
+    if damage == "ply truncated":
+        path = seq / "structure.ply"
+        path.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
+        return path
+    raise AssertionError(damage)
+
+
+@pytest.mark.parametrize("damage", ["missing", "bad number", "zero quaternion", "ply vertices", "ply truncated"])
+def test_features_sfm_check_refuses_a_damaged_reconstruction(shared_data, tmp_path, damage):
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    for name in SFM_FILES:
+        shutil.copy(shared_data / "video" / "endoscopy" / "seq1" / name, seq / name)
+    video = tmp_path / "v.avi"
+    _avi(video)
+    sets = tmp_path / "sets.npz"
+    assert run(["features", "extract", video, "--out", sets, "--max-corners", "30"]).code == 0
+    named = _damage_sfm(seq, damage)
+    assert_refused(run(["features", "sfm-check", sets, seq]), named)
+
+
+def test_features_sfm_check_names_the_sequence_when_frames_do_not_match(shared_data, tmp_path):
+    seq = shared_data / "video" / "endoscopy" / "seq1"
+    video = tmp_path / "v.avi"
+    _avi(video)
+    sets = tmp_path / "sets.npz"
+    assert run(["features", "extract", video, "--out", sets, "--max-corners", "30"]).code == 0
+    assert_refused(run(["features", "sfm-check", sets, seq]), seq, says="no camera for frame ids")
+
+
+@pytest.mark.parametrize("size, says", [(64, "no keypoint"), (4, "too small")])
+def test_features_sift_check_refuses_an_image_sift_cannot_use(tmp_path, size, says):
+    image = tmp_path / "flat.png"
+    cv2.imwrite(str(image), np.full((size, size), 128, np.uint8))
+    assert_refused(run(["features", "sift-check", image]), image, says=says)
 
 
 # ---- features verdict: a results.json that is not one

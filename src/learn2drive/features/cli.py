@@ -119,8 +119,9 @@ def _sfm(args) -> int:
                    tolerance=checks.positive)
     from learn2drive.features.patchsets import PatchSets
     from learn2drive.features.sfm import check_patch_sets, load_reconstruction
+    from learn2drive.jsonable import to_jsonable
     a = check_patch_sets(PatchSets.load(args.patch_sets), load_reconstruction(args.sequence), tolerance=args.tolerance)
-    print(json.dumps(a.summary(), indent=1))
+    print(json.dumps(to_jsonable(a.summary()), indent=1))  # a fraction over no set: null, not NaN
     return 0
 
 
@@ -133,7 +134,7 @@ def _sift_check(args) -> int:
     img = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise DataFormatError(args.image, "cannot decode image")
-    print(json.dumps(opencv_agreement(img), indent=1))
+    print(json.dumps(opencv_agreement(img, source=args.image), indent=1))
     return 0
 
 

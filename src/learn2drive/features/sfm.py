@@ -27,6 +27,7 @@ class Reconstruction:
     K: np.ndarray
     points: np.ndarray                 # (M, 3) SfM structure
     point_views: list[np.ndarray]      # frame ids that observe each point
+    source: str = "reconstruction"     # the sequence folder, named in errors
 
     def index(self, frame_ids) -> np.ndarray:
         """Camera index of each frame id (KeyError-free: raises DataFormatError for unknown ids)."""
@@ -34,7 +35,8 @@ class Reconstruction:
         pos = np.clip(pos, 0, len(self.frame_ids) - 1)
         bad = self.frame_ids[pos] != np.asarray(frame_ids)
         if bad.any():
-            raise DataFormatError("reconstruction", f"no camera for frame ids {np.asarray(frame_ids)[bad][:5]}")
+            raise DataFormatError(self.source, f"no camera for frame ids {np.asarray(frame_ids)[bad][:5]} "
+                                               "(patch sets from another sequence?)")
         return pos
 
     def project(self, X: np.ndarray, cams: np.ndarray) -> np.ndarray:
@@ -68,10 +70,21 @@ def load_reconstruction(folder) -> Reconstruction:
     num = r"(-?[\d.]+(?:[eE][-+]?\d+)?)"
     pos = re.findall(rf"position:\s*x:\s*{num}\s*y:\s*{num}\s*z:\s*{num}", motion)
     ori = re.findall(rf"orientation:\s*x:\s*{num}\s*y:\s*{num}\s*z:\s*{num}\s*w:\s*{num}", motion)
-    if not (len(pos) == len(ori) == len(ids) == len(intr)):
+    if not (len(pos) == len(ori) == len(ids) == len(intr)) or not len(ids):
         raise DataFormatError(folder / "motion.yaml", f"{len(pos)} positions, {len(ori)} orientations, "
-                                                      f"{len(ids)} view ids, {len(intr)} intrinsics: counts differ")
-    R_cw = np.stack([_quat_to_R(np.array(o, float)) for o in ori])
+                                                      f"{len(ids)} view ids, {len(intr)} intrinsics: counts differ "
+                                                      "or are zero")
+    try:
+        pos, ori = np.array(pos, float), np.array(ori, float)
+    except ValueError as exc:
+        raise DataFormatError(folder / "motion.yaml", f"a pose is not a number: {exc}") from None
+    _finite(folder / "motion.yaml", "pose", np.hstack([pos, ori]))
+    _finite(folder / "camera_intrinsics_per_view", "intrinsics", intr)
+    norms = np.linalg.norm(ori, axis=1)
+    if not (norms > 1e-6).all():
+        raise DataFormatError(folder / "motion.yaml", "zero orientation quaternion",
+                              where=f"view {int(np.flatnonzero(norms <= 1e-6)[0])}")
+    R_cw = np.stack([_quat_to_R(o) for o in ori])
     K = np.zeros((len(ids), 3, 3))
     K[:, 0, 0] = K[:, 1, 1] = intr[:, 0]
     K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = intr[:, 1], intr[:, 2], 1.0
@@ -80,15 +93,27 @@ def load_reconstruction(folder) -> Reconstruction:
         start = ply.index("end_header") + 1
     except (StopIteration, ValueError) as exc:
         raise DataFormatError(folder / "structure.ply", "no vertex count or end_header") from exc
-    points = np.array([line.split()[:3] for line in ply[start:start + n_vertex]], float)
+    rows = [line.split()[:3] for line in ply[start:start + n_vertex]]
+    try:
+        points = np.array(rows, float).reshape(n_vertex, 3)
+    except ValueError:
+        raise DataFormatError(folder / "structure.ply", f"the header lists {n_vertex} vertices; "
+                                                        f"{len(rows)} lines follow, not all of 3 numbers") from None
+    _finite(folder / "structure.ply", "vertex", points)
     splits = np.flatnonzero(views_raw == -1)
     point_views = np.split(views_raw, splits)[1:]
     point_views = [v[1:] for v in point_views]
     if len(point_views) != n_vertex:
         raise DataFormatError(folder / "view_indexes_per_point", f"{len(point_views)} points, ply has {n_vertex}")
     order = np.argsort(ids)
-    return Reconstruction(ids[order], np.transpose(R_cw, (0, 2, 1))[order], np.array(pos, float)[order], K[order],
-                          points, point_views)
+    return Reconstruction(ids[order], np.transpose(R_cw, (0, 2, 1))[order], pos[order], K[order],
+                          points, point_views, str(folder))
+
+
+def _finite(path, what: str, rows: np.ndarray) -> None:
+    bad = ~np.isfinite(rows).reshape(len(rows), -1).all(axis=1)
+    if bad.any():
+        raise DataFormatError(path, f"non-finite {what}", where=f"row {int(np.flatnonzero(bad)[0])}")
 
 
 def triangulate(rec: Reconstruction, cams: np.ndarray, xy: np.ndarray) -> np.ndarray:

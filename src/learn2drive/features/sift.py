@@ -20,7 +20,7 @@ import cv2
 import numba
 import numpy as np
 
-from learn2drive.errors import ParameterError
+from learn2drive.errors import DataFormatError, ParameterError
 
 D, NBINS = 4, 8          # spatial and orientation bins: they set the length (128), so they stay fixed
 DIM = D * D * NBINS
@@ -357,15 +357,25 @@ def describe_keypoints(gray: np.ndarray, keypoints, params: SiftParams = SiftPar
     return out
 
 
-def opencv_agreement(gray: np.ndarray, *, n_features: int = 500) -> dict:
+#: The smallest image side (px) :func:`opencv_agreement` accepts: OpenCV's SIFT fails below it.
+MIN_SIDE = 16
+
+
+def opencv_agreement(gray: np.ndarray, *, n_features: int = 500, source: str = "image") -> dict:
     """Correlation of our default descriptors with ``cv2.SIFT_create().compute`` on the same keypoints.
 
     Returns mean / median / 5th-percentile per-keypoint Pearson correlation, with the keypoints'
     orientation given, and with our own orientation assignment (keypoints at locations where OpenCV
-    found a single orientation, so the comparison is one-to-one).
+    found a single orientation, so the comparison is one-to-one); the own-angle values are None when
+    no keypoint has a single orientation. ``source`` names the image in errors.
     """
+    if min(gray.shape[:2]) < MIN_SIDE:
+        raise DataFormatError(source, f"{gray.shape[1]}x{gray.shape[0]} pixels: too small for SIFT "
+                                      f"(at least {MIN_SIDE} a side)")
     sift = cv2.SIFT_create(nfeatures=n_features)
     kps = sift.detect(gray, None)
+    if not kps:
+        raise DataFormatError(source, "SIFT finds no keypoint in it (a flat image?)")
     kps, ref = sift.compute(gray, kps)
     ours = describe_keypoints(gray, kps)
 
@@ -385,5 +395,6 @@ def opencv_agreement(gray: np.ndarray, *, n_features: int = 500) -> dict:
         "corr_given_angle_mean": float(c_given.mean()), "corr_given_angle_median": float(np.median(c_given)),
         "corr_given_angle_p05": float(np.percentile(c_given, 5)),
         "single_orientation_keypoints": int(single.sum()),
-        "corr_own_angle_mean": float(c_own.mean()), "corr_own_angle_median": float(np.median(c_own)),
+        "corr_own_angle_mean": float(c_own.mean()) if len(c_own) else None,
+        "corr_own_angle_median": float(np.median(c_own)) if len(c_own) else None,
     }

@@ -43,7 +43,7 @@ def _write(out: Path, name: str, payload, fig=None) -> None:
 
 def _cell(v):
     if isinstance(v, (float, np.floating)):
-        return f"{v:.4g}"
+        return f"{v:.4g}" if np.isfinite(v) else "n/a"  # a value with no meaning here, never a printed NaN
     if isinstance(v, (list, tuple)) and all(isinstance(x, (float, int, np.floating)) for x in v):
         return "-".join(f"{x:.3g}" for x in v)
     return v

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -50,7 +51,12 @@ def _table(rows: list[dict]) -> str:
     if not rows:
         return "(none)"
     cols = list(rows[0])
-    fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else "n/a" if v is None else str(v)  # noqa: E731
+
+    def fmt(v) -> str:  # a value with no meaning here (None, NaN) is n/a, never a printed NaN
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "n/a"
+        return f"{v:.4f}" if isinstance(v, float) else str(v)
+
     cells = [[fmt(r[c]) for c in cols] for r in rows]
     width = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
     line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, width)).rstrip()  # noqa: E731
@@ -312,7 +318,8 @@ def run_experiment(args) -> int:
                           "rugged_fraction": trade.rugged_fraction, "best_cut_at_equal_time": trade.best_cut()}
     print("\nShock vs completion time (fig. 3.6), normalised by the speed limits alone")
     print(_table(trade.table()))
-    print(f"largest L4 cut at equal completion time: {100 * trade.best_cut():.1f} %")
+    cut = trade.best_cut()  # NaN when no proactive setting's time is within the reactive curve's
+    print(f"largest L4 cut at equal completion time: {f'{100 * cut:.1f} %' if math.isfinite(cut) else 'n/a'}")
 
     if not args.no_online:
         online = ex.online_experiment(train, test, threshold=threshold, seed=args.seed, progress=_Bar("online"))
