@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from learn2drive.errors import DataFormatError, TimestampError
-from tests.badinput.harness import assert_finite_output, assert_refused, assert_refused_or_finite, run
+from tests.badinput.harness import (assert_finite_output, assert_refused, assert_refused_or_finite, error_lines,
+                                    run)
 from tests.features.conftest import moving_frames
 from tests.shock.synthetic import drive as synthetic_drive
 
@@ -115,6 +116,70 @@ def test_an_option_out_of_range_is_refused_before_any_work(argv, option, paths):
     outcome = run(argv.format(file=paths["file"], tmp=paths["tmp"], out=out).split())
     assert_refused(outcome, option)
     assert not out.exists(), "work started (the output appeared) before the option was checked"
+
+
+def _part_commands():
+    """(command words, parser) of every part command, walked from the real parser: an option added later
+    is covered without editing this file."""
+    import argparse
+
+    from learn2drive.cli import build_parser
+
+    def walk(parser, words):
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        for action in subs:
+            for name, sub in action.choices.items():
+                yield from walk(sub, words + [name])
+        if not subs:
+            yield words, parser
+
+    return [(w, p) for w, p in walk(build_parser(), []) if w[0] not in ("info", "reproduce", "demo")]
+
+
+#: What each required argument is given, so that only the number under test is wrong.
+_REQUIRED = {"--out": "{tmp}/out", "--drive": "sim:easy", "--data": "{tmp}", "--feature": "hog",
+             "--route": "rough", "--seeds": "1", "--k": "2", "--codebook": "{file}", "sequence": "{tmp}",
+             "path": "{tmp}"}
+_EXTRA = {("terrain", "label"): ["--sim", "rough"]}
+
+
+def _numeric_cases():
+    cases = []
+    for words, parser in _part_commands():
+        base = list(words) + _EXTRA.get(tuple(words), [])
+        for a in parser._actions:
+            if a.option_strings and not a.required and a.type is not None and a.type is not str:
+                kind = getattr(a.type, "__name__", "")
+                if kind in ("float", "int", "_positive_int"):
+                    for bad in (("nan", "inf", "-1") if kind == "float" else ("-1",)):
+                        cases.append((base, a.option_strings[-1], bad, parser))
+    return cases
+
+
+def _fill(parser, tmp):
+    argv = []
+    for a in parser._actions:
+        if a.option_strings and a.required:
+            argv += [a.option_strings[-1], _REQUIRED[a.option_strings[-1]]]
+        elif not a.option_strings and a.dest != "help":
+            argv.append(_REQUIRED.get(a.dest, "{file}"))
+    return [x.format(tmp=tmp, file=tmp / "a_file.bin") for x in argv]
+
+
+NUMERIC = _numeric_cases()
+
+
+@pytest.mark.parametrize("words, option, bad, parser", NUMERIC,
+                         ids=[f"{' '.join(w)} {o} {b}" for w, o, b, _ in NUMERIC])
+def test_every_numeric_option_refuses_nan_inf_and_negative_values(words, option, bad, parser, paths):
+    """NaN and inf for every float option, -1 for every float and integer one (none is meaningful)."""
+    argv = words + _fill(parser, paths["tmp"]) + [f"{option}={bad}"]
+    outcome = run(argv)
+    if outcome.code == 2 and not error_lines(outcome):  # argparse's own refusal: usage and one error line
+        assert outcome.escaped is None and f"argument {option}" in outcome.stderr, outcome.describe()
+    else:
+        assert_refused(outcome, option)
+    assert not (paths["tmp"] / "out").exists(), "work started before the option was checked"
 
 
 # ---- paths: missing, a folder where a file belongs and the reverse, an output under a regular file
