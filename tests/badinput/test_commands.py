@@ -182,6 +182,16 @@ def test_every_numeric_option_refuses_nan_inf_and_negative_values(words, option,
     assert not (paths["tmp"] / "out").exists(), "work started before the option was checked"
 
 
+OUTPUTS = [(w, p) for w, p in _part_commands() if any("--out" in a.option_strings for a in p._actions)]
+
+
+@pytest.mark.parametrize("words, parser", OUTPUTS, ids=[" ".join(w) for w, _ in OUTPUTS])
+def test_every_output_under_a_regular_file_is_refused_before_any_work(words, parser, paths):
+    argv = list(words) + _EXTRA.get(tuple(words), []) + _fill(parser, paths["tmp"])
+    argv += ["--out", str(paths["under_file"])]  # the last --out wins
+    assert_refused(run(argv), paths["under_file"], says="is a file, not a folder")
+
+
 # ---- paths: missing, a folder where a file belongs and the reverse, an output under a regular file
 
 BAD_PATHS = [
