@@ -384,6 +384,20 @@ def test_shock_entry_refuses_non_finite_time():
         extract_shock(d)
 
 
+def test_filter_and_vdv_refuse_non_finite_or_impossible_input():
+    from learn2drive.errors import ParameterError
+    from learn2drive.shock import design, vdv
+
+    x = np.zeros(500)
+    x[123] = np.nan
+    with pytest.raises(DataFormatError, match=r"stream q \(sample 123\): non-finite value nan"):
+        design("thesis", 100.0).apply(x, source="stream q")
+    for bad in (np.inf, 1e300):
+        with pytest.raises(ParameterError, match="vdv: acceleration .* at sample 7"):
+            vdv(np.r_[np.zeros(7), bad, np.zeros(5)], 100.0)
+    assert np.isfinite(vdv(np.r_[np.zeros(7), np.nan, np.ones(50)], 100.0))  # NaN: no reading, as documented
+
+
 def test_planner_trace_and_map_refuse_infinite_values():
     from learn2drive.shock import RoughnessMap
     from learn2drive.speed.learn import HumanTrace

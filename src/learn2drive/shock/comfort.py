@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from learn2drive.errors import ParameterError
+from learn2drive.shock.extract import MAX_ACCEL
 
 #: ISO 2631-1 table A.2, weighting Wk: corner frequencies (Hz) and quality factors.
 WK = {"f1": 0.4, "f2": 100.0, "f3": 12.5, "f4": 12.5, "q4": 0.63, "f5": 2.37, "q5": 0.91, "f6": 3.35, "q6": 0.91}
@@ -47,6 +48,13 @@ def weight_wk(a, fs: float) -> np.ndarray:
 
 def vdv(a, fs: float, *, weighted: bool = True) -> float:
     """Vibration dose value (m/s^1.75) of ``a`` sampled at ``fs``; NaN samples count as zero."""
-    a = np.nan_to_num(np.asarray(a, dtype=np.float64))
+    a = np.asarray(a, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        bad = np.isinf(a) | (np.abs(a) > MAX_ACCEL)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ParameterError(f"vdv: acceleration {a[i]} at sample {i} is beyond any vehicle's "
+                             f"({MAX_ACCEL:g} m/s^2)")
+    a = np.nan_to_num(a)
     aw = weight_wk(a, fs) if weighted else a
     return float((np.sum(aw ** 4) / fs) ** 0.25)

@@ -99,6 +99,9 @@ class BandPass:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 1:
             raise ParameterError(f"{source}: filter input must be 1-D, got shape {x.shape}")
+        if not np.isfinite(x).all():  # a NaN or inf would spread over the whole filtered segment
+            i = int(np.flatnonzero(~np.isfinite(x))[0])
+            raise DataFormatError(source, f"non-finite value {x[i]} to filter", where=f"sample {i}")
         if len(x) < self.length:
             raise DataFormatError(source, f"{len(x)} samples are fewer than the filter needs "
                                           f"({self.length} at {self.fs:.3g} Hz)")
