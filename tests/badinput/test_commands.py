@@ -555,6 +555,23 @@ def test_features_sift_check_refuses_an_image_sift_cannot_use(tmp_path, size, sa
     assert_refused(run(["features", "sift-check", image]), image, says=says)
 
 
+@pytest.mark.parametrize("text, says", [
+    ("{", "not a results.json"), ("[]", "not a results.json"), ('{"searches": []}', "must be an object"),
+    ('{"searches": {"hog/driving": {"best": 3}}}', "no 'best'"),
+    ('{"searches": {"hog/driving": {"best": {"nope": 1}}}}', "nope"),
+    ('{"searches": {"hog/driving": {"best": {"cell_size": -3}}}}', "cell_size"),
+    ('{"searches": {"hog/driving": {"best": {"cell_size": NaN}}}}', "NaN"),
+    ('{"searches": {"surf/driving": {"best": {}}}}', "surf"),
+])
+def test_features_experiment_checks_reused_searches_before_any_work(shared_data, tmp_path, text, says):
+    reuse = tmp_path / "previous.json"
+    reuse.write_text(text)
+    outcome = run(["features", "experiment", "--data", shared_data, "--reuse-searches", reuse,
+                   "--out", tmp_path / "out"])
+    assert_refused(outcome, reuse, says=says)
+    assert not (tmp_path / "out").exists()
+
+
 # ---- features verdict: a results.json that is not one
 
 @pytest.mark.parametrize("text, says", [

@@ -93,6 +93,7 @@ def run(cfg: ExperimentConfig, progress=print) -> dict:
         if not path.exists():
             raise DataFormatError(path, f"{name} data not found")
     say = progress or (lambda *_: None)
+    previous = read_reused_searches(cfg.reuse_searches) if cfg.reuse_searches else {}
     sets = domain_patch_sets(cfg)
     held, optimise = split_endoscopy(sets["endoscopy"], seed=cfg.seed)
     result: dict = {"config": {k: (asdict(v) if isinstance(v, TrackerParams) else v) for k, v in asdict(cfg).items()},
@@ -114,7 +115,6 @@ def run(cfg: ExperimentConfig, progress=print) -> dict:
                                                    set_ids=optimise, scale_invariant=cfg.scale_invariant)}
     optimised: dict = {}
     result["searches"] = {}
-    previous = json.loads(Path(cfg.reuse_searches).read_text())["searches"] if cfg.reuse_searches else {}
     for feature in cfg.features:
         for domain, data in objective.items():
             if f"{feature}/{domain}" in previous:
@@ -176,6 +176,28 @@ def _curve_summary(curve: dict) -> tuple[float, float]:
     means = curve["acc_vs_grid_mean"] + curve["acc_vs_examples_mean"]
     stds = curve["acc_vs_grid_std"] + curve["acc_vs_examples_std"]
     return float(np.mean(means)), float(np.mean(stds))
+
+
+def read_reused_searches(path) -> dict:
+    """The searches of a previous results.json, each one's optimised parameters checked: a damaged or
+    foreign file is refused, naming it, before any work rather than after the patch sets are built."""
+    def no_constant(name):
+        raise ValueError(f"{name} is not a parameter value")
+
+    try:
+        searches = json.loads(Path(path).read_text(), parse_constant=no_constant)["searches"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataFormatError(path, f"not a results.json with 'searches': {exc}") from None
+    if not isinstance(searches, dict):
+        raise DataFormatError(path, "'searches' must be an object")
+    for key, entry in searches.items():
+        if not (isinstance(entry, dict) and isinstance(entry.get("best"), dict)):
+            raise DataFormatError(path, f"searches[{key!r}] has no 'best' parameters")
+        try:
+            feature_params(key.split("/")[0], entry["best"])
+        except (TypeError, ValueError) as exc:  # ParameterError is a ValueError
+            raise DataFormatError(path, f"searches[{key!r}]: {exc}") from None
+    return searches
 
 
 def verdict(comparisons: list[dict]) -> list[str]:
