@@ -227,3 +227,21 @@ def _check_result(result, path) -> None:
                              f"{at}.{key}[{j}].{f}", "must be a number")
                     else:
                         numbers(row.get(f), f"{at}.{key}[{j}].{f}")
+                if key == "curves":  # the figures plot each curve against its x values
+                    need(isinstance(row.get("examples_grid"), int), f"{at}.curves[{j}].examples_grid",
+                         "must be an integer")
+                    for x, ys in (("grids", ("acc_vs_grid_mean", "acc_vs_grid_std")),
+                                  ("examples", ("acc_vs_examples_mean", "acc_vs_examples_std"))):
+                        need(all(len(row[y]) == len(row[x]) for y in ys), f"{at}.curves[{j}].{x}",
+                             "and its accuracies must have the same length")
+    if "rotation" in result:
+        rot = result["rotation"]
+        need(isinstance(rot, dict) and isinstance(rot.get("curves"), dict), "'rotation'", "must hold curves")
+        numbers(rot.get("angles_deg"), "rotation.angles_deg")
+        for label, c in rot["curves"].items():
+            need(isinstance(c, dict) and isinstance(c.get("rotation_invariant"), bool),
+                 f"rotation.curves[{label!r}]", "must be an object with rotation_invariant true or false")
+            for f in ("mean", "std"):
+                numbers(c.get(f), f"rotation.curves[{label!r}].{f}")
+                need(len(c[f]) == len(rot["angles_deg"]), f"rotation.curves[{label!r}].{f}",
+                     "must have one value per angle")
