@@ -577,14 +577,14 @@ def test_features_experiment_checks_reused_searches_before_any_work(shared_data,
 def _result():
     """A well-formed results.json as the experiment writes it (the fields verdict and the figures read)."""
     labels = ("optimised on a (own)", "optimised on b (other)", "library defaults")
-    curves = [{"label": label, "grids": [1, 2], "acc_vs_grid_mean": [a, a + 0.1], "acc_vs_grid_std": [0.01, 0.02],
-               "examples": [1, 10], "examples_grid": 2, "acc_vs_examples_mean": [a - 0.1, a],
+    curves = [{"label": label, "grids": [1, 2], "acc_vs_grid_mean": [a, a + 0.1],
+               "acc_vs_grid_std": [0.01, 0.02], "examples": [1, 10], "examples_grid": 2, "acc_vs_examples_mean": [a - 0.1, a],
                "acc_vs_examples_std": [0.0, 0.01]} for label, a in zip(labels, (0.8, 0.7, 0.6))]
     table = [{"task": "cars", "feature": "hog", "params": c["label"], "grid": 2,
               "accuracy_mean": c["acc_vs_grid_mean"][-1], "accuracy_std": 0.02} for c in curves]
     return {"comparisons": [{"task": "cars", "feature": "hog", "table": table, "curves": curves}],
-            "rotation": {"angles_deg": [0, 90], "curves": {"x": {"rotation_invariant": False, "mean": [0, 0.05],
-                                                             "std": [0, 0.01]}}}}
+            "rotation": {"angles_deg": [0, 90],
+                         "curves": {"x": {"rotation_invariant": False, "mean": [0, 0.05], "std": [0, 0.01]}}}}
 
 
 def test_features_verdict_accepts_a_whole_result_and_refuses_damaged_figures(tmp_path):
@@ -597,7 +597,8 @@ def test_features_verdict_accepts_a_whole_result_and_refuses_damaged_figures(tmp
     for damage, says in ((lambda r: r["rotation"]["curves"]["x"].update(mean=[0]), "one value per angle"),
                          (lambda r: r["comparisons"][0]["curves"][1].update(grids=[1]), "same length"),
                          (lambda r: r["comparisons"][0]["curves"][0].pop("examples_grid"), "examples_grid"),
-                         (lambda r: r["rotation"]["curves"]["x"].pop("rotation_invariant"), "rotation_invariant")):
+                         (lambda r: r["rotation"]["curves"]["x"].pop("rotation_invariant"),
+                          "rotation_invariant")):
         result = _result()
         damage(result)
         path.write_text(json.dumps(result))
