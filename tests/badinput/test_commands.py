@@ -15,8 +15,13 @@ import numpy as np
 import pytest
 
 from learn2drive.errors import DataFormatError, TimestampError
-from tests.badinput.harness import (assert_finite_output, assert_refused, assert_refused_or_finite, error_lines,
-                                    run)
+from tests.badinput.harness import (
+    assert_finite_output,
+    assert_refused,
+    assert_refused_or_finite,
+    error_lines,
+    run,
+)
 from tests.features.conftest import moving_frames
 from tests.shock.synthetic import drive as synthetic_drive
 
@@ -525,7 +530,8 @@ def _damage_sfm(seq, damage):
     raise AssertionError(damage)
 
 
-@pytest.mark.parametrize("damage", ["missing", "bad number", "zero quaternion", "ply vertices", "ply truncated"])
+@pytest.mark.parametrize("damage", ["missing", "bad number", "zero quaternion", "ply vertices",
+                                    "ply truncated"])
 def test_features_sfm_check_refuses_a_damaged_reconstruction(shared_data, tmp_path, damage):
     seq = tmp_path / "seq"
     seq.mkdir()
@@ -578,7 +584,8 @@ def _result():
     """A well-formed results.json as the experiment writes it (the fields verdict and the figures read)."""
     labels = ("optimised on a (own)", "optimised on b (other)", "library defaults")
     curves = [{"label": label, "grids": [1, 2], "acc_vs_grid_mean": [a, a + 0.1],
-               "acc_vs_grid_std": [0.01, 0.02], "examples": [1, 10], "examples_grid": 2, "acc_vs_examples_mean": [a - 0.1, a],
+               "acc_vs_grid_std": [0.01, 0.02], "examples": [1, 10], "examples_grid": 2,
+               "acc_vs_examples_mean": [a - 0.1, a],
                "acc_vs_examples_std": [0.0, 0.01]} for label, a in zip(labels, (0.8, 0.7, 0.6))]
     table = [{"task": "cars", "feature": "hog", "params": c["label"], "grid": 2,
               "accuracy_mean": c["acc_vs_grid_mean"][-1], "accuracy_std": 0.02} for c in curves]

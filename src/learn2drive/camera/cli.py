@@ -115,7 +115,8 @@ def run_teach(args) -> int:
         cam = CameraModel.from_drive(drive)
         image = drive["cam_front"][0]
         has_boxes = "cam_front_boxes" in drive
-        cars = [(k, b) for k, b in enumerate(drive["cam_front_boxes"][0] if has_boxes else []) if b.label == "car"]
+        boxes = drive["cam_front_boxes"][0] if has_boxes else []
+        cars = [(k, b) for k, b in enumerate(boxes) if b.label == "car"]
         labelled = _label_boxes((has_boxes and drive["cam_front_boxes"].source) or drive.name,
                                 [b.box2d for _, b in cars], [f"box {k}" for k, _ in cars])
         scan = drive["lidar_top"].source or str(path)

@@ -158,8 +158,8 @@ def fit_ground(xyz: np.ndarray, *, sensor_height: float = 1.73, threshold: float
     r = np.hypot(xyz[:, 0], xyz[:, 1])
     low = xyz[(r < max_range) & (r > 2.0) & (xyz[:, 2] < -sensor_height + 1.0)]
     if len(low) < 50:
-        raise DataFormatError(source, f"only {len(low)} of the {len(xyz)} points in view lie near the expected "
-                                      "road height (50 needed): cannot find the ground")
+        raise DataFormatError(source, f"only {len(low)} of the {len(xyz)} points in view lie near the "
+                                      "expected road height (50 needed): cannot find the ground")
     model = RANSACRegressor(LinearRegression(), residual_threshold=threshold, max_trials=200, random_state=seed)
     model.fit(low[:, :2], low[:, 2])
     est = model.estimator_
@@ -446,8 +446,8 @@ def teach_frame(xyz: np.ndarray, camera: CameraModel, *, classifier: ClusterClas
     if not len(xyz):
         raise DataFormatError(source, "the scan holds no points")
     if not seen.any():
-        raise DataFormatError(source, f"none of its {len(xyz)} points is in the camera's view: a damaged scan "
-                                      "or calibration")
+        raise DataFormatError(source, f"none of its {len(xyz)} points is in the camera's view: a damaged "
+                                      "scan or calibration")
     clusters, ground = segment(xyz[seen], seed=seed, source=source, **segment_options)
     clf = classifier if classifier is not None else ClusterClassifier().fit(None)
     clusters = split_oversized(clusters, clf, eps=segment_options.get("eps", 0.6),

@@ -98,8 +98,8 @@ def _search(args) -> int:
     usable = sum(len(m) >= args.per_set for m in sets.set_members())
     if usable < 2:
         from learn2drive.errors import DataFormatError
-        raise DataFormatError(args.patch_sets, f"only {usable} of its {sets.n_sets} patch sets have --per-set "
-                                               f"{args.per_set} views; the objective needs two")
+        raise DataFormatError(args.patch_sets, f"only {usable} of its {sets.n_sets} patch sets have "
+                                               f"--per-set {args.per_set} views; the objective needs two")
     data = ObjectiveData.sample(sets, n_sets=args.sets, per_set=args.per_set,
                                 gamma=args.gamma, seed=args.seed, scale_invariant=args.scale_invariant)
     with tqdm(desc="settings", unit="setting") as bar:

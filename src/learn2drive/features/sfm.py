@@ -72,8 +72,8 @@ def load_reconstruction(folder) -> Reconstruction:
     ori = re.findall(rf"orientation:\s*x:\s*{num}\s*y:\s*{num}\s*z:\s*{num}\s*w:\s*{num}", motion)
     if not (len(pos) == len(ori) == len(ids) == len(intr)) or not len(ids):
         raise DataFormatError(folder / "motion.yaml", f"{len(pos)} positions, {len(ori)} orientations, "
-                                                      f"{len(ids)} view ids, {len(intr)} intrinsics: counts differ "
-                                                      "or are zero")
+                                                      f"{len(ids)} view ids, {len(intr)} intrinsics: counts "
+                                                      "differ or are zero")
     try:
         pos, ori = np.array(pos, float), np.array(ori, float)
     except ValueError as exc:
@@ -97,8 +97,8 @@ def load_reconstruction(folder) -> Reconstruction:
     try:
         points = np.array(rows, float).reshape(n_vertex, 3)
     except ValueError:
-        raise DataFormatError(folder / "structure.ply", f"the header lists {n_vertex} vertices; "
-                                                        f"{len(rows)} lines follow, not all of 3 numbers") from None
+        raise DataFormatError(folder / "structure.ply", f"the header lists {n_vertex} vertices; {len(rows)} "
+                                                        "lines follow, not all of 3 numbers") from None
     _finite(folder / "structure.ply", "vertex", points)
     splits = np.flatnonzero(views_raw == -1)
     point_views = np.split(views_raw, splits)[1:]
