@@ -724,6 +724,20 @@ def test_camera_teach_on_a_folder_without_scans(tmp_path):
     assert_refused(run(["camera", "teach", tmp_path, "--out", tmp_path / "out"]), tmp_path / "velodyne")
 
 
+@pytest.mark.parametrize("damage", [b"", "truncated"])
+def test_camera_train_names_an_undecodable_crop(tmp_path, monkeypatch, damage):
+    from tests.camera.test_cli import _crop_folder
+
+    monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
+
+    crops = _crop_folder(tmp_path / "crops", n=4)
+    bad = crops / "non-vehicles" / "synthetic" / "001.png"
+    bad.write_bytes(bad.read_bytes()[:40] if damage == "truncated" else damage)
+    outcome = run(["camera", "train", "--train-dir", crops, "--k", "4", "--out", tmp_path / "m.bin"])
+    assert_refused(outcome, bad)
+    assert not (tmp_path / "m.bin").exists()
+
+
 # ---- terrain: a dataset that cannot teach, a score with no positives, a missing companion
 
 def _dataset(path, ruggedness, seed=0):
