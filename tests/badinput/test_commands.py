@@ -490,6 +490,18 @@ def test_an_undecodable_frame_in_a_folder_is_named(tmp_path):
                    says="frame 3")
 
 
+def test_a_truncated_jpeg_frame_is_named_though_opencv_decodes_it(tmp_path):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, f in enumerate(moving_frames(n=6, h=64, w=80)):
+        cv2.imwrite(str(frames / f"{i:04d}.jpg"), f)
+    cut = frames / "0002.jpg"
+    cut.write_bytes(cut.read_bytes()[:cut.stat().st_size // 2])
+    assert cv2.imread(str(cut)) is not None  # the decoder fills the missing half with grey
+    assert_refused(run(["features", "extract", frames, "--out", tmp_path / "sets.npz"]), cut,
+                   says="truncated")
+
+
 def test_a_frames_folder_without_images_is_refused(tmp_path):
     (tmp_path / "frames").mkdir()
     (tmp_path / "frames" / "notes.txt").write_text("no images here")
@@ -724,15 +736,20 @@ def test_camera_teach_on_a_folder_without_scans(tmp_path):
     assert_refused(run(["camera", "teach", tmp_path, "--out", tmp_path / "out"]), tmp_path / "velodyne")
 
 
-@pytest.mark.parametrize("damage", [b"", "truncated"])
+@pytest.mark.parametrize("damage", ["empty", "truncated", "truncated jpeg"])
 def test_camera_train_names_an_undecodable_crop(tmp_path, monkeypatch, damage):
     from tests.camera.test_cli import _crop_folder
 
     monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
-
     crops = _crop_folder(tmp_path / "crops", n=4)
     bad = crops / "non-vehicles" / "synthetic" / "001.png"
-    bad.write_bytes(bad.read_bytes()[:40] if damage == "truncated" else damage)
+    if damage == "truncated jpeg":  # OpenCV decodes it, half grey: the missing end marker gives it away
+        jpeg = bad.with_suffix(".jpg")
+        cv2.imwrite(str(jpeg), cv2.imread(str(bad)))
+        bad.unlink()
+        bad = jpeg
+    data = bad.read_bytes()
+    bad.write_bytes(b"" if damage == "empty" else data[:len(data) // 2])
     outcome = run(["camera", "train", "--train-dir", crops, "--k", "4", "--out", tmp_path / "m.bin"])
     assert_refused(outcome, bad)
     assert not (tmp_path / "m.bin").exists()

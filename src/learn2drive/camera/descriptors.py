@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from sklearn.base import BaseEstimator, TransformerMixin
 
+from learn2drive import images
 from learn2drive.errors import DataFormatError, ParameterError
 
 DETECTORS = ("dense", "sift")
@@ -111,6 +112,7 @@ def read_gray(path) -> np.ndarray:
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None or img.size == 0:
         raise DataFormatError(path, "not a readable image (OpenCV could not decode it)")
+    images.check_complete(path)
     return img
 
 

@@ -22,6 +22,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from learn2drive import images
 from learn2drive.errors import DataFormatError, ParameterError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -140,6 +141,7 @@ def iter_frames(source, *, pattern: str = "*", start: int = 0) -> Iterator[tuple
             img = cv2.imread(str(p), cv2.IMREAD_COLOR)
             if img is None:
                 raise DataFormatError(p, "cannot decode image", where=f"frame {i}")
+            images.check_complete(p, where=f"frame {i}")
             if shape is not None and img.shape != shape:
                 raise DataFormatError(p, f"frame size {img.shape[1]}x{img.shape[0]} differs from the first frame's "
                                          f"{shape[1]}x{shape[0]}", where=f"frame {i}")
