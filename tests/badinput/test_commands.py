@@ -724,6 +724,18 @@ def test_a_damaged_calibration_is_named(kitti_object, tmp_path, p2):
     assert_refused(_teach(kitti_object, tmp_path / "out"), calib)
 
 
+@pytest.mark.parametrize("damage", ["garbage", "Tr_velo_to_cam rank 1"])
+def test_a_garbage_or_singular_calibration_is_named(kitti_object, tmp_path, damage):
+    calib = kitti_object / "calib" / "000001.txt"
+    if damage == "garbage":
+        calib.write_bytes(np.random.default_rng(5).integers(0, 256, 500, dtype=np.uint8).tobytes())
+    else:
+        lines = [("Tr_velo_to_cam: " + " ".join(["1 0 0 0"] * 3)) if line.startswith("Tr_velo_to_cam:") else line
+                 for line in calib.read_text().splitlines()]
+        calib.write_text("\n".join(lines) + "\n")
+    assert_refused(_teach(kitti_object, tmp_path / "out"), calib)
+
+
 def test_a_missing_calibration_or_scan_is_named(kitti_object, tmp_path):
     calib = kitti_object / "calib" / "000001.txt"
     calib.unlink()
