@@ -781,6 +781,13 @@ def _dataset(path, ruggedness, seed=0):
     return path
 
 
+def test_terrain_label_with_no_event_kept_says_why(tmp_path):
+    outcome = run(["terrain", "label", "--sim", "rough", "--miles", "0.01", "--radius", "0.01",
+                   "--out", tmp_path / "out"])
+    assert_refused(outcome, "sim-rough-0.01mi-seed1", says="no event could be labelled")
+    assert not (tmp_path / "out").exists()
+
+
 def test_terrain_fit_on_a_dataset_without_positives_names_it(tmp_path):
     data = _dataset(tmp_path / "calm.npz", np.full(12, 0.001))
     assert_refused(run(["terrain", "fit", data, "--out", tmp_path / "m.json"]), data, says="0 of 12 events")

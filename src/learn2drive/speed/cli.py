@@ -45,7 +45,7 @@ def _cell(v):
     if isinstance(v, (float, np.floating)):
         return f"{v:.4g}" if np.isfinite(v) else "n/a"  # a value with no meaning here, never a printed NaN
     if isinstance(v, (list, tuple)) and all(isinstance(x, (float, int, np.floating)) for x in v):
-        return "-".join(f"{x:.3g}" for x in v)
+        return "-".join(f"{x:.3g}" if np.isfinite(x) else "n/a" for x in v)
     return v
 
 
