@@ -238,9 +238,9 @@ def label_drive(drive: Drive, config: LabelConfig = THESIS_LABELS, *, progress=N
     pts = np.column_stack([xyz_pt[sel][order], tau_s, rates(tau_s)])
     n_kept = int(keep_event.sum())
     if not n_kept:  # nothing to learn from: say why rather than make an empty dataset
-        raise DataFormatError(drive.meta.get("source", drive.name), f"no event could be labelled (patch radius "
-                              f"{config.radius} m, events of {config.event_length} m); skipped {skipped}",
-                              where=f"drive {drive.name}")
+        raise DataFormatError(drive.meta.get("source", drive.name),
+                              f"no event could be labelled (patch radius {config.radius} m, events of "
+                              f"{config.event_length} m); skipped {skipped}", where=f"drive {drive.name}")
     per_patch = np.bincount(2 * e_s + w_s, minlength=2 * n_kept)
     range_s, laser_s = range_pt[sel][order], laser_pt[sel][order]
     mean_range = {int(k): float(range_s[laser_s == k].mean()) for k in np.unique(laser_s)}
