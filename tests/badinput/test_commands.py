@@ -731,7 +731,8 @@ def test_a_garbage_or_singular_calibration_is_named(kitti_object, tmp_path, dama
         calib.write_bytes(np.random.default_rng(5).integers(0, 256, 500, dtype=np.uint8).tobytes())
     else:
         rank_1 = "Tr_velo_to_cam: " + " ".join(["1 0 0 0"] * 3)
-        lines = [rank_1 if line.startswith("Tr_velo_to_cam:") else line for line in calib.read_text().splitlines()]
+        lines = [rank_1 if line.startswith("Tr_velo_to_cam:") else line
+                 for line in calib.read_text().splitlines()]
         calib.write_text("\n".join(lines) + "\n")
     assert_refused(_teach(kitti_object, tmp_path / "out"), calib)
 
