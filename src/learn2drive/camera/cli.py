@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from learn2drive import outputs
+from learn2drive.cli import checks
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
 
@@ -78,20 +79,48 @@ def register(sub) -> None:
     pr.set_defaults(func=run_predict)
 
 
+def _label_boxes(source, boxes, places: list[str]) -> list[np.ndarray]:
+    """The labelled cars' 2-D boxes, each checked: a NaN or inverted box is refused, naming ``source`` and
+    the box's place, rather than scored as an IoU of 0."""
+    out = []
+    for box, place in zip(boxes, places):
+        b = np.asarray(box, np.float64)
+        if b.shape != (4,) or not (np.isfinite(b).all() and b[2] > b[0] and b[3] > b[1]):
+            raise DataFormatError(source, f"labelled car box {b.tolist()} is not a finite box with "
+                                          "x0 < x1 and y0 < y1", where=place)
+        out.append(b)
+    return out
+
+
+def _kitti_label_lines(path: Path) -> list[str]:
+    """``line N`` of each non-blank line of a KITTI label file: the reader makes one box of each."""
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="ascii", errors="replace").splitlines()
+    return [f"line {n}" for n, line in enumerate(text, 1) if line.split()]
+
+
 def run_teach(args) -> int:
     from learn2drive.camera.teacher import CameraModel, box_iou, teach_frame
     from learn2drive.camera.windows import WindowSet, labelled_windows, write_windows
 
+    checks.options(args, positional=("path",), path=checks.input_path, out=checks.out_dir,
+                   frames=checks.nonnegative, max_negatives=checks.nonnegative, seed=checks.nonnegative)
     path, out = Path(args.path), Path(args.out)
     report, sets = [], []
-    frames = []  # (name, xyz, image, camera, labelled car boxes)
+    frames = []  # (name, xyz, image, camera, labelled car boxes, scan file)
     if path.name.endswith(".pcd.bin") or (path.is_dir() and any(path.glob("*.pcd.bin"))):
         from learn2drive.io import open_drive
         drive = open_drive(path, format="nuscenes_sweep")
         cam = CameraModel.from_drive(drive)
         image = drive["cam_front"][0]
-        labelled = [b.box2d for b in drive["cam_front_boxes"][0] if b.label == "car"] if "cam_front_boxes" in drive else []
-        frames.append((drive.name, drive["lidar_top"][0].xyz, image, cam, labelled))
+        has_boxes = "cam_front_boxes" in drive
+        boxes = drive["cam_front_boxes"][0] if has_boxes else []
+        cars = [(k, b) for k, b in enumerate(boxes) if b.label == "car"]
+        labelled = _label_boxes((has_boxes and drive["cam_front_boxes"].source) or drive.name,
+                                [b.box2d for _, b in cars], [f"box {k}" for k, _ in cars])
+        scan = drive["lidar_top"].source or str(path)
+        frames.append((drive.name, drive["lidar_top"][0].xyz, image, cam, labelled, scan))
     else:
         from learn2drive.io.kitti import read_object_frame
         base = path / "training" if (path / "training").is_dir() else path
@@ -102,10 +131,16 @@ def run_teach(args) -> int:
             fr = read_object_frame(base, f)
             image = fr.load_image()
             cam = CameraModel.from_kitti(fr.calib, (image.shape[1], image.shape[0]))
-            frames.append((f"{f:06d}", fr.points.xyz, image, cam, [b.box2d for b in fr.boxes if b.label == "Car"]))
+            label_file = base / "label_2" / f"{f:06d}.txt"
+            lines = _kitti_label_lines(label_file)
+            cars = [k for k, b in enumerate(fr.boxes) if b.label == "Car"]
+            labelled = _label_boxes(label_file, [fr.boxes[k].box2d for k in cars],
+                                    [lines[k] if k < len(lines) else f"box {k}" for k in cars])
+            scan = str(base / "velodyne" / f"{f:06d}.bin")
+            frames.append((f"{f:06d}", fr.points.xyz, image, cam, labelled, scan))
     progress = _progress("teaching")
-    for i, (name, xyz, image, cam, labelled) in enumerate(frames):
-        res = teach_frame(xyz, cam, seed=args.seed)
+    for i, (name, xyz, image, cam, labelled, scan) in enumerate(frames):
+        res = teach_frame(xyz, cam, seed=args.seed, source=scan)
         cars = res.car_boxes
         sets.append(labelled_windows(image, cars, max_negatives=args.max_negatives, seed=args.seed, source=name))
         report.append({"frame": name, "clusters": len(res.clusters), "cars": [np.round(b, 1).tolist() for b in cars],
@@ -121,12 +156,22 @@ def run_teach(args) -> int:
     return 0
 
 
+def _check(args, **rules) -> None:
+    """Refuse bad options of table / figures / train / predict before any work."""
+    common = {"data": checks.input_dir, "k": checks.at_least(2), "train_dir": checks.input_dir}
+    checks.options(args, positional=("model", "images"),
+                   **{k: v for k, v in common.items() if hasattr(args, k)}, **rules)
+
+
 def run_table(args) -> int:
     from learn2drive.camera.experiments import PRESETS, data_folders, table_5_1
     from learn2drive.camera.figures import table_markdown
 
+    _check(args, out=checks.out_dir)
     names = [n.strip() for n in args.rows.split(",") if n.strip()]
     bad = [n for n in names if n not in PRESETS]
+    if not names:
+        raise ParameterError(f"--rows names no preset ({args.rows!r}); presets: {', '.join(PRESETS)}")
     if bad:
         raise ParameterError(f"unknown preset(s) {bad}; presets: {', '.join(PRESETS)}")
     train_dir, test_dir = data_folders(_data_root(args))
@@ -144,14 +189,15 @@ def run_figures(args) -> int:
     from learn2drive.camera import experiments as ex
     from learn2drive.camera import figures as figs
 
+    _check(args, out=checks.out_dir)
     cfg = _config(args)
-    train_dir, test_dir = ex.data_folders(_data_root(args))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     which = {w.strip() for w in args.which.split(",")}
     unknown = which - {"5.4", "5.7", "5.8", "5.9"}
     if unknown:
         raise ParameterError(f"figures are 5.4, 5.7, 5.8 and 5.9, not {sorted(unknown)}")
+    train_dir, test_dir = ex.data_folders(_data_root(args))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     done = []
     if "5.7" in which:
         curves = [ex.learning_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.7"))]
@@ -183,6 +229,7 @@ def run_train(args) -> int:
     from learn2drive.camera.experiments import data_folders, encode, fit_codebook, load_split
     from learn2drive.camera.modelfile import save_model
 
+    _check(args, out=checks.out_file)
     cfg = _config(args)
     train_dir = Path(args.train_dir) if args.train_dir else data_folders(_data_root(args))[0]
     t0 = time.perf_counter()
@@ -203,6 +250,7 @@ def run_predict(args) -> int:
     from learn2drive.camera.modelfile import load_model
     from learn2drive.camera.windows import drop_empty
 
+    _check(args, model=checks.input_file, images=checks.input_file)
     pipe = load_model(args.model).pipeline
     images = [read_gray(p) for p in args.images]
     feats = pipe.named_steps["descriptors"].transform(images)

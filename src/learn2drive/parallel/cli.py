@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from learn2drive.errors import ParameterError
+from learn2drive.cli import checks
+from learn2drive.errors import DataFormatError, ParameterError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -165,12 +166,22 @@ def _say(text: str) -> None:
     print(f"[cluster] {text}", file=sys.stderr, flush=True)
 
 
+def _check(args, **rules) -> None:
+    """Refuse bad options before a cluster is started: the shared ones the command has, and ``rules``."""
+    common = {"miles": checks.positive, "lasers": checks.nonnegative, "seed": checks.nonnegative,
+              "mask": checks.input_file, "codebook": checks.input_file}
+    checks.options(args, positional=("drives", "videos"),
+                   **{k: v for k, v in common.items() if hasattr(args, k)}, **rules)
+
+
 def _runs(args) -> list[dict]:
     return [{"route": args.route, "miles": args.miles, "seed": s} for s in args.seeds]
 
 
 def run_simulate(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir)
 
     with client_from_args(args) as client:
         _say(f"simulating {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
@@ -181,6 +192,8 @@ def run_simulate(args) -> int:
 
 def run_label(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir, drives=checks.input_path)
 
     if bool(args.drives) == bool(args.route or args.seeds):
         raise ParameterError("give either logged drives or --route with --seeds, not both or neither")
@@ -199,6 +212,8 @@ def run_label(args) -> int:
 
 def run_patch_sets(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir, videos=checks.input_path)
 
     videos = [str(Path(v).resolve()) for v in args.videos]
     mask = str(Path(args.mask).resolve()) if args.mask else None
@@ -220,6 +235,8 @@ def _extractor(descriptor: str):
 
 def run_descriptors(args) -> int:
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_dir)
 
     shards = jobs.image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
@@ -252,7 +269,6 @@ def load_centres(path) -> np.ndarray:
     """The (K, D) centres of a file written by ``cluster codebook`` or ``cluster kmeans``; a damaged,
     foreign or pre-versioning file is a :class:`~learn2drive.errors.DataFormatError` naming it."""
     from learn2drive import savefile
-    from learn2drive.errors import DataFormatError
 
     arrays, _ = savefile.read_npz(path, savefile.CLUSTER_CENTRES,
                                   {"centres": savefile.Member("f", (None, None)),
@@ -265,6 +281,8 @@ def load_centres(path) -> np.ndarray:
 def run_codebook(args) -> int:
     from learn2drive import savefile
     from learn2drive.parallel import jobs
+
+    _check(args, out=checks.out_file)
 
     files = _shard_files(args.shards)
     for f in files:  # a foreign or damaged shard is refused here, not in a worker
@@ -281,8 +299,7 @@ def run_encode(args) -> int:
     from learn2drive.camera.coding import PyramidCoder
     from learn2drive.parallel import jobs
 
-    from learn2drive.errors import DataFormatError
-
+    _check(args, out=checks.out_dir)
     centres = load_centres(args.codebook)
     if centres.shape[1] != 128:
         raise DataFormatError(args.codebook,
@@ -315,6 +332,8 @@ def run_info(args) -> int:
 
 def run_kmeans(args) -> int:
     from learn2drive.parallel.kmeans import DistributedKMeans
+
+    _check(args, out=checks.out_file)
 
     missing = [s for s in args.shards if not Path(s).is_file()]
     if missing:

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from learn2drive.cli import checks
 from learn2drive.io.drive import MILE
 
 
@@ -38,6 +39,8 @@ def run(args) -> int:
     from learn2drive.sim.sensors import laser_set
     from learn2drive.sim.simulate import simulate
 
+    checks.options(args, miles=checks.positive, seed=checks.nonnegative, lasers=checks.nonnegative,
+                   laser_resolution=checks.positive, out=checks.out_path)
     check_target(args.out, overwrite=args.overwrite)  # before minutes of simulation, not after
     bars = []  # made on the first report, so that a parameter error prints no bar
 
