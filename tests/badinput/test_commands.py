@@ -703,7 +703,9 @@ def test_a_damaged_nuscenes_sweep_is_named(shared_data, tmp_path, damage, says):
     if damage == "empty":
         scan.write_bytes(b"")
     elif damage == "far":
-        scan.write_bytes(np.full((5000, 5), 3000.0, np.float32).tobytes())
+        far = np.full((5000, 5), 3000.0, np.float32)  # 3 km away: a valid sweep, but nothing in view
+        far[:, 3], far[:, 4] = 10.0, 5.0  # a plausible intensity and ring, which the reader checks
+        scan.write_bytes(far.tobytes())
     else:
         scan.write_bytes(np.random.default_rng(2).integers(0, 256, 20 * 5000, dtype=np.uint8).tobytes())
     outcome = run(["camera", "teach", sweep, "--out", tmp_path / "out", "--max-negatives", "5"])

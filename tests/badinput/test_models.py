@@ -257,7 +257,9 @@ def test_a_model_with_nan_centres_or_a_forest_with_a_loop_is_refused(tmp_path):
     pipe, cfg = _camera_pipeline("linear")
     pipe.named_steps["codebook"].cluster_centers_[2, 5] = np.nan
     bad = save_camera_model(tmp_path / "nan.npz", pipe, cfg)
-    assert_refused(run(["camera", "predict", bad, tmp_path / "unused.png"]), bad, says="NaN")
+    crop = tmp_path / "crop.png"  # a real image: paths are checked before the model is read
+    crop.write_bytes(cv2.imencode(".png", np.zeros((64, 64), np.uint8))[1].tobytes())
+    assert_refused(run(["camera", "predict", bad, crop]), bad, says="NaN")
     pipe, cfg = _camera_pipeline("forest")
     tree = pipe.named_steps["classifier"].estimators_[0].tree_
     state = tree.__getstate__()
@@ -276,7 +278,7 @@ def _consumers(good, key, bad):
     g, out = good, str(bad) + ".out"
     return {
         "camera": [["camera", "predict", bad, g["image"]]],
-        "dataset": [["terrain", "fit", bad, "--sweeps", "0", "--out", out],
+        "dataset": [["terrain", "fit", bad, "--sweeps", "1", "--out", out],
                     ["terrain", "score", g["terrain_model"], bad]],
         "terrain_model": [["terrain", "score", bad, g["dataset"]]],
         "patch_sets": [["features", "search", bad, "--feature", "hog", "--jobs", "1"]],
@@ -330,7 +332,7 @@ def _npy(array) -> bytes:
 ])
 def test_dataset_members_with_wrong_values_are_refused(member, value, says, good, tmp_path):
     bad = _rewrite_npz(good["dataset"], tmp_path / "bad.npz", replace={member: _npy(value)})
-    outcome = run(["terrain", "fit", bad, "--sweeps", "0", "--out", tmp_path / "m.json"])
+    outcome = run(["terrain", "fit", bad, "--sweeps", "1", "--out", tmp_path / "m.json"])
     assert_refused(outcome, bad, says=says)
     assert not (tmp_path / "m.json").exists()
 
