@@ -30,8 +30,9 @@ from learn2drive.camera.modelfile import save_model as save_camera_model
 from learn2drive.errors import DataFormatError
 from learn2drive.features.patchsets import PatchSets
 from learn2drive.parallel import jobs
-from learn2drive.terrain.classifier import RoughnessClassifier, load_model, save_model
+from learn2drive.terrain.classifier import RoughnessClassifier
 from learn2drive.terrain.dataset import TerrainDataset
+from learn2drive.terrain.modelfile import load_model, save_model
 from tests.badinput.harness import assert_refused, garbage, run, truncations
 from tests.camera.synthetic import textured_crop
 

@@ -10,7 +10,8 @@ import pytest
 
 from learn2drive.cli import main
 from learn2drive.errors import ParameterError
-from learn2drive.report.registry import DRIVE, REGISTRY, select
+from learn2drive.report.experiments import select
+from learn2drive.report.registry import DRIVE, REGISTRY
 
 
 def test_every_experiment_is_well_formed():

@@ -145,7 +145,7 @@ def test_fingerprint_covers_the_part_packages():
 
 def test_stages_from_inside_an_experiment_are_shown_throttled(tmp_path):
     from learn2drive.report import Experiment, Outcome
-    from learn2drive.report.runner import count_stage, fraction_stage, stage
+    from learn2drive.report.progress import count_stage, fraction_stage, stage
 
     def run(data, out, seed, quick):
         for i in range(3):

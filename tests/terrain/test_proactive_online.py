@@ -15,7 +15,7 @@ from learn2drive.shock import RoughnessMap
 from learn2drive.speed import VelocityPlanner, replay
 from learn2drive.terrain import RoughnessClassifier, TerrainDataset
 from learn2drive.terrain import experiments as ex
-from learn2drive.terrain.classifier import load_model, save_model
+from learn2drive.terrain.modelfile import load_model, save_model
 from learn2drive.terrain.online import OnlineRoughnessLearner
 from learn2drive.terrain.proactive import predicted_roughness, proactive_cap, replay_proactive
 

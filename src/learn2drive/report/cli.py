@@ -53,7 +53,7 @@ def register(sub) -> None:
 
 def run_reproduce(args) -> int:
     if args.list:
-        from learn2drive.report.registry import select
+        from learn2drive.report.experiments import select
 
         for exp in select(args.only):
             why = exp.unsupported(args.data)

@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 
 from learn2drive import outputs
-from learn2drive.report.runner import figure_problem
+from learn2drive.report.results import figure_problem
 
 PARTS = {
     "sim": "The simulated world",

@@ -15,7 +15,7 @@ from pathlib import Path
 from learn2drive import outputs
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.report.html import difference, fmt
-from learn2drive.report.runner import well_formed_result
+from learn2drive.report.results import well_formed_result
 
 START = "<!-- results:start -->"
 END = "<!-- results:end -->"

@@ -150,14 +150,6 @@ def register(exp: Experiment) -> Experiment:
     return exp
 
 
-def select(patterns: list[str] | None) -> list[Experiment]:
-    """The registered experiments whose names match any of the glob ``patterns`` (all when None or
-    empty)."""
-    from learn2drive.report import experiments  # noqa: F401  (fills REGISTRY)
-
-    return match(patterns, list(REGISTRY.values()))
-
-
 def match(patterns: list[str] | None, experiments: list[Experiment]) -> list[Experiment]:
     """Those of ``experiments`` whose names match any of the glob ``patterns`` (all when None or
     empty); a pattern that matches none is refused, naming the known experiments."""

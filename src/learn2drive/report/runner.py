@@ -19,28 +19,23 @@ import hashlib
 import importlib
 import inspect
 import json
-import math
 import os
 import platform
 import shutil
-import struct
 import sys
-import threading
 import time
 import traceback
-from collections.abc import Callable
 from pathlib import Path
-
-from PIL import Image
 
 from learn2drive import __version__, outputs
 from learn2drive.errors import ParameterError
-from learn2drive.report.registry import Experiment, match, resolve_need, select
+from learn2drive.report.html import write_html
+from learn2drive.report.progress import ACTIVE, Progress
+from learn2drive.report.registry import Experiment, match, resolve_need
+from learn2drive.report.results import RESULT, figure_problem, load_result
 
-RESULT = "result.json"
 REPORT_JSON = "report.json"
 REPORT_HTML = "report.html"
-HEARTBEAT_S = 20.0  # how often a long experiment says it is still running
 
 
 def machine() -> dict:
@@ -75,64 +70,6 @@ def run_key(exp: Experiment, data: Path | None, seed: int, quick: bool) -> dict:
             "code": code_fingerprint(exp)}
 
 
-#: What a kept result.json must hold (the report reads these), by type.
-_RESULT_FIELDS = {"key": dict, "references": dict, "outcome": dict, "duration_s": (int, float),
-                  "started_utc": str, "machine": dict}
-_OUTCOME_FIELDS = {"metrics": dict, "figures": list, "tables": list, "data": list, "notes": list}
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def well_formed_result(result) -> bool:
-    """Whether ``result`` has the fields, of the types, that the runner and the report read."""
-    if not isinstance(result, dict) or not isinstance(result.get("outcome"), dict):
-        return False
-    if any(not isinstance(result.get(k), t) for k, t in _RESULT_FIELDS.items()) or \
-            any(not isinstance(result["outcome"].get(k), t) for k, t in _OUTCOME_FIELDS.items()):
-        return False
-    return all(isinstance(f, list) and len(f) == 2 and all(isinstance(x, str) for x in f)
-               for f in result["outcome"]["figures"])
-
-
-def load_result(folder: Path) -> dict | None:
-    """The finished result in ``folder``, or None when absent, unreadable or not shaped like one
-    (then it is redone)."""
-    try:
-        with open(folder / RESULT, encoding="utf-8") as fh:
-            result = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    return result if well_formed_result(result) else None
-
-
-def figure_problem(folder: Path, name: str, *, decode: bool = True) -> str | None:
-    """Why figure ``name`` of the experiment folder ``folder`` cannot be kept (missing, empty, not a
-    PNG, damaged, or not a plain name inside the folder), or None when it is a whole PNG: its
-    signature and, with ``decode``, every chunk's checksum up to IEND and the pixels."""
-    path = Path(folder) / name
-    if not name or Path(name).is_absolute() or ".." in Path(name).parts or \
-            not path.resolve().is_relative_to(Path(folder).resolve()):  # a symbolic link out of it, too
-        return "is not a file name inside the experiment folder"
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(len(PNG_SIGNATURE))
-        if not head:
-            return "is empty (0 bytes)"
-        if head != PNG_SIGNATURE:
-            return "is not a PNG"
-        if decode:
-            with Image.open(path, formats=["PNG"]) as image:
-                image.verify()  # chunk checksums, through IEND
-            with Image.open(path, formats=["PNG"]) as image:
-                image.load()  # the pixels
-    except FileNotFoundError:
-        return "is missing"
-    except (SyntaxError, ValueError, struct.error, Image.DecompressionBombError) as exc:
-        return f"is a damaged PNG ({exc})"
-    except OSError as exc:  # PIL's "truncated" errors are OSErrors too
-        return f"is a damaged PNG ({exc})" if exc.errno is None else f"cannot be read ({exc.strerror})"
-    return None
-
-
 def _figures_problem(folder: Path, result: dict) -> str | None:
     """The first problem of ``result``'s figures in ``folder``, as a phrase, or None."""
     for name, _ in result["outcome"]["figures"]:
@@ -140,58 +77,6 @@ def _figures_problem(folder: Path, result: dict) -> str | None:
         if problem:
             return f"figure {name} {problem}"
     return None
-
-
-class Progress:
-    """One line per step on a stream (stderr by default), with a heartbeat for long steps and the
-    running experiment's own stages (see :func:`stage`), at most one line per ``heartbeat`` seconds."""
-
-    def __init__(self, stream=None, heartbeat: float = HEARTBEAT_S):
-        self.stream = stream if stream is not None else sys.stderr
-        self.heartbeat = heartbeat
-        self._last_stage = -math.inf  # the first stage is shown, however long ago the machine booted
-
-    def say(self, text: str) -> None:
-        print(text, file=self.stream, flush=True)
-
-    def stage(self, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_stage >= self.heartbeat:
-            self._last_stage = now
-            self.say(f"    ... {text}")
-
-    def running(self, label: str) -> Callable[[], None]:
-        """Start a heartbeat for ``label``; call the returned function to stop it."""
-        stop = threading.Event()
-        t0 = time.monotonic()
-
-        def beat():
-            while not stop.wait(self.heartbeat):
-                self.say(f"    ... {label} still running ({time.monotonic() - t0:.0f} s)")
-
-        thread = threading.Thread(target=beat, daemon=True)
-        thread.start()
-        return stop.set
-
-
-_ACTIVE: list[Progress] = []
-
-
-def stage(text: str) -> None:
-    """Called by experiments as they advance (e.g. "simulating 40 %"); shown, throttled, by the
-    running :class:`Progress`; a no-op outside a run."""
-    if _ACTIVE:
-        _ACTIVE[-1].stage(text)
-
-
-def fraction_stage(what: str):
-    """A ``progress(fraction, stage)`` callback (the simulator's and the terrain part's form)."""
-    return lambda fraction, name="": stage(f"{what}: {name} {100 * fraction:.0f} %")
-
-
-def count_stage(what: str):
-    """A ``progress(done, total)`` callback (the camera part's form)."""
-    return lambda done, total, *_: stage(f"{what}: {done}/{total}")
 
 
 class OutputLock:
@@ -278,7 +163,11 @@ def reproduce(data: Path | None, out: Path, *, seed: int = 1, quick: bool = Fals
     data = None if data is None else Path(data)
     if data is not None and not data.exists():
         raise ParameterError(f"data folder {data} does not exist")
-    universe = select(None) if experiments is None else list(experiments)
+    if experiments is None:
+        from learn2drive.report.experiments import select  # the experiment modules import matplotlib
+
+        experiments = select(None)
+    universe = list(experiments)
     chosen = match(only, universe)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -335,8 +224,6 @@ def _kept_entry(exp: Experiment, data, out: Path, seed: int, quick: bool, earlie
 
 
 def _reproduce(data, out, seed, quick, universe, chosen, progress, title, run) -> dict:
-    from learn2drive.report.html import write_html
-
     t_start = time.perf_counter()
     outputs.remove_stale_temporaries(out)  # of a killed run: report.json / report.html halves
     where = "the simulator alone" if data is None else str(data)
@@ -392,7 +279,7 @@ def _reproduce(data, out, seed, quick, universe, chosen, progress, title, run) -
             continue
         progress.say(f"{head}: {damaged + ', ' if damaged else ''}running ({exp.title})")
         stop = progress.running(exp.name)
-        _ACTIVE.append(progress)
+        ACTIVE.append(progress)
         try:
             result = run_one(exp, data, out, seed, quick)
         except Exception as exc:  # one part's failure must not lose the others' results
@@ -404,7 +291,7 @@ def _reproduce(data, out, seed, quick, universe, chosen, progress, title, run) -
             progress.say(f"{head}: done in {result['duration_s']:.1f} s")
         finally:
             stop()
-            _ACTIVE.pop()
+            ACTIVE.pop()
         write(final=False)  # an interrupted run still leaves a report of what it finished
     report = write(final=True)
     mine = [by_name[exp.name] for exp in chosen]

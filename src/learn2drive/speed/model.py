@@ -84,9 +84,11 @@ class VelocityPlanner(BaseEstimator):
     ``beta`` (re-acceleration, m/s^2), ``speed_limit`` (m/s, used where no per-sample limit is given),
     ``floor`` and ``min_speed`` (m/s). Use :meth:`preset` or :meth:`from_thesis_units` for G and mph/s.
 
+    A shock of 0.5 G at 15 m/s, twice the race's alpha of 0.25 G, halves the speed:
+
     >>> p = VelocityPlanner.preset("race")
-    >>> round(p.plan([0.0, 0.5 * 9.80665], [15.0, 15.0], dt=0.01, limit=20.0)[-1], 3)
-    7.5
+    >>> p.plan([0.0, 0.5 * 9.80665], [15.0, 15.0], dt=0.01, limit=20.0).round(3).tolist()
+    [20.0, 7.5]
     """
 
     def __init__(self, *, alpha: float = 0.25 * G, beta: float = 1.0 * MPH, speed_limit: float = math.inf,

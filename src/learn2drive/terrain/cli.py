@@ -23,9 +23,10 @@ from learn2drive.jsonable import to_jsonable
 from learn2drive.io import G, MPH, open_drive
 from learn2drive.terrain import experiments as ex
 from learn2drive.terrain.baseline import ZDifferenceClassifier
-from learn2drive.terrain.classifier import RoughnessClassifier, load_model, save_model
+from learn2drive.terrain.classifier import RoughnessClassifier
 from learn2drive.terrain.dataset import TerrainDataset
 from learn2drive.terrain.labelling import LabelConfig, label_drive
+from learn2drive.terrain.modelfile import load_model, save_model
 
 
 def _say(msg: str) -> None:

@@ -1,6 +1,15 @@
 """The registered experiments, one module per part; importing this package fills
-:data:`learn2drive.report.registry.REGISTRY` in report order. Each module imports its part only
-inside the run functions, so a part that has not landed makes its experiments unsupported, not the
-registry unimportable."""
+:data:`learn2drive.report.registry.REGISTRY` in report order, and :func:`select` picks from it. Each
+module imports its part only inside the run functions, so a part whose code cannot be imported makes
+its experiments unsupported, not the registry unimportable."""
+
+from __future__ import annotations
 
 from learn2drive.report.experiments import sim, speed, terrain, features, camera  # noqa: F401, I001  (report order)
+from learn2drive.report import registry
+
+
+def select(patterns: list[str] | None) -> list[registry.Experiment]:
+    """The registered experiments whose names match any of the glob ``patterns`` (all when None or
+    empty); a pattern that matches none is refused, naming the known experiments."""
+    return registry.match(patterns, list(registry.REGISTRY.values()))  # read now: tests replace it

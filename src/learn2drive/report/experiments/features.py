@@ -14,7 +14,7 @@ from pathlib import Path
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save
 from learn2drive.report.registry import Experiment, Outcome, Table, register
-from learn2drive.report.runner import stage
+from learn2drive.report.progress import stage
 
 MODULES = ("learn2drive.features.experiment:run", "learn2drive.features.figures")
 NEEDS = ("video/driving", "video/endoscopy/seq1", "images/vehicles", "video/opencv")

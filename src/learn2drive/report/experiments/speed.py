@@ -309,7 +309,7 @@ def run_closed_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
     thesis's map replay of the same planner: does the offline evaluation predict the loop?"""
     import dataclasses
 
-    from learn2drive.report.runner import stage
+    from learn2drive.report.progress import stage
     from learn2drive.speed import experiments as ex
     from learn2drive.speed.model import VelocityPlanner
 
