@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-slow bench clean
+.PHONY: demo lint test test-slow bench clean
 
 $(BIN)/learn2drive: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +14,9 @@ $(BIN)/learn2drive: pyproject.toml
 
 demo: $(BIN)/learn2drive
 	$(BIN)/learn2drive demo --out out/demo
+
+lint: $(BIN)/learn2drive
+	$(BIN)/ruff check src tests benchmarks
 
 test: $(BIN)/learn2drive
 	$(BIN)/python -m pytest -q

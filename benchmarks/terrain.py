@@ -28,8 +28,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from learn2drive.terrain import RoughnessClassifier, TerrainDataset
-from learn2drive.terrain import _kernel
+from learn2drive.terrain import RoughnessClassifier, TerrainDataset, _kernel
 
 
 def synthetic_stretch(n_events: int, points_per_patch: int, seed: int) -> TerrainDataset:

@@ -36,7 +36,6 @@ from learn2drive.terrain.modelfile import load_model, save_model
 from tests.badinput.harness import assert_refused, garbage, run, truncations
 from tests.camera.synthetic import textured_crop
 
-
 # ---- payloads: what a hostile file would do if it were ever executed -----------------------------
 
 class _OpensOnUnpickle:

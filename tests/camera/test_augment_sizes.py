@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
+from learn2drive.camera import experiments
 from learn2drive.camera.dataset import _key
 from learn2drive.camera.descriptors import AUGMENT, DescriptorExtractor, augment
-from learn2drive.camera import experiments
 from learn2drive.camera.experiments import StudentConfig, load_split
 from learn2drive.errors import ParameterError
 from tests.camera.synthetic import textured_crop

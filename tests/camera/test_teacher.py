@@ -88,10 +88,10 @@ def test_nuscenes_calibration_projects_onto_the_labelled_cars(shared_data):
     for b in drive["boxes"][0]:
         if b.label != "car":
             continue
-        l, w, h = b.size
+        length, w, h = b.size
         c, s = np.cos(b.yaw), np.sin(b.yaw)
         corners = np.array([b.center + [dx * c - dy * s, dx * s + dy * c, dz]
-                            for dx in (-l / 2, l / 2) for dy in (-w / 2, w / 2) for dz in (-h / 2, h / 2)])
+                            for dx in (-length / 2, length / 2) for dy in (-w / 2, w / 2) for dz in (-h / 2, h / 2)])
         box = cam.box_of(corners)
         if box is not None:
             ious.append(max(box_iou(box, lb) for lb in labelled))

@@ -3,8 +3,15 @@ import numpy as np
 import pytest
 
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.features.patchsets import (PatchSets, TrackerParams, crop_patches, extract_patch_sets, iter_frames,
-                                            patch_sets_from, valid_region)
+from learn2drive.features.patchsets import (
+    PatchSets,
+    TrackerParams,
+    crop_patches,
+    extract_patch_sets,
+    iter_frames,
+    patch_sets_from,
+    valid_region,
+)
 
 from .conftest import SHIFT, moving_frames, texture
 

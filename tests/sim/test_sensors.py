@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.signal import butter, sosfiltfilt, welch
 
-from learn2drive.io import G
 from learn2drive.errors import ParameterError
+from learn2drive.io import G
 from learn2drive.sim import ROUTES, LaserConfig, PoseErrorConfig, laser_set, simulate
 
 BAND = butter(2, [0.3, 12.0], "bandpass", fs=100.0, output="sos")
@@ -139,7 +139,7 @@ def test_laser_resolution_spans_the_same_view_with_fewer_beams():
     """1 degree between beams: 91 beams over the same 90 degrees, every other beam of the 0.5-degree
     laser, so half the points on the same ground; the default set is unchanged."""
     fine, coarse = laser_set(2), laser_set(2, 1.0)
-    assert [l.beams for l in fine] == [181, 181] and [l.beams for l in coarse] == [91, 91]
+    assert [las.beams for las in fine] == [181, 181] and [las.beams for las in coarse] == [91, 91]
     assert fine == laser_set(2, 0.5) and fine[0] == dataclasses.replace(LaserConfig(), mount_m=fine[0].mount_m)
     np.testing.assert_allclose(coarse[0].directions(), fine[0].directions()[::2])
     drives = [simulate("flat", 0.02, 1, lasers=lasers, pose_error=PoseErrorConfig.none()) for lasers in (fine, coarse)]

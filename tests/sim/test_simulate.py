@@ -10,9 +10,8 @@ from learn2drive.errors import ParameterError
 from learn2drive.io import MPH, open_drive
 from learn2drive.io.drive import FrameStream, TimeSeries
 from learn2drive.shock.filters import design
-from learn2drive.sim import PRESETS, ROUTES, DriverState, LaserConfig, RouteConfig, SimConfig, simulate
+from learn2drive.sim import PRESETS, ROUTES, DriverState, LaserConfig, RouteConfig, SimConfig, simulate, terrain
 from learn2drive.sim import cli as sim_cli
-from learn2drive.sim import terrain
 
 
 def stream_bytes(drive) -> dict[str, bytes]:

@@ -9,6 +9,7 @@ from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MPH, G
 from learn2drive.speed import VelocityPlanner
 
+
 def test_eq_2_2_slows_to_the_speed_that_gives_exactly_alpha():
     p = VelocityPlanner.preset("race")  # 0.25 G, 1 mph/s
     v = p.plan([0.0, 0.5 * G], [15.0, 15.0], dt=0.01, limit=20.0)

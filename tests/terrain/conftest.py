@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learn2drive.io import G, Drive, FrameStream, PointCloud, TimeSeries
+from learn2drive.io import Drive, FrameStream, G, PointCloud, TimeSeries
 
 SPEED = 10.0  # m/s along +x
 HALF_TRACK = 0.825

@@ -10,10 +10,10 @@ from learn2drive.terrain import (
     RoughnessClassifier,
     TerrainDataset,
     ZDifferenceClassifier,
+    _kernel,
     best_threshold,
     signed_power,
 )
-from learn2drive.terrain import _kernel
 
 Z_ONLY = (1.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0)  # Delta = |dz|
 

@@ -10,7 +10,7 @@ from test_classifier import synthetic_events
 
 from learn2drive.cli import main
 from learn2drive.errors import ParameterError
-from learn2drive.io import G, MPH
+from learn2drive.io import MPH, G
 from learn2drive.shock import RoughnessMap
 from learn2drive.speed import VelocityPlanner, replay
 from learn2drive.terrain import RoughnessClassifier, TerrainDataset

@@ -317,8 +317,8 @@ def grouped_folds(crops: CropSet, n_folds: int = 3) -> np.ndarray:
     fold_of: dict[str, int] = {}
     for label in np.unique(crops.labels):
         for group in np.unique(crops.groups[crops.labels == label]):
-            names = sorted({str(p) for p, l, g in zip(crops.paths, crops.labels, crops.groups)
-                            if l == label and g == group}, key=_natural_key)
+            names = sorted({str(p) for p, lab, g in zip(crops.paths, crops.labels, crops.groups)
+                            if lab == label and g == group}, key=_natural_key)
             if len(names) < n_folds:
                 raise ParameterError(f"{group}: {len(names)} crops cannot fill {n_folds} folds")
             fold_of.update({n: i * int(n_folds) // len(names) for i, n in enumerate(names)})

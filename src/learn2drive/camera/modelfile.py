@@ -27,8 +27,13 @@ from sklearn.pipeline import Pipeline
 from sklearn.tree import DecisionTreeClassifier
 
 from learn2drive import savefile
-from learn2drive.camera.classifiers import (AdditiveIntersectionMap, IntersectionSVC, LibsvmCubicSVC,
-                                            LinearSVM, PolynomialSVC)
+from learn2drive.camera.classifiers import (
+    AdditiveIntersectionMap,
+    IntersectionSVC,
+    LibsvmCubicSVC,
+    LinearSVM,
+    PolynomialSVC,
+)
 from learn2drive.camera.codebook import Codebook
 from learn2drive.camera.coding import PyramidCoder
 from learn2drive.camera.descriptors import DescriptorExtractor

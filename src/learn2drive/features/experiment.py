@@ -18,8 +18,16 @@ import numpy as np
 from learn2drive import cache, outputs
 from learn2drive.errors import DataFormatError
 from learn2drive.features import sift
-from learn2drive.features.evaluation import (Comparison, cars_task, correspondence_task, curves, graffiti_matching,
-                                             read_homography, rotation_scores, test_set_score)
+from learn2drive.features.evaluation import (
+    Comparison,
+    cars_task,
+    correspondence_task,
+    curves,
+    graffiti_matching,
+    read_homography,
+    rotation_scores,
+    test_set_score,
+)
 from learn2drive.features.objective import ObjectiveData, feature_params
 from learn2drive.features.patchsets import PatchSets, TrackerParams, patch_sets_from, read_mask
 from learn2drive.features.search import SPACES, per_parameter, search

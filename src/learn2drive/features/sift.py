@@ -342,7 +342,7 @@ def describe_keypoints(gray: np.ndarray, keypoints, params: SiftParams = SiftPar
     levels = [lvl for octave in pyr for lvl in octave]
     out = np.zeros((len(keypoints), DIM), np.float32)
     for li, lvl in enumerate(levels):
-        members = [i for i, (o, l, _) in enumerate(unpacked) if (o - first) * 6 + l == li]
+        members = [i for i, (o, lv, _) in enumerate(unpacked) if (o - first) * 6 + lv == li]
         if not members:
             continue
         xs = np.array([keypoints[i].pt[0] * unpacked[i][2] for i in members])

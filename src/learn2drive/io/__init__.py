@@ -1,13 +1,13 @@
 """Shared ground: the Drive model, readers for real logs, and writers."""
 
 from learn2drive.io.drive import (
-    G,
     MILE,
     MPH,
     TIME_POLICIES,
     Box,
     Drive,
     FrameStream,
+    G,
     PointCloud,
     Stream,
     TimeSeries,

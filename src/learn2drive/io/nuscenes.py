@@ -29,8 +29,8 @@ from learn2drive.io.drive import (
     FrameStream,
     PointCloud,
     Transform,
-    check_rigid,
     check_physical,
+    check_rigid,
     check_rotation,
     check_times,
 )

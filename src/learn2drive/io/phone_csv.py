@@ -24,7 +24,7 @@ import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io._text import header_line, read_table
-from learn2drive.io.drive import LATEST_TIME, G, Drive, TimeSeries, check_times
+from learn2drive.io.drive import LATEST_TIME, Drive, G, TimeSeries, check_times
 
 ACCEL = ("accelerometerX", "accelerometerY", "accelerometerZ")
 GYRO = ("gyroX", "gyroY", "gyroZ")

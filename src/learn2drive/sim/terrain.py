@@ -25,8 +25,33 @@ from scipy.spatial import cKDTree
 from learn2drive.errors import ParameterError
 from learn2drive.io.drive import MILE, MPH
 from learn2drive.sim.kernels import (
-    C_CURV, C_DGRADE, C_GRADE, C_LEFT, C_LEN, C_RIGHT, C_S, C_TX, C_TY, C_WANDER, C_X, C_Y, C_Z, N_COLS, POTHOLES,
-    RUT_HALF_GAUGE, RUTS, T_AMP, TEXTURE_RMS, T_KIND, T_S0, T_S1, T_SEV, WASHBOARD, _height_many, _to_sd_many, _to_xy_many,
+    C_CURV,
+    C_DGRADE,
+    C_GRADE,
+    C_LEFT,
+    C_LEN,
+    C_RIGHT,
+    C_S,
+    C_TX,
+    C_TY,
+    C_WANDER,
+    C_X,
+    C_Y,
+    C_Z,
+    N_COLS,
+    POTHOLES,
+    RUT_HALF_GAUGE,
+    RUTS,
+    T_AMP,
+    T_KIND,
+    T_S0,
+    T_S1,
+    T_SEV,
+    TEXTURE_RMS,
+    WASHBOARD,
+    _height_many,
+    _to_sd_many,
+    _to_xy_many,
 )
 
 #: Roughness kinds; a feature's code is its index here.

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from learn2drive.errors import DataFormatError, Learn2DriveError, ParameterError
-from learn2drive.io import MILE, MPH, G, Drive, open_drive
+from learn2drive.io import MILE, MPH, Drive, G, open_drive
 from learn2drive.shock import (
     BandClippedWarning,
     FilterResponse,
@@ -318,8 +318,8 @@ def closed_loop(routes: Sequence[str], planners: dict[str, VelocityPlanner], *, 
     """Drive each route with speed limits alone and with each planner in the loop (a
     :class:`~learn2drive.speed.online.LivePlanner` fed the raw IMU every 10 ms), and replay the same
     planners over the map of the human's drive: does the map-based evaluation predict the loop?"""
-    from learn2drive.sim import simulate
     from learn2drive.shock import vdv
+    from learn2drive.sim import simulate
     from learn2drive.speed.online import LivePlanner
 
     rows = []

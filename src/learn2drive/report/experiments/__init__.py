@@ -5,8 +5,11 @@ its experiments unsupported, not the registry unimportable."""
 
 from __future__ import annotations
 
-from learn2drive.report.experiments import sim, speed, terrain, features, camera  # noqa: F401, I001  (report order)
 from learn2drive.report import registry
+
+# isort: off
+from learn2drive.report.experiments import sim, speed, terrain, features, camera  # noqa: F401  (report order)
+# isort: on
 
 
 def select(patterns: list[str] | None) -> list[registry.Experiment]:

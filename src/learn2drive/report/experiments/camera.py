@@ -12,8 +12,8 @@ from pathlib import Path
 
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save
-from learn2drive.report.registry import Experiment, Outcome, Table, register
 from learn2drive.report.progress import count_stage
+from learn2drive.report.registry import Experiment, Outcome, Table, register
 
 EXPERIMENTS = "learn2drive.camera.experiments"
 NEEDS = ("images/vehicles/train", "images/vehicles/test")

@@ -13,8 +13,8 @@ from pathlib import Path
 
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save
-from learn2drive.report.registry import Experiment, Outcome, Table, register
 from learn2drive.report.progress import stage
+from learn2drive.report.registry import Experiment, Outcome, Table, register
 
 MODULES = ("learn2drive.features.experiment:run", "learn2drive.features.figures")
 NEEDS = ("video/driving", "video/endoscopy/seq1", "images/vehicles", "video/opencv")

@@ -14,8 +14,8 @@ import numpy as np
 
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save
-from learn2drive.report.registry import Experiment, Outcome, Table, register
 from learn2drive.report.progress import count_stage, fraction_stage
+from learn2drive.report.registry import Experiment, Outcome, Table, register
 
 EXPERIMENTS = "learn2drive.terrain.experiments"
 MODULES = (f"{EXPERIMENTS}:prepare_stretch", f"{EXPERIMENTS}:fit_models", "learn2drive.terrain.figures",
