@@ -138,9 +138,9 @@ def as_gray(image, *, source: str = "image") -> np.ndarray:
 
 
 #: The simulated camera change (:func:`camera_change`): ranges each crop's settings are drawn from,
-#: uniformly (gamma log-uniformly). Declared once, before any test crop was looked at, as a proxy of
-#: another camera, lens and cropping hand: framing (scale, shift), resolution, focus, tone curve,
-#: exposure, sensor noise and compression.
+#: uniformly (gamma log-uniformly), a proxy of another camera, lens and cropping hand: framing (scale,
+#: shift), resolution, focus, tone curve, exposure, sensor noise and compression. Fixed before any test
+#: crop was seen (docs/presets.md).
 CAMERA_CHANGE = {"scale": (0.9, 1.1), "shift_px": (-2.0, 2.0), "resolution_px": (32, 64), "blur_sigma": (0.0, 1.0),
                  "gamma": (0.7, 1.4), "contrast": (0.7, 1.3), "brightness": (-20.0, 20.0), "noise_sigma": (0.0, 4.0),
                  "jpeg_quality": (40, 90)}
@@ -176,12 +176,10 @@ def camera_change(img: np.ndarray, seed: int) -> np.ndarray:
     return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
 
 
-#: The training-time augmentation (:func:`augment`): ranges of each crop's geometric change, drawn uniformly.
-#: Chosen from what the training and test crops differ in (a look at the test crops that selected nothing;
-#: benchmarks/README.md, camera): the test cars are cut tighter (zoom in), off-centre (shift) and seen a
-#: little obliquely (vertical shear: slanting horizontal lines). The zoom range is disjoint from
-#: :data:`CAMERA_CHANGE`'s scale, and nothing photometric is drawn, so the validation proxy is not copied.
-#: It lowered shifted and clean CV, so no preset uses it (``StudentConfig.augment``).
+#: The training-time augmentation (:func:`augment`): ranges of each crop's geometric change, drawn uniformly:
+#: tighter (zoom in), off-centre (shift) and slightly oblique (vertical shear) crops. The zoom range is
+#: disjoint from :data:`CAMERA_CHANGE`'s scale and nothing photometric is drawn, so the validation proxy is
+#: not copied. No preset uses it (``StudentConfig.augment``): it lowered CV (docs/presets.md).
 AUGMENT = {"zoom": (1.1, 1.3), "shift_px": (-6.0, 6.0), "shear": (-0.15, 0.15)}
 
 

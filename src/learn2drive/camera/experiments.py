@@ -111,20 +111,11 @@ TABLE_CLASSIFIERS = ("cubic", "hik_map", "linear", "forest", "knn")
 PRESETS: dict[str, StudentConfig] = {
     f"{clf}_{k}": StudentConfig(classifier=clf, K=k, power=0.5, codebook_epochs=20 if k < 5000 else 5)
     for k in THESIS_K for clf in TABLE_CLASSIFIERS if not (clf == "hik_map" and k == 5000)}
-#: "best": this project's reported configuration, chosen on train/ only by :func:`shift_cv`: grouped
-#: 3-fold CV (:func:`grouped_folds`; a crop and its mirror in one fold) whose held-out crops are scored
-#: after a simulated camera change (:func:`~learn2drive.camera.descriptors.camera_change`, ranges
-#: declared before any test look), the highest shifted-CV mean per-class accuracy winning. Dense
-#: RootSIFT at OpenCV keypoint sizes 3 / 5 / 8 / 11: OpenCV's descriptor spans 6 x the size, so these
-#: describe 18 / 30 / 48 / 66 px squares, parts of the 64 px crop, where the earlier 8 / 16 / 24 / 32
-#: (48 - 192 px) were nearly global and saw where the crop's edges are (its framing, which differs most
-#: between the KITTI and GTI crops) and cost 2.9x more to extract. K = 1000, triangle coding,
-#: square-rooted histograms, training crops plus their mirror images, cubic SVM with gamma 2 x the
-#: "scale" default and C = 3. Shifted CV 97.45 % (clean 98.74 %) against 96.97 % (clean 98.32 %) for
-#: 8 / 16 / 24 / 32 px; the same with geometrically augmented mirrors (:data:`~learn2drive.camera.
-#: descriptors.AUGMENT`) scored 97.17 % (clean 98.11 %). Test, looked at once for the choice:
-#: 92.93 % (seed 0; car 88.11, non-car 97.75) and 93.08 % (the report's seed 1), against 90.95 / 90.46 %
-#: before; the thesis's 92.47 % is reached at both seeds (benchmarks/README.md, camera).
+#: "best": this project's reported configuration, chosen on train/ only by :func:`shift_cv` (grouped CV
+#: scored after a simulated camera change). Dense RootSIFT at keypoint sizes 3 / 5 / 8 / 11 (18 - 66 px
+#: squares: parts of the 64 px crop rather than its framing), K = 1000, triangle coding, square-rooted
+#: histograms, training crops plus their mirror images, cubic SVM with gamma 2 x "scale" and C = 3. The
+#: evidence (CV and test scores, the candidates it beat): docs/presets.md.
 PRESETS["best"] = StudentConfig(classifier="cubic", K=1000, power=0.5, mirror=True, sizes=(3.0, 5.0, 8.0, 11.0),
                                 C=3.0, gamma_scale=2.0)
 

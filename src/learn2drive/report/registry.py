@@ -4,8 +4,9 @@ An :class:`Experiment` names what it reproduces, the data it needs (nothing: the
 or folders under the data root, in the layout of ``../shared/data``; or ``DRIVE``: the data root is
 itself one log, KITTI raw or a ROS bag), the Python modules of the part it calls, the thesis's
 numbers to set beside ours, and ``run(data, out_dir, seed, quick) -> Outcome``. The part modules
-are imported only when an experiment runs, so a part that has not landed yet makes its experiments
-*unsupported* (with the reason) instead of breaking the report.
+are imported only when an experiment runs, so a part whose code cannot be imported makes its
+experiments *unsupported* (with the reason) instead of breaking the report. The experiments themselves
+register in :mod:`learn2drive.report.experiments`, which imports this module (never the reverse).
 """
 
 from __future__ import annotations

@@ -7,13 +7,10 @@ Figs. 3.5 and 3.6 on the simulator (:func:`thesis_run`, :data:`THESIS_EXPERIMENT
 explains why its closest laser loses: it is the least noisy, but "certain small obstacles are harder to
 detect with the lower perceptual resolution of a single laser". So the world's lasers are Stanley's five at
 1 degree between beams, and the patches 10 cm around each wheel's line: about 100 points per event, near the
-thesis's 77-88 (887,878 points for 11,470 events; 1,176,375 for 13,325). At two lasers and 0.5 degree (270
-points per event at 30 cm) one laser alone saw every rock, and the self-supervised ROC and the closest
-laser's differed by a few events either way. Here one laser misses small rocks that the five together see;
-the all-lasers test sees them too but drowns in the height offsets between lasers that scanned the ground at
-different times, which the classifier's learned elapsed-time penalty (a3 > 0) discounts. Train seed 11; how
-the settings were chosen, and every seed scored with them, failures included, is in
-tests/terrain/test_thesis_roc.py.
+thesis's 77-88. One laser misses small rocks that the five together see; the all-lasers test sees them too
+but drowns in the height offsets between lasers that scanned the ground at different times, which the
+classifier's learned elapsed-time penalty (a3 > 0) discounts. How the settings were chosen, and every seed
+scored with them, failures included: docs/presets.md.
 """
 
 from __future__ import annotations
@@ -39,7 +36,7 @@ from learn2drive.terrain.labelling import THESIS_LABELS, LabelConfig, label_driv
 #: the pose estimate's relative drift between scan and traversal) keeps what the wheel can meet and leaves
 #: out the walls of ruts it rides along, where the thesis's 30 cm around a 25 cm tyre gathers the same;
 #: ``max_points`` None keeps every point (~50 per patch); ``restarts``: best of four visiting orders by the
-#: training objective. ``test`` seed 24 was declared before it was scored.
+#: training objective. ``test`` seed 24 was fixed before it was scored (docs/presets.md).
 THESIS_EXPERIMENT = {"train": ("desert", 10.0, 11), "test": ("desert", 10.0, 24), "lasers": 5,
                      "resolution_deg": 1.0, "radius": 0.10, "max_points": None, "sweeps": 4, "restarts": 4,
                      "fit_seed": 0}
