@@ -10,12 +10,12 @@ from test_classifier import synthetic_events
 
 from learn2drive.cli import main
 from learn2drive.errors import ParameterError
-from learn2drive.io import G, MPH
+from learn2drive.io import MPH, G
 from learn2drive.shock import RoughnessMap
 from learn2drive.speed import VelocityPlanner, replay
 from learn2drive.terrain import RoughnessClassifier, TerrainDataset
 from learn2drive.terrain import experiments as ex
-from learn2drive.terrain.classifier import load_model, save_model
+from learn2drive.terrain.modelfile import load_model, save_model
 from learn2drive.terrain.online import OnlineRoughnessLearner
 from learn2drive.terrain.proactive import predicted_roughness, proactive_cap, replay_proactive
 

@@ -4,8 +4,9 @@ An :class:`Experiment` names what it reproduces, the data it needs (nothing: the
 or folders under the data root, in the layout of ``../shared/data``; or ``DRIVE``: the data root is
 itself one log, KITTI raw or a ROS bag), the Python modules of the part it calls, the thesis's
 numbers to set beside ours, and ``run(data, out_dir, seed, quick) -> Outcome``. The part modules
-are imported only when an experiment runs, so a part that has not landed yet makes its experiments
-*unsupported* (with the reason) instead of breaking the report.
+are imported only when an experiment runs, so a part whose code cannot be imported makes its
+experiments *unsupported* (with the reason) instead of breaking the report. The experiments themselves
+register in :mod:`learn2drive.report.experiments`, which imports this module (never the reverse).
 """
 
 from __future__ import annotations
@@ -148,14 +149,6 @@ def register(exp: Experiment) -> Experiment:
         raise ParameterError(f"experiment {exp.name!r} registered twice")
     REGISTRY[exp.name] = exp
     return exp
-
-
-def select(patterns: list[str] | None) -> list[Experiment]:
-    """The registered experiments whose names match any of the glob ``patterns`` (all when None or
-    empty)."""
-    from learn2drive.report import experiments  # noqa: F401  (fills REGISTRY)
-
-    return match(patterns, list(REGISTRY.values()))
 
 
 def match(patterns: list[str] | None, experiments: list[Experiment]) -> list[Experiment]:
