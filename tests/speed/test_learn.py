@@ -4,7 +4,8 @@ import pytest
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MPH
 from learn2drive.speed import HumanTrace, VelocityPlanner, best_constant_speed, fit_to_human
-from learn2drive.speed.learn import loss, tracking_loss
+from learn2drive.speed.learn import human_Xy, loss, plan_on, tracking_loss
+from learn2drive.speed.model import X_COLUMNS
 from tests.speed.synthetic import rule_follower
 
 
@@ -52,3 +53,30 @@ def test_bad_input():
         fit_to_human(rule_follower(miles=0.1), train_fraction=1.0)
     with pytest.raises(ParameterError):
         fit_to_human([])
+
+
+def test_planner_fit_is_the_learner_behind_fit_to_human():
+    traces = [rule_follower(miles=0.2, seed=1), rule_follower(alpha_g=0.2, beta_mph_s=1.5, miles=0.2, seed=2)]
+    fit = fit_to_human(traces, grid=3)
+    X, y = human_Xy(fit.train)
+    assert X.shape == (len(y), len(X_COLUMNS))
+    p = VelocityPlanner(grid=3)
+    assert p.fit(X, y) is p  # returns self; __init__'s parameters untouched
+    assert p.get_params() == VelocityPlanner(grid=3).get_params()
+    assert (p.alpha_g, p.beta_mph_s) == pytest.approx((fit.alpha_g, fit.beta_mph_s), rel=1e-12)
+    assert p.path_ == fit.path and p.n_evaluations_ == fit.evaluations and p.n_features_in_ == 6
+    assert -p.score(X, y) == pytest.approx(fit.path[-1][2]) == pytest.approx(p.loss_)
+    plan = p.predict(X)  # fresh at each drive: equal to planning each trace on its own
+    assert np.array_equal(plan, np.concatenate([plan_on(tr, fit.planner) for tr in fit.train]))
+    race = VelocityPlanner()  # unfitted: plans with the pair as given
+    assert race.score(X, y) < p.score(X, y)
+
+
+def test_planner_fit_refuses_bad_rows():
+    X, y = human_Xy([rule_follower(miles=0.1)])
+    with pytest.raises(ParameterError, match="columns"):
+        VelocityPlanner().fit(X[:, :5], y)
+    with pytest.raises(ParameterError, match="one human speed per row"):
+        VelocityPlanner().fit(X, y[:-1])
+    with pytest.raises(ParameterError, match="grid"):
+        VelocityPlanner(grid=0).fit(X, y)

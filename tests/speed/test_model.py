@@ -57,17 +57,17 @@ def test_nan_shock_raises_or_holds():
 
 
 def test_parameters_are_validated_before_work():
+    for bad in ({"alpha": -1.0}, {"beta": 0.0}, {"nan_policy": "ignore"}, {"floor": float("nan")}):
+        p = VelocityPlanner(**bad)  # __init__ only stores (scikit-learn's contract); use checks them
+        with pytest.raises(ParameterError):
+            p.plan([0.0], [1.0], dt=0.01)
+        with pytest.raises(ParameterError):
+            p.step(0.0, 1.0, 0.01)
     with pytest.raises(ParameterError):
-        VelocityPlanner(alpha=-1.0)
-    with pytest.raises(ParameterError):
-        VelocityPlanner(beta=0.0)
-    with pytest.raises(ParameterError):
-        VelocityPlanner(nan_policy="ignore")
+        VelocityPlanner.from_thesis_units(-0.25, 1.0)  # the factories check at once
     with pytest.raises(ParameterError, match="unknown planner preset"):
         VelocityPlanner.preset("fast")
     p = VelocityPlanner()
-    with pytest.raises(ParameterError):
-        p.set_params(floor=float("nan"))
     with pytest.raises(ParameterError, match="exactly one"):
         p.plan([0.0], [1.0])
     with pytest.raises(DataFormatError, match="not positive"):
@@ -108,4 +108,4 @@ def test_plan_with_times_equals_plan_with_steps():
     a = p.plan(shock, speed, t=t, limit=15.0)
     b = p.plan(shock, speed, dt=np.r_[0.0, np.diff(t)], limit=15.0)
     assert np.array_equal(a, b)
-    assert math.isinf(p.v_prev_)  # plan() does not touch the online state
+    assert not hasattr(p, "v_prev_")  # plan() does not touch the online state

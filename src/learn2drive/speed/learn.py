@@ -1,6 +1,8 @@
 """Learning alpha and beta from a human driver (thesis 2.4.3).
 
-The planner runs over the human's own recording (shock and speed as the human felt them, all data up
+:meth:`VelocityPlanner.fit` does the learning; this module holds the human's drive (:class:`HumanTrace`,
+its rows as the planner's ``X`` and ``y``) and the experiment of fig. 2.3 (:func:`fit_to_human`). The
+planner runs over the human's own recording (shock and speed as the human felt them, all data up
 to and including each position) and its plan is scored against the human's speed along the route::
 
     loss = mean_p( psi * |v_h - v_r| ) + alpha / beta           (eq. 2.4)
@@ -25,13 +27,8 @@ from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io import MPH
 from learn2drive.shock import ShockSeries
 from learn2drive.shock.extract import check_finite
+from learn2drive.speed import model
 from learn2drive.speed.model import VelocityPlanner
-
-#: Weight on |v_h - v_r| where the planner is faster than the human (thesis: 3).
-PSI_FAST = 3.0
-
-ALPHA_RANGE_G = (0.01, 3.0)
-BETA_RANGE_MPH_S = (0.02, 20.0)
 
 
 @dataclasses.dataclass
@@ -80,6 +77,11 @@ class HumanTrace:
         limit[~np.isfinite(limit)] = np.nanmax(limit) if np.isfinite(limit).any() else np.nanmax(series.speed)
         return cls(series.t, series.distance, series.speed, series.shock, limit, series.source)
 
+    def rows(self, drive: int = 0) -> np.ndarray:
+        """The trace as planner input: one row per sample, columns :data:`~learn2drive.speed.model.X_COLUMNS`."""
+        return np.column_stack([np.full(len(self), float(drive)), self.t, self.position, self.speed, self.shock,
+                                self.limit])
+
     def take(self, idx) -> HumanTrace:
         return HumanTrace(self.t[idx], self.position[idx], self.speed[idx], self.shock[idx], self.limit[idx],
                           self.source)
@@ -95,32 +97,20 @@ class HumanTrace:
         return i
 
 
-def _weights(trace: HumanTrace) -> np.ndarray:
-    """Route length each sample stands for (m), zero where the human's speed is unknown."""
-    w = np.maximum(np.diff(trace.position, append=trace.position[-1]), 0.0)
-    w[~np.isfinite(w) | ~np.isfinite(trace.speed)] = 0.0
-    return w
+def human_Xy(traces: list[HumanTrace]) -> tuple[np.ndarray, np.ndarray]:
+    """The planner's ``X`` (drives numbered in order) and ``y`` (the human's speed) of ``traces``."""
+    return np.concatenate([tr.rows(i) for i, tr in enumerate(traces)]), np.concatenate([tr.speed for tr in traces])
 
 
 def plan_on(trace: HumanTrace, planner: VelocityPlanner) -> np.ndarray:
     """The planner's recommendation at each of the human's samples (holding through unknown shock)."""
-    p = VelocityPlanner(**{**planner.get_params(), "nan_policy": "hold"})
-    speed = np.where(np.isfinite(trace.speed), trace.speed, 0.0)  # unknown speed: no reading
-    return p.plan(trace.shock, speed, t=trace.t, limit=trace.limit, source=trace.source)
+    return planner.predict(trace.rows(), sources=[trace.source])
 
 
 def tracking_loss(traces: list[HumanTrace], plans: list[np.ndarray]) -> float:
     """Mean over route length of psi * |v_h - v_r|, in mph."""
-    total = weight = 0.0
-    for tr, plan in zip(traces, plans):
-        w = _weights(tr)
-        vh = np.nan_to_num(tr.speed)
-        psi = np.where(plan > vh, PSI_FAST, 1.0)
-        total += float(np.sum(psi * np.abs(vh - plan) * w))
-        weight += float(w.sum())
-    if weight <= 0:
-        raise DataFormatError(traces[0].source if traces else "human trace", "no route length with known speed")
-    return total / weight / MPH
+    return model.tracking_loss([tr.position for tr in traces], [tr.speed for tr in traces], plans,
+                               traces[0].source if traces else "human trace")
 
 
 def loss(traces: list[HumanTrace], planner: VelocityPlanner) -> tuple[float, float]:
@@ -132,10 +122,10 @@ def best_constant_speed(traces: list[HumanTrace]) -> float:
     """The constant speed (m/s) minimising the tracking loss: the length-weighted quantile
     1 / (1 + psi) of the human's speed (faster costs psi times more)."""
     vh = np.concatenate([np.nan_to_num(tr.speed) for tr in traces])
-    w = np.concatenate([_weights(tr) for tr in traces])
+    w = np.concatenate([model.route_weights(tr.position, tr.speed) for tr in traces])
     order = np.argsort(vh)
     cum = np.cumsum(w[order])
-    return float(vh[order][np.searchsorted(cum, cum[-1] / (1 + PSI_FAST))])
+    return float(vh[order][np.searchsorted(cum, cum[-1] / (1 + model.PSI_FAST))])
 
 
 @dataclasses.dataclass
@@ -195,52 +185,20 @@ def _split_losses(traces, cuts, planner) -> tuple[float, float]:
 def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float = 0.5, grid: int = 9,
                  step: float = math.log(2.0), tol: float = 1e-3, max_sweeps: int = 60,
                  floor: float = 5.0 * MPH) -> FitResult:
-    """Learn (alpha, beta) by coordinate descent on eq. 2.4 over the first ``train_fraction`` of each
-    trace's route; report the loss on the rest. ``grid`` x ``grid`` log-spaced pairs pick the start
+    """Fig. 2.3's experiment: :meth:`VelocityPlanner.fit` on the first ``train_fraction`` of each
+    trace's route, the loss reported on the rest, with the baselines (best constant speed, the
+    limits alone, the race pair). ``grid`` x ``grid`` log-spaced pairs pick the descent's start
     (``grid=1``: start at the race pair 0.25 G, 1 mph/s)."""
     traces = [traces] if isinstance(traces, HumanTrace) else list(traces)
     if not traces:
         raise ParameterError("no human trace to learn from")
-    if grid < 1 or not step > 0 or not tol > 0 or max_sweeps < 1:
-        raise ParameterError("grid >= 1, step > 0, tol > 0 and max_sweeps >= 1 are required")
     cuts = [tr.cut(train_fraction) for tr in traces]
     train = [tr.take(slice(0, c)) for tr, c in zip(traces, cuts)]
     test = [tr.take(slice(c, None)) for tr, c in zip(traces, cuts)]
-    lo = np.log([ALPHA_RANGE_G[0], BETA_RANGE_MPH_S[0]])
-    hi = np.log([ALPHA_RANGE_G[1], BETA_RANGE_MPH_S[1]])
-    evaluations = 0
-
-    def objective(theta) -> float:
-        nonlocal evaluations
-        evaluations += 1
-        a, b = np.exp(theta)
-        track, pen = loss(train, VelocityPlanner.from_thesis_units(a, b, floor=floor))
-        return track + pen
-
-    if grid == 1:
-        theta = np.log([0.25, 1.0])
-    else:
-        axes = [np.linspace(lo[k], hi[k], grid) for k in range(2)]
-        theta = min((np.array([a, b]) for a in axes[0] for b in axes[1]), key=objective)
-    best = objective(theta)
-    start = tuple(float(x) for x in np.exp(theta))
-    path = [(*start, best)]
-    for _ in range(max_sweeps):
-        improved = False
-        for k in range(2):
-            for sign in (1.0, -1.0):
-                trial = theta.copy()
-                trial[k] = np.clip(trial[k] + sign * step, lo[k], hi[k])
-                val = objective(trial)
-                if val < best:
-                    theta, best, improved = trial, val, True
-                    path.append((*(float(x) for x in np.exp(theta)), best))
-                    break
-        if not improved:
-            step /= 2
-            if step < tol:
-                break
-    a, b = (float(x) for x in np.exp(theta))
+    X, y = human_Xy(train)
+    learned = VelocityPlanner(floor=floor, grid=grid, descent_step=step, tol=tol, max_sweeps=max_sweeps)
+    learned.fit(X, y, sources=[tr.source for tr in train])
+    a, b = learned.path_[-1][:2]  # the pair in thesis units, as the descent left it
     planner = VelocityPlanner.from_thesis_units(a, b, floor=floor)
     pen = planner.alpha_g / planner.beta_mph_s
     tr_track, te_track = _split_losses(traces, cuts, planner)
@@ -255,5 +213,5 @@ def fit_to_human(traces: HumanTrace | list[HumanTrace], *, train_fraction: float
         constant_test=tracking_loss(test, [np.full(len(t), const) for t in test]),
         limits_train=tracking_loss(train, [t.limit for t in train]),
         limits_test=tracking_loss(test, [t.limit for t in test]),
-        race_train=race_tr + race_pen, race_test=race_te + race_pen, start=start, path=path,
-        evaluations=evaluations, traces=traces, cuts=cuts)
+        race_train=race_tr + race_pen, race_test=race_te + race_pen, start=learned.start_,
+        path=learned.path_, evaluations=learned.n_evaluations_, traces=traces, cuts=cuts)

@@ -127,6 +127,6 @@ def replay(road: RoughnessMap, planner: VelocityPlanner | None, *, limit=None, v
                               where=f"reading {i}")
     p = planner or VelocityPlanner()
     out = [np.empty(n) for _ in range(4)]
-    _replay(road.position, road.roughness, limit, planner is not None, p.alpha, p.beta, p.floor, p.min_speed,
+    _replay(road.position, road.roughness, limit, planner is not None, *p.pair, p.floor, p.min_speed,
             vehicle.up / vehicle.step_s, vehicle.down / vehicle.step_s, *out)
     return Replay(road.position, limit, *out, planner=planner)
