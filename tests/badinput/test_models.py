@@ -247,6 +247,17 @@ def test_camera_model_round_trip_predicts_exactly_the_same(classifier, tmp_path)
     np.testing.assert_array_equal(getattr(clf2, score)(X2), getattr(clf, score)(X))
 
 
+def test_a_model_file_from_before_random_state_still_loads(tmp_path):
+    pipe, cfg = _camera_pipeline("linear")
+    book = pipe.named_steps["codebook"]
+    vars(book)["seed"] = vars(book).pop("random_state")  # how files written before the rename hold it
+    loaded = load_camera_model(save_camera_model(tmp_path / "old.npz", pipe, cfg)).pipeline
+    assert loaded.named_steps["codebook"].get_params()["random_state"] == vars(book)["seed"]
+    assert "seed" not in vars(loaded.named_steps["codebook"])
+    images = _crops()[0]
+    np.testing.assert_array_equal(loaded.predict(images), pipe.predict(images))
+
+
 def test_a_good_camera_model_predicts_through_the_cli(good):
     out = run(["camera", "predict", good["camera"], good["image"]])
     assert out.code == 0 and out.escaped is None, out.describe()

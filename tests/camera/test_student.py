@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sklearn.exceptions import NotFittedError
 from sklearn.svm import SVC
 
 from learn2drive.camera.classifiers import (
@@ -196,14 +197,14 @@ def test_codebook_is_seeded_and_validated():
     rng = np.random.default_rng(0)
     d = rng.integers(0, 255, (500, 128)).astype(np.uint8)
     f = FeatureSet(d, rng.random((500, 2)).astype(np.float32), np.ones(500, np.float32), np.array([0, 500]), "sift")
-    a = Codebook(n_clusters=10, max_descriptors=300, seed=3).fit(f).cluster_centers_
-    b = Codebook(n_clusters=10, max_descriptors=300, seed=3).fit(f).cluster_centers_
+    a = Codebook(n_clusters=10, max_descriptors=300, random_state=3).fit(f).cluster_centers_
+    b = Codebook(n_clusters=10, max_descriptors=300, random_state=3).fit(f).cluster_centers_
     np.testing.assert_array_equal(a, b)
     with pytest.raises(ParameterError, match="cannot make a codebook"):
         Codebook(n_clusters=600, max_descriptors=None).fit(f)
     with pytest.raises(ParameterError):
         Codebook(n_clusters=0).fit(f)
-    with pytest.raises(ParameterError, match="not fitted"):
+    with pytest.raises(NotFittedError):
         Codebook().transform(f)
 
 

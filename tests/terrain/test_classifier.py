@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sklearn.metrics import roc_auc_score
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.terrain import (
@@ -12,6 +13,7 @@ from learn2drive.terrain import (
     ZDifferenceClassifier,
     best_threshold,
     signed_power,
+    thesis_scorer,
 )
 from learn2drive.terrain import _kernel
 
@@ -193,16 +195,19 @@ def test_fit_is_deterministic_for_a_seed_and_improves():
     assert first.mu_ == again.mu_
     assert first.history_[-1] >= first.history_[0]
     assert (np.diff(first.history_) >= 0).all()
-    # the fitted classifier's own score on its training data is the objective it reports
-    assert first.score(data) == pytest.approx(first.objective_)
+    # the thesis's objective at mu on its training data is the objective the fit reports
+    assert thesis_scorer()(first, data, data.labels()) == pytest.approx(first.objective_)
+    assert first.score(data) == pytest.approx(roc_auc_score(data.labels(), first.decision_function(data)))
 
 
 def test_fit_finds_the_steps_the_baseline_misses():
     train, test = synthetic_events(1), synthetic_events(2)
     clf = RoughnessClassifier(n_sweeps=3).fit(train)
     base = ZDifferenceClassifier(n_sweeps=3).fit(train)
-    assert clf.score(test) > 0.5
-    assert clf.score(test) > base.score(test)
+    objective = thesis_scorer()
+    assert objective(clf, test, test.labels()) > 0.5
+    assert objective(clf, test, test.labels()) > objective(base, test, test.labels())
+    assert clf.score(test) > base.score(test)  # ranks the steps better too (ROC area)
 
 
 def test_fit_reports_progress():

@@ -13,7 +13,7 @@ from learn2drive.errors import ParameterError
 from learn2drive.io import G, MPH
 from learn2drive.shock import RoughnessMap
 from learn2drive.speed import VelocityPlanner, replay
-from learn2drive.terrain import RoughnessClassifier, TerrainDataset
+from learn2drive.terrain import RoughnessClassifier, TerrainDataset, thesis_scorer
 from learn2drive.terrain import experiments as ex
 from learn2drive.terrain.classifier import load_model, save_model
 from learn2drive.terrain.online import OnlineRoughnessLearner
@@ -84,7 +84,7 @@ def test_online_learner_updates_as_events_arrive():
     for part in np.array_split(np.arange(len(data)), 4):
         learner.partial_fit(data.take(part))
     assert learner.n_updates_ == 4 and learner.n_events_ == 400
-    assert learner.classifier.score(data) > 0.3
+    assert thesis_scorer()(learner.classifier, data, data.labels()) > 0.3
     np.testing.assert_array_equal(learner.predict(data), learner.classifier.predict(data))
 
 

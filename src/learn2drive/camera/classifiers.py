@@ -28,7 +28,8 @@ from sklearn.ensemble import RandomForestClassifier
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.pipeline import Pipeline
 from sklearn.svm import SVC
-from sklearn.utils.validation import check_array, check_is_fitted, check_X_y
+from sklearn.utils.multiclass import check_classification_targets, type_of_target
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from learn2drive.errors import ParameterError
 
@@ -55,7 +56,31 @@ def intersection_kernel(A, B=None) -> np.ndarray:
     return _intersection_gram(A, B)
 
 
-class _KernelSVC(ClassifierMixin, BaseEstimator):
+class _BinaryClassifier(ClassifierMixin, BaseEstimator):
+    """A two-class classifier (car / not car): declared to scikit-learn by its tags, refusing other
+    class counts in :meth:`_two_classes`."""
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.classifier_tags.multi_class = False
+        return tags
+
+    def _two_classes(self, y) -> None:
+        """Set ``classes_`` from ``y``, refusing anything but two classes."""
+        check_classification_targets(y)
+        kind = type_of_target(y, input_name="y")
+        if kind != "binary":
+            raise ParameterError(f"Only binary classification is supported (car / not car); the target is {kind}")
+        self.classes_ = np.unique(y)
+        if len(self.classes_) != 2:
+            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)} class(es)")
+
+    def predict(self, X) -> np.ndarray:
+        check_is_fitted(self)
+        return self.classes_[(self.decision_function(X) > 0).astype(int)]
+
+
+class _KernelSVC(_BinaryClassifier):
     """libsvm SVC on a precomputed Gram matrix; keeps only the support vectors for prediction."""
 
     def _kernel(self, A, B):
@@ -68,10 +93,8 @@ class _KernelSVC(ClassifierMixin, BaseEstimator):
     def _validated(self, X, y, dtype):
         """Check the parameters and the two-class training data, set ``classes_``, prepare the kernel."""
         self._check_params()
-        X, y = check_X_y(X, y, dtype=dtype)
-        self.classes_ = np.unique(y)
-        if len(self.classes_) != 2:
-            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
+        X, y = validate_data(self, X, y, dtype=dtype)
+        self._two_classes(y)
         self._prepare(X)
         return X, y
 
@@ -82,7 +105,6 @@ class _KernelSVC(ClassifierMixin, BaseEstimator):
         self.support_vectors_ = X[svc.support_]
         self.dual_coef_ = svc.dual_coef_[0].astype(np.float64)
         self.intercept_ = float(svc.intercept_[0])
-        self.n_features_in_ = X.shape[1]
         return self
 
     def _prepare(self, X) -> None:
@@ -90,14 +112,11 @@ class _KernelSVC(ClassifierMixin, BaseEstimator):
 
     def decision_function(self, X) -> np.ndarray:
         check_is_fitted(self, "support_vectors_")
-        X = check_array(X, dtype=np.float32)
+        X = validate_data(self, X, dtype=np.float32, reset=False)
         out = np.empty(len(X))
         for s in range(0, len(X), 2048):
             out[s:s + 2048] = self._kernel(X[s:s + 2048], self.support_vectors_) @ self.dual_coef_ + self.intercept_
         return out
-
-    def predict(self, X) -> np.ndarray:
-        return self.classes_[(self.decision_function(X) > 0).astype(int)]
 
 
 class IntersectionSVC(_KernelSVC):
@@ -157,12 +176,11 @@ class LibsvmCubicSVC(PolynomialSVC):
         X, y = self._validated(X, y, np.float64)
         self.svc_ = SVC(kernel="poly", degree=int(self.degree), gamma=self.gamma_, coef0=float(self.coef0), C=self.C,
                         class_weight=self.class_weight, cache_size=500).fit(X, y)
-        self.n_features_in_ = X.shape[1]
         return self
 
     def decision_function(self, X) -> np.ndarray:
         check_is_fitted(self, "svc_")
-        return self.svc_.decision_function(check_array(X, dtype=np.float64))
+        return self.svc_.decision_function(validate_data(self, X, dtype=np.float64, reset=False))
 
 
 def _intersection_spectrum(lam):
@@ -181,18 +199,21 @@ class AdditiveIntersectionMap(TransformerMixin, BaseEstimator):
         self.sample_steps = sample_steps
         self.sample_interval = sample_interval
 
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.positive_only = True
+        tags.transformer_tags.preserves_dtype = ["float32"]  # the map is float32 whatever comes in
+        return tags
+
     def fit(self, X, y=None):
         if int(self.sample_steps) < 1 or not self.sample_interval > 0:
             raise ParameterError("sample_steps must be >= 1 and sample_interval positive")
-        X = check_array(X, dtype=np.float32)
-        self.n_features_in_ = X.shape[1]
+        _non_negative(validate_data(self, X, dtype=np.float32))
         return self
 
     def transform(self, X) -> np.ndarray:
         check_is_fitted(self, "n_features_in_")
-        X = check_array(X, dtype=np.float32)
-        if (X < 0).any():
-            raise ParameterError("the intersection map needs non-negative inputs (histograms)")
+        X = _non_negative(validate_data(self, X, dtype=np.float32, reset=False))
         L, n = float(self.sample_interval), int(self.sample_steps)
         out = np.zeros((X.shape[0], X.shape[1] * (2 * n - 1)), np.float32)
         nz = X > 0
@@ -205,6 +226,12 @@ class AdditiveIntersectionMap(TransformerMixin, BaseEstimator):
             out[:, (2 * j - 1) * d:2 * j * d][nz] = amp * np.cos(j * L * logx)
             out[:, 2 * j * d:(2 * j + 1) * d][nz] = amp * np.sin(j * L * logx)
         return out
+
+
+def _non_negative(X):
+    if (X < 0).any():
+        raise ParameterError("Negative values in data: the intersection map needs non-negative inputs (histograms)")
+    return X
 
 
 def intersection_map_bound(*, sample_steps: int = 3, sample_interval: float = 0.5, max_log_ratio: float = 20.0) -> float:
@@ -232,7 +259,7 @@ def intersection_map_error(X, *, sample_steps: int = 3, sample_interval: float =
 CLASSIFIERS = ("hik_map", "hik_exact", "cubic", "cubic_libsvm", "linear", "forest", "knn")
 
 
-class LinearSVM(ClassifierMixin, BaseEstimator):
+class LinearSVM(_BinaryClassifier):
     """The linear SVM of ``LinearSVC`` (L2 penalty, squared hinge loss, balanced class weights; the bias
     unpenalised) solved in the primal by SciPy's L-BFGS with float32 BLAS products on the data as it
     is, so no copy of the training matrix is made (liblinear would need 16 bytes a value)."""
@@ -247,10 +274,8 @@ class LinearSVM(ClassifierMixin, BaseEstimator):
 
         if not self.C > 0:
             raise ParameterError(f"C must be positive, got {self.C}")
-        X, y = check_X_y(X, y, dtype=np.float32)
-        self.classes_ = np.unique(y)
-        if len(self.classes_) != 2:
-            raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)}")
+        X, y = validate_data(self, X, y, dtype=np.float32)
+        self._two_classes(y)
         s = np.where(y == self.classes_[1], 1.0, -1.0).astype(np.float32)
         n_pos = (s > 0).sum()
         cw = self.C * np.where(s > 0, len(s) / (2.0 * n_pos), len(s) / (2.0 * (len(s) - n_pos))).astype(np.float32)
@@ -266,18 +291,14 @@ class LinearSVM(ClassifierMixin, BaseEstimator):
                        options={"maxiter": int(self.max_iter), "gtol": float(self.tol), "ftol": 1e-12})
         self.coef_, self.intercept_ = res.x[:-1].astype(np.float32), float(res.x[-1])
         self.n_iter_ = int(res.nit)
-        self.n_features_in_ = X.shape[1]
         return self
 
     def decision_function(self, X):
         check_is_fitted(self, "coef_")
-        return check_array(X, dtype=np.float32) @ self.coef_ + self.intercept_
-
-    def predict(self, X):
-        return self.classes_[(self.decision_function(X) > 0).astype(int)]
+        return validate_data(self, X, dtype=np.float32, reset=False) @ self.coef_ + self.intercept_
 
 
-def make_classifier(name: str, *, seed: int = 0, C: float | None = None, gamma_scale: float = 1.0):
+def make_classifier(name: str, *, random_state: int = 0, C: float | None = None, gamma_scale: float = 1.0):
     """A fresh classifier of one of :data:`CLASSIFIERS` (the feature vectors are pyramids of histograms);
     ``gamma_scale`` multiplies the cubic SVM's default gamma (the other classifiers have none)."""
     if name == "hik_map":
@@ -291,7 +312,7 @@ def make_classifier(name: str, *, seed: int = 0, C: float | None = None, gamma_s
     if name == "linear":
         return LinearSVM(C=C or 1.0)
     if name == "forest":
-        return RandomForestClassifier(n_estimators=100, n_jobs=2, class_weight="balanced", random_state=seed)
+        return RandomForestClassifier(n_estimators=100, n_jobs=2, class_weight="balanced", random_state=random_state)
     if name == "knn":
         return KNeighborsClassifier(n_neighbors=5, n_jobs=2)
     raise ParameterError(f"classifier must be one of {CLASSIFIERS}, not {name!r}")

@@ -2,7 +2,7 @@
 
 scikit-learn's MiniBatchKMeans stands in for the thesis's batch EM k-means: same objective (5.1), but
 each step uses a random batch, so a codebook of K = 1000 over a million descriptors takes seconds, not
-hours. ``max_descriptors`` caps how many descriptors (drawn with ``seed``) the centres are fitted on.
+hours. ``max_descriptors`` caps how many descriptors (drawn with ``random_state``) the centres are fitted on.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.cluster import MiniBatchKMeans
+from sklearn.utils.validation import check_is_fitted
 
 from learn2drive.camera.coding import CodebookView
 from learn2drive.camera.descriptors import FeatureSet
@@ -26,12 +27,12 @@ class Codebook(TransformerMixin, BaseEstimator):
     """
 
     def __init__(self, *, n_clusters: int = 1000, max_descriptors: int | None = 1_000_000,
-                 batch_size: int = 8192, max_iter: int = 20, seed: int = 0):
+                 batch_size: int = 8192, max_iter: int = 20, random_state: int = 0):
         self.n_clusters = n_clusters
         self.max_descriptors = max_descriptors
         self.batch_size = batch_size
         self.max_iter = max_iter
-        self.seed = seed
+        self.random_state = random_state
 
     def _validate(self) -> None:
         if int(self.n_clusters) < 1:
@@ -48,7 +49,7 @@ class Codebook(TransformerMixin, BaseEstimator):
         n, k = len(X.descriptors), int(self.n_clusters)
         if n < k:
             raise ParameterError(f"{n} descriptors cannot make a codebook of {k} centres")
-        rng = np.random.default_rng(self.seed)
+        rng = np.random.default_rng(self.random_state)
         rows = np.sort(rng.choice(n, int(self.max_descriptors), replace=False)) if self.max_descriptors and n > self.max_descriptors else slice(None)
         # float64 on purpose: scikit-learn's k-means++ on float32 takes an "upcast" distance path that
         # is orders of magnitude slower (minutes instead of seconds for K = 1000 here)
@@ -56,7 +57,7 @@ class Codebook(TransformerMixin, BaseEstimator):
                           X.kind).float_descriptors().astype(np.float64)
         km = MiniBatchKMeans(n_clusters=k, batch_size=max(int(self.batch_size), 3 * k // 2), max_iter=int(self.max_iter),
                              n_init=1, init="k-means++", init_size=min(len(data), 3 * k + 3 * int(self.batch_size)),
-                             random_state=int(self.seed), compute_labels=False, reassignment_ratio=0.01)
+                             random_state=int(self.random_state), compute_labels=False, reassignment_ratio=0.01)
         km.fit(data)
         self.cluster_centers_ = km.cluster_centers_.astype(np.float32)
         self.n_descriptors_fit_ = len(data)
@@ -64,14 +65,14 @@ class Codebook(TransformerMixin, BaseEstimator):
         return self
 
     def transform(self, X: FeatureSet) -> CodebookView:
-        if not hasattr(self, "cluster_centers_"):
-            raise ParameterError("Codebook is not fitted: call fit first")
+        check_is_fitted(self, "cluster_centers_")
         if not isinstance(X, FeatureSet):
             raise ParameterError("Codebook.transform needs a FeatureSet (the output of DescriptorExtractor)")
         return CodebookView(X, self.cluster_centers_)
 
     def nearest_descriptors(self, X: FeatureSet) -> np.ndarray:
         """For each centre, the row of the descriptor in ``X`` closest to it (fig. 5.4)."""
+        check_is_fitted(self, "cluster_centers_")
         d = X.float_descriptors()
         c = self.cluster_centers_
         best = np.full(len(c), np.inf, np.float32)

@@ -107,6 +107,11 @@ class PyramidCoder(TransformerMixin, BaseEstimator):
     ``chunk`` descriptors are coded at a time (bounds memory at chunk * K floats).
     """
 
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.requires_fit = False  # stateless: fit only checks the parameters
+        return tags
+
     def __init__(self, *, coding: str = "triangle", grids: tuple[int, ...] = (1, 2), beta: float = 1.0,
                  power: float = 1.0, chunk: int = 4096):
         self.coding = coding

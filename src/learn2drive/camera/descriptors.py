@@ -225,6 +225,11 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         descriptors: a student step that evens out local contrast.
     """
 
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.requires_fit = False  # stateless: fit only checks the parameters
+        return tags
+
     def __init__(self, *, detector: str = "dense", descriptor: str = "rootsift", window: int = 64,
                  step: int = 8, sizes: Sequence[float] = (8.0, 12.0, 16.0),
                  contrast_threshold: float = 0.01, edge_threshold: float = 10.0, mirror: bool = False,

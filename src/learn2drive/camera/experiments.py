@@ -84,7 +84,7 @@ class StudentConfig:
 
     def codebook(self) -> Codebook:
         return Codebook(n_clusters=self.K, max_descriptors=self.codebook_descriptors, max_iter=self.codebook_epochs,
-                        seed=self.seed)
+                        random_state=self.seed)
 
     def encoding_key(self) -> tuple:
         """Settings that decide the image vectors (configurations equal here share one encoding)."""
@@ -93,7 +93,7 @@ class StudentConfig:
 
     def make_classifier(self):
         """A fresh, unfitted classifier of this configuration."""
-        return make_classifier(self.classifier, seed=self.seed, C=self.C, gamma_scale=self.gamma_scale)
+        return make_classifier(self.classifier, random_state=self.seed, C=self.C, gamma_scale=self.gamma_scale)
 
     def pipeline(self) -> Pipeline:
         """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""

@@ -119,8 +119,17 @@ def load_model(path) -> SavedModel:
             ImportError) as exc:  # what skops raises on a damaged or hand-made schema
         raise DataFormatError(path, f"damaged pipeline ({type(exc).__name__}: {exc})") from None
     _check_pipeline(path, pipe)
+    _upgrade(pipe)
     config, label = meta.get("config", {}), meta.get("label", "")
     return SavedModel(pipe, config if isinstance(config, dict) else {}, str(label))
+
+
+def _upgrade(pipe) -> None:
+    """Files written before the codebook's ``seed`` took scikit-learn's name ``random_state`` load as
+    if written today (the value is the same; only the name changed)."""
+    book = vars(pipe.named_steps["codebook"])
+    if "seed" in book and "random_state" not in book:
+        book["random_state"] = book.pop("seed")
 
 
 def _fail(path, what: str):

@@ -260,7 +260,7 @@ class ClusterClassifier(ClassifierMixin, BaseEstimator):
 
     def __init__(self, *, method: str = "prior", length_range=(1.2, 6.0), max_width: float = 2.6,
                  top_range=(1.0, 2.1), max_bottom: float = 0.8, min_points: int = 8, far_range: float = 45.0,
-                 far_min_length: float = 0.5, far_min_top: float = 0.5, seed: int = 0):
+                 far_min_length: float = 0.5, far_min_top: float = 0.5, random_state: int = 0):
         self.far_range = far_range
         self.far_min_length = far_min_length
         self.far_min_top = far_min_top
@@ -270,7 +270,7 @@ class ClusterClassifier(ClassifierMixin, BaseEstimator):
         self.top_range = top_range
         self.max_bottom = max_bottom
         self.min_points = min_points
-        self.seed = seed
+        self.random_state = random_state
 
     def _features(self, X) -> np.ndarray:
         X = np.asarray([c.features if isinstance(c, Cluster) else c for c in X], np.float64)
@@ -286,7 +286,7 @@ class ClusterClassifier(ClassifierMixin, BaseEstimator):
             X, y = self._features(X), np.asarray(y, np.int64)
             if len(np.unique(y)) != 2:
                 raise ParameterError("training the cluster classifier needs both car and non-car clusters")
-            self.model_ = GradientBoostingClassifier(n_estimators=100, max_depth=3, random_state=self.seed).fit(X, y)
+            self.model_ = GradientBoostingClassifier(n_estimators=100, max_depth=3, random_state=self.random_state).fit(X, y)
         else:
             self.model_ = None
         return self

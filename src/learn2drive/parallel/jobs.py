@@ -354,7 +354,7 @@ def fit_codebook(feature_files, n_clusters: int, client=None, *, kind: str | Non
     km = DistributedKMeans(n_clusters=int(n_clusters), seed=seed, max_iter=max_iter, tol=tol)
     km.fit([str(Path(f)) for f in feature_files], client=client,
            loader=functools.partial(float_descriptors, kind=kind))
-    book = Codebook(n_clusters=int(n_clusters), max_descriptors=None, seed=seed)
+    book = Codebook(n_clusters=int(n_clusters), max_descriptors=None, random_state=seed)
     book.cluster_centers_ = km.cluster_centers_.astype(np.float32)
     book.inertia_ = float(km.inertia_)
     book.n_descriptors_fit_ = int(km.n_samples_)

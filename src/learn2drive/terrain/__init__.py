@@ -15,6 +15,8 @@ from learn2drive.terrain.classifier import (
     load_model,
     save_model,
     signed_power,
+    thesis_objective,
+    thesis_scorer,
 )
 from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDataset, g_per_mph
 from learn2drive.terrain.labelling import LABEL_FILTER, THESIS_LABELS, LabelConfig, label_drive
@@ -24,4 +26,4 @@ from learn2drive.terrain.proactive import predicted_roughness, proactive_cap, re
 __all__ = ["LABEL_FILTER", "PARAM_NAMES", "THESIS_LABELS", "THESIS_POSITIVE_THRESHOLD", "LabelConfig",
            "OnlineRoughnessLearner", "RoughnessClassifier", "TerrainDataset", "ZDifferenceClassifier",
            "best_threshold", "g_per_mph", "label_drive", "load_model", "predicted_roughness", "proactive_cap",
-           "replay_proactive", "save_model", "signed_power"]
+           "replay_proactive", "save_model", "signed_power", "thesis_objective", "thesis_scorer"]

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import rankdata
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
+from sklearn.metrics import make_scorer, roc_auc_score
 
 from learn2drive import savefile
 from learn2drive.errors import DataFormatError, ParameterError
@@ -85,6 +86,22 @@ def best_threshold(scores, positive, lam: float, *, best_cut: bool = False) -> t
         return (0.0, float(s[0]) + 1.0, 0.0, 0.0) + extra
     mu = 0.5 * (s[k] + s[k + 1]) if k + 1 < len(s) else s[k] - 1.0
     return (float(objective[k]), float(mu), float(tp[k]), float(fp[k])) + extra
+
+
+def thesis_objective(y_true, y_pred, *, lam: float = THESIS_FIT["lam"]) -> float:
+    """The thesis's objective (eq. 3.6): ``TP_rate - lam * FP_rate`` of the rugged calls ``y_pred``
+    against the truth ``y_true`` (both bool); lam = 5 in the thesis (a false alarm costs five hits)."""
+    truth, pred = np.asarray(y_true, dtype=bool), np.asarray(y_pred, dtype=bool)
+    if truth.shape != pred.shape or truth.all() or not truth.any():
+        raise ParameterError(f"the objective needs positive and negative events and one call per event, got "
+                             f"{int(truth.sum())} positive of {truth.size}, {pred.size} calls")
+    return float(pred[truth].mean() - lam * pred[~truth].mean())
+
+
+def thesis_scorer(lam: float = THESIS_FIT["lam"]):
+    """A scorer (``scoring=`` of ``cross_val_score`` / ``GridSearchCV``) of :func:`thesis_objective`
+    at mu: ``scorer(estimator, X, y)`` with ``y`` the events' labels (``X.labels(threshold)``)."""
+    return make_scorer(thesis_objective, lam=lam)
 
 
 def check_patches(dataset: TerrainDataset, *, min_points: int) -> None:
@@ -165,10 +182,12 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
         return self.decision_function(X) > self._mu()
 
     def score(self, X: TerrainDataset, y=None, sample_weight=None) -> float:
-        """``TP_rate - lam * FP_rate`` at mu (the learning objective, eq. 3.6)."""
+        """The area under the ROC curve of R_combined against the labels (``y``, default
+        ``X.ruggedness >= positive_threshold``): how well the score ranks rugged events above smooth
+        ones, whatever mu. The thesis's objective at mu is :func:`thesis_objective` (scorer:
+        :func:`thesis_scorer`)."""
         truth = X.labels(self.positive_threshold) if y is None else np.asarray(y, dtype=bool)
-        pred = self.predict(X)
-        return float(pred[truth].mean() - self.lam * pred[~truth].mean())
+        return float(roc_auc_score(truth, self.decision_function(X), sample_weight=sample_weight))
 
     # -- learning ---------------------------------------------------------------------------
     def fit(self, X: TerrainDataset, y=None, *, warm_start: bool = False):

@@ -118,6 +118,21 @@ class TerrainDataset:
         return len(self.t)
 
     @property
+    def shape(self) -> tuple[int]:
+        """``(events,)``: with :meth:`__getitem__`, what scikit-learn's splitters (``cross_val_score``,
+        ``GridSearchCV``) need to cut the dataset into folds like an array of events."""
+        return (len(self),)
+
+    def __getitem__(self, events) -> TerrainDataset:
+        """``data[idx]``: the events at an index array, slice or boolean mask, as a TerrainDataset (a
+        single index gives a dataset of one event). ``data[idx, ...]`` is the same (array style)."""
+        if isinstance(events, tuple) and len(events) == 2 and events[1] is Ellipsis:
+            events = events[0]
+        if isinstance(events, (int, np.integer)):
+            events = [events]
+        return self.take(events)
+
+    @property
     def n_points(self) -> int:
         return len(self.points)
 
