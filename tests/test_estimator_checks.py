@@ -18,8 +18,8 @@ from sklearn.model_selection import GridSearchCV, StratifiedKFold, cross_val_sco
 from sklearn.utils import get_tags
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from learn2drive.camera.classifiers import (AdditiveIntersectionMap, IntersectionSVC, LibsvmCubicSVC, LinearSVM,
-                                            PolynomialSVC)
+from learn2drive.camera.classifiers import (AdditiveIntersectionMap, IntersectionSVC, LibsvmCubicSVC,
+                                            LinearSVM, PolynomialSVC)
 from learn2drive.camera.codebook import Codebook
 from learn2drive.camera.coding import PyramidCoder
 from learn2drive.camera.descriptors import DescriptorExtractor, FeatureSet
@@ -30,7 +30,8 @@ from learn2drive.terrain import (RoughnessClassifier, TerrainDataset, ZDifferenc
                                  thesis_scorer)
 from tests.speed.synthetic import rule_follower
 
-ARRAY_ESTIMATORS = [IntersectionSVC(), PolynomialSVC(), LibsvmCubicSVC(), LinearSVM(), AdditiveIntersectionMap()]
+ARRAY_ESTIMATORS = [IntersectionSVC(), PolynomialSVC(), LibsvmCubicSVC(), LinearSVM(),
+                    AdditiveIntersectionMap()]
 
 #: Checks that compare float32 BLAS results to a tighter tolerance than float32 has: these classifiers
 #: keep the vectors in float32 on purpose (memory: 11,000 windows of 25,000 values), so products over
@@ -161,7 +162,8 @@ def test_terrain_dataset_is_split_by_scikit_learn():
     search = GridSearchCV(RoughnessClassifier(n_sweeps=1), {"lam": [1.0, 5.0]}, cv=cv,
                           scoring=thesis_scorer()).fit(data, y)
     assert search.best_params_["lam"] in (1.0, 5.0)
-    assert isinstance(search.best_estimator_, RoughnessClassifier) and search.best_estimator_.n_train_events_ == 60
+    best = search.best_estimator_
+    assert isinstance(best, RoughnessClassifier) and best.n_train_events_ == 60  # refitted on all events
     assert search.best_score_ == max(search.cv_results_["mean_test_score"])
 
 

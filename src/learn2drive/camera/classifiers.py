@@ -70,7 +70,8 @@ class _BinaryClassifier(ClassifierMixin, BaseEstimator):
         check_classification_targets(y)
         kind = type_of_target(y, input_name="y")
         if kind != "binary":
-            raise ParameterError(f"Only binary classification is supported (car / not car); the target is {kind}")
+            raise ParameterError(f"Only binary classification is supported (car / not car); "
+                                 f"the target is {kind}")
         self.classes_ = np.unique(y)
         if len(self.classes_) != 2:
             raise ParameterError(f"need examples of exactly two classes, got {len(self.classes_)} class(es)")
@@ -230,7 +231,8 @@ class AdditiveIntersectionMap(TransformerMixin, BaseEstimator):
 
 def _non_negative(X):
     if (X < 0).any():
-        raise ParameterError("Negative values in data: the intersection map needs non-negative inputs (histograms)")
+        raise ParameterError("Negative values in data: the intersection map needs non-negative inputs "
+                             "(histograms)")
     return X
 
 
@@ -312,7 +314,8 @@ def make_classifier(name: str, *, random_state: int = 0, C: float | None = None,
     if name == "linear":
         return LinearSVM(C=C or 1.0)
     if name == "forest":
-        return RandomForestClassifier(n_estimators=100, n_jobs=2, class_weight="balanced", random_state=random_state)
+        return RandomForestClassifier(n_estimators=100, n_jobs=2, class_weight="balanced",
+                                      random_state=random_state)
     if name == "knn":
         return KNeighborsClassifier(n_neighbors=5, n_jobs=2)
     raise ParameterError(f"classifier must be one of {CLASSIFIERS}, not {name!r}")

@@ -57,7 +57,8 @@ class Codebook(TransformerMixin, BaseEstimator):
                           X.kind).float_descriptors().astype(np.float64)
         km = MiniBatchKMeans(n_clusters=k, batch_size=max(int(self.batch_size), 3 * k // 2), max_iter=int(self.max_iter),
                              n_init=1, init="k-means++", init_size=min(len(data), 3 * k + 3 * int(self.batch_size)),
-                             random_state=int(self.random_state), compute_labels=False, reassignment_ratio=0.01)
+                             random_state=int(self.random_state), compute_labels=False,
+                             reassignment_ratio=0.01)
         km.fit(data)
         self.cluster_centers_ = km.cluster_centers_.astype(np.float32)
         self.n_descriptors_fit_ = len(data)

@@ -93,7 +93,8 @@ class StudentConfig:
 
     def make_classifier(self):
         """A fresh, unfitted classifier of this configuration."""
-        return make_classifier(self.classifier, random_state=self.seed, C=self.C, gamma_scale=self.gamma_scale)
+        return make_classifier(self.classifier, random_state=self.seed, C=self.C,
+                               gamma_scale=self.gamma_scale)
 
     def pipeline(self) -> Pipeline:
         """The whole student as one scikit-learn Pipeline: images -> car (1) / non-car (0)."""

@@ -286,7 +286,8 @@ class ClusterClassifier(ClassifierMixin, BaseEstimator):
             X, y = self._features(X), np.asarray(y, np.int64)
             if len(np.unique(y)) != 2:
                 raise ParameterError("training the cluster classifier needs both car and non-car clusters")
-            self.model_ = GradientBoostingClassifier(n_estimators=100, max_depth=3, random_state=self.random_state).fit(X, y)
+            self.model_ = GradientBoostingClassifier(n_estimators=100, max_depth=3,
+                                                     random_state=self.random_state).fit(X, y)
         else:
             self.model_ = None
         return self

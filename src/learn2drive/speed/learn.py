@@ -78,9 +78,10 @@ class HumanTrace:
         return cls(series.t, series.distance, series.speed, series.shock, limit, series.source)
 
     def rows(self, drive: int = 0) -> np.ndarray:
-        """The trace as planner input: one row per sample, columns :data:`~learn2drive.speed.model.X_COLUMNS`."""
-        return np.column_stack([np.full(len(self), float(drive)), self.t, self.position, self.speed, self.shock,
-                                self.limit])
+        """The trace as planner input: one row per sample, columns
+        :data:`~learn2drive.speed.model.X_COLUMNS` (``drive`` filled with ``drive``)."""
+        return np.column_stack([np.full(len(self), float(drive)), self.t, self.position, self.speed,
+                                self.shock, self.limit])
 
     def take(self, idx) -> HumanTrace:
         return HumanTrace(self.t[idx], self.position[idx], self.speed[idx], self.shock[idx], self.limit[idx],
@@ -99,7 +100,8 @@ class HumanTrace:
 
 def human_Xy(traces: list[HumanTrace]) -> tuple[np.ndarray, np.ndarray]:
     """The planner's ``X`` (drives numbered in order) and ``y`` (the human's speed) of ``traces``."""
-    return np.concatenate([tr.rows(i) for i, tr in enumerate(traces)]), np.concatenate([tr.speed for tr in traces])
+    X = np.concatenate([tr.rows(i) for i, tr in enumerate(traces)])
+    return X, np.concatenate([tr.speed for tr in traces])
 
 
 def plan_on(trace: HumanTrace, planner: VelocityPlanner) -> np.ndarray:

@@ -264,8 +264,8 @@ class VelocityPlanner(BaseEstimator):
             raise DataFormatError("planner input", f"NaN {'shock' if math.isnan(shock) else 'speed'}",
                                   where=f"step {self.steps_}")
         alpha, beta = self.pair
-        self.v_prev_ = float(planner_step(self.v_prev_, float(shock), float(speed), lim, float(dt), alpha, beta,
-                                          self.floor, self.min_speed, self.nan_policy == "hold"))
+        self.v_prev_ = float(planner_step(self.v_prev_, float(shock), float(speed), lim, float(dt), alpha,
+                                          beta, self.floor, self.min_speed, self.nan_policy == "hold"))
         self.steps_ += 1
         return self.v_prev_
 
@@ -339,7 +339,8 @@ def _drives(X, y=None, sources=None) -> list[dict]:
     its columns, ``human`` (``y``, when given) and ``source`` (named by ``sources``, one per drive)."""
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 2 or X.shape[1] != len(X_COLUMNS):
-        raise ParameterError(f"X must have {len(X_COLUMNS)} columns ({', '.join(X_COLUMNS)}), got shape {X.shape}")
+        raise ParameterError(f"X must have {len(X_COLUMNS)} columns ({', '.join(X_COLUMNS)}), "
+                             f"got shape {X.shape}")
     if y is not None:
         y = np.asarray(y, dtype=np.float64)
         if y.shape != (len(X),):
