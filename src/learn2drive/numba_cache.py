@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import stat
 import sys
-import tempfile
 from pathlib import Path
 
 
@@ -46,6 +45,8 @@ def _private(folder: Path) -> bool:
 
 def fallback_dir() -> Path | None:
     """The cache folder to use instead of numba's own locations, or None when there is none."""
+    import tempfile  # here, not at the top: every ``import learn2drive`` runs this module, rarely this function
+
     from learn2drive.cache import cache_dir
 
     try:

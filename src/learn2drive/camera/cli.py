@@ -6,13 +6,17 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from learn2drive import outputs
 from learn2drive.cli import checks
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
+
+# numpy and the camera modules (OpenCV, scikit-learn, skops) are imported in the commands that use
+# them: every ``learn2drive`` call builds this parser, and must not pay for them.
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def _progress(what: str):
@@ -82,6 +86,8 @@ def register(sub) -> None:
 def _label_boxes(source, boxes, places: list[str]) -> list[np.ndarray]:
     """The labelled cars' 2-D boxes, each checked: a NaN or inverted box is refused, naming ``source`` and
     the box's place, rather than scored as an IoU of 0."""
+    import numpy as np
+
     out = []
     for box, place in zip(boxes, places):
         b = np.asarray(box, np.float64)
@@ -101,6 +107,8 @@ def _kitti_label_lines(path: Path) -> list[str]:
 
 
 def run_teach(args) -> int:
+    import numpy as np
+
     from learn2drive.camera.teacher import CameraModel, box_iou, teach_frame
     from learn2drive.camera.windows import WindowSet, labelled_windows, write_windows
 

@@ -13,7 +13,11 @@ import json
 import math
 
 from learn2drive.cli.topics import add_topic_options, topic_map_from_args
-from learn2drive.io import TIME_POLICIES, open_drive
+
+# The readers (numpy) are imported in run(): every ``learn2drive`` call builds this parser.
+
+#: :data:`learn2drive.io.TIME_POLICIES`, spelled out so that building the parser does not import numpy.
+TIME_POLICIES = ("raise", "keep", "sort", "drop", "spread")
 
 
 def register(sub) -> None:
@@ -50,6 +54,8 @@ def format_table(rows: list[dict]) -> str:
 
 
 def run(args) -> int:
+    from learn2drive.io import open_drive
+
     drive = open_drive(args.path, format=args.format, time_policy=args.time_policy,
                        time_option="--time-policy", **topic_map_from_args(args))
     rows = drive.summary(open_payloads=args.check_payloads)

@@ -11,7 +11,6 @@ Without a mapping the ROS reader guesses streams from the message types.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from learn2drive.errors import DataFormatError, ParameterError
@@ -24,6 +23,8 @@ def add_topic_options(parser) -> None:
 
 
 def read_topic_file(path) -> dict[str, str]:
+    import tomllib  # here, not at the top: every ``learn2drive`` call imports this module
+
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())

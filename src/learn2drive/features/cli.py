@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tqdm import tqdm
-
 from learn2drive import outputs
 from learn2drive.cli import checks
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
+
+# The feature modules (OpenCV, numba) and tqdm are imported in the commands that use them: every
+# ``learn2drive`` call builds this parser, and must not pay for them.
 
 _POSITIONAL = ("source", "patch_sets", "sequence", "image", "results")
 
@@ -78,6 +79,8 @@ def register(sub) -> None:
 def _extract(args) -> int:
     checks.options(args, positional=_POSITIONAL, source=checks.input_path, out=checks.out_file,
                    mask=checks.input_file, patch_size=checks.at_least(4), max_corners=checks.at_least(1))
+    from tqdm import tqdm
+
     from learn2drive.features.patchsets import TrackerParams, patch_sets_from
     params = TrackerParams(patch_size=args.patch_size, max_corners=args.max_corners)
     with tqdm(desc="frames", unit="frame") as bar:
@@ -94,6 +97,8 @@ def _search(args) -> int:
                    passes=checks.at_least(1), random=checks.at_least(1), sets=checks.at_least(2),
                    per_set=checks.at_least(2), gamma=checks.nonnegative, jobs=checks.at_least(1),
                    seed=checks.nonnegative)
+    from tqdm import tqdm
+
     from learn2drive.features.objective import ObjectiveData
     from learn2drive.features.patchsets import PatchSets
     from learn2drive.features.search import search

@@ -13,11 +13,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from learn2drive.cli import checks
 from learn2drive.errors import DataFormatError, ParameterError
+
+if TYPE_CHECKING:  # numpy only names the centres' type here: building the parser does not import it
+    import numpy as np
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 

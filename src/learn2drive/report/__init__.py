@@ -6,9 +6,19 @@ the simulator alone), skipping those already finished in ``out``; ``learn2drive 
 ``learn2drive demo`` are its command-line faces.
 """
 
-from learn2drive.report.readme import results_table, update_readme
-from learn2drive.report.registry import DRIVE, REGISTRY, Experiment, Outcome, Reference, Table, select
-from learn2drive.report.runner import reproduce
+import importlib
+
+#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
+#: parser (which imports ``learn2drive.report.cli``) does not import the runner, its HTML and Pillow.
+_HOMES = {**dict.fromkeys(("results_table", "update_readme"), "readme"),
+          **dict.fromkeys(("DRIVE", "REGISTRY", "Experiment", "Outcome", "Reference", "Table", "select"), "registry"),
+          "reproduce": "runner"}
 
 __all__ = ["DRIVE", "REGISTRY", "Experiment", "Outcome", "Reference", "Table", "reproduce", "results_table",
            "select", "update_readme"]
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"learn2drive.report.{_HOMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -6,8 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from learn2drive.report.readme import load_report, update_readme
-from learn2drive.report.runner import REPORT_HTML, REPORT_JSON, failed_in_run, reproduce
+# The runner and the report's HTML (Pillow, and every part when an experiment runs) are imported in the
+# commands: every ``learn2drive`` call builds this parser, and must not pay for them.
 
 EXIT_STATUS = ("Exit status: 0 when no experiment failed (those the data does not support are listed in the "
                "report, not failures); 1 when one failed: the last line names them, their errors are in the "
@@ -60,6 +60,9 @@ def run_reproduce(args) -> int:
             print(f"{exp.name:34s} {exp.thesis:22s} needs: {', '.join(exp.needs) or 'simulator'}"
                   f"{'  [' + why + ']' if why else ''}")
         return 0
+    from learn2drive.report.readme import load_report, update_readme
+    from learn2drive.report.runner import REPORT_HTML, REPORT_JSON, reproduce
+
     if args.readme_only:
         if args.update_readme is None:
             print("learn2drive: error: --readme-only needs --update-readme README", file=sys.stderr)
@@ -76,6 +79,8 @@ def run_reproduce(args) -> int:
 
 
 def run_demo(args) -> int:
+    from learn2drive.report.runner import REPORT_HTML, reproduce
+
     report = reproduce(None, args.out, seed=args.seed, quick=True, title="learn2drive demo: the thesis on a simulated drive")
     print(f"report: {(args.out / REPORT_HTML).resolve()}")
     return _failures("demo", report, args.out)
@@ -83,6 +88,8 @@ def run_demo(args) -> int:
 
 def _failures(command: str, report: dict, out: Path) -> int:
     """1 with a last line naming the experiments that failed in this run, else 0."""
+    from learn2drive.report.runner import REPORT_HTML, failed_in_run
+
     failed = failed_in_run(report)
     if not failed:
         return 0

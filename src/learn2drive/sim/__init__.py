@@ -36,14 +36,24 @@ planner sweeps. The vehicle, IMU and laser ray casting run in numba kernels
 The CLI is ``learn2drive sim --route mountain --miles 10 --seed 1 -o drive.mcap``.
 """
 
-from learn2drive.sim.driver import DriverConfig, DriverState
-from learn2drive.sim.sensors import ImuConfig, LaserConfig, PoseErrorConfig, laser_set
-from learn2drive.sim.simulate import PRESETS, SimConfig, Truth, simulate
-from learn2drive.sim.terrain import KINDS, ROUTES, Route, RouteConfig, build_route
-from learn2drive.sim.vehicle import QuarterCar, VehicleConfig
+import importlib
+
+#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
+#: parser (which imports ``learn2drive.sim.cli``) does not import numba.
+_HOMES = {**dict.fromkeys(("DriverConfig", "DriverState"), "driver"),
+          **dict.fromkeys(("ImuConfig", "LaserConfig", "PoseErrorConfig", "laser_set"), "sensors"),
+          **dict.fromkeys(("PRESETS", "SimConfig", "Truth", "simulate"), "simulate"),
+          **dict.fromkeys(("KINDS", "ROUTES", "Route", "RouteConfig", "build_route"), "terrain"),
+          **dict.fromkeys(("QuarterCar", "VehicleConfig"), "vehicle")}
 
 __all__ = [
     "DriverConfig", "DriverState", "ImuConfig", "LaserConfig", "PoseErrorConfig", "laser_set", "PRESETS",
     "SimConfig", "Truth", "simulate", "KINDS", "ROUTES", "Route", "RouteConfig", "build_route", "QuarterCar",
     "VehicleConfig",
 ]
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"learn2drive.sim.{_HOMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

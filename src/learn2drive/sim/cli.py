@@ -7,8 +7,9 @@ import time
 from pathlib import Path
 
 from learn2drive.cli import checks
-from learn2drive.io.drive import MILE
 
+# The simulator (numba), the MCAP writer and tqdm are imported in run(): every ``learn2drive`` call
+# builds this parser, and must not pay for them.
 
 #: The presets of :data:`learn2drive.sim.PRESETS`, named here so that building the parser stays light.
 ROUTE_CHOICES = ("easy", "mountain", "rough", "desert", "flat")
@@ -35,6 +36,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
+    from learn2drive.io.drive import MILE
     from learn2drive.io.mcap_writer import check_target, write_mcap
     from learn2drive.sim.sensors import laser_set
     from learn2drive.sim.simulate import simulate

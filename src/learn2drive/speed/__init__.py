@@ -4,9 +4,19 @@
 ``experiments`` the thesis's experiments (plain result objects), ``figures`` one function per figure.
 """
 
-from learn2drive.speed.learn import FitResult, HumanTrace, best_constant_speed, fit_to_human
-from learn2drive.speed.model import PRESETS, VelocityPlanner
-from learn2drive.speed.replay import Replay, Vehicle, replay
+import importlib
+
+#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
+#: parser (which imports ``learn2drive.speed.cli``) does not import numba.
+_HOMES = {**dict.fromkeys(("FitResult", "HumanTrace", "best_constant_speed", "fit_to_human"), "learn"),
+          **dict.fromkeys(("PRESETS", "VelocityPlanner"), "model"),
+          **dict.fromkeys(("Replay", "Vehicle", "replay"), "replay")}
 
 __all__ = ["FitResult", "HumanTrace", "best_constant_speed", "fit_to_human", "PRESETS", "VelocityPlanner",
            "Replay", "Vehicle", "replay"]
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"learn2drive.speed.{_HOMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

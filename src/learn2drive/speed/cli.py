@@ -7,19 +7,23 @@ import argparse
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from learn2drive import outputs
 from learn2drive.cli import checks
 from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
-from learn2drive.shock import PRESETS as FILTER_PRESETS
-from learn2drive.speed import experiments as ex
-from learn2drive.speed.model import VelocityPlanner
+
+# numpy and the speed modules (numba, SciPy) are imported in the commands that use them: every
+# ``learn2drive`` call builds this parser, and must not pay for them.
+if TYPE_CHECKING:
+    from learn2drive.speed import experiments as ex
+    from learn2drive.speed.model import VelocityPlanner
 
 ROUTES = ("easy", "mountain", "rough")
+#: The names of :data:`learn2drive.shock.PRESETS`, spelled out so that building the parser stays light.
+FILTER_PRESETS = ("fir-long", "iir", "thesis", "thesis-literal")
 
 
 def _figures():
@@ -41,6 +45,8 @@ def _write(out: Path, name: str, payload, fig=None) -> None:
 
 
 def _cell(v):
+    import numpy as np
+
     if isinstance(v, (float, np.floating)):
         return f"{v:.4g}" if np.isfinite(v) else "n/a"  # a value with no meaning here, never a printed NaN
     if isinstance(v, (list, tuple)) and all(isinstance(x, (float, int, np.floating)) for x in v):
@@ -55,10 +61,14 @@ def _print(title: str, rows: list[dict]) -> None:
 
 
 def _planner(args) -> VelocityPlanner:
+    from learn2drive.speed.model import VelocityPlanner
+
     return VelocityPlanner.from_thesis_units(args.alpha, args.beta)
 
 
 def _road(spec: str, args, seed: int | None = None) -> ex.Road:
+    from learn2drive.speed import experiments as ex
+
     seed = args.seed if seed is None else seed
     t0 = time.perf_counter()
     _progress(f"loading {spec}" + (f" ({args.miles:g} mi, seed {seed})" if spec.startswith("sim:") else ""))
@@ -86,6 +96,8 @@ def _need_map(road: ex.Road):
 
 # -- subcommands ---------------------------------------------------------------------------------------
 def run_filter_response(args) -> int:
+    from learn2drive.speed import experiments as ex
+
     _check(args, rates=checks.positive)
     res = ex.filter_response(rates=args.rates)
     _print("shock filters: measured response", res.rows())
@@ -105,6 +117,8 @@ def run_map(args) -> int:
 
 
 def run_fit(args) -> int:
+    from learn2drive.speed import experiments as ex
+
     _check(args, train_fraction=checks.fraction)
     road = _road(args.drive, args)
     _progress("coordinate descent on (alpha, beta)")
@@ -115,6 +129,8 @@ def run_fit(args) -> int:
 
 
 def run_events(args) -> int:
+    from learn2drive.speed import experiments as ex
+
     _check(args)
     planner = _planner(args)
     results = []
@@ -128,6 +144,8 @@ def run_events(args) -> int:
 
 
 def run_slowdown(args) -> int:
+    from learn2drive.speed import experiments as ex
+
     _check(args)
     road = _road(f"sim:{args.route}", args)
     res = ex.where_slowed(_need_map(road), _planner(args), name=args.route)
@@ -137,6 +155,11 @@ def run_slowdown(args) -> int:
 
 
 def run_tradeoff(args) -> int:
+    import numpy as np
+
+    from learn2drive.speed import experiments as ex
+    from learn2drive.speed.model import VelocityPlanner
+
     _check(args, betas=checks.at_least(1))
     t0 = time.perf_counter()
     teacher = _road(f"sim:{args.learn_on}", args, seed=args.learn_seed)
@@ -170,6 +193,9 @@ def run_tradeoff(args) -> int:
 
 
 def run_closed_loop(args) -> int:
+    from learn2drive.speed import experiments as ex
+    from learn2drive.speed.model import VelocityPlanner
+
     _check(args)
     planners = {"race (0.25 G, 1 mph/s)": VelocityPlanner.preset("race"),
                 f"({args.alpha:g} G, {args.beta:g} mph/s)": _planner(args)}
@@ -190,6 +216,8 @@ def run_closed_loop(args) -> int:
 
 
 def run_real(args) -> int:
+    from learn2drive.speed import experiments as ex
+
     _check(args, data=checks.input_dir)
     res = ex.real_data(args.data, preset=args.preset, progress=_progress)
     if res.comma:

@@ -7,21 +7,25 @@ patches), ``online`` (learning while driving), ``experiments`` (figs 3.3, 3.5, 3
 ``figures``; ``learn2drive terrain ...`` on the command line.
 """
 
-from learn2drive.terrain.baseline import ZDifferenceClassifier
-from learn2drive.terrain.classifier import (
-    PARAM_NAMES,
-    RoughnessClassifier,
-    best_threshold,
-    load_model,
-    save_model,
-    signed_power,
-)
-from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDataset, g_per_mph
-from learn2drive.terrain.labelling import LABEL_FILTER, THESIS_LABELS, LabelConfig, label_drive
-from learn2drive.terrain.online import OnlineRoughnessLearner
-from learn2drive.terrain.proactive import predicted_roughness, proactive_cap, replay_proactive
+import importlib
+
+#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
+#: parser (which imports ``learn2drive.terrain.cli``) does not import numba or scikit-learn.
+_HOMES = {"ZDifferenceClassifier": "baseline",
+          **dict.fromkeys(("PARAM_NAMES", "RoughnessClassifier", "best_threshold", "load_model", "save_model",
+                           "signed_power"), "classifier"),
+          **dict.fromkeys(("THESIS_POSITIVE_THRESHOLD", "TerrainDataset", "g_per_mph"), "dataset"),
+          **dict.fromkeys(("LABEL_FILTER", "THESIS_LABELS", "LabelConfig", "label_drive"), "labelling"),
+          "OnlineRoughnessLearner": "online",
+          **dict.fromkeys(("predicted_roughness", "proactive_cap", "replay_proactive"), "proactive")}
 
 __all__ = ["LABEL_FILTER", "PARAM_NAMES", "THESIS_LABELS", "THESIS_POSITIVE_THRESHOLD", "LabelConfig",
            "OnlineRoughnessLearner", "RoughnessClassifier", "TerrainDataset", "ZDifferenceClassifier",
            "best_threshold", "g_per_mph", "label_drive", "load_model", "predicted_roughness", "proactive_cap",
            "replay_proactive", "save_model", "signed_power"]
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"learn2drive.terrain.{_HOMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,18 +14,19 @@ import math
 import sys
 import time
 from pathlib import Path
-
+from typing import TYPE_CHECKING
 
 from learn2drive import outputs
 from learn2drive.cli import checks
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
-from learn2drive.io import G, MPH, open_drive
-from learn2drive.terrain import experiments as ex
-from learn2drive.terrain.baseline import ZDifferenceClassifier
-from learn2drive.terrain.classifier import RoughnessClassifier, load_model, save_model
-from learn2drive.terrain.dataset import TerrainDataset
-from learn2drive.terrain.labelling import LabelConfig, label_drive
+
+# The terrain modules (numba, scikit-learn) are imported in the commands that use them: every
+# ``learn2drive`` call builds this parser, and must not pay for them.
+if TYPE_CHECKING:
+    from learn2drive.terrain import experiments as ex
+    from learn2drive.terrain.dataset import TerrainDataset
+    from learn2drive.terrain.labelling import LabelConfig
 
 
 def _say(msg: str) -> None:
@@ -65,6 +66,8 @@ def _table(rows: list[dict]) -> str:
 
 
 def _threshold(args) -> float:
+    from learn2drive.io import MPH, G
+
     if not args.threshold > 0:
         raise ParameterError(f"--threshold must be > 0 G/mph, got {args.threshold}")
     return args.threshold * G / MPH
@@ -84,10 +87,16 @@ def _check(args, **rules) -> None:
 
 
 def _label_config(args) -> LabelConfig:
+    from learn2drive.terrain.labelling import LabelConfig
+
     return LabelConfig(radius=args.radius, event_length=args.event_length)
 
 
 def register(sub) -> None:
+    from learn2drive.terrain import (
+        settings as ex,  # the defaults below; imports nothing
+    )
+
     p = sub.add_parser("terrain", help="self-supervised terrain roughness from laser and IMU (thesis ch. 3)")
     tsub = p.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
 
@@ -153,6 +162,10 @@ def register(sub) -> None:
 
 
 def run_label(args) -> int:
+    from learn2drive.io import open_drive
+    from learn2drive.terrain import experiments as ex
+    from learn2drive.terrain.labelling import label_drive
+
     _check(args, out=checks.out_dir)
     out = Path(args.out)
     if args.sim:
@@ -172,11 +185,16 @@ def run_label(args) -> int:
 
 
 def _load(path, max_points: int, seed: int) -> TerrainDataset:
+    from learn2drive.terrain import experiments as ex
+    from learn2drive.terrain.dataset import TerrainDataset
+
     return ex.thin(TerrainDataset.load(path), max_points or None, seed)
 
 
 def _learnable(data: TerrainDataset, threshold: float, source) -> None:
     """A classifier learns only from both kinds of event: refuse ``source`` (named) when one is absent."""
+    from learn2drive.io import MPH, G
+
     n_pos = int(data.labels(threshold).sum())
     if n_pos == 0 or n_pos == len(data):
         raise DataFormatError(source, f"{n_pos} of {len(data)} events are positive at "
@@ -185,6 +203,9 @@ def _learnable(data: TerrainDataset, threshold: float, source) -> None:
 
 
 def run_fit(args) -> int:
+    from learn2drive.terrain.baseline import ZDifferenceClassifier
+    from learn2drive.terrain.classifier import RoughnessClassifier, save_model
+
     _check(args, dataset=checks.input_file, out=checks.out_file)
     threshold = _threshold(args)
     data = _load(args.dataset, args.max_points, args.seed)
@@ -204,6 +225,8 @@ def run_fit(args) -> int:
 
 def run_score(args) -> int:
     from sklearn.metrics import roc_auc_score
+
+    from learn2drive.terrain.classifier import load_model
 
     _check(args, model=checks.input_file, dataset=checks.input_file)
     model = load_model(args.model)
@@ -227,6 +250,8 @@ def run_score(args) -> int:
 
 def _stretch(spec: str, args, out: Path) -> ex.Stretch:
     """A stretch from ROUTE:MILES:SEED (simulated once, then reused from ``out``) or a saved dataset."""
+    from learn2drive.terrain import experiments as ex
+
     route, miles, seed = _stretch_spec(spec)
     if route is None:
         path = Path(spec)
@@ -272,7 +297,9 @@ def _stretch_spec(spec: str) -> tuple[str | None, float, int]:
 
 
 def run_experiment(args) -> int:
+    from learn2drive.terrain import experiments as ex
     from learn2drive.terrain import figures
+    from learn2drive.terrain.classifier import save_model
 
     _check(args, out=checks.out_dir)
     for option in ("train", "test"):

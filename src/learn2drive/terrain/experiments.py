@@ -32,17 +32,7 @@ from learn2drive.terrain.baseline import ZDifferenceClassifier
 from learn2drive.terrain.classifier import RoughnessClassifier, fit_best_of
 from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDataset, g_per_mph
 from learn2drive.terrain.labelling import THESIS_LABELS, LabelConfig, label_drive
-
-#: The experiment the thesis ran (3.8), on the simulator: 10-mile train and test stretches from
-#: different routes (seeds) of the desert preset, Stanley's five roof lasers at 1 degree (module
-#: docstring). ``radius``: the simulator's tyre touches the road along a line, so 10 cm around it (twice
-#: the pose estimate's relative drift between scan and traversal) keeps what the wheel can meet and leaves
-#: out the walls of ruts it rides along, where the thesis's 30 cm around a 25 cm tyre gathers the same;
-#: ``max_points`` None keeps every point (~50 per patch); ``restarts``: best of four visiting orders by the
-#: training objective. ``test`` seed 24 was declared before it was scored.
-THESIS_EXPERIMENT = {"train": ("desert", 10.0, 11), "test": ("desert", 10.0, 24), "lasers": 5,
-                     "resolution_deg": 1.0, "radius": 0.10, "max_points": None, "sweeps": 4, "restarts": 4,
-                     "fit_seed": 0}
+from learn2drive.terrain.settings import THESIS_EXPERIMENT
 
 
 @dataclasses.dataclass
