@@ -106,3 +106,13 @@ def test_lazy_packages_export_every_name(package):
         assert getattr(module, name) is not None
     with pytest.raises(AttributeError):
         module.no_such_name  # noqa: B018
+
+
+def test_a_name_shared_with_its_submodule_stays_what_the_package_exports():
+    """``learn2drive.sim.simulate`` is the function even after the module ``sim/simulate.py`` is imported
+    (as it was when the package imported its names up front); likewise ``learn2drive.speed.replay``."""
+    out = _fresh("import learn2drive.sim.simulate, learn2drive.speed.replay\n"
+                 "from learn2drive.sim import simulate\nfrom learn2drive.speed import replay\n"
+                 "out['kinds'] = [type(simulate).__name__, type(replay).__name__,\n"
+                 "                type(sys.modules['learn2drive.sim.simulate']).__name__]")
+    assert out["kinds"] == ["function", "function", "module"]

@@ -1,7 +1,7 @@
 import pytest
 
 from learn2drive.cli import main
-from learn2drive.cli.info import format_table
+from learn2drive.tables import format_table
 
 
 def test_missing_path_is_one_clear_line(capsys, tmp_path):

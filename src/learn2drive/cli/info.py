@@ -34,37 +34,16 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _fmt(value) -> str:
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "-"
-        return f"{value:.3f}" if abs(value) < 1000 else f"{value:.1f}"
-    return str(value)
-
-
-def format_table(rows: list[dict]) -> str:
-    """Rows of dicts as an aligned text table (columns from the first row)."""
-    if not rows:
-        return "(no streams)"
-    cols = list(rows[0])
-    cells = [[_fmt(r[c]) for c in cols] for r in rows]
-    width = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
-    line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, width)).rstrip()  # noqa: E731
-    return "\n".join([line(cols), line(["-" * w for w in width])] + [line(r) for r in cells])
-
-
 def run(args) -> int:
     from learn2drive.io import open_drive
 
     drive = open_drive(args.path, format=args.format, time_policy=args.time_policy,
                        time_option="--time-policy", **topic_map_from_args(args))
-    rows = drive.summary(open_payloads=args.check_payloads)
-    if args.json:  # strict JSON: a rate or gap that is not defined (one sample) is null, not NaN
-        rows = [{k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in r.items()}
-                for r in rows]
-        print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str, allow_nan=False))
-    else:
-        t0, t1 = drive.span
-        print(f"{drive.name}: {len(rows)} stream(s), {t1 - t0:.3f} s")
-        print(format_table(rows))
+    if not args.json:
+        print(drive.describe(open_payloads=args.check_payloads))
+        return 0
+    # strict JSON: a rate or gap that is not defined (one sample) is null, not NaN
+    rows = [{k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in r.items()}
+            for r in drive.summary(open_payloads=args.check_payloads)]
+    print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str, allow_nan=False))
     return 0

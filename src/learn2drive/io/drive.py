@@ -479,6 +479,30 @@ class Drive:
     def __contains__(self, name: str) -> bool:
         return name in self.streams
 
+    def __repr__(self) -> str:
+        """One line: name, each stream's kind and sample count, the span (the arrays stay out)."""
+        streams = ", ".join(f"{n} ({s.kind}, {len(s)})" for n, s in self.streams.items()) or "no streams"
+        return f"<Drive {self.name!r}: {streams}; {self._span_text()}>"
+
+    def _span_text(self) -> str:
+        t0, t1 = self.span
+        return f"{t1 - t0:.3f} s from t = {t0:.3f}"
+
+    def _title(self) -> str:
+        return f"{self.name}: {len(self.streams)} stream(s), {self._span_text()}"
+
+    def describe(self, *, open_payloads: bool = False) -> str:
+        """The table ``learn2drive info`` prints (:meth:`summary`), under a line naming the drive."""
+        from learn2drive.tables import format_table
+
+        return f"{self._title()}\n{format_table(self.summary(open_payloads=open_payloads))}"
+
+    def _repr_html_(self) -> str:
+        """:meth:`describe` as an HTML table, for notebooks."""
+        from learn2drive.tables import html_table
+
+        return html_table(self.summary(), caption=self._title())
+
     def add(self, name: str, stream: Stream) -> Drive:
         self.streams[name] = stream
         return self

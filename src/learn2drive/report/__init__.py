@@ -6,19 +6,17 @@ the simulator alone), skipping those already finished in ``out``; ``learn2drive 
 ``learn2drive demo`` are its command-line faces.
 """
 
-import importlib
+from learn2drive import _lazy
 
-#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
-#: parser (which imports ``learn2drive.report.cli``) does not import the runner, its HTML and Pillow.
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.report.cli``) does not import the runner, its HTML
+#: and Pillow.
 _HOMES = {**dict.fromkeys(("results_table", "update_readme"), "readme"),
-          **dict.fromkeys(("DRIVE", "REGISTRY", "Experiment", "Outcome", "Reference", "Table", "select"), "registry"),
+          **dict.fromkeys(("DRIVE", "REGISTRY", "Experiment", "Outcome", "Reference", "Table", "select"),
+                         "registry"),
           "reproduce": "runner"}
 
 __all__ = ["DRIVE", "REGISTRY", "Experiment", "Outcome", "Reference", "Table", "reproduce", "results_table",
            "select", "update_readme"]
 
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(f"learn2drive.report.{_HOMES[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+_lazy.package(__name__, _HOMES)

@@ -36,10 +36,10 @@ planner sweeps. The vehicle, IMU and laser ray casting run in numba kernels
 The CLI is ``learn2drive sim --route mountain --miles 10 --seed 1 -o drive.mcap``.
 """
 
-import importlib
+from learn2drive import _lazy
 
-#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
-#: parser (which imports ``learn2drive.sim.cli``) does not import numba.
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.sim.cli``) does not import numba.
 _HOMES = {**dict.fromkeys(("DriverConfig", "DriverState"), "driver"),
           **dict.fromkeys(("ImuConfig", "LaserConfig", "PoseErrorConfig", "laser_set"), "sensors"),
           **dict.fromkeys(("PRESETS", "SimConfig", "Truth", "simulate"), "simulate"),
@@ -52,8 +52,4 @@ __all__ = [
     "VehicleConfig",
 ]
 
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(f"learn2drive.sim.{_HOMES[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+_lazy.package(__name__, _HOMES)

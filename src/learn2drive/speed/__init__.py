@@ -4,10 +4,10 @@
 ``experiments`` the thesis's experiments (plain result objects), ``figures`` one function per figure.
 """
 
-import importlib
+from learn2drive import _lazy
 
-#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
-#: parser (which imports ``learn2drive.speed.cli``) does not import numba.
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.speed.cli``) does not import numba.
 _HOMES = {**dict.fromkeys(("FitResult", "HumanTrace", "best_constant_speed", "fit_to_human"), "learn"),
           **dict.fromkeys(("PRESETS", "VelocityPlanner"), "model"),
           **dict.fromkeys(("Replay", "Vehicle", "replay"), "replay")}
@@ -15,8 +15,4 @@ _HOMES = {**dict.fromkeys(("FitResult", "HumanTrace", "best_constant_speed", "fi
 __all__ = ["FitResult", "HumanTrace", "best_constant_speed", "fit_to_human", "PRESETS", "VelocityPlanner",
            "Replay", "Vehicle", "replay"]
 
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(f"learn2drive.speed.{_HOMES[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+_lazy.package(__name__, _HOMES)

@@ -11,9 +11,9 @@ from typing import TYPE_CHECKING
 
 from learn2drive import outputs
 from learn2drive.cli import checks
-from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
+from learn2drive.tables import format_table
 
 # numpy and the speed modules (numba, SciPy) are imported in the commands that use them: every
 # ``learn2drive`` call builds this parser, and must not pay for them.

@@ -7,10 +7,10 @@ patches), ``online`` (learning while driving), ``experiments`` (figs 3.3, 3.5, 3
 ``figures``; ``learn2drive terrain ...`` on the command line.
 """
 
-import importlib
+from learn2drive import _lazy
 
-#: Where each public name lives; imported on first use (PEP 562), so that building the ``learn2drive``
-#: parser (which imports ``learn2drive.terrain.cli``) does not import numba or scikit-learn.
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.terrain.cli``) does not import numba or scikit-learn.
 _HOMES = {"ZDifferenceClassifier": "baseline",
           **dict.fromkeys(("PARAM_NAMES", "RoughnessClassifier", "best_threshold", "load_model", "save_model",
                            "signed_power"), "classifier"),
@@ -24,8 +24,4 @@ __all__ = ["LABEL_FILTER", "PARAM_NAMES", "THESIS_LABELS", "THESIS_POSITIVE_THRE
            "best_threshold", "g_per_mph", "label_drive", "load_model", "predicted_roughness", "proactive_cap",
            "replay_proactive", "save_model", "signed_power"]
 
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(f"learn2drive.terrain.{_HOMES[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+_lazy.package(__name__, _HOMES)
