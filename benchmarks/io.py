@@ -14,7 +14,9 @@ trips tiled, with timestamps continued, into a temporary folder), each measured 
 subprocess: the peak RSS of the whole command, the peak RSS of the same interpreter that only
 imports the CLI and builds its parser (what every command costs before it reads anything), their
 difference (what reading the log costs), and the tracemalloc peak inside ``open_drive`` +
-``Drive.summary``; each as a multiple of the file size.
+``Drive.summary``; each as a multiple of the file size. A peak is the child's own (``VmHWM`` of
+``/proc/self/status``, Linux). ``--memory-only`` measures only these rows and keeps the throughput rows
+already in the results file.
 
 Writes ``benchmarks/results/io.json``. Run: ``.venv/bin/python benchmarks/io.py [--repeat N]``.
 """
@@ -117,7 +119,7 @@ def tiled_phone_csv(root: Path, folder: Path, megabytes: float) -> Path | None:
 
 
 _CHILD = """
-import contextlib, io, json, resource, sys, tracemalloc
+import contextlib, io, json, sys, tracemalloc
 mode, path = sys.argv[1], sys.argv[2]
 out = {}
 if mode == "baseline":
@@ -132,7 +134,9 @@ else:
     tracemalloc.start()
     open_drive(path, time_policy="keep").summary()
     out["traced_peak_bytes"] = tracemalloc.get_traced_memory()[1]
-out["maxrss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+# VmHWM: the peak of this program alone; ru_maxrss also counts the spawning process's memory at the spawn
+with open("/proc/self/status") as f:
+    out["maxrss_bytes"] = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM:"))
 print(json.dumps(out))
 """
 
@@ -179,21 +183,13 @@ def measure(ours, baseline, arg, repeat: int) -> dict:
     return row
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--memory-mb", type=float, default=53.0,
-                        help="size of the phone CSV for the memory rows")
-    args = parser.parse_args(argv)
-    root = shared_data_root()
-    results: dict = {"data": str(root), "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                                     "numpy": np.__version__, "platform": platform.platform()},
-                     "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                     "benchmarks": {}}
+def measure_throughput(root: Path, repeat: int) -> dict:
+    """The throughput rows (KITTI OXTS, comma2k19) where the data is; prints their table."""
+    results: dict = {"benchmarks": {}}
     oxts_root = root / "imu" / "kitti_oxts"
     drives = sorted(p for p in oxts_root.iterdir() if p.is_dir()) if oxts_root.is_dir() else []
     if drives:
-        row = measure(kitti_ours, kitti_baseline, drives, args.repeat)
+        row = measure(kitti_ours, kitti_baseline, drives, repeat)
         row.update(what=f"{len(drives)} KITTI OXTS drives", baseline="np.loadtxt per packet file + strptime")
         results["benchmarks"]["kitti_oxts"] = row
     else:
@@ -204,7 +200,7 @@ def main(argv=None) -> int:
     elif importlib.util.find_spec("learn2drive.io.comma2k19") is None:
         print("comma2k19: not available (learn2drive.io.comma2k19 is not there yet)")
     else:
-        row = measure(comma_ours, comma_baseline, segment, args.repeat)
+        row = measure(comma_ours, comma_baseline, segment, repeat)
         row.update(what="comma2k19 segment (all streams)", baseline="np.load per file")
         results["benchmarks"]["comma2k19"] = row
 
@@ -215,7 +211,27 @@ def main(argv=None) -> int:
     for name, r in results["benchmarks"].items():
         print(f"{name:<12} {r['samples_ours']:>8} {r['ours_best_s']:>8.3f} {r['baseline_best_s']:>8.3f} "
               f"{r['ours_samples_per_s']:>15.0f} {r['baseline_samples_per_s']:>15.0f} {r['speedup']:>7.1f}x")
-    print(f"best of {args.repeat} warm runs each; {os.cpu_count()} CPUs")
+    print(f"best of {repeat} warm runs each; {os.cpu_count()} CPUs")
+    return results["benchmarks"]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--memory-mb", type=float, default=53.0,
+                        help="size of the phone CSV for the memory rows")
+    parser.add_argument("--memory-only", action="store_true",
+                        help="measure only the memory rows; the throughput rows of the results file are kept")
+    args = parser.parse_args(argv)
+    root = shared_data_root()
+    now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    results: dict = {"data": str(root), "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                                                     "numpy": np.__version__, "platform": platform.platform()},
+                     "date": now, "benchmarks": {}}
+    if not args.memory_only:
+        results["benchmarks"] = measure_throughput(root, args.repeat)
+    elif RESULTS.is_file():
+        results = json.loads(RESULTS.read_text())
 
     with tempfile.TemporaryDirectory() as tmp:
         csv = tiled_phone_csv(root, Path(tmp), args.memory_mb)
@@ -224,6 +240,7 @@ def main(argv=None) -> int:
         else:
             row = measure_memory(csv)
             row["what"] = f"learn2drive info on a {row['file_bytes'] / 1e6:.1f} MB phone CSV (Pittsburgh trips tiled)"
+            row["date"] = now
             results["memory"] = {"phone_csv_info": row}
             mb = 1e6
             print(f"\n{'memory (MB)':<24} {'MB':>8} {'x file':>7}")

@@ -116,3 +116,17 @@ def test_a_name_shared_with_its_submodule_stays_what_the_package_exports():
                  "out['kinds'] = [type(simulate).__name__, type(replay).__name__,\n"
                  "                type(sys.modules['learn2drive.sim.simulate']).__name__]")
     assert out["kinds"] == ["function", "function", "module"]
+
+
+@pytest.mark.parametrize("log", ["imu/kitti_oxts/2011_09_26_drive_0001_oxts",
+                                 "imu/potholes_pittsburgh/trip3_sensors.csv"])
+def test_info_on_a_log_imports_no_more_than_numpy(shared_data, log):
+    """Detecting a format imports each reader module until one claims the log: none of them may bring SciPy,
+    OpenCV or the rest with it (``info`` on a 53 MB phone CSV peaked at 3.4x the file with them)."""
+    path = shared_data / log
+    if not path.exists():
+        pytest.skip(f"{path} not in the shared data")
+    out = _fresh("from learn2drive.cli import main\nimport contextlib, io\n"
+                 "with contextlib.redirect_stdout(io.StringIO()):\n"
+                 f"    out['code'] = main(['info', {str(path)!r}])")
+    assert out["code"] == 0 and out["heavy"] == ["numpy"]

@@ -24,7 +24,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.io.drive import Drive, TimeSeries, check_physical, check_stream, check_times
@@ -131,6 +130,9 @@ def enu_from_ecef(lat: float, lon: float) -> np.ndarray:
 
 
 def _pose(folder: Path, policy: str) -> tuple[TimeSeries, dict]:
+    # SciPy here, not at the top: detecting any log's format imports this module
+    from scipy.spatial.transform import Rotation
+
     t, a, notes = _pose_arrays(folder, policy)
     origin = a["frame_positions"][0]
     lat, lon, alt = ecef_to_geodetic(origin)

@@ -23,7 +23,6 @@ from functools import partial
 from pathlib import Path
 from xml.etree import ElementTree
 
-import cv2
 import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
@@ -382,6 +381,8 @@ def _velodyne_stream(folder: Path, time_policy: str) -> FrameStream:
 
 def load_image(path) -> np.ndarray:
     """A PNG as uint8: H x W for greyscale, H x W x 3 RGB for colour."""
+    import cv2  # here, not at the top: most drives (``info``, OXTS-only) open no image
+
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DataFormatError(path, "missing or not a readable image")

@@ -19,7 +19,6 @@ import json
 import re
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
@@ -147,6 +146,8 @@ def _point_loader(sweep: Path, features: int, t: float):
 
 
 def _image_loader(image: Path):
+    import cv2  # here, not at the top: detecting any log's format imports this module
+
     def load(_: int) -> np.ndarray:
         bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
         if bgr is None:
