@@ -93,9 +93,8 @@ def _label_config(args) -> LabelConfig:
 
 
 def register(sub) -> None:
-    from learn2drive.terrain import (
-        settings as ex,  # the defaults below; imports nothing
-    )
+    # the thesis's settings, the defaults below, from a module that imports nothing (not the experiments)
+    from learn2drive.terrain import settings as ex
 
     p = sub.add_parser("terrain", help="self-supervised terrain roughness from laser and IMU (thesis ch. 3)")
     tsub = p.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
