@@ -70,15 +70,30 @@ def import_graph() -> dict[str, set[str]]:
                 up = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join(up + ([base] if base else []))
             targets.update(f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names)
+        targets.update(_lazy_homes(name, path, known))
         graph[name] = {t for t in targets if t in known and t != name}
     return graph
+
+
+def _lazy_homes(package: str, path: Path, known) -> set[str]:
+    """A lazy package's face (``_HOMES``, :mod:`learn2drive._lazy`) imports the submodules it names on
+    first use: those are its edges too."""
+    if path.name != "__init__.py":
+        return set()
+    homes = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_HOMES" for t in node.targets):
+            homes.update(f"{package}.{c.value}" for c in ast.walk(node.value)
+                         if isinstance(c, ast.Constant) and isinstance(c.value, str)
+                         and f"{package}.{c.value}" in known)
+    return homes
 
 
 def test_the_graph_sees_module_and_function_level_imports():
     graph = import_graph()
     assert "learn2drive.terrain.classifier" in graph["learn2drive.terrain.baseline"]  # module level
     assert "learn2drive.report.experiments" in graph["learn2drive.report.runner"]  # inside reproduce()
-    assert "learn2drive.terrain.classifier" in graph["learn2drive.terrain"]  # a face re-exporting
+    assert "learn2drive.terrain.classifier" in graph["learn2drive.terrain"]  # a lazy face (_HOMES)
 
 
 def test_no_import_circles_among_learn2drive_modules():

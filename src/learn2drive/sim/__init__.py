@@ -36,14 +36,20 @@ planner sweeps. The vehicle, IMU and laser ray casting run in numba kernels
 The CLI is ``learn2drive sim --route mountain --miles 10 --seed 1 -o drive.mcap``.
 """
 
-from learn2drive.sim.driver import DriverConfig, DriverState
-from learn2drive.sim.sensors import ImuConfig, LaserConfig, PoseErrorConfig, laser_set
-from learn2drive.sim.simulate import PRESETS, SimConfig, Truth, simulate
-from learn2drive.sim.terrain import KINDS, ROUTES, Route, RouteConfig, build_route
-from learn2drive.sim.vehicle import QuarterCar, VehicleConfig
+from learn2drive import _lazy
+
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.sim.cli``) does not import numba.
+_HOMES = {**dict.fromkeys(("DriverConfig", "DriverState"), "driver"),
+          **dict.fromkeys(("ImuConfig", "LaserConfig", "PoseErrorConfig", "laser_set"), "sensors"),
+          **dict.fromkeys(("PRESETS", "SimConfig", "Truth", "simulate"), "simulate"),
+          **dict.fromkeys(("KINDS", "ROUTES", "Route", "RouteConfig", "build_route"), "terrain"),
+          **dict.fromkeys(("QuarterCar", "VehicleConfig"), "vehicle")}
 
 __all__ = [
     "DriverConfig", "DriverState", "ImuConfig", "LaserConfig", "PoseErrorConfig", "laser_set", "PRESETS",
     "SimConfig", "Truth", "simulate", "KINDS", "ROUTES", "Route", "RouteConfig", "build_route", "QuarterCar",
     "VehicleConfig",
 ]
+
+_lazy.package(__name__, _HOMES)

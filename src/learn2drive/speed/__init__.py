@@ -4,9 +4,15 @@
 ``experiments`` the thesis's experiments (plain result objects), ``figures`` one function per figure.
 """
 
-from learn2drive.speed.learn import FitResult, HumanTrace, best_constant_speed, fit_to_human
-from learn2drive.speed.model import PRESETS, VelocityPlanner
-from learn2drive.speed.replay import Replay, Vehicle, replay
+from learn2drive import _lazy
+
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.speed.cli``) does not import numba.
+_HOMES = {**dict.fromkeys(("FitResult", "HumanTrace", "best_constant_speed", "fit_to_human"), "learn"),
+          **dict.fromkeys(("PRESETS", "VelocityPlanner"), "model"),
+          **dict.fromkeys(("Replay", "Vehicle", "replay"), "replay")}
 
 __all__ = ["FitResult", "HumanTrace", "best_constant_speed", "fit_to_human", "PRESETS", "VelocityPlanner",
            "Replay", "Vehicle", "replay"]
+
+_lazy.package(__name__, _HOMES)

@@ -7,22 +7,22 @@ polynomial classifier learns from them, and a proactive planner slows before pre
 ``figures``; ``learn2drive terrain ...`` on the command line.
 """
 
-from learn2drive.terrain.baseline import ZDifferenceClassifier
-from learn2drive.terrain.classifier import (
-    PARAM_NAMES,
-    RoughnessClassifier,
-    best_threshold,
-    signed_power,
-    thesis_objective,
-    thesis_scorer,
-)
-from learn2drive.terrain.dataset import THESIS_POSITIVE_THRESHOLD, TerrainDataset, g_per_mph
-from learn2drive.terrain.labelling import LABEL_FILTER, THESIS_LABELS, LabelConfig, label_drive
-from learn2drive.terrain.modelfile import load_model, save_model
-from learn2drive.terrain.online import OnlineRoughnessLearner
-from learn2drive.terrain.proactive import predicted_roughness, proactive_cap, replay_proactive
+from learn2drive import _lazy
+
+#: Where each public name lives; imported on first use (:mod:`learn2drive._lazy`), so that building the
+#: ``learn2drive`` parser (which imports ``learn2drive.terrain.cli``) does not import numba or scikit-learn.
+_HOMES = {"ZDifferenceClassifier": "baseline",
+          **dict.fromkeys(("PARAM_NAMES", "RoughnessClassifier", "best_threshold", "signed_power",
+                           "thesis_objective", "thesis_scorer"), "classifier"),
+          **dict.fromkeys(("load_model", "save_model"), "modelfile"),
+          **dict.fromkeys(("THESIS_POSITIVE_THRESHOLD", "TerrainDataset", "g_per_mph"), "dataset"),
+          **dict.fromkeys(("LABEL_FILTER", "THESIS_LABELS", "LabelConfig", "label_drive"), "labelling"),
+          "OnlineRoughnessLearner": "online",
+          **dict.fromkeys(("predicted_roughness", "proactive_cap", "replay_proactive"), "proactive")}
 
 __all__ = ["LABEL_FILTER", "PARAM_NAMES", "THESIS_LABELS", "THESIS_POSITIVE_THRESHOLD", "LabelConfig",
            "OnlineRoughnessLearner", "RoughnessClassifier", "TerrainDataset", "ZDifferenceClassifier",
            "best_threshold", "g_per_mph", "label_drive", "load_model", "predicted_roughness", "proactive_cap",
            "replay_proactive", "save_model", "signed_power", "thesis_objective", "thesis_scorer"]
+
+_lazy.package(__name__, _HOMES)
