@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from learn2drive import __version__
+from learn2drive.cli.formatting import Parser
 from learn2drive.cli.info import register as register_info
 from learn2drive.errors import Learn2DriveError
 
@@ -19,7 +20,7 @@ PARTS: tuple[str, ...] = ("report", "speed", "parallel", "sim", "terrain", "feat
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="learn2drive", description="learn2drive: a vehicle teaches its own perception from its own sensors.")
+    parser = Parser(prog="learn2drive", description="learn2drive: a vehicle teaches its own perception from its own sensors.")
     parser.add_argument("--version", action="version", version=f"learn2drive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_info(sub)
