@@ -280,3 +280,44 @@ def _check_layout(path, name: str, dtype, shape, spec: Member) -> None:
 
 _KIND_NAMES = {"f": "float", "i": "signed integer", "u": "unsigned integer", "b": "bool", "c": "complex",
                "U": "text"}
+
+
+# ---- command results -------------------------------------------------------------------------
+
+#: What a command writes or prints as JSON: its own fields beside the header, the command line, the seed
+#: and every option, so that a result says how to make it again (as report.json does).
+RESULT = Kind("learn2drive.result", 1, "command result", "the learn2drive command it names")
+KINDS[RESULT.name] = RESULT
+_RESULT_KEYS = ("format", "format_version", "learn2drive", "command", "seed", "options")
+
+
+def result_json(payload: dict, args) -> dict:
+    """``payload`` (a command's result) after the fields that say what made it: format, format_version,
+    learn2drive version, ``command`` (the command line, from ``args.argv`` as ``learn2drive.cli.main``
+    sets it, else ``sys.argv``), ``seed`` (``args.seed``, None for a command without one) and ``options``
+    (every parsed option but the subcommand names), all made JSON-ready."""
+    import shlex
+    import sys
+
+    clash = set(payload) & set(_RESULT_KEYS)
+    if clash:
+        raise ValueError(f"result keys {sorted(clash)} are the header's")
+    argv = getattr(args, "argv", None)
+    argv = sys.argv[1:] if argv is None else argv
+    options = {k: _plain(v) for k, v in sorted(vars(args).items()) 
+               if k not in ("func", "argv") and not k.endswith("command")}  # the command line says which
+    head = {**header(RESULT), "command": shlex.join(["learn2drive", *map(str, argv)]),
+            "seed": getattr(args, "seed", None), "options": options}
+    return to_jsonable({**head, **payload})
+
+
+def _plain(value):
+    """An option's value as JSON can hold it: paths as text, in lists too."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return str(value) if isinstance(value, Path) else value
+
+
+def write_result(path, payload: dict, args, **json_kwargs) -> Path:
+    """Write :func:`result_json` of ``payload`` at ``path`` (atomic; NaN refused)."""
+    return outputs.write_json(path, result_json(payload, args), **json_kwargs)

@@ -41,6 +41,7 @@ def _os_error_place(exc: OSError, args) -> str:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the command line results record
     try:
         return int(args.func(args) or 0)
     except Learn2DriveError as exc:

@@ -10,16 +10,19 @@ from pathlib import Path
 
 import numpy as np
 
-from learn2drive import outputs
 from learn2drive.cli import checks
+from learn2drive.cli.formatting import example
 from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
+from learn2drive.savefile import write_result
 from learn2drive.shock import PRESETS as FILTER_PRESETS
+from learn2drive.sim.cli import ROUTE_CHOICES
 from learn2drive.speed import experiments as ex
 from learn2drive.speed.model import VelocityPlanner
 
-ROUTES = ("easy", "mountain", "rough")
+ROUTES = ROUTE_CHOICES  #: every route of the simulator, as `learn2drive sim` takes them
+THESIS_ROUTES = ("easy", "mountain", "rough")  #: the default set: the thesis's easy, hard and rough roads
 
 
 def _figures():
@@ -33,8 +36,9 @@ def _progress(msg: str) -> None:
     print(f"[speed] {msg}", file=sys.stderr, flush=True)
 
 
-def _write(out: Path, name: str, payload, fig=None) -> None:
-    outputs.write_json(out / f"{name}.json", to_jsonable(payload), indent=1)
+def _write(args, name: str, payload, fig=None) -> None:
+    out = args.out
+    write_result(out / f"{name}.json", to_jsonable(payload), args, indent=1)
     if fig is not None:
         _figures().save(fig, out / f"{name}.png")
     _progress(f"wrote {out / name}.json" + (" and .png" if fig is not None else ""))
@@ -89,7 +93,7 @@ def run_filter_response(args) -> int:
     _check(args, rates=checks.positive)
     res = ex.filter_response(rates=args.rates)
     _print("shock filters: measured response", res.rows())
-    _write(args.out, "filter_response", {"filters": res.rows()}, _figures().filter_response(res))
+    _write(args, "filter_response", {"filters": res.rows()}, _figures().filter_response(res))
     return 0
 
 
@@ -99,7 +103,7 @@ def run_map(args) -> int:
     m = _need_map(road)
     summary = road.shock.summary()
     _print(f"{road.name}: shock and ruggedness", [{k: v for k, v in summary.items() if not isinstance(v, list)}])
-    _write(args.out, "roughness_map", {"shock": summary, "map": {"position_m": m.position, "g_per_mph": m.g_per_mph}},
+    _write(args, "roughness_map", {"shock": summary, "map": {"position_m": m.position, "g_per_mph": m.g_per_mph}},
            _figures().roughness_map(m, name=road.name))
     return 0
 
@@ -110,7 +114,7 @@ def run_fit(args) -> int:
     _progress("coordinate descent on (alpha, beta)")
     res = ex.fit_experiment(road, train_fraction=args.train_fraction)
     _print(f"fit to the human of {road.name} (loss eq. 2.4: mph + alpha/beta)", res.rows())
-    _write(args.out, "fig_2_3_fit", {"fit": res.fit.summary(), "rows": res.rows()}, _figures().fit(res))
+    _write(args, "fig_2_3_fit", {"fit": res.fit.summary(), "rows": res.rows()}, _figures().fit(res))
     return 0
 
 
@@ -122,7 +126,7 @@ def run_events(args) -> int:
         road = _road(f"sim:{route}", args)
         results.append(ex.events(_need_map(road), planner, miles=(0.0, args.miles), name=route))
     _print("per-event shock, velocity controller vs speed limits alone", [r.row() for r in results])
-    _write(args.out, "fig_2_4_2_5_events", {"rows": [r.row() for r in results], "events": results},
+    _write(args, "fig_2_4_2_5_events", {"rows": [r.row() for r in results], "events": results},
            _figures().events(results))
     return 0
 
@@ -132,7 +136,7 @@ def run_slowdown(args) -> int:
     road = _road(f"sim:{args.route}", args)
     res = ex.where_slowed(_need_map(road), _planner(args), name=args.route)
     _print("where the planner slowed", [res.row()])
-    _write(args.out, "fig_2_6_slowdown", {"row": res.row(), "result": res}, _figures().where_slowed(res))
+    _write(args, "fig_2_6_slowdown", {"row": res.row(), "result": res}, _figures().where_slowed(res))
     return 0
 
 
@@ -163,9 +167,9 @@ def run_tradeoff(args) -> int:
            f"{teacher.name}", rows)
     print(f"fig. 2.7 sweep: {len(args.routes)} routes x {args.betas} beta values in {sweep_s:.2f} s "
           f"(whole command {time.perf_counter() - t0:.1f} s)")
-    _write(args.out, "fig_2_7_tradeoff", {"rows": rows, "scores": table, "learned": learned_fit.summary(),
-                                          "tradeoff": res, "sweep_seconds": sweep_s, "miles": args.miles,
-                                          "seed": args.seed}, _figures().tradeoff(res))
+    _write(args, "fig_2_7_tradeoff", {"rows": rows, "scores": table, "learned": learned_fit.summary(),
+                                          "tradeoff": res, "sweep_seconds": sweep_s, "miles": args.miles},
+           _figures().tradeoff(res))
     return 0
 
 
@@ -185,7 +189,7 @@ def run_closed_loop(args) -> int:
               "loop_VDV_%": 100 * (r.loop_vdv_ratio - 1), "replay_VDV_%": 100 * (r.replay_vdv_ratio - 1)} for r in rows]
     _print(f"planner in the simulator's loop vs the map replay ({args.miles:g} mi, seed {args.seed}; "
            "changes against speed limits alone; L4 per metre)", table)
-    _write(args.out, "closed_loop", {"rows": table, "scores": rows})
+    _write(args, "closed_loop", {"rows": table, "scores": rows})
     return 0
 
 
@@ -202,75 +206,120 @@ def run_real(args) -> int:
         _print("fit to the KITTI human over all drives (train: first half of each drive's route)", res.fit.rows())
     payload = {"comma2k19": res.comma, "kitti": res.kitti, "skipped": res.skipped,
                "fit": res.fit.fit.summary() if res.fit else None, "fit_rows": res.fit.rows() if res.fit else None}
-    _write(args.out, "real_data", payload, _figures().real(res))
+    _write(args, "real_data", payload, _figures().real(res))
     return 0
 
 
 # -- wiring --------------------------------------------------------------------------------------------
+_ROUTES_HELP = ("simulated route: " + ", ".join(ROUTES) + " (the routes of `learn2drive sim`; flat has no rough "
+                "stretch, a control on which the planner should never slow)")
+_OUT_HELP = "output folder: <name>.json (the table, with the command line and seed) and <name>.png"
+
+
 def _common(p, *, drive: bool = False, planner: bool = False, miles: float = 10.0, seed: int = 1) -> None:
-    p.add_argument("--out", type=Path, required=True, help="output folder for PNG + JSON")
-    p.add_argument("--preset", default="thesis", choices=sorted(FILTER_PRESETS), help="shock filter (default: thesis)")
-    p.add_argument("--miles", type=float, default=miles, help=f"length of simulated routes (default {miles:g})")
-    p.add_argument("--seed", type=int, default=seed, help=f"simulator seed (default {seed})")
+    p.add_argument("--out", type=Path, required=True, help=_OUT_HELP)
+    p.add_argument("--preset", default="thesis", choices=sorted(FILTER_PRESETS),
+                   help="shock filter: thesis (40-tap FIR, 0.3-12 Hz, DC nulled), thesis-literal (DC kept), "
+                        "fir-long (longer FIR), iir (4th-order IIR)")
+    p.add_argument("--miles", type=float, default=miles, help="length of each simulated route, miles")
+    p.add_argument("--seed", type=int, default=seed, help="simulator seed: the same seed, the same drive")
     if drive:
-        p.add_argument("--drive", required=True, help="a log path, or sim:<route> (easy, mountain, rough)")
+        p.add_argument("--drive", required=True,
+                       help=f"a log path (KITTI raw drive, comma2k19 segment, bag, MCAP), or sim:ROUTE, "
+                            f"ROUTE one of {', '.join(ROUTES)}")
     if planner:
-        p.add_argument("--alpha", type=float, default=0.25, help="tolerated shock, G (default 0.25)")
-        p.add_argument("--beta", type=float, default=1.0, help="re-acceleration, mph/s (default 1)")
+        p.add_argument("--alpha", type=float, default=0.25, help="tolerated shock, G")
+        p.add_argument("--beta", type=float, default=1.0, help="re-acceleration, mph/s")
 
 
 def register(sub) -> None:
-    speed = sub.add_parser("speed", help="speed selection (thesis ch. 2): filters, planner, fit, figures 2.3-2.7")
+    speed = sub.add_parser("speed", help="speed selection (thesis ch. 2): filters, planner, fit, figures 2.3-2.7",
+                           description="Speed selection from IMU shock (thesis ch. 2). Each experiment "
+                                       "prints its table and writes <name>.json and <name>.png into --out.",
+                           epilog=example("learn2drive speed fit --drive sim:mountain --miles 2 --out out/speed"))
     cmds = speed.add_subparsers(dest="speed_command", required=True, metavar="EXPERIMENT")
 
-    p = cmds.add_parser("filter-response", help="measured response of the shock filters (thesis 40 taps and better)")
-    p.add_argument("--out", type=Path, required=True)
+    p = cmds.add_parser("filter-response", help="measured response of the shock filters (thesis 40 taps and better)",
+                        description="Measures the frequency response of every shock-filter preset at each "
+                                    "sample rate; writes filter_response.json / .png.",
+                        epilog=example("learn2drive speed filter-response --out out/speed"))
+    p.add_argument("--out", type=Path, required=True, help=_OUT_HELP)
     p.add_argument("--rates", type=float, nargs="+", default=[100.0, 10.0], help="sample rates, Hz")
     p.set_defaults(func=run_filter_response)
 
-    p = cmds.add_parser("map", help="shock, ruggedness and the position-tagged roughness map of a drive")
+    p = cmds.add_parser("map", help="shock, ruggedness and the position-tagged roughness map of a drive",
+                        description="Shock and ruggedness of a drive and its roughness map (G/mph by "
+                                    "position); writes roughness_map.json / .png.",
+                        epilog=example("learn2drive speed map --drive sim:mountain --miles 2 --out out/speed"))
     _common(p, drive=True)
     p.set_defaults(func=run_map)
 
-    p = cmds.add_parser("fit", help="learn (alpha, beta) from a human drive, train/test by position (fig. 2.3)")
+    p = cmds.add_parser("fit", help="learn (alpha, beta) from a human drive, train/test by position (fig. 2.3)",
+                        description="Learns the planner's (alpha, beta) from the human's speeds on the first "
+                                    "part of a drive and scores it on the rest (fig. 2.3); writes "
+                                    "fig_2_3_fit.json / .png.",
+                        epilog=example("learn2drive speed fit --drive sim:mountain --miles 2 --out out/speed"))
     _common(p, drive=True)
-    p.add_argument("--train-fraction", type=float, default=0.5)
+    p.add_argument("--train-fraction", type=float, default=0.5,
+                   help="share of the route (by position, from its start) to learn on; the rest tests")
     p.add_argument("--cruise", action="store_true",
                    help="while learning, scale the limits by the human's median fraction of them")
     p.set_defaults(func=run_fit)
 
-    p = cmds.add_parser("events", help="per-event shock, planner vs limits alone, easy and hard (figs. 2.4, 2.5)")
+    p = cmds.add_parser("events", help="per-event shock, planner vs limits alone, easy and hard (figs. 2.4, 2.5)",
+                        description="Per-event shock of the planner against the speed limits alone on an easy "
+                                    "and a hard route (figs. 2.4, 2.5); writes fig_2_4_2_5_events.json / .png.",
+                        epilog=example("learn2drive speed events --miles 2 --out out/speed"))
     _common(p, planner=True, miles=7.0, seed=2)
-    p.add_argument("--easy", default="easy", choices=ROUTES)
-    p.add_argument("--hard", default="mountain", choices=ROUTES)
+    p.add_argument("--easy", default="easy", choices=ROUTES, help="the easy " + _ROUTES_HELP)
+    p.add_argument("--hard", default="mountain", choices=ROUTES, help="the hard " + _ROUTES_HELP)
     p.set_defaults(func=run_events)
 
-    p = cmds.add_parser("slowdown", help="where the planner slowed, per 1/10 mile (fig. 2.6)")
+    p = cmds.add_parser("slowdown", help="where the planner slowed, per 1/10 mile (fig. 2.6)",
+                        description="Where the planner slowed below the limit, per 1/10 mile (fig. 2.6); "
+                                    "writes fig_2_6_slowdown.json / .png.",
+                        epilog=example("learn2drive speed slowdown --miles 2 --out out/speed"))
     _common(p, planner=True, seed=2)
-    p.add_argument("--route", default="mountain", choices=ROUTES)
+    p.add_argument("--route", default="mountain", choices=ROUTES, help=_ROUTES_HELP)
     p.set_defaults(func=run_slowdown)
 
-    p = cmds.add_parser("tradeoff", help="time vs shock, alpha fixed, beta swept (fig. 2.7), and the route table")
+    p = cmds.add_parser("tradeoff", help="time vs shock, alpha fixed, beta swept (fig. 2.7), and the route table",
+                        description="Completion time against shock with alpha fixed and beta swept (fig. 2.7), "
+                                    "and the table of learned, race and frontier planners on each route; writes "
+                                    "fig_2_7_tradeoff.json / .png.",
+                        epilog=example("learn2drive speed tradeoff --miles 2 --betas 5 --out out/speed"))
     _common(p, seed=2)
-    p.add_argument("--alpha", type=float, default=0.25, help="fixed alpha, G (default 0.25)")
-    p.add_argument("--betas", type=int, default=20, help="number of beta values, 0.1-10 mph/s (default 20)")
-    p.add_argument("--routes", nargs="+", default=list(ROUTES), choices=ROUTES)
-    p.add_argument("--learn-on", default="mountain", choices=ROUTES, help="route whose human teaches (default mountain)")
-    p.add_argument("--learn-seed", type=int, default=1, help="seed of the teaching drive (default 1)")
+    p.add_argument("--alpha", type=float, default=0.25, help="fixed alpha, G")
+    p.add_argument("--betas", type=int, default=20, help="number of beta values, 0.1-10 mph/s")
+    p.add_argument("--routes", nargs="+", default=list(THESIS_ROUTES), choices=ROUTES, help=_ROUTES_HELP + "s")
+    p.add_argument("--learn-on", default="mountain", choices=ROUTES,
+                   help="route whose human teaches (alpha, beta), simulated for --miles")
+    p.add_argument("--learn-seed", type=int, default=1, help="seed of the teaching drive")
     p.set_defaults(func=run_tradeoff)
 
-    p = cmds.add_parser("closed-loop", help="the planner driving the simulator live vs the map-based replay")
+    p = cmds.add_parser("closed-loop", help="the planner driving the simulator live vs the map-based replay",
+                        description="Drives each route with the planner in the simulator's loop and compares "
+                                    "with replaying the planner over the human drive's map; writes "
+                                    "closed_loop.json.",
+                        epilog=example("learn2drive speed closed-loop --routes mountain --miles 1 --out out/speed"))
     _common(p, planner=True, miles=2.0, seed=3)
-    p.add_argument("--routes", nargs="+", default=list(ROUTES), choices=ROUTES)
+    p.add_argument("--routes", nargs="+", default=list(THESIS_ROUTES), choices=ROUTES, help=_ROUTES_HELP + "s")
     p.add_argument("--learned", action="store_true", help="also the pair learned from a 10-mile human drive")
-    p.add_argument("--learn-on", default="mountain", choices=ROUTES)
-    p.add_argument("--learn-seed", type=int, default=1)
+    p.add_argument("--learn-on", default="mountain", choices=ROUTES,
+                   help="with --learned: the route whose 10-mile human drive teaches")
+    p.add_argument("--learn-seed", type=int, default=1, help="with --learned: seed of the teaching drive")
     p.set_defaults(func=run_closed_loop, alpha=1.0, beta=4.0)
 
-    p = cmds.add_parser("real", help="filter and planner on comma2k19 and every KITTI oxts drive; fit to KITTI")
-    p.add_argument("--data", type=Path, required=True, help="the shared data folder (holding imu/)")
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--preset", default="thesis", choices=sorted(FILTER_PRESETS))
+    p = cmds.add_parser("real", help="filter and planner on comma2k19 and every KITTI oxts drive; fit to KITTI",
+                        description="The shock filter and the race planner on the comma2k19 segment and every "
+                                    "KITTI oxts drive under --data, and a fit to the KITTI human; writes "
+                                    "real_data.json / .png.",
+                        epilog=example("learn2drive speed real --data ../shared/data --out out/speed"))
+    p.add_argument("--data", type=Path, required=True,
+                   help="the shared data folder (the layout of ../shared/data, holding imu/); "
+                        "this command does not read $LEARN2DRIVE_DATA")
+    p.add_argument("--out", type=Path, required=True, help=_OUT_HELP)
+    p.add_argument("--preset", default="thesis", choices=sorted(FILTER_PRESETS), help="shock filter (see `map`)")
     p.set_defaults(func=run_real)
 
 
