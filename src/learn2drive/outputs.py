@@ -161,3 +161,48 @@ def save_array(path: Path | str, array) -> Path:
         with open(tmp, "wb") as fh:
             np.save(fh, np.asanyarray(array), allow_pickle=False)
     return Path(path)
+
+
+# ---- command results ---------------------------------------------------------------------------
+
+#: The ``format`` / ``format_version`` of what a command writes or prints as JSON (like the project
+#: files of :mod:`learn2drive.savefile`): its own fields beside the command line, the seed and every
+#: option, so that a result says how to make it again, as report.json does.
+RESULT_FORMAT, RESULT_FORMAT_VERSION = "learn2drive.result", 1
+_RESULT_KEYS = ("format", "format_version", "learn2drive", "command", "seed", "options")
+
+
+def result_json(payload: dict, args) -> dict:
+    """``payload`` (a command's result) after the fields that say what made it: format, format_version,
+    learn2drive version, ``command`` (the command line, from ``args.argv`` as ``learn2drive.cli.main``
+    sets it, else ``sys.argv``), ``seed`` (``args.seed``, None for a command without one) and ``options``
+    (every parsed option but the subcommand names), all made JSON-ready."""
+    import shlex
+    import sys
+
+    from learn2drive import __version__
+    from learn2drive.jsonable import to_jsonable
+
+    clash = set(payload) & set(_RESULT_KEYS)
+    if clash:
+        raise ValueError(f"result keys {sorted(clash)} are the header's")
+    argv = getattr(args, "argv", None)
+    argv = sys.argv[1:] if argv is None else argv
+    options = {k: _plain(v) for k, v in sorted(vars(args).items())
+               if k not in ("func", "argv") and not k.endswith("command")}  # the command line says which
+    head = {"format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "learn2drive": __version__,
+            "command": shlex.join(["learn2drive", *map(str, argv)]), "seed": getattr(args, "seed", None),
+            "options": options}
+    return to_jsonable({**head, **payload})
+
+
+def _plain(value):
+    """An option's value as JSON can hold it: paths as text, in lists too."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return str(value) if isinstance(value, Path) else value
+
+
+def write_result(path: Path | str, payload: dict, args, **json_kwargs) -> Path:
+    """Write :func:`result_json` of ``payload`` at ``path`` (atomic; NaN refused)."""
+    return write_json(path, result_json(payload, args), **json_kwargs)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -11,8 +12,10 @@ import numpy as np
 
 from learn2drive import outputs
 from learn2drive.cli import checks
+from learn2drive.cli.formatting import example
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
+from learn2drive.outputs import result_json, write_result
 
 
 def _progress(what: str):
@@ -39,43 +42,89 @@ def _config(args):
     return dataclasses.replace(cfg, **changes)
 
 
+_DATA_HELP = "shared data root, the layout of ../shared/data (default: $LEARN2DRIVE_DATA, else ../shared/data)"
+
+
+def _student_options(c) -> None:
+    """The student preset and its overrides, of `figures` and `train`."""
+    c.add_argument("--preset", default="best",
+                   help="student preset: best (this project's) or a Table 5.1 row such as cubic_1000")
+    c.add_argument("--k", type=int, help="override the codebook size K (default: the preset's)")
+    c.add_argument("--classifier", help="override the classifier: hik_map, hik_exact, cubic, cubic_libsvm, "
+                                        "linear, forest, knn (default: the preset's)")
+    c.add_argument("--detector", choices=("dense", "sift"),
+                   help="override the keypoint detector (default: the preset's)")
+
+
 def register(sub) -> None:
-    p = sub.add_parser("camera", help="cost-effective sensing (thesis ch. 5): a laser teaches a camera car classifier")
+    p = sub.add_parser("camera", help="cost-effective sensing (thesis ch. 5): a laser teaches a camera car classifier",
+                       description="Cost-effective sensing (thesis ch. 5): a laser teacher finds cars in "
+                                   "KITTI or nuScenes scans and labels camera windows; a camera-only student "
+                                   "learns from them. The data commands read $LEARN2DRIVE_DATA unless given "
+                                   "--data.",
+                       epilog=example("learn2drive camera train --data ../shared/data -o car.npz",
+                                      "learn2drive camera predict car.npz window1.png window2.png"))
     cmds = p.add_subparsers(dest="camera_command", required=True, metavar="STEP")
 
-    t = cmds.add_parser("teach", help="run the laser teacher on KITTI object frames or a nuScenes sweep; write windows")
+    t = cmds.add_parser("teach", help="run the laser teacher on KITTI object frames or a nuScenes sweep; write windows",
+                        description="Runs the laser teacher on KITTI object frames or a nuScenes sweep and writes "
+                                    "the windows it labels (vehicles/laser/, non-vehicles/laser/) and "
+                                    "teacher.json (per frame: clusters, car boxes, best IoU with the labels) "
+                                    "into --out.",
+                        epilog=example("learn2drive camera teach ../shared/data/kitti/object/training --frames 0 1 "
+                                       "--out out/teacher"))
     t.add_argument("path", help="a KITTI object folder (.../object/training) or a nuScenes sweep (.pcd.bin or its folder)")
     t.add_argument("--frames", nargs="*", type=int, help="KITTI frame numbers (default: all with velodyne scans)")
     t.add_argument("--out", required=True, help="output folder: vehicles/laser/, non-vehicles/laser/, teacher.json")
-    t.add_argument("--max-negatives", type=int, default=200, help="sliding-window negatives per frame (default 200)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--max-negatives", type=int, default=200, help="sliding-window negatives per frame")
+    t.add_argument("--seed", type=int, default=0, help="seed of the teacher's clustering and the negative draw")
     t.set_defaults(func=run_teach)
 
-    common = []
-    for name, helptext in (("table", "Table 5.1: per-class and mean accuracy of each configuration"),
-                           ("figures", "figs. 5.4, 5.7, 5.8, 5.9 (PNG + JSON)"),
-                           ("train", "train one configuration on a crop folder and save the pipeline")):
-        c = cmds.add_parser(name, help=helptext)
-        c.add_argument("--data", help="shared data root (default $LEARN2DRIVE_DATA or ../shared/data)")
-        c.add_argument("--out", required=True, help="output folder (or model file for train: a .npz)")
-        common.append(c)
-    table, figures, train = common
+    table = cmds.add_parser("table", help="Table 5.1: per-class and mean accuracy of each configuration",
+                            description="Table 5.1: trains each preset on the shared train crops and scores it "
+                                        "on the test crops; writes table_5_1.json and table_5_1.md into --out.",
+                            epilog=example("learn2drive camera table --rows best,linear_100 --out out/camera"))
+    table.add_argument("--data", help=_DATA_HELP)
+    table.add_argument("--out", required=True, help="output folder for table_5_1.json and table_5_1.md")
     table.add_argument("--rows", default="best,cubic_5000,cubic_1000,forest_1000,knn_1000,linear_100",
-                       help="comma-separated presets (default: the thesis's rows plus this project's best)")
-    for c in (figures, train):
-        c.add_argument("--preset", default="best", help="student preset (default best)")
-        c.add_argument("--k", type=int, help="override the codebook size K")
-        c.add_argument("--classifier", help="override the classifier")
-        c.add_argument("--detector", choices=("dense", "sift"), help="override the keypoint detector")
-    figures.add_argument("--which", default="5.4,5.7,5.8,5.9", help="comma-separated figure numbers")
-    train.add_argument("--train-dir", help="crop folder with vehicles/ and non-vehicles/ (default: the shared train crops)")
+                       help="comma-separated presets: the thesis's rows plus this project's best")
     table.set_defaults(func=run_table)
+
+    figures = cmds.add_parser("figures", help="figs. 5.4, 5.7, 5.8, 5.9 (PNG + JSON)",
+                              description="Figs. 5.4 (codebook patches), 5.7 (learning curve), 5.8 (segment "
+                                          "size) and 5.9 (label noise) for one student; writes fig_*.png and, "
+                                          "but for 5.4, fig_*.json into --out.",
+                              epilog=example("learn2drive camera figures --which 5.7 --out out/camera"))
+    figures.add_argument("--data", help=_DATA_HELP)
+    figures.add_argument("--out", required=True, help="output folder for fig_*.png and fig_*.json")
+    _student_options(figures)
+    figures.add_argument("--which", default="5.4,5.7,5.8,5.9", help="comma-separated figure numbers")
     figures.set_defaults(func=run_figures)
+
+    train = cmds.add_parser("train", help="train one configuration on a crop folder and save the pipeline",
+                            description="Trains one student configuration on a crop folder (vehicles/, "
+                                        "non-vehicles/) and saves the fitted pipeline as a model file "
+                                        "for `camera predict` (or learn2drive.camera.modelfile.load_model).",
+                            epilog=example("learn2drive camera train --data ../shared/data --preset linear_100 "
+                                           "-o car.npz"))
+    train.add_argument("--data", help=_DATA_HELP + "; its train crops are used unless --train-dir")
+    train.add_argument("-o", "--output", "--out", dest="output", metavar="FILE", required=True,
+                       help="model file (.npz) to write (--out: the older spelling)")
+    _student_options(train)
+    train.add_argument("--train-dir", help="crop folder with vehicles/ and non-vehicles/ (default: the shared train crops)")
     train.set_defaults(func=run_train)
 
-    pr = cmds.add_parser("predict", help="classify image windows with a saved pipeline")
+    pr = cmds.add_parser("predict", help="classify image windows with a saved pipeline",
+                         description="Classifies image windows with a model from `camera train`: one line per "
+                                     "image, IMAGE<tab>SCORE<tab>car|non-car. The score is the classifier's "
+                                     "decision function (> 0: car), or for a classifier without one (forest, "
+                                     "knn) the probability of car (> 0.5: car): the numbers of "
+                                     "load_model(MODEL).pipeline.decision_function / predict_proba.",
+                         epilog=example("learn2drive camera predict car.npz window1.png window2.png --json"))
     pr.add_argument("model", help="a model file (.npz) written by `camera train`")
     pr.add_argument("images", nargs="+", help="image files (any size: each is one window)")
+    pr.add_argument("--json", action="store_true",
+                    help="print the scores and labels as JSON, with the learn2drive version and the command line")
     pr.set_defaults(func=run_predict)
 
 
@@ -148,7 +197,7 @@ def run_teach(args) -> int:
                        "best_iou_per_labelled_car": [max((box_iou(c, b) for c in cars), default=0.0) for b in labelled]})
         progress(i + 1, len(frames))
     counts = write_windows(WindowSet.concatenate(sets), out)
-    outputs.write_json(out / "teacher.json", to_jsonable({"frames": report, "windows": counts}))
+    write_result(out / "teacher.json", {"frames": report, "windows": counts}, args)
     for r in report:
         ious = ", ".join(f"{v:.2f}" for v in r["best_iou_per_labelled_car"]) or "-"
         print(f"{r['frame']}: {r['clusters']} clusters, {len(r['cars'])} car boxes; labelled cars' best IoU: {ious}")
@@ -178,7 +227,7 @@ def run_table(args) -> int:
     result = table_5_1(train_dir, test_dir, [PRESETS[n] for n in names], progress=_progress("table rows"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    outputs.write_json(out / "table_5_1.json", to_jsonable(result.as_dict()), default=str)
+    write_result(out / "table_5_1.json", to_jsonable(result.as_dict()), args, default=str)
     md = table_markdown(result)
     outputs.write_text(out / "table_5_1.md", md + "\n")
     print(md)
@@ -202,17 +251,17 @@ def run_figures(args) -> int:
     if "5.7" in which:
         curves = [ex.learning_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.7"))]
         outputs.save_figure(figs.fig_5_7(curves), out / "fig_5_7.png", dpi=120)
-        outputs.write_json(out / "fig_5_7.json", to_jsonable([c.as_dict() for c in curves]), default=str)
+        write_result(out / "fig_5_7.json", {"curves": to_jsonable([c.as_dict() for c in curves])}, args, default=str)
         done.append("5.7")
     if "5.8" in which:
         curve = ex.segment_size_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.8"))
         outputs.save_figure(figs.fig_5_8(curve), out / "fig_5_8.png", dpi=120)
-        outputs.write_json(out / "fig_5_8.json", to_jsonable(curve.as_dict()), default=str)
+        write_result(out / "fig_5_8.json", to_jsonable(curve.as_dict()), args, default=str)
         done.append("5.8")
     if "5.9" in which:
         curve = ex.label_noise_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.9"))
         outputs.save_figure(figs.fig_5_9(curve), out / "fig_5_9.png", dpi=120)
-        outputs.write_json(out / "fig_5_9.json", to_jsonable(curve.as_dict()), default=str)
+        write_result(out / "fig_5_9.json", to_jsonable(curve.as_dict()), args, default=str)
         done.append("5.9")
     if "5.4" in which:
         patches = ex.codebook_patches(train_dir, dataclasses.replace(cfg, K=min(cfg.K, 400)))
@@ -229,7 +278,7 @@ def run_train(args) -> int:
     from learn2drive.camera.experiments import data_folders, encode, fit_codebook, load_split
     from learn2drive.camera.modelfile import save_model
 
-    _check(args, out=checks.out_file)
+    _check(args, output=checks.out_file)
     cfg = _config(args)
     train_dir = Path(args.train_dir) if args.train_dir else data_folders(_data_root(args))[0]
     t0 = time.perf_counter()
@@ -239,7 +288,7 @@ def run_train(args) -> int:
     clf = cfg.make_classifier().fit(X, train.labels)
     pipe = Pipeline([("descriptors", cfg.extractor()), ("codebook", book), ("coding", PyramidCoder(coding=cfg.coding, power=cfg.power)),
                      ("classifier", clf)])
-    out = save_model(args.out, pipe, cfg)
+    out = save_model(args.output, pipe, cfg)
     print(f"trained {cfg.label} on {len(train.labels)} windows ({train.n_dropped} without keypoints dropped) "
           f"in {time.perf_counter() - t0:.1f} s -> {out}")
     return 0
@@ -256,10 +305,24 @@ def run_predict(args) -> int:
     feats = pipe.named_steps["descriptors"].transform(images)
     kept, names, dropped = drop_empty(feats, list(args.images))
     skipped = set(args.images) - set(names)
+    rows, kind = [], None
     if len(kept):
         X = pipe.named_steps["coding"].transform(pipe.named_steps["codebook"].transform(kept))
-        for name, y in zip(names, pipe.named_steps["classifier"].predict(X)):
-            print(f"{name}\t{'car' if y == 1 else 'non-car'}")
-    for name in sorted(skipped):
-        print(f"{name}\tskipped: no keypoints")
+        clf = pipe.named_steps["classifier"]
+        if hasattr(clf, "decision_function"):
+            kind, scores = "decision_function", clf.decision_function(X)
+        else:
+            kind, scores = "predict_proba", clf.predict_proba(X)[:, list(clf.classes_).index(1)]
+        rows = [{"image": n, "score": float(v), "label": "car" if y == 1 else "non-car"}
+                for n, v, y in zip(names, scores, clf.predict(X))]
+    skipped = sorted(skipped)
+    if args.json:
+        payload = {"score": kind, "images": rows,
+                   "skipped": [{"image": n, "reason": "no keypoints"} for n in skipped]}
+        print(json.dumps(result_json(payload, args), indent=2, allow_nan=False))
+        return 0
+    for r in rows:
+        print(f"{r['image']}\t{r['score']:.6g}\t{r['label']}")
+    for name in skipped:
+        print(f"{name}\tn/a\tskipped: no keypoints")
     return 0

@@ -1,5 +1,5 @@
-"""One help style for every ``learn2drive`` command: each option shows its default, and each
-command's description and examples keep their line breaks.
+"""One help style for every ``learn2drive`` command: each option shows its default; each command's
+description is wrapped to the terminal and its examples are printed as written.
 
 :class:`Parser` is the top-level parser's class; ``add_subparsers`` makes every subcommand's parser
 of the same class, so every part's ``register(sub)`` gets :class:`HelpFormatter` without naming it.
@@ -9,6 +9,7 @@ of the same class, so every part's ``register(sub)`` gets :class:`HelpFormatter`
 from __future__ import annotations
 
 import argparse
+import textwrap
 
 #: Actions whose default is a switch position rather than a value.
 _SWITCHES = (argparse._StoreTrueAction, argparse._StoreFalseAction)
@@ -16,8 +17,9 @@ _SWITCHES = (argparse._StoreTrueAction, argparse._StoreFalseAction)
 _NO_DEFAULT = (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """Descriptions and epilogs as written; ``(default: ...)`` after every option's help.
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``(default: ...)`` after every option's help; in descriptions and epilogs, prose lines are
+    wrapped (paragraphs kept) and indented lines (examples) printed as written.
 
     A flag shows ``(default: off)`` (``on`` for a ``store_false`` one). An option whose default is
     ``None`` shows nothing: its help says itself what happens when it is not given (and the test of
@@ -27,6 +29,23 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
 
     def __init__(self, prog, indent_increment=2, max_help_position=32, width=None):
         super().__init__(prog, indent_increment, max_help_position, width)
+
+    def _fill_text(self, text, width, indent):
+        out, prose = [], []
+
+        def flush():
+            if prose:
+                out.append(textwrap.fill(" ".join(prose), width, initial_indent=indent, subsequent_indent=indent))
+                prose.clear()
+
+        for line in text.splitlines():
+            if not line.strip() or line[0].isspace() or line.rstrip().endswith(":"):
+                flush()
+                out.append(indent + line.rstrip())
+            else:
+                prose.append(line.strip())
+        flush()
+        return "\n".join(out)
 
     def _get_help_string(self, action):
         text = action.help or ""

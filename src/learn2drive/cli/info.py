@@ -12,20 +12,28 @@ from __future__ import annotations
 import json
 import math
 
+from learn2drive.cli.formatting import example
 from learn2drive.cli.topics import add_topic_options, topic_map_from_args
 from learn2drive.io import TIME_POLICIES, open_drive
+from learn2drive.outputs import result_json
 
 
 def register(sub) -> None:
-    p = sub.add_parser("info", help="print the streams of a log: type, samples, measured rate, gaps, units")
+    p = sub.add_parser("info", help="print the streams of a log: type, samples, measured rate, gaps, units",
+                       description="Opens any supported log and prints a table of its streams: kind, samples, "
+                                   "measured rate, gaps, units and a sanity column (physical values or not).",
+                       epilog=example("learn2drive info ../shared/data/kitti/raw/2011_09_26/"
+                                      "2011_09_26_drive_0001_sync", "learn2drive info drive.mcap --json"))
     p.add_argument("path", help="a log file or folder (KITTI, comma2k19, nuScenes, phone CSV, ROS 1/2 bag, MCAP)")
-    p.add_argument("--format", help="skip format detection")
+    p.add_argument("--format", help="read as this format, skipping detection (default: detected from the path)")
     p.add_argument("--time-policy", choices=TIME_POLICIES, default="keep",
-                   help="what to do with timestamps that are not strictly increasing (default: keep and report)")
-    p.add_argument("--json", action="store_true", help="print the table as JSON")
+                   help="what to do with timestamps that are not strictly increasing: raise, keep (and report), "
+                        "sort, drop or spread")
+    p.add_argument("--json", action="store_true",
+                   help="print the table as JSON, with the learn2drive version and the command line")
     p.add_argument("--check-payloads", action="store_true",
-                   help="also load every scan, image and box list and check it (default: the sanity column "
-                        "says they were not opened)")
+                   help="also load every scan, image and box list and check it; without it the sanity column "
+                        "says they were not opened")
     add_topic_options(p)
     p.set_defaults(func=run)
 
@@ -56,7 +64,8 @@ def run(args) -> int:
     if args.json:  # strict JSON: a rate or gap that is not defined (one sample) is null, not NaN
         rows = [{k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in r.items()}
                 for r in rows]
-        print(json.dumps({"drive": drive.name, "streams": rows}, indent=2, default=str, allow_nan=False))
+        print(json.dumps(result_json({"drive": drive.name, "streams": rows}, args), indent=2, default=str,
+                         allow_nan=False))
     else:
         t0, t1 = drive.span
         print(f"{drive.name}: {len(rows)} stream(s), {t1 - t0:.3f} s")

@@ -9,88 +9,126 @@ from tqdm import tqdm
 
 from learn2drive import outputs
 from learn2drive.cli import checks
+from learn2drive.cli.formatting import example
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
+from learn2drive.outputs import result_json, write_result
 
 _POSITIONAL = ("source", "patch_sets", "sequence", "image", "results")
 
 
 def register(sub) -> None:
-    p = sub.add_parser("features", help="feature optimisation from video (thesis ch. 4)")
+    p = sub.add_parser("features", help="feature optimisation from video (thesis ch. 4)",
+                       description="Feature optimisation from video (thesis ch. 4): patch sets tracked through "
+                                   "a video teach HOG and SIFT parameters (eq. 4.2), checked on two tasks.",
+                       epilog=example("learn2drive features extract VIDEO.mp4 -o sets.npz",
+                                      "learn2drive features search sets.npz --feature hog -o hog.json",
+                                      "learn2drive features experiment --data ../shared/data --out out/features"))
     fs = p.add_subparsers(dest="features_command", required=True, metavar="STEP")
 
-    e = fs.add_parser("extract", help="patch sets from a video file or image folder")
-    e.add_argument("source")
-    e.add_argument("--out", required=True, help="output .npz")
-    e.add_argument("--mask", help="region mask image (nonzero = valid), e.g. the endoscope's circle")
-    e.add_argument("--pattern", default="*", help="file pattern inside an image folder (default: *)")
-    e.add_argument("--patch-size", type=int, default=32)
-    e.add_argument("--max-corners", type=int, default=150)
+    e = fs.add_parser("extract", help="patch sets from a video file or image folder",
+                      description="Tracks corners through a video or an image folder and writes the patch sets "
+                                  "(each the views of one tracked point) as one .npz file.",
+                      epilog=example("learn2drive features extract VIDEO.mp4 --mask mask.png -o sets.npz"))
+    e.add_argument("source", help="a video file, or a folder of frames (see --pattern)")
+    e.add_argument("-o", "--output", "--out", dest="output", metavar="FILE", required=True,
+                   help="patch-set file (.npz) to write (--out: the older spelling)")
+    e.add_argument("--mask", help="region mask image (nonzero = valid), e.g. the endoscope's circle; "
+                                  "default: the whole frame")
+    e.add_argument("--pattern", default="*", help="file pattern inside an image folder")
+    e.add_argument("--patch-size", type=int, default=32, help="side of each patch, pixels")
+    e.add_argument("--max-corners", type=int, default=150, help="corners tracked per frame at most")
     e.set_defaults(func=_extract)
 
-    s = fs.add_parser("search", help="optimise HOG or SIFT parameters on a patch-set file (eq. 4.2)")
-    s.add_argument("patch_sets")
-    s.add_argument("--feature", choices=("hog", "sift"), required=True)
-    s.add_argument("--method", choices=("coordinate", "random", "exhaustive"), default="coordinate")
-    s.add_argument("--passes", type=int, default=2)
+    s = fs.add_parser("search", help="optimise HOG or SIFT parameters on a patch-set file (eq. 4.2)",
+                      description="Optimises HOG or SIFT parameters for the objective of eq. 4.2 (views of one "
+                                  "patch set close, of different sets far) on a patch-set file; prints the "
+                                  "best setting, and with -o writes it with every setting scored.",
+                      epilog=example("learn2drive features search sets.npz --feature sift --passes 1 "
+                                     "-o sift.json"))
+    s.add_argument("patch_sets", help="a patch-set file from `features extract`")
+    s.add_argument("--feature", choices=("hog", "sift"), required=True, help="the descriptor to optimise")
+    s.add_argument("--method", choices=("coordinate", "random", "exhaustive"), default="coordinate",
+                   help="coordinate descent (the thesis), random draws, or every setting of the grid")
+    s.add_argument("--passes", type=int, default=2, help="coordinate-descent passes over the parameters")
     s.add_argument("--random", type=int, default=100, help="settings drawn by --method random")
-    s.add_argument("--sets", type=int, default=400)
-    s.add_argument("--per-set", type=int, default=10)
-    s.add_argument("--gamma", type=float, default=1.0)
+    s.add_argument("--sets", type=int, default=400, help="patch sets sampled for the objective")
+    s.add_argument("--per-set", type=int, default=10, help="views sampled from each set")
+    s.add_argument("--gamma", type=float, default=1.0, help="weight of the between-set term of eq. 4.2")
     s.add_argument("--scale-invariant", action="store_true", help="divide by the mean between-set distance")
-    s.add_argument("--jobs", type=int, default=2)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", help="write the result (with every evaluated setting) as JSON")
+    s.add_argument("--jobs", type=int, default=2, help="processes scoring settings in parallel")
+    s.add_argument("--seed", type=int, default=0, help="seed of the set sample and of random draws")
+    s.add_argument("-o", "--output", "--out", dest="output", metavar="FILE",
+                   help="write the result, with every evaluated setting, as this JSON file "
+                        "(--out: the older spelling); default: print only")
     s.set_defaults(func=_search)
 
-    c = fs.add_parser("sfm-check", help="do endoscopy patch sets agree with the SfM reconstruction?")
-    c.add_argument("patch_sets")
+    c = fs.add_parser("sfm-check", help="do endoscopy patch sets agree with the SfM reconstruction?",
+                      description="Checks the patch sets of an endoscopy sequence against its structure-from-"
+                                  "motion reconstruction: how many views of a set project within --tolerance "
+                                  "of one 3-D point. Prints JSON.",
+                      epilog=example("learn2drive features sfm-check sets.npz ../shared/data/endoscopy/SEQUENCE"))
+    c.add_argument("patch_sets", help="a patch-set file from `features extract` on that sequence")
     c.add_argument("sequence", help="the sequence folder with motion.yaml, structure.ply, ...")
-    c.add_argument("--tolerance", type=float, default=3.0, help="pixels")
+    c.add_argument("--tolerance", type=float, default=3.0, help="reprojection tolerance, pixels")
     c.set_defaults(func=_sfm)
 
-    v = fs.add_parser("sift-check", help="correlation of our SIFT with OpenCV's on the same keypoints")
-    v.add_argument("image")
+    v = fs.add_parser("sift-check", help="correlation of our SIFT with OpenCV's on the same keypoints",
+                      description="Describes the keypoints OpenCV finds in an image with this project's SIFT and "
+                                  "with OpenCV's, and prints their correlation as JSON.",
+                      epilog=example("learn2drive features sift-check IMAGE.png"))
+    v.add_argument("image", help="an image file (read as grey)")
     v.set_defaults(func=_sift_check)
 
-    x = fs.add_parser("experiment", help="the whole chapter-4 experiment on the shared data; JSON + figures")
-    x.add_argument("--data", help="data root (default: $LEARN2DRIVE_DATA or ../shared/data)")
-    x.add_argument("--out", default="out/features")
-    x.add_argument("--trials", type=int, default=10)
-    x.add_argument("--features", default="hog,sift")
-    x.add_argument("--jobs", type=int, default=2)
-    x.add_argument("--seed", type=int, default=0)
+    x = fs.add_parser("experiment", help="the whole chapter-4 experiment on the shared data; JSON + figures",
+                      description="The chapter-4 experiment on the shared data: patch sets, parameter searches "
+                                  "per domain, task A (car / non-car) and task B (correspondence) with the "
+                                  "own-domain and other-domain parameters; writes results.json and the "
+                                  "figures into --out and prints the verdict.",
+                      epilog=example("learn2drive features experiment --data ../shared/data --trials 2 "
+                                     "--out out/features"))
+    x.add_argument("--data", help="data root, the layout of ../shared/data (default: $LEARN2DRIVE_DATA, "
+                                  "else ../shared/data)")
+    x.add_argument("--out", default="out/features", help="output folder for results.json and the figures")
+    x.add_argument("--trials", type=int, default=10, help="train/test draws per comparison")
+    x.add_argument("--features", default="hog,sift", help="comma-separated descriptors: hog and/or sift")
+    x.add_argument("--jobs", type=int, default=2, help="processes in parallel")
+    x.add_argument("--seed", type=int, default=0, help="seed of every draw")
     x.add_argument("--cars-test", default="test",
-                   help="where task A's test crops come from: test (GTI, default), train (disjoint KITTI/Extras "
+                   help="where task A's test crops come from: test (GTI), train (disjoint KITTI/Extras "
                         "crops, same source as training), or both, comma-separated")
     x.add_argument("--no-correspondence", action="store_true", help="skip task B")
     x.add_argument("--scale-invariant", action="store_true",
                    help="divide eq. 4.2 by the mean between-set distance (beyond the thesis)")
-    x.add_argument("--reuse-searches", help="a previous results.json whose optimised parameters to reuse")
+    x.add_argument("--reuse-searches", help="a previous results.json whose optimised parameters to reuse "
+                                            "(default: search again)")
     x.set_defaults(func=_experiment)
 
-    r = fs.add_parser("verdict", help="re-read an experiment's results.json: cross-domain verdict and figures")
-    r.add_argument("results")
-    r.add_argument("--figures", help="also write the figures into this folder")
+    r = fs.add_parser("verdict", help="re-read an experiment's results.json: cross-domain verdict and figures",
+                      description="Re-reads the results.json of `features experiment`, prints the cross-domain "
+                                  "verdict and, with --figures, draws the figures again.",
+                      epilog=example("learn2drive features verdict out/features/results.json --figures out/f"))
+    r.add_argument("results", help="a results.json written by `features experiment`")
+    r.add_argument("--figures", help="also write the figures into this folder (default: no figures)")
     r.set_defaults(func=_verdict)
 
 
 def _extract(args) -> int:
-    checks.options(args, positional=_POSITIONAL, source=checks.input_path, out=checks.out_file,
+    checks.options(args, positional=_POSITIONAL, source=checks.input_path, output=checks.out_file,
                    mask=checks.input_file, patch_size=checks.at_least(4), max_corners=checks.at_least(1))
     from learn2drive.features.patchsets import TrackerParams, patch_sets_from
     params = TrackerParams(patch_size=args.patch_size, max_corners=args.max_corners)
     with tqdm(desc="frames", unit="frame") as bar:
         sets = patch_sets_from(args.source, params, mask_path=args.mask, pattern=args.pattern, progress=bar.update)
-    with outputs.atomic_path(args.out) as tmp:
+    with outputs.atomic_path(args.output) as tmp:
         sets.save(tmp)
-    print(f"{sets.n_sets} sets, {len(sets.set_ids)} patches -> {args.out}")
+    print(f"{sets.n_sets} sets, {len(sets.set_ids)} patches -> {args.output}")
     print(json.dumps(sets.stats))
     return 0
 
 
 def _search(args) -> int:
-    checks.options(args, positional=_POSITIONAL, patch_sets=checks.input_file, out=checks.out_file,
+    checks.options(args, positional=_POSITIONAL, patch_sets=checks.input_file, output=checks.out_file,
                    passes=checks.at_least(1), random=checks.at_least(1), sets=checks.at_least(2),
                    per_set=checks.at_least(2), gamma=checks.nonnegative, jobs=checks.at_least(1),
                    seed=checks.nonnegative)
@@ -111,8 +149,8 @@ def _search(args) -> int:
     print(f"{args.feature}: objective {r.start_score:.5f} (defaults) -> {r.best_score:.5f}; "
           f"{len(r.history)} settings scored, {r.invalid} inconsistent skipped")
     print(json.dumps(r.best))
-    if args.out:
-        outputs.write_json(args.out, to_jsonable(r.to_dict()), indent=1)
+    if args.output:
+        write_result(args.output, to_jsonable(r.to_dict()), args, indent=1)
     return 0
 
 
@@ -121,9 +159,8 @@ def _sfm(args) -> int:
                    tolerance=checks.positive)
     from learn2drive.features.patchsets import PatchSets
     from learn2drive.features.sfm import check_patch_sets, load_reconstruction
-    from learn2drive.jsonable import to_jsonable
     a = check_patch_sets(PatchSets.load(args.patch_sets), load_reconstruction(args.sequence), tolerance=args.tolerance)
-    print(json.dumps(to_jsonable(a.summary()), indent=1))  # a fraction over no set: null, not NaN
+    print(json.dumps(result_json(a.summary(), args), indent=1))  # a fraction over no set: null, not NaN
     return 0
 
 
@@ -136,7 +173,7 @@ def _sift_check(args) -> int:
     img = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise DataFormatError(args.image, "cannot decode image")
-    print(json.dumps(opencv_agreement(img, source=args.image), indent=1))
+    print(json.dumps(result_json(opencv_agreement(img, source=args.image), args), indent=1))
     return 0
 
 
@@ -157,7 +194,7 @@ def _experiment(args) -> int:
                                       reuse_searches=args.reuse_searches, scale_invariant=args.scale_invariant)
     result = experiment.run(cfg, progress=lambda line: print(line, flush=True))
     out = Path(args.out)
-    outputs.write_json(out / "results.json", to_jsonable(result), indent=1)
+    write_result(out / "results.json", to_jsonable(result), args, indent=1)
     for p in figures.save_all(result, out):
         print(f"figure: {p}")
     print("\n".join(result["verdict"]))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from learn2drive.cli.formatting import example
 from learn2drive.report.readme import load_report, update_readme
 from learn2drive.report.runner import REPORT_HTML, REPORT_JSON, failed_in_run, reproduce
 
@@ -20,20 +21,25 @@ def register(sub) -> None:
                                    "already finished in --out with the same parameters, and writes "
                                    "report.html (self-contained) and report.json in --out. A run with "
                                    "--only merges into the report in --out: the other experiments keep "
-                                   "their earlier results. " + EXIT_STATUS)
+                                   "their earlier results. " + EXIT_STATUS,
+                       epilog=example("learn2drive reproduce --quick --out out/reproduce",
+                                      "learn2drive reproduce --data ../shared/data --out out/reproduce",
+                                      "learn2drive reproduce --list --data ../shared/data"))
     p.add_argument("--data", type=Path, help="data root: the layout of ../shared/data, or one log (KITTI raw "
-                                             "drive, ROS 1/2 bag, MCAP); without it, the simulator alone")
-    p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder (default out/reproduce)")
-    p.add_argument("--seed", type=int, default=1, help="seed of every stochastic step (default 1)")
+                                             "drive, ROS 1/2 bag, MCAP) (default: the simulator alone; "
+                                             "unlike the other commands it does not read $LEARN2DRIVE_DATA)")
+    p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder: report.html, report.json and one folder per experiment")
+    p.add_argument("--seed", type=int, default=1, help="seed of every stochastic step")
     p.add_argument("--quick", action="store_true", help="small settings: minutes instead of the full run")
     p.add_argument("--only", nargs="+", metavar="PATTERN",
                    help="run only experiments matching these globs; the report in --out still covers every "
-                        "experiment, the others with the results --out holds from earlier runs")
+                        "experiment, the others with the results --out holds from earlier runs (default: "
+                        "every experiment)")
     p.add_argument("--list", action="store_true", help="list the experiments and what each needs, then stop")
     p.add_argument("--update-readme", type=Path, metavar="README",
                    help="after the run, regenerate the results table in this README from the report; "
                         "refused (README unchanged, exit 2) when the table has rows for experiments the report "
-                        "has no result for, instead of dropping them")
+                        "has no result for, instead of dropping them (default: no README is touched)")
     p.add_argument("--readme-only", action="store_true",
                    help="with --update-readme: do not run, take the table from an existing --out/report.json")
     p.add_argument("--report-only", action="store_true",
@@ -45,9 +51,11 @@ def register(sub) -> None:
                        description="Simulates a short drive and runs speed selection, terrain learning, "
                                    "proactive control and the vision parts that need no outside data on it, "
                                    "with quick settings; writes report.html and prints where it is. "
-                                   + EXIT_STATUS)
-    d.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
-    d.add_argument("--seed", type=int, default=1, help="seed of every stochastic step (default 1)")
+                                   + EXIT_STATUS,
+                       epilog=example("learn2drive demo --out out/demo"))
+    d.add_argument("--out", type=Path, default=Path("out/demo"),
+                   help="output folder: report.html, report.json and one folder per experiment")
+    d.add_argument("--seed", type=int, default=1, help="seed of every stochastic step")
     d.set_defaults(func=run_demo)
 
 

@@ -15,7 +15,7 @@ from learn2drive.cli.formatting import example
 from learn2drive.cli.info import format_table
 from learn2drive.errors import ParameterError
 from learn2drive.jsonable import to_jsonable
-from learn2drive.savefile import write_result
+from learn2drive.outputs import write_result
 from learn2drive.shock import PRESETS as FILTER_PRESETS
 from learn2drive.sim.cli import ROUTE_CHOICES
 from learn2drive.speed import experiments as ex

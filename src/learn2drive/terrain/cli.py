@@ -1,10 +1,5 @@
-"""``learn2drive terrain ...``: label drives, fit and score the roughness classifier, run ch. 3.
-
-    learn2drive terrain label --sim rough --miles 10 --seed 11 --out out/terrain     (or --log PATH)
-    learn2drive terrain fit out/terrain/rough-10mi-seed11.npz --out out/terrain/model.json
-    learn2drive terrain score out/terrain/model.json out/terrain/mountain-10mi-seed12.npz
-    learn2drive terrain experiment --out out/terrain        (figs 3.3, 3.5, 3.6, online; tables)
-"""
+"""``learn2drive terrain ...``: label drives, fit and score the roughness classifier, run ch. 3 (the
+examples are in each command's ``--help``)."""
 
 from __future__ import annotations
 
@@ -18,8 +13,11 @@ from pathlib import Path
 
 from learn2drive import outputs
 from learn2drive.cli import checks
+from learn2drive.cli.formatting import example
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
+from learn2drive.outputs import result_json, write_result
+from learn2drive.sim.cli import ROUTE_CHOICES
 from learn2drive.io import G, MPH, open_drive
 from learn2drive.terrain import experiments as ex
 from learn2drive.terrain.baseline import ZDifferenceClassifier
@@ -87,68 +85,116 @@ def _label_config(args) -> LabelConfig:
     return LabelConfig(radius=args.radius, event_length=args.event_length)
 
 
+#: What each route preset of the simulator is, for --sim.
+_SIM_HELP = ("simulate this route preset: " + ", ".join(ROUTE_CHOICES) + " (desert is the thesis experiment's "
+             "road; flat has no rough stretch, so no positive event)")
+_THRESHOLD_HELP = "positive events: ruggedness >= this, G/mph (the thesis's threshold)"
+_MAX_POINTS_HELP = "points per patch at most (a seeded draw); 0 keeps every point, as the thesis experiment"
+
+
 def register(sub) -> None:
-    p = sub.add_parser("terrain", help="self-supervised terrain roughness from laser and IMU (thesis ch. 3)")
+    thesis = ex.THESIS_EXPERIMENT
+    p = sub.add_parser("terrain", help="self-supervised terrain roughness from laser and IMU (thesis ch. 3)",
+                       description="Self-supervised terrain roughness (thesis ch. 3): the IMU's shock labels "
+                                   "the laser patches the wheels drive over; a classifier learns them. The "
+                                   "defaults of label, fit and score are those of `terrain experiment` (the "
+                                   "thesis setting: 5 lasers at 1 degree, 10 cm patches), so label then fit "
+                                   "then score repeats one of its models.",
+                       epilog=example("learn2drive terrain label --sim desert --miles 1 --seed 11 --out out/terrain",
+                                      "learn2drive terrain fit out/terrain/desert-1mi-seed11.npz "
+                                      "-o out/terrain/model.json",
+                                      "learn2drive terrain score out/terrain/model.json "
+                                      "out/terrain/desert-1mi-seed11.npz",
+                                      "learn2drive terrain experiment --out out/terrain"))
     tsub = p.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
 
-    lab = tsub.add_parser("label", help="IMU shock labels laser patches: write a reloadable dataset")
+    lab = tsub.add_parser("label", help="IMU shock labels laser patches: write a reloadable dataset",
+                          description="Simulates (--sim) or reads (--log) a drive, labels each laser patch "
+                                      "under the rear wheels by the IMU shock felt there, and writes "
+                                      "<name>.npz (the dataset) and <name>-road.npz (its roughness map) into "
+                                      "--out.",
+                          epilog=example("learn2drive terrain label --sim desert --miles 1 --seed 11 "
+                                         "--out out/terrain"))
     src = lab.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", metavar="ROUTE", help="simulate this route preset (rough, mountain, easy, ...)")
-    src.add_argument("--log", metavar="PATH", help="a recorded drive with IMU, pose and laser points")
-    lab.add_argument("--miles", type=float, default=10.0)
-    lab.add_argument("--seed", type=int, default=1)
-    lab.add_argument("--lasers", type=int, default=ex.THESIS_EXPERIMENT["lasers"],
-                     help="roof lasers in the simulator (default: %(default)s, as the thesis experiment)")
-    lab.add_argument("--laser-resolution", type=float, default=ex.THESIS_EXPERIMENT["resolution_deg"],
-                     help="degrees between a simulated laser's beams (0.5: 181 beams over 90 degrees; 1: 91; "
-                          "default: %(default)s)")
-    lab.add_argument("--radius", type=float, default=0.30, help="patch radius around each rear wheel's track (m)")
+    src.add_argument("--sim", metavar="ROUTE", choices=ROUTE_CHOICES, help=_SIM_HELP)
+    src.add_argument("--log", metavar="PATH", help="a recorded drive with IMU, pose and laser points "
+                                                    "(instead of --sim)")
+    lab.add_argument("--miles", type=float, default=10.0, help="with --sim: miles to simulate")
+    lab.add_argument("--seed", type=int, default=1, help="with --sim: simulator seed")
+    lab.add_argument("--lasers", type=int, default=thesis["lasers"],
+                     help="with --sim: roof lasers, as the thesis experiment")
+    lab.add_argument("--laser-resolution", type=float, default=thesis["resolution_deg"],
+                     help="with --sim: degrees between a laser's beams (0.5: 181 beams over 90 degrees; 1: 91)")
+    lab.add_argument("--radius", type=float, default=thesis["radius"],
+                     help="patch radius around each rear wheel's track, m, as the thesis experiment")
     lab.add_argument("--event-length", type=float, default=1.5, help="m of travel per event")
-    lab.add_argument("--out", required=True, help="output folder")
+    lab.add_argument("--out", required=True, help="output folder for <name>.npz and <name>-road.npz")
     lab.set_defaults(func=run_label)
 
-    fit = tsub.add_parser("fit", help="learn the classifier (or a baseline) from a labelled dataset")
-    fit.add_argument("dataset")
-    fit.add_argument("--model", choices=("self-supervised", "zdiff-all", "zdiff-closest"), default="self-supervised")
-    fit.add_argument("--threshold", type=float, default=0.02, help="positives: ruggedness >= this (G/mph)")
-    fit.add_argument("--sweeps", type=int, default=6)
-    fit.add_argument("--seed", type=int, default=0)
-    fit.add_argument("--max-points", type=int, default=48, help="points per patch at most (seeded draw); 0: all")
-    fit.add_argument("--out", required=True, help="model JSON to write")
+    fit = tsub.add_parser("fit", help="learn the classifier (or a baseline) from a labelled dataset",
+                          description="Learns the self-supervised classifier (or a z-difference baseline) "
+                                      "from a dataset of `terrain label` and writes it as a model JSON file.",
+                          epilog=example("learn2drive terrain fit out/terrain/desert-1mi-seed11.npz "
+                                         "-o out/terrain/model.json"))
+    fit.add_argument("dataset", help="a labelled dataset .npz from `terrain label`")
+    fit.add_argument("--model", choices=("self-supervised", "zdiff-all", "zdiff-closest"), default="self-supervised",
+                     help="the thesis's classifier, or the baseline on the height difference of all lasers or of "
+                          "the closest one")
+    fit.add_argument("--threshold", type=float, default=0.02, help=_THRESHOLD_HELP)
+    fit.add_argument("--sweeps", type=int, default=thesis["sweeps"],
+                     help="coordinate-descent sweeps, as the thesis experiment (which also keeps the best of "
+                          f"{thesis['restarts']} visiting orders: `terrain experiment --restarts`)")
+    fit.add_argument("--seed", type=int, default=thesis["fit_seed"], help="seed of the visiting order and the "
+                                                                        "point draw")
+    fit.add_argument("--max-points", type=int, default=thesis["max_points"] or 0, help=_MAX_POINTS_HELP)
+    fit.add_argument("-o", "--output", "--out", dest="output", metavar="FILE", required=True,
+                     help="model JSON file to write (--out: the older spelling)")
     fit.set_defaults(func=run_fit)
 
-    sc = tsub.add_parser("score", help="score a labelled dataset with a fitted model: AUROC, TP - 5 FP")
-    sc.add_argument("model")
-    sc.add_argument("dataset")
-    sc.add_argument("--threshold", type=float, default=0.02)
-    sc.add_argument("--max-points", type=int, default=48, help="0: every point")
-    sc.add_argument("--json", action="store_true")
+    sc = tsub.add_parser("score", help="score a labelled dataset with a fitted model: AUROC, TP - 5 FP",
+                         description="Scores a labelled dataset with a model from `terrain fit`: events, "
+                                     "positives, AUROC, TP and FP rates at the model's cut, TP - 5 FP.",
+                         epilog=example("learn2drive terrain score out/terrain/model.json "
+                                        "out/terrain/desert-1mi-seed24.npz --json"))
+    sc.add_argument("model", help="a model JSON file from `terrain fit`")
+    sc.add_argument("dataset", help="a labelled dataset .npz from `terrain label`")
+    sc.add_argument("--threshold", type=float, default=0.02, help=_THRESHOLD_HELP)
+    sc.add_argument("--max-points", type=int, default=thesis["max_points"] or 0,
+                    help=_MAX_POINTS_HELP + " (seed 0)")
+    sc.add_argument("--json", action="store_true",
+                    help="print the row as JSON, with the learn2drive version and the command line")
     sc.set_defaults(func=run_score)
 
-    exp = tsub.add_parser("experiment", help="thesis 3.8: figs 3.3, 3.5, 3.6 and online learning, with tables")
-    default = {k: ":".join(f"{v:g}" if isinstance(v, float) else str(v) for v in ex.THESIS_EXPERIMENT[k])
+    exp = tsub.add_parser("experiment", help="thesis 3.8: figs 3.3, 3.5, 3.6 and online learning, with tables",
+                          description="The thesis's section 3.8 on the simulator: labels a train and a test "
+                                      "stretch (reused from --out when made with the same settings), fits the "
+                                      "classifier and both baselines, and writes figs 3.3, 3.5, 3.6, the "
+                                      "online-learning figure, the models and results.json into --out.",
+                          epilog=example("learn2drive terrain experiment --out out/terrain",
+                                         "learn2drive terrain experiment --train desert:2:11 --test desert:2:24 "
+                                         "--no-online --out out/terrain-small"))
+    default = {k: ":".join(f"{v:g}" if isinstance(v, float) else str(v) for v in thesis[k])
                for k in ("train", "test")}
     exp.add_argument("--train", default=default["train"],
-                     help="ROUTE:MILES:SEED, or a dataset .npz from 'label' (default: %(default)s)")
+                     help="ROUTE:MILES:SEED to simulate and label, or a dataset .npz from 'label'")
     exp.add_argument("--test", default=default["test"],
-                     help="ROUTE:MILES:SEED, or a dataset .npz from 'label' (default: %(default)s)")
-    exp.add_argument("--lasers", type=int, default=ex.THESIS_EXPERIMENT["lasers"],
-                     help="roof lasers in the simulator (default: %(default)s, as Stanley)")
-    exp.add_argument("--laser-resolution", type=float, default=ex.THESIS_EXPERIMENT["resolution_deg"],
-                     help="degrees between a simulated laser's beams (0.5: 181 beams over 90 degrees; 1: 91; "
-                          "default: %(default)s)")
-    exp.add_argument("--threshold", type=float, default=0.02)
-    exp.add_argument("--sweeps", type=int, default=ex.THESIS_EXPERIMENT["sweeps"])
-    exp.add_argument("--restarts", type=int, default=ex.THESIS_EXPERIMENT["restarts"],
+                     help="ROUTE:MILES:SEED to simulate and label, or a dataset .npz from 'label'")
+    exp.add_argument("--lasers", type=int, default=thesis["lasers"], help="roof lasers in the simulator, as Stanley")
+    exp.add_argument("--laser-resolution", type=float, default=thesis["resolution_deg"],
+                     help="degrees between a simulated laser's beams (0.5: 181 beams over 90 degrees; 1: 91)")
+    exp.add_argument("--threshold", type=float, default=0.02, help=_THRESHOLD_HELP)
+    exp.add_argument("--sweeps", type=int, default=thesis["sweeps"], help="coordinate-descent sweeps per fit")
+    exp.add_argument("--restarts", type=int, default=thesis["restarts"],
                      help="fit each model from this many visiting orders (seeds --seed ...), keep its best on train")
-    exp.add_argument("--seed", type=int, default=ex.THESIS_EXPERIMENT["fit_seed"])
-    exp.add_argument("--max-points", type=int, default=ex.THESIS_EXPERIMENT["max_points"] or 0,
-                     help="points per patch at most (seeded draw); 0 keeps every point")
-    exp.add_argument("--radius", type=float, default=ex.THESIS_EXPERIMENT["radius"],
-                     help="patch radius around each rear wheel's track (m; default: %(default)s)")
-    exp.add_argument("--event-length", type=float, default=1.5)
+    exp.add_argument("--seed", type=int, default=thesis["fit_seed"],
+                     help="seed of the fits, the point draw and the online run")
+    exp.add_argument("--max-points", type=int, default=thesis["max_points"] or 0, help=_MAX_POINTS_HELP)
+    exp.add_argument("--radius", type=float, default=thesis["radius"],
+                     help="patch radius around each rear wheel's track, m")
+    exp.add_argument("--event-length", type=float, default=1.5, help="m of travel per event")
     exp.add_argument("--no-online", action="store_true", help="skip the online-learning run")
-    exp.add_argument("--out", required=True)
+    exp.add_argument("--out", required=True,
+                     help="output folder: figures, models, results.json and the labelled stretches")
     exp.set_defaults(func=run_experiment)
 
 
@@ -185,7 +231,7 @@ def _learnable(data: TerrainDataset, threshold: float, source) -> None:
 
 
 def run_fit(args) -> int:
-    _check(args, dataset=checks.input_file, out=checks.out_file)
+    _check(args, dataset=checks.input_file, output=checks.out_file)
     threshold = _threshold(args)
     data = _load(args.dataset, args.max_points, args.seed)
     _learnable(data, threshold, args.dataset)
@@ -195,9 +241,9 @@ def run_fit(args) -> int:
              ZDifferenceClassifier(**common, lasers="all" if args.model == "zdiff-all" else "closest"))
     model.fit(data)
     model.set_params(progress=None)
-    with outputs.atomic_path(args.out) as tmp:
+    with outputs.atomic_path(args.output) as tmp:
         save_model(model, tmp)
-    _say(f"wrote {args.out}: TP - {model.lam:g} FP = {model.objective_:.4f} on {len(data)} training events "
+    _say(f"wrote {args.output}: TP - {model.lam:g} FP = {model.objective_:.4f} on {len(data)} training events "
          f"({model.n_train_positives_} positive)")
     return 0
 
@@ -221,7 +267,7 @@ def run_score(args) -> int:
     if None in row.values():
         _say(f"{args.dataset}: {row['positives']} of {len(data)} events are positive at {args.threshold:g} "
              "G/mph: rates over no event are n/a")
-    print(json.dumps(to_jsonable(row), indent=2) if args.json else _table([row]))
+    print(json.dumps(result_json(row, args), indent=2) if args.json else _table([row]))
     return 0
 
 
@@ -335,6 +381,6 @@ def run_experiment(args) -> int:
         print("\nOnline learning: held-out score against miles driven")
         print(_table([{"miles": float(m), "auroc": float(a), "tp_minus_5fp": float(t), "positives_seen": int(p)}
                       for m, a, t, p in zip(online.miles, online.auroc, online.tp_minus_5fp, online.positives_seen)]))
-    outputs.write_json(out / "results.json", to_jsonable(results))
+    write_result(out / "results.json", to_jsonable(results), args)
     _say(f"wrote {out}/results.json and figures")
     return 0
