@@ -37,7 +37,8 @@ def test_train_then_predict(tmp_path, monkeypatch, capsys):
     non = sorted((crops / "non-vehicles" / "synthetic").glob("*.png"))[0]
     capsys.readouterr()
     assert main(["camera", "predict", str(model), str(car), str(non), str(flat)]) == 0
-    lines = dict(line.split("\t") for line in capsys.readouterr().out.strip().splitlines())
+    rows = [line.split("\t") for line in capsys.readouterr().out.strip().splitlines()]
+    lines = {row[0]: row[-1] for row in rows}  # IMAGE, SCORE, LABEL
     assert lines[str(car)] == "car" and lines[str(non)] == "non-car"
     # dense keypoints exist even on a flat window, but their descriptors are all zero: still classified
     assert str(flat) in lines

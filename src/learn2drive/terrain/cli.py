@@ -116,7 +116,7 @@ def register(sub) -> None:
                           epilog=example("learn2drive terrain label --sim desert --miles 1 --seed 11 "
                                          "--out out/terrain"))
     src = lab.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", metavar="ROUTE", choices=ROUTE_CHOICES, help=_SIM_HELP)
+    src.add_argument("--sim", metavar="ROUTE", help=_SIM_HELP)  # an unknown one: refused naming the routes
     src.add_argument("--log", metavar="PATH", help="a recorded drive with IMU, pose and laser points "
                                                     "(instead of --sim)")
     lab.add_argument("--miles", type=float, default=10.0, help="with --sim: miles to simulate")
