@@ -158,12 +158,14 @@ def test_terrain_label_fit_and_score_default_to_the_thesis_experiment():
             (T["lasers"], T["resolution_deg"], T["radius"], experiment.event_length)
     fit = _parse("terrain", "fit", "d.npz", "-o", "m.json")
     assert (fit.sweeps, fit.seed, fit.max_points) == (T["sweeps"], T["fit_seed"], T["max_points"] or 0)
-    assert (experiment.sweeps, experiment.seed, experiment.max_points) == (fit.sweeps, fit.seed, fit.max_points)
+    assert (experiment.sweeps, experiment.seed, experiment.max_points) == \
+        (fit.sweeps, fit.seed, fit.max_points)
     assert _parse("terrain", "score", "m.json", "d.npz").max_points == fit.max_points
 
 
 @pytest.mark.parametrize("argv, dest", [
-    (["sim"], "output"), (["terrain", "fit", "d.npz"], "output"), (["features", "extract", "v.mp4"], "output"),
+    (["sim"], "output"), (["terrain", "fit", "d.npz"], "output"),
+    (["features", "extract", "v.mp4"], "output"),
     (["features", "search", "s.npz", "--feature", "hog"], "output"), (["camera", "train"], "output")])
 def test_file_outputs_are_o_output_and_the_old_out_still_works(argv, dest):
     """A file is written by -o/--output; the older --out spelling gives the same."""

@@ -26,8 +26,8 @@ def _assert_header(doc: dict, command: str, seed) -> None:
 
 
 def test_result_json_puts_the_header_first_and_refuses_a_payload_that_overrides_it(tmp_path):
-    args = argparse.Namespace(argv=["speed", "map", "--out", "a b"], seed=3, out=Path("a b"), routes=[Path("x")],
-                              func=print, speed_command="map")
+    args = argparse.Namespace(argv=["speed", "map", "--out", "a b"], seed=3, out=Path("a b"),
+                              routes=[Path("x")], func=print, speed_command="map")
     doc = result_json({"rows": [np.float64(1.5)]}, args)
     assert list(doc)[:6] == ["format", "format_version", "learn2drive", "command", "seed", "options"]
     assert doc["command"] == "learn2drive speed map --out 'a b'"  # quoted so that it can be run again
@@ -65,7 +65,8 @@ def test_terrain_score_json(tmp_path, capsys):
                                        ).save(tmp_path / "d.npz")
     save_model(RoughnessClassifier(n_sweeps=0, positive_threshold=0.5).fit(TerrainDataset.load(data)),
                tmp_path / "m.json")
-    assert main(["terrain", "score", str(tmp_path / "m.json"), str(data), "--threshold", "0.0228", "--json"]) == 0
+    argv = ["terrain", "score", str(tmp_path / "m.json"), str(data), "--threshold", "0.0228", "--json"]
+    assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
     _assert_header(doc, "terrain score", None)
     assert doc["events"] == 20 and doc["positives"] == 10 and doc["options"]["threshold"] == 0.0228

@@ -42,7 +42,8 @@ def _config(args):
     return dataclasses.replace(cfg, **changes)
 
 
-_DATA_HELP = "shared data root, the layout of ../shared/data (default: $LEARN2DRIVE_DATA, else ../shared/data)"
+_DATA_HELP = ("shared data root, the layout of ../shared/data (default: $LEARN2DRIVE_DATA, else "
+              "../shared/data)")
 
 
 def _student_options(c) -> None:
@@ -57,7 +58,8 @@ def _student_options(c) -> None:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("camera", help="cost-effective sensing (thesis ch. 5): a laser teaches a camera car classifier",
+    p = sub.add_parser("camera",
+                       help="cost-effective sensing (thesis ch. 5): a laser teaches a camera car classifier",
                        description="Cost-effective sensing (thesis ch. 5): a laser teacher finds cars in "
                                    "KITTI or nuScenes scans and labels camera windows; a camera-only student "
                                    "learns from them. The data commands read $LEARN2DRIVE_DATA unless given "
@@ -66,24 +68,29 @@ def register(sub) -> None:
                                       "learn2drive camera predict car.npz window1.png window2.png"))
     cmds = p.add_subparsers(dest="camera_command", required=True, metavar="STEP")
 
-    t = cmds.add_parser("teach", help="run the laser teacher on KITTI object frames or a nuScenes sweep; write windows",
-                        description="Runs the laser teacher on KITTI object frames or a nuScenes sweep and writes "
-                                    "the windows it labels (vehicles/laser/, non-vehicles/laser/) and "
+    t = cmds.add_parser("teach", help="run the laser teacher on KITTI object frames or a nuScenes sweep; "
+                                      "write windows",
+                        description="Runs the laser teacher on KITTI object frames or a nuScenes sweep and "
+                                    "writes the windows it labels (vehicles/laser/, non-vehicles/laser/) and "
                                     "teacher.json (per frame: clusters, car boxes, best IoU with the labels) "
                                     "into --out.",
-                        epilog=example("learn2drive camera teach ../shared/data/kitti/object/training --frames 0 1 "
-                                       "--out out/teacher"))
+                        epilog=example("learn2drive camera teach "
+                                       "../shared/data/lidar/kitti_object/data/object/training "
+                                       "--frames 0 1 --out out/teacher"))
     t.add_argument("path", help="a KITTI object folder (.../object/training) or a nuScenes sweep (.pcd.bin or its folder)")
     t.add_argument("--frames", nargs="*", type=int, help="KITTI frame numbers (default: all with velodyne scans)")
     t.add_argument("--out", required=True, help="output folder: vehicles/laser/, non-vehicles/laser/, teacher.json")
     t.add_argument("--max-negatives", type=int, default=200, help="sliding-window negatives per frame")
-    t.add_argument("--seed", type=int, default=0, help="seed of the teacher's clustering and the negative draw")
+    t.add_argument("--seed", type=int, default=0,
+                   help="seed of the teacher's clustering and the negative draw")
     t.set_defaults(func=run_teach)
 
     table = cmds.add_parser("table", help="Table 5.1: per-class and mean accuracy of each configuration",
-                            description="Table 5.1: trains each preset on the shared train crops and scores it "
-                                        "on the test crops; writes table_5_1.json and table_5_1.md into --out.",
-                            epilog=example("learn2drive camera table --rows best,linear_100 --out out/camera"))
+                            description="Table 5.1: trains each preset on the shared train crops and scores "
+                                        "it on the test crops; writes table_5_1.json and table_5_1.md into "
+                                        "--out.",
+                            epilog=example("learn2drive camera table "
+                                           "--rows best,linear_100 --out out/camera"))
     table.add_argument("--data", help=_DATA_HELP)
     table.add_argument("--out", required=True, help="output folder for table_5_1.json and table_5_1.md")
     table.add_argument("--rows", default="best,cubic_5000,cubic_1000,forest_1000,knn_1000,linear_100",
@@ -92,8 +99,8 @@ def register(sub) -> None:
 
     figures = cmds.add_parser("figures", help="figs. 5.4, 5.7, 5.8, 5.9 (PNG + JSON)",
                               description="Figs. 5.4 (codebook patches), 5.7 (learning curve), 5.8 (segment "
-                                          "size) and 5.9 (label noise) for one student; writes fig_*.png and, "
-                                          "but for 5.4, fig_*.json into --out.",
+                                          "size) and 5.9 (label noise) for one student; writes fig_*.png "
+                                          "and, but for 5.4, fig_*.json into --out.",
                               epilog=example("learn2drive camera figures --which 5.7 --out out/camera"))
     figures.add_argument("--data", help=_DATA_HELP)
     figures.add_argument("--out", required=True, help="output folder for fig_*.png and fig_*.json")
@@ -105,26 +112,28 @@ def register(sub) -> None:
                             description="Trains one student configuration on a crop folder (vehicles/, "
                                         "non-vehicles/) and saves the fitted pipeline as a model file "
                                         "for `camera predict` (or learn2drive.camera.modelfile.load_model).",
-                            epilog=example("learn2drive camera train --data ../shared/data --preset linear_100 "
-                                           "-o car.npz"))
+                            epilog=example("learn2drive camera train --data ../shared/data --preset "
+                                           "linear_100 -o car.npz"))
     train.add_argument("--data", help=_DATA_HELP + "; its train crops are used unless --train-dir")
     train.add_argument("-o", "--output", "--out", dest="output", metavar="FILE", required=True,
                        help="model file (.npz) to write (--out: the older spelling)")
     _student_options(train)
-    train.add_argument("--train-dir", help="crop folder with vehicles/ and non-vehicles/ (default: the shared train crops)")
+    train.add_argument("--train-dir",
+                       help="crop folder with vehicles/ and non-vehicles/ (default: the shared train crops)")
     train.set_defaults(func=run_train)
 
     pr = cmds.add_parser("predict", help="classify image windows with a saved pipeline",
-                         description="Classifies image windows with a model from `camera train`: one line per "
-                                     "image, IMAGE<tab>SCORE<tab>car|non-car. The score is the classifier's "
-                                     "decision function (> 0: car), or for a classifier without one (forest, "
-                                     "knn) the probability of car (> 0.5: car): the numbers of "
+                         description="Classifies image windows with a model from `camera train`: one line "
+                                     "per image, IMAGE<tab>SCORE<tab>car|non-car. The score is the "
+                                     "classifier's decision function (> 0: car), or for a classifier without "
+                                     "one (forest, knn) the probability of car (> 0.5: car): the numbers of "
                                      "load_model(MODEL).pipeline.decision_function / predict_proba.",
                          epilog=example("learn2drive camera predict car.npz window1.png window2.png --json"))
     pr.add_argument("model", help="a model file (.npz) written by `camera train`")
     pr.add_argument("images", nargs="+", help="image files (any size: each is one window)")
     pr.add_argument("--json", action="store_true",
-                    help="print the scores and labels as JSON, with the learn2drive version and the command line")
+                    help="print the scores and labels as JSON, with the learn2drive version and the command "
+                         "line")
     pr.set_defaults(func=run_predict)
 
 
@@ -251,7 +260,8 @@ def run_figures(args) -> int:
     if "5.7" in which:
         curves = [ex.learning_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.7"))]
         outputs.save_figure(figs.fig_5_7(curves), out / "fig_5_7.png", dpi=120)
-        write_result(out / "fig_5_7.json", {"curves": to_jsonable([c.as_dict() for c in curves])}, args, default=str)
+        write_result(out / "fig_5_7.json", {"curves": to_jsonable([c.as_dict() for c in curves])}, args,
+                     default=str)
         done.append("5.7")
     if "5.8" in which:
         curve = ex.segment_size_curve(train_dir, test_dir, cfg, progress=_progress("fig 5.8"))

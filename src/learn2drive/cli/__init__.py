@@ -20,7 +20,8 @@ PARTS: tuple[str, ...] = ("report", "speed", "parallel", "sim", "terrain", "feat
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="learn2drive", description="learn2drive: a vehicle teaches its own perception from its own sensors.")
+    parser = Parser(prog="learn2drive",
+                    description="learn2drive: a vehicle teaches its own perception from its own sensors.")
     parser.add_argument("--version", action="version", version=f"learn2drive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_info(sub)

@@ -20,15 +20,18 @@ from learn2drive.outputs import result_json
 
 def register(sub) -> None:
     p = sub.add_parser("info", help="print the streams of a log: type, samples, measured rate, gaps, units",
-                       description="Opens any supported log and prints a table of its streams: kind, samples, "
-                                   "measured rate, gaps, units and a sanity column (physical values or not).",
-                       epilog=example("learn2drive info ../shared/data/kitti/raw/2011_09_26/"
-                                      "2011_09_26_drive_0001_sync", "learn2drive info drive.mcap --json"))
+                       description="Opens any supported log and prints a table of its streams: kind, "
+                                   "samples, measured rate, gaps, units and a sanity column (physical values "
+                                   "or not).",
+                       epilog=example("learn2drive info "
+                                      "../shared/data/imu/kitti_oxts/2011_09_26_drive_0001_oxts",
+                                      "learn2drive info drive.mcap --json"))
     p.add_argument("path", help="a log file or folder (KITTI, comma2k19, nuScenes, phone CSV, ROS 1/2 bag, MCAP)")
-    p.add_argument("--format", help="read as this format, skipping detection (default: detected from the path)")
+    p.add_argument("--format",
+                   help="read as this format, skipping detection (default: detected from the path)")
     p.add_argument("--time-policy", choices=TIME_POLICIES, default="keep",
-                   help="what to do with timestamps that are not strictly increasing: raise, keep (and report), "
-                        "sort, drop or spread")
+                   help="what to do with timestamps that are not strictly increasing: raise, keep (and "
+                        "report), sort, drop or spread")
     p.add_argument("--json", action="store_true",
                    help="print the table as JSON, with the learn2drive version and the command line")
     p.add_argument("--check-payloads", action="store_true",

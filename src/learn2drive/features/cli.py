@@ -19,17 +19,21 @@ _POSITIONAL = ("source", "patch_sets", "sequence", "image", "results")
 
 def register(sub) -> None:
     p = sub.add_parser("features", help="feature optimisation from video (thesis ch. 4)",
-                       description="Feature optimisation from video (thesis ch. 4): patch sets tracked through "
-                                   "a video teach HOG and SIFT parameters (eq. 4.2), checked on two tasks.",
-                       epilog=example("learn2drive features extract VIDEO.mp4 -o sets.npz",
+                       description="Feature optimisation from video (thesis ch. 4): patch sets tracked "
+                                   "through a video teach HOG and SIFT parameters (eq. 4.2), checked on two "
+                                   "tasks.",
+                       epilog=example("learn2drive features extract "
+                                      "../shared/data/video/driving/solidWhiteRight.mp4 -o sets.npz",
                                       "learn2drive features search sets.npz --feature hog -o hog.json",
-                                      "learn2drive features experiment --data ../shared/data --out out/features"))
+                                      "learn2drive features experiment --data ../shared/data --out "
+                                      "out/features"))
     fs = p.add_subparsers(dest="features_command", required=True, metavar="STEP")
 
     e = fs.add_parser("extract", help="patch sets from a video file or image folder",
-                      description="Tracks corners through a video or an image folder and writes the patch sets "
-                                  "(each the views of one tracked point) as one .npz file.",
-                      epilog=example("learn2drive features extract VIDEO.mp4 --mask mask.png -o sets.npz"))
+                      description="Tracks corners through a video or an image folder and writes the patch "
+                                  "sets (each the views of one tracked point) as one .npz file.",
+                      epilog=example("learn2drive features extract "
+                                     "../shared/data/video/driving/solidWhiteRight.mp4 -o sets.npz"))
     e.add_argument("source", help="a video file, or a folder of frames (see --pattern)")
     e.add_argument("-o", "--output", "--out", dest="output", metavar="FILE", required=True,
                    help="patch-set file (.npz) to write (--out: the older spelling)")
@@ -41,9 +45,9 @@ def register(sub) -> None:
     e.set_defaults(func=_extract)
 
     s = fs.add_parser("search", help="optimise HOG or SIFT parameters on a patch-set file (eq. 4.2)",
-                      description="Optimises HOG or SIFT parameters for the objective of eq. 4.2 (views of one "
-                                  "patch set close, of different sets far) on a patch-set file; prints the "
-                                  "best setting, and with -o writes it with every setting scored.",
+                      description="Optimises HOG or SIFT parameters for the objective of eq. 4.2 (views of "
+                                  "one patch set close, of different sets far) on a patch-set file; prints "
+                                  "the best setting, and with -o writes it with every setting scored.",
                       epilog=example("learn2drive features search sets.npz --feature sift --passes 1 "
                                      "-o sift.json"))
     s.add_argument("patch_sets", help="a patch-set file from `features extract`")
@@ -67,24 +71,25 @@ def register(sub) -> None:
                       description="Checks the patch sets of an endoscopy sequence against its structure-from-"
                                   "motion reconstruction: how many views of a set project within --tolerance "
                                   "of one 3-D point. Prints JSON.",
-                      epilog=example("learn2drive features sfm-check sets.npz ../shared/data/endoscopy/SEQUENCE"))
+                      epilog=example("learn2drive features sfm-check sets.npz "
+                                     "../shared/data/video/endoscopy/seq1"))
     c.add_argument("patch_sets", help="a patch-set file from `features extract` on that sequence")
     c.add_argument("sequence", help="the sequence folder with motion.yaml, structure.ply, ...")
     c.add_argument("--tolerance", type=float, default=3.0, help="reprojection tolerance, pixels")
     c.set_defaults(func=_sfm)
 
     v = fs.add_parser("sift-check", help="correlation of our SIFT with OpenCV's on the same keypoints",
-                      description="Describes the keypoints OpenCV finds in an image with this project's SIFT and "
-                                  "with OpenCV's, and prints their correlation as JSON.",
+                      description="Describes the keypoints OpenCV finds in an image with this project's SIFT "
+                                  "and with OpenCV's, and prints their correlation as JSON.",
                       epilog=example("learn2drive features sift-check IMAGE.png"))
     v.add_argument("image", help="an image file (read as grey)")
     v.set_defaults(func=_sift_check)
 
     x = fs.add_parser("experiment", help="the whole chapter-4 experiment on the shared data; JSON + figures",
-                      description="The chapter-4 experiment on the shared data: patch sets, parameter searches "
-                                  "per domain, task A (car / non-car) and task B (correspondence) with the "
-                                  "own-domain and other-domain parameters; writes results.json and the "
-                                  "figures into --out and prints the verdict.",
+                      description="The chapter-4 experiment on the shared data: patch sets, parameter "
+                                  "searches per domain, task A (car / non-car) and task B (correspondence) "
+                                  "with the own-domain and other-domain parameters; writes results.json and "
+                                  "the figures into --out and prints the verdict.",
                       epilog=example("learn2drive features experiment --data ../shared/data --trials 2 "
                                      "--out out/features"))
     x.add_argument("--data", help="data root, the layout of ../shared/data (default: $LEARN2DRIVE_DATA, "
@@ -104,10 +109,12 @@ def register(sub) -> None:
                                             "(default: search again)")
     x.set_defaults(func=_experiment)
 
-    r = fs.add_parser("verdict", help="re-read an experiment's results.json: cross-domain verdict and figures",
-                      description="Re-reads the results.json of `features experiment`, prints the cross-domain "
-                                  "verdict and, with --figures, draws the figures again.",
-                      epilog=example("learn2drive features verdict out/features/results.json --figures out/f"))
+    r = fs.add_parser("verdict",
+                      help="re-read an experiment's results.json: cross-domain verdict and figures",
+                      description="Re-reads the results.json of `features experiment`, prints the "
+                                  "cross-domain verdict and, with --figures, draws the figures again.",
+                      epilog=example("learn2drive features verdict "
+                                     "out/features/results.json --figures out/f"))
     r.add_argument("results", help="a results.json written by `features experiment`")
     r.add_argument("--figures", help="also write the figures into this folder (default: no figures)")
     r.set_defaults(func=_verdict)

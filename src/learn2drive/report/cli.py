@@ -28,7 +28,8 @@ def register(sub) -> None:
     p.add_argument("--data", type=Path, help="data root: the layout of ../shared/data, or one log (KITTI raw "
                                              "drive, ROS 1/2 bag, MCAP) (default: the simulator alone; "
                                              "unlike the other commands it does not read $LEARN2DRIVE_DATA)")
-    p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder: report.html, report.json and one folder per experiment")
+    p.add_argument("--out", type=Path, default=Path("out/reproduce"),
+                   help="output folder: report.html, report.json and one folder per experiment")
     p.add_argument("--seed", type=int, default=1, help="seed of every stochastic step")
     p.add_argument("--quick", action="store_true", help="small settings: minutes instead of the full run")
     p.add_argument("--only", nargs="+", metavar="PATTERN",

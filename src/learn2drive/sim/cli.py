@@ -16,24 +16,25 @@ ROUTE_CHOICES = ("easy", "mountain", "rough", "desert", "flat")
 
 
 def register(sub) -> None:
-    p = sub.add_parser("sim", help="simulate a drive (IMU, pose, wheel speed, roof lasers) and write it as MCAP",
+    p = sub.add_parser("sim",
+                       help="simulate a drive (IMU, pose, wheel speed, roof lasers) and write it as MCAP",
                        description="Simulates a drive on a generated route (IMU, pose, wheel speed and roof "
                                    "lasers) and writes it as an MCAP file of standard ROS 2 messages, or a "
-                                   "rosbag2 folder when -o names one (no .mcap suffix). A mile with one laser "
-                                   "is about 70-90 MB, so start small.",
+                                   "rosbag2 folder when -o names one (no .mcap suffix). A mile with one "
+                                   "laser is about 70-90 MB, so start small.",
                        epilog=example("learn2drive sim --route mountain --miles 0.5 -o drive.mcap",
                                       "learn2drive info drive.mcap"))
     p.add_argument("--route", choices=ROUTE_CHOICES, default="mountain",
-                   help="route preset: easy (plains), mountain, rough, desert (the terrain experiment's road), "
-                        "flat (level and smooth, for sensor tests)")
+                   help="route preset: easy (plains), mountain, rough, desert (the terrain experiment's "
+                        "road), flat (level and smooth, for sensor tests)")
     p.add_argument("--miles", type=float, default=10.0, help="route length in miles")
     p.add_argument("--seed", type=int, default=1, help="random seed; the same seed gives the same bytes")
     p.add_argument("-o", "--output", "--out", dest="output", required=True, type=Path, metavar="PATH",
-                   help="output MCAP file (.mcap), or a rosbag2 folder for any other name (x.bag too: no ROS 1 "
-                        "bag is written) (--out: the older spelling)")
+                   help="output MCAP file (.mcap), or a rosbag2 folder for any other name (x.bag too: no ROS "
+                        "1 bag is written) (--out: the older spelling)")
     p.add_argument("--lasers", type=int, default=1,
-                   help="roof lasers at different tilts, 0 for none; one keeps the file small, `terrain label` "
-                        "and `terrain experiment` simulate 5 at 1 degree, the thesis setting")
+                   help="roof lasers at different tilts, 0 for none; one keeps the file small, `terrain "
+                        "label` and `terrain experiment` simulate 5 at 1 degree, the thesis setting")
     p.add_argument("--laser-resolution", type=float, default=0.5,
                    help="degrees between a laser's beams over its 90-degree view (0.5: 181 beams)")
     p.add_argument("--driver", choices=("human", "limit"), default="human",

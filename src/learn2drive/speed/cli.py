@@ -103,7 +103,8 @@ def run_map(args) -> int:
     m = _need_map(road)
     summary = road.shock.summary()
     _print(f"{road.name}: shock and ruggedness", [{k: v for k, v in summary.items() if not isinstance(v, list)}])
-    _write(args, "roughness_map", {"shock": summary, "map": {"position_m": m.position, "g_per_mph": m.g_per_mph}},
+    _write(args, "roughness_map",
+           {"shock": summary, "map": {"position_m": m.position, "g_per_mph": m.g_per_mph}},
            _figures().roughness_map(m, name=road.name))
     return 0
 
@@ -211,7 +212,8 @@ def run_real(args) -> int:
 
 
 # -- wiring --------------------------------------------------------------------------------------------
-_ROUTES_HELP = ("simulated route: " + ", ".join(ROUTES) + " (the routes of `learn2drive sim`; flat has no rough "
+_ROUTES_HELP = ("simulated route: " + ", ".join(ROUTES) + " (the routes of `learn2drive sim`; flat has no "
+                                                          "rough "
                 "stretch, a control on which the planner should never slow)")
 _OUT_HELP = "output folder: <name>.json (the table, with the command line and seed) and <name>.png"
 
@@ -233,13 +235,16 @@ def _common(p, *, drive: bool = False, planner: bool = False, miles: float = 10.
 
 
 def register(sub) -> None:
-    speed = sub.add_parser("speed", help="speed selection (thesis ch. 2): filters, planner, fit, figures 2.3-2.7",
+    speed = sub.add_parser("speed",
+                           help="speed selection (thesis ch. 2): filters, planner, fit, figures 2.3-2.7",
                            description="Speed selection from IMU shock (thesis ch. 2). Each experiment "
                                        "prints its table and writes <name>.json and <name>.png into --out.",
-                           epilog=example("learn2drive speed fit --drive sim:mountain --miles 2 --out out/speed"))
+                           epilog=example("learn2drive speed fit --drive sim:mountain --miles 2 --out "
+                                          "out/speed"))
     cmds = speed.add_subparsers(dest="speed_command", required=True, metavar="EXPERIMENT")
 
-    p = cmds.add_parser("filter-response", help="measured response of the shock filters (thesis 40 taps and better)",
+    p = cmds.add_parser("filter-response",
+                        help="measured response of the shock filters (thesis 40 taps and better)",
                         description="Measures the frequency response of every shock-filter preset at each "
                                     "sample rate; writes filter_response.json / .png.",
                         epilog=example("learn2drive speed filter-response --out out/speed"))
@@ -250,15 +255,18 @@ def register(sub) -> None:
     p = cmds.add_parser("map", help="shock, ruggedness and the position-tagged roughness map of a drive",
                         description="Shock and ruggedness of a drive and its roughness map (G/mph by "
                                     "position); writes roughness_map.json / .png.",
-                        epilog=example("learn2drive speed map --drive sim:mountain --miles 2 --out out/speed"))
+                        epilog=example("learn2drive speed map --drive "
+                                       "sim:mountain --miles 2 --out out/speed"))
     _common(p, drive=True)
     p.set_defaults(func=run_map)
 
-    p = cmds.add_parser("fit", help="learn (alpha, beta) from a human drive, train/test by position (fig. 2.3)",
+    p = cmds.add_parser("fit",
+                        help="learn (alpha, beta) from a human drive, train/test by position (fig. 2.3)",
                         description="Learns the planner's (alpha, beta) from the human's speeds on the first "
                                     "part of a drive and scores it on the rest (fig. 2.3); writes "
                                     "fig_2_3_fit.json / .png.",
-                        epilog=example("learn2drive speed fit --drive sim:mountain --miles 2 --out out/speed"))
+                        epilog=example("learn2drive speed fit --drive "
+                                       "sim:mountain --miles 2 --out out/speed"))
     _common(p, drive=True)
     p.add_argument("--train-fraction", type=float, default=0.5,
                    help="share of the route (by position, from its start) to learn on; the rest tests")
@@ -266,9 +274,11 @@ def register(sub) -> None:
                    help="while learning, scale the limits by the human's median fraction of them")
     p.set_defaults(func=run_fit)
 
-    p = cmds.add_parser("events", help="per-event shock, planner vs limits alone, easy and hard (figs. 2.4, 2.5)",
-                        description="Per-event shock of the planner against the speed limits alone on an easy "
-                                    "and a hard route (figs. 2.4, 2.5); writes fig_2_4_2_5_events.json / .png.",
+    p = cmds.add_parser("events",
+                        help="per-event shock, planner vs limits alone, easy and hard (figs. 2.4, 2.5)",
+                        description="Per-event shock of the planner against the speed limits alone on an "
+                                    "easy and a hard route (figs. 2.4, 2.5); writes fig_2_4_2_5_events.json "
+                                    "/ .png.",
                         epilog=example("learn2drive speed events --miles 2 --out out/speed"))
     _common(p, planner=True, miles=7.0, seed=2)
     p.add_argument("--easy", default="easy", choices=ROUTES, help="the easy " + _ROUTES_HELP)
@@ -283,15 +293,17 @@ def register(sub) -> None:
     p.add_argument("--route", default="mountain", choices=ROUTES, help=_ROUTES_HELP)
     p.set_defaults(func=run_slowdown)
 
-    p = cmds.add_parser("tradeoff", help="time vs shock, alpha fixed, beta swept (fig. 2.7), and the route table",
-                        description="Completion time against shock with alpha fixed and beta swept (fig. 2.7), "
-                                    "and the table of learned, race and frontier planners on each route; writes "
-                                    "fig_2_7_tradeoff.json / .png.",
+    p = cmds.add_parser("tradeoff",
+                        help="time vs shock, alpha fixed, beta swept (fig. 2.7), and the route table",
+                        description="Completion time against shock with alpha fixed and beta swept (fig. "
+                                    "2.7), and the table of learned, race and frontier planners on each "
+                                    "route; writes fig_2_7_tradeoff.json / .png.",
                         epilog=example("learn2drive speed tradeoff --miles 2 --betas 5 --out out/speed"))
     _common(p, seed=2)
     p.add_argument("--alpha", type=float, default=0.25, help="fixed alpha, G")
     p.add_argument("--betas", type=int, default=20, help="number of beta values, 0.1-10 mph/s")
-    p.add_argument("--routes", nargs="+", default=list(THESIS_ROUTES), choices=ROUTES, help=_ROUTES_HELP + "s")
+    p.add_argument("--routes", nargs="+", default=list(THESIS_ROUTES), choices=ROUTES,
+                   help=_ROUTES_HELP + "s")
     p.add_argument("--learn-on", default="mountain", choices=ROUTES,
                    help="route whose human teaches (alpha, beta), simulated for --miles")
     p.add_argument("--learn-seed", type=int, default=1, help="seed of the teaching drive")
@@ -301,25 +313,29 @@ def register(sub) -> None:
                         description="Drives each route with the planner in the simulator's loop and compares "
                                     "with replaying the planner over the human drive's map; writes "
                                     "closed_loop.json.",
-                        epilog=example("learn2drive speed closed-loop --routes mountain --miles 1 --out out/speed"))
+                        epilog=example("learn2drive speed closed-loop --routes mountain --miles 1 --out "
+                                       "out/speed"))
     _common(p, planner=True, miles=2.0, seed=3)
-    p.add_argument("--routes", nargs="+", default=list(THESIS_ROUTES), choices=ROUTES, help=_ROUTES_HELP + "s")
+    p.add_argument("--routes", nargs="+", default=list(THESIS_ROUTES), choices=ROUTES,
+                   help=_ROUTES_HELP + "s")
     p.add_argument("--learned", action="store_true", help="also the pair learned from a 10-mile human drive")
     p.add_argument("--learn-on", default="mountain", choices=ROUTES,
                    help="with --learned: the route whose 10-mile human drive teaches")
     p.add_argument("--learn-seed", type=int, default=1, help="with --learned: seed of the teaching drive")
     p.set_defaults(func=run_closed_loop, alpha=1.0, beta=4.0)
 
-    p = cmds.add_parser("real", help="filter and planner on comma2k19 and every KITTI oxts drive; fit to KITTI",
-                        description="The shock filter and the race planner on the comma2k19 segment and every "
-                                    "KITTI oxts drive under --data, and a fit to the KITTI human; writes "
-                                    "real_data.json / .png.",
+    p = cmds.add_parser("real",
+                        help="filter and planner on comma2k19 and every KITTI oxts drive; fit to KITTI",
+                        description="The shock filter and the race planner on the comma2k19 segment and "
+                                    "every KITTI oxts drive under --data, and a fit to the KITTI human; "
+                                    "writes real_data.json / .png.",
                         epilog=example("learn2drive speed real --data ../shared/data --out out/speed"))
     p.add_argument("--data", type=Path, required=True,
                    help="the shared data folder (the layout of ../shared/data, holding imu/); "
                         "this command does not read $LEARN2DRIVE_DATA")
     p.add_argument("--out", type=Path, required=True, help=_OUT_HELP)
-    p.add_argument("--preset", default="thesis", choices=sorted(FILTER_PRESETS), help="shock filter (see `map`)")
+    p.add_argument("--preset", default="thesis", choices=sorted(FILTER_PRESETS),
+                   help="shock filter (see `map`)")
     p.set_defaults(func=run_real)
 
 

@@ -86,7 +86,8 @@ def _label_config(args) -> LabelConfig:
 
 
 #: What each route preset of the simulator is, for --sim.
-_SIM_HELP = ("simulate this route preset: " + ", ".join(ROUTE_CHOICES) + " (desert is the thesis experiment's "
+_SIM_HELP = ("simulate this route preset: " + ", ".join(ROUTE_CHOICES) + " (desert is the thesis "
+                                                                         "experiment's "
              "road; flat has no rough stretch, so no positive event)")
 _THRESHOLD_HELP = "positive events: ruggedness >= this, G/mph (the thesis's threshold)"
 _MAX_POINTS_HELP = "points per patch at most (a seeded draw); 0 keeps every point, as the thesis experiment"
@@ -100,7 +101,8 @@ def register(sub) -> None:
                                    "defaults of label, fit and score are those of `terrain experiment` (the "
                                    "thesis setting: 5 lasers at 1 degree, 10 cm patches), so label then fit "
                                    "then score repeats one of its models.",
-                       epilog=example("learn2drive terrain label --sim desert --miles 1 --seed 11 --out out/terrain",
+                       epilog=example("learn2drive terrain label --sim desert --miles 1 --seed 11 --out "
+                                      "out/terrain",
                                       "learn2drive terrain fit out/terrain/desert-1mi-seed11.npz "
                                       "-o out/terrain/model.json",
                                       "learn2drive terrain score out/terrain/model.json "
@@ -124,7 +126,8 @@ def register(sub) -> None:
     lab.add_argument("--lasers", type=int, default=thesis["lasers"],
                      help="with --sim: roof lasers, as the thesis experiment")
     lab.add_argument("--laser-resolution", type=float, default=thesis["resolution_deg"],
-                     help="with --sim: degrees between a laser's beams (0.5: 181 beams over 90 degrees; 1: 91)")
+                     help="with --sim: degrees between a laser's beams (0.5: 181 beams over 90 degrees; 1: "
+                          "91)")
     lab.add_argument("--radius", type=float, default=thesis["radius"],
                      help="patch radius around each rear wheel's track, m, as the thesis experiment")
     lab.add_argument("--event-length", type=float, default=1.5, help="m of travel per event")
@@ -137,14 +140,16 @@ def register(sub) -> None:
                           epilog=example("learn2drive terrain fit out/terrain/desert-1mi-seed11.npz "
                                          "-o out/terrain/model.json"))
     fit.add_argument("dataset", help="a labelled dataset .npz from `terrain label`")
-    fit.add_argument("--model", choices=("self-supervised", "zdiff-all", "zdiff-closest"), default="self-supervised",
-                     help="the thesis's classifier, or the baseline on the height difference of all lasers or of "
-                          "the closest one")
+    fit.add_argument("--model",
+                     choices=("self-supervised", "zdiff-all", "zdiff-closest"), default="self-supervised",
+                     help="the thesis's classifier, or the baseline on the height difference of all lasers "
+                          "or of the closest one")
     fit.add_argument("--threshold", type=float, default=0.02, help=_THRESHOLD_HELP)
     fit.add_argument("--sweeps", type=int, default=thesis["sweeps"],
                      help="coordinate-descent sweeps, as the thesis experiment (which also keeps the best of "
                           f"{thesis['restarts']} visiting orders: `terrain experiment --restarts`)")
-    fit.add_argument("--seed", type=int, default=thesis["fit_seed"], help="seed of the visiting order and the "
+    fit.add_argument("--seed", type=int, default=thesis["fit_seed"],
+                     help="seed of the visiting order and the "
                                                                         "point draw")
     fit.add_argument("--max-points", type=int, default=thesis["max_points"] or 0, help=_MAX_POINTS_HELP)
     fit.add_argument("-o", "--output", "--out", dest="output", metavar="FILE", required=True,
@@ -165,21 +170,23 @@ def register(sub) -> None:
                     help="print the row as JSON, with the learn2drive version and the command line")
     sc.set_defaults(func=run_score)
 
-    exp = tsub.add_parser("experiment", help="thesis 3.8: figs 3.3, 3.5, 3.6 and online learning, with tables",
+    exp = tsub.add_parser("experiment",
+                          help="thesis 3.8: figs 3.3, 3.5, 3.6 and online learning, with tables",
                           description="The thesis's section 3.8 on the simulator: labels a train and a test "
-                                      "stretch (reused from --out when made with the same settings), fits the "
-                                      "classifier and both baselines, and writes figs 3.3, 3.5, 3.6, the "
+                                      "stretch (reused from --out when made with the same settings), fits "
+                                      "the classifier and both baselines, and writes figs 3.3, 3.5, 3.6, the "
                                       "online-learning figure, the models and results.json into --out.",
                           epilog=example("learn2drive terrain experiment --out out/terrain",
-                                         "learn2drive terrain experiment --train desert:2:11 --test desert:2:24 "
-                                         "--no-online --out out/terrain-small"))
+                                         "learn2drive terrain experiment --train desert:2:11 --test "
+                                         "desert:2:24 --no-online --out out/terrain-small"))
     default = {k: ":".join(f"{v:g}" if isinstance(v, float) else str(v) for v in thesis[k])
                for k in ("train", "test")}
     exp.add_argument("--train", default=default["train"],
                      help="ROUTE:MILES:SEED to simulate and label, or a dataset .npz from 'label'")
     exp.add_argument("--test", default=default["test"],
                      help="ROUTE:MILES:SEED to simulate and label, or a dataset .npz from 'label'")
-    exp.add_argument("--lasers", type=int, default=thesis["lasers"], help="roof lasers in the simulator, as Stanley")
+    exp.add_argument("--lasers", type=int, default=thesis["lasers"],
+                     help="roof lasers in the simulator, as Stanley")
     exp.add_argument("--laser-resolution", type=float, default=thesis["resolution_deg"],
                      help="degrees between a simulated laser's beams (0.5: 181 beams over 90 degrees; 1: 91)")
     exp.add_argument("--threshold", type=float, default=0.02, help=_THRESHOLD_HELP)
@@ -243,8 +250,8 @@ def run_fit(args) -> int:
     model.set_params(progress=None)
     with outputs.atomic_path(args.output) as tmp:
         save_model(model, tmp)
-    _say(f"wrote {args.output}: TP - {model.lam:g} FP = {model.objective_:.4f} on {len(data)} training events "
-         f"({model.n_train_positives_} positive)")
+    _say(f"wrote {args.output}: TP - {model.lam:g} FP = {model.objective_:.4f} on {len(data)} training "
+         f"events ({model.n_train_positives_} positive)")
     return 0
 
 
