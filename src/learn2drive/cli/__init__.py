@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from learn2drive import __version__
+from learn2drive.cli.formatting import Parser
 from learn2drive.cli.info import register as register_info
 from learn2drive.errors import Learn2DriveError
 
@@ -19,7 +20,8 @@ PARTS: tuple[str, ...] = ("report", "speed", "parallel", "sim", "terrain", "feat
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="learn2drive", description="learn2drive: a vehicle teaches its own perception from its own sensors.")
+    parser = Parser(prog="learn2drive",
+                    description="learn2drive: a vehicle teaches its own perception from its own sensors.")
     parser.add_argument("--version", action="version", version=f"learn2drive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_info(sub)
@@ -40,6 +42,7 @@ def _os_error_place(exc: OSError, args) -> str:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the command line results record
     try:
         return int(args.func(args) or 0)
     except Learn2DriveError as exc:
