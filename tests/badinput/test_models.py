@@ -25,11 +25,11 @@ from sklearn.pipeline import Pipeline
 from learn2drive import savefile
 from learn2drive.camera.coding import PyramidCoder
 from learn2drive.camera.experiments import StudentConfig
+from learn2drive.camera.jobs import FEATURES_NPZ
 from learn2drive.camera.modelfile import load_model as load_camera_model
 from learn2drive.camera.modelfile import save_model as save_camera_model
 from learn2drive.errors import DataFormatError
 from learn2drive.features.patchsets import PatchSets
-from learn2drive.parallel import jobs
 from learn2drive.terrain.classifier import RoughnessClassifier, load_model, save_model
 from learn2drive.terrain.dataset import TerrainDataset
 from tests.badinput.harness import assert_refused, garbage, run, truncations
@@ -66,12 +66,12 @@ class _OpensOnBuild:
 def no_cluster(monkeypatch):
     """No case here may get as far as starting a Dask cluster: a bad file is refused before (a worker
     would log the error with a traceback of its own)."""
-    from learn2drive.parallel import cli as parallel_cli
+    from learn2drive.cli import cluster as cluster_cli
 
     def refuse(args):
         raise AssertionError("a cluster was started for a file that should have been refused")
 
-    monkeypatch.setattr(parallel_cli, "client_from_args", refuse)
+    monkeypatch.setattr(cluster_cli, "client_from_args", refuse)
 
 
 # ---- good files of every kind, and ways to damage them -------------------------------------------
@@ -119,7 +119,7 @@ def good(tmp_path_factory):
                                            {"centres": rng.random((6, 128)).astype(np.float32)})
     files["descriptor_shard"] = root / "images-000000.npz"
     shard = pipe.named_steps["descriptors"].transform(_crops()[0][:4])
-    jobs.FEATURES_NPZ.write(shard, files["descriptor_shard"])
+    FEATURES_NPZ.write(shard, files["descriptor_shard"])
     return files
 
 
@@ -405,7 +405,7 @@ def test_good_files_load(good):
     learned = json.loads(good["terrain_model"].read_text())["learned"]
     assert load_model(good["terrain_model"]).learned_parameters() == learned
     assert PatchSets.load(good["patch_sets"]).n_sets == 10
-    from learn2drive.parallel.cli import load_centres
+    from learn2drive.cli.cluster import load_centres
     assert load_centres(good["codebook"]).shape == (6, 128)
     out = run(["terrain", "score", good["terrain_model"], good["dataset"], "--threshold", "0.0228"])
     assert out.code == 0 and out.escaped is None, out.describe()

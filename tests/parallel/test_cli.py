@@ -10,7 +10,7 @@ import pytest
 
 from learn2drive.cli import main
 from learn2drive.parallel import DistributedKMeans
-from learn2drive.parallel.cli import add_scheduler_option
+from learn2drive.cli.cluster import add_scheduler_option
 
 
 def test_scheduler_option_for_other_commands():
@@ -63,7 +63,7 @@ def test_cluster_kmeans_missing_file(tmp_path, capsys):
 
 
 def test_seed_ranges():
-    from learn2drive.parallel.cli import parse_seeds
+    from learn2drive.cli.cluster import parse_seeds
 
     assert parse_seeds("1-4,9") == [1, 2, 3, 4, 9]
     assert parse_seeds("7") == [7]
@@ -75,7 +75,7 @@ def test_seed_ranges():
 def test_descriptors_codebook_encode_from_the_command_line(tmp_path, dask_client, capsys):
     import cv2
 
-    from learn2drive.parallel import jobs
+    from learn2drive.camera.jobs import codebook_from_shards
 
     rng = np.random.default_rng(1)
     folder = tmp_path / "imgs"
@@ -91,7 +91,7 @@ def test_descriptors_codebook_encode_from_the_command_line(tmp_path, dask_client
                  "--out", str(tmp_path / "codes"), *where]) == 0
     assert "6 image vector(s) of 30 values in 2 shard(s)" in capsys.readouterr().out
     with np.load(tmp_path / "cb.npz") as z:
-        ref = jobs.fit_codebook(sorted(str(p) for p in (tmp_path / "d").glob("*.npz")), 6, seed=0, max_iter=3)
+        ref = codebook_from_shards(sorted(str(p) for p in (tmp_path / "d").glob("*.npz")), 6, seed=0, max_iter=3)
         assert z["centres"].tobytes() == ref.cluster_centers_.tobytes()
 
 

@@ -1,6 +1,7 @@
-"""The ``learn2drive`` command: ``info`` here, one subcommand group per part.
+"""The ``learn2drive`` command: ``info`` and ``cluster`` here, one subcommand group per part.
 
 Each part offers ``register(subparsers)`` in its own ``<part>/cli.py``; :data:`PARTS` lists them.
+``cluster`` (:mod:`learn2drive.cli.cluster`) runs the parts' heavy stages on Dask.
 Library errors become one clear line on stderr and a non-zero exit, never a bare traceback.
 """
 
@@ -11,11 +12,12 @@ import importlib
 import sys
 
 from learn2drive import __version__
+from learn2drive.cli.cluster import register as register_cluster
 from learn2drive.cli.info import register as register_info
 from learn2drive.errors import Learn2DriveError
 
 #: Subpackages whose ``cli.register`` adds a subcommand group.
-PARTS: tuple[str, ...] = ("report", "speed", "parallel", "sim", "terrain", "features", "camera")
+PARTS: tuple[str, ...] = ("report", "speed", "sim", "terrain", "features", "camera")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"learn2drive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_info(sub)
+    register_cluster(sub)
     for part in PARTS:
         importlib.import_module(f"learn2drive.{part}.cli").register(sub)
     return parser

@@ -1,10 +1,12 @@
-"""Scale-out on Dask: one switch for where work runs, per-shard results on disk, distributed k-means.
+"""The execution backend the parts run on (Dask): one switch for where work runs, per-shard results on
+disk, distributed k-means. It imports no part; each part shards its own heavy stages through it.
 
 ``get_client(scheduler)`` connects to a running Dask cluster (``tcp://host:8786`` or
 ``$LEARN2DRIVE_SCHEDULER``) or starts a local one; :func:`map_shards` runs one function per shard
 (:func:`map_shard_batches`: several shards per task) and keeps each result in its own file;
-:class:`DistributedKMeans` clusters descriptors without gathering them; :mod:`learn2drive.parallel.jobs`
-runs the heavy stages of the other parts through these.
+:func:`joblib_backend` runs a part's own joblib-parallel function as Dask tasks;
+:class:`DistributedKMeans` clusters descriptors without gathering them. With ``client=None`` all of
+them run here, and import no Dask.
 """
 
 import importlib
@@ -14,12 +16,13 @@ import importlib
 _HOMES = {**dict.fromkeys(("SCHEDULER_ENV", "client_for", "describe", "get_client", "limit_worker_threads",
                            "machine_cores", "resolve_scheduler"), "cluster"),
           "DistributedKMeans": "kmeans",
-          **dict.fromkeys(("CODECS", "Codec", "ShardError", "map_shard_batches", "map_shards", "shard_path"),
-                         "shards")}
+          "joblib_backend": "backend",
+          **dict.fromkeys(("CODECS", "Codec", "ShardError", "keyed", "map_shard_batches", "map_shards",
+                           "shard_keys", "shard_path"), "shards")}
 
 __all__ = ["CODECS", "Codec", "DistributedKMeans", "SCHEDULER_ENV", "ShardError", "client_for", "describe",
-           "get_client", "limit_worker_threads", "machine_cores", "map_shard_batches", "map_shards", "resolve_scheduler",
-           "shard_path"]
+           "get_client", "joblib_backend", "keyed", "limit_worker_threads", "machine_cores", "map_shard_batches",
+           "map_shards", "resolve_scheduler", "shard_keys", "shard_path"]
 
 
 def __getattr__(name: str):

@@ -6,7 +6,7 @@ running (Dask reschedules them), a crashed or interrupted run keeps every finish
 skips shards whose file exists. Results come back in the order of ``shards``.
 
 With ``client=None`` the same task runs here, shard after shard: the serial path that the parallel one
-must match byte for byte.
+must match byte for byte, and it imports no Dask.
 
 On a cluster, ``out_dir`` must be a folder every worker can write (a shared file system: NFS, Lustre,
 a Kubernetes persistent volume) and the function must be importable there (``learn2drive`` installed
@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from dask.base import tokenize
 
 from learn2drive.errors import DataFormatError, Learn2DriveError, ParameterError
 
@@ -99,6 +98,26 @@ CODECS: dict[str, Codec] = {
     "npz": Codec(".npz", _write_npz, _read_npz),
     "json": Codec(".json", _write_json, _read_json),
 }
+
+
+def shard_keys(names: Sequence[str]) -> list[str]:
+    """File-name-safe, unique keys for ``names`` (a repeated name gets ``-2``, ``-3``, ...)."""
+    keys, seen = [], {}
+    for name in names:
+        key = re.sub(r"[^A-Za-z0-9_.\-]+", "_", str(name)).lstrip("._-") or "shard"
+        n = seen.get(key, 0) + 1
+        seen[key] = n
+        keys.append(key if n == 1 else f"{key}-{n}")
+    return keys
+
+
+def keyed(items, name_of: Callable[[Any], str]) -> list[tuple[str, Any]]:
+    """``(key, item)`` shards: a mapping's own items, else each item keyed by :func:`shard_keys` of
+    ``name_of(item)``."""
+    if isinstance(items, Mapping):
+        return list(items.items())
+    items = list(items)
+    return list(zip(shard_keys([name_of(x) for x in items]), items))
 
 
 def shard_path(out_dir, key: str, fmt: str | Codec = "npz") -> Path:
@@ -274,6 +293,7 @@ def _run_here(batch_func, pairs, paths, group, codec, kwargs, failures) -> None:
 
 
 def _run_on_cluster(client, batch_func, name, pairs, groups, paths, codec, kwargs, gather, results, failures, bar) -> None:
+    from dask.base import tokenize
     from distributed import as_completed
 
     todo = []

@@ -1,4 +1,5 @@
-"""The parts' heavy stages through map_shards: the same bytes serial and on 2 workers."""
+"""The parts' heavy stages, each sharding itself through learn2drive.parallel: the same bytes
+serially (client None) and on 2 workers."""
 
 from __future__ import annotations
 
@@ -6,8 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
+from learn2drive.camera import jobs as camera_jobs
 from learn2drive.errors import DataFormatError, ParameterError
-from learn2drive.parallel import jobs
+from learn2drive.features import jobs as features_jobs
+from learn2drive.parallel import shard_keys
+from learn2drive.sim import jobs as sim_jobs
+from learn2drive.terrain import jobs as terrain_jobs
 
 
 @pytest.fixture(scope="module")
@@ -31,13 +36,13 @@ def test_patch_sets_whole_video_equal_the_part_called_directly(frames_folder, tm
     from learn2drive.features.patchsets import patch_sets_from
 
     direct = patch_sets_from(frames_folder)
-    (par,) = jobs.extract_patch_sets([frames_folder], tmp_path, dask_client)
+    (par,) = features_jobs.patch_sets_of_videos([frames_folder], tmp_path, dask_client)
     assert direct.n_sets > 10 and _same_patch_sets(direct, par)
 
 
 def test_patch_set_windows_parallel_equal_serial(frames_folder, tmp_path, dask_client):
-    serial = jobs.extract_patch_sets([frames_folder], tmp_path / "s", frames_per_shard=8)
-    par = jobs.extract_patch_sets([frames_folder], tmp_path / "p", dask_client, frames_per_shard=8)
+    serial = features_jobs.patch_sets_of_videos([frames_folder], tmp_path / "s", frames_per_shard=8)
+    par = features_jobs.patch_sets_of_videos([frames_folder], tmp_path / "p", dask_client, frames_per_shard=8)
     assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [
         "frames0-f000000-000008.npz", "frames0-f000008-000016.npz", "frames0-f000016-000024.npz"]
     assert len(serial) == len(par) == 3
@@ -53,11 +58,11 @@ def _window_files(folder) -> dict[str, bytes]:
 def test_windows_read_in_one_pass_give_the_files_of_one_window_tasks(frames_folder, tmp_path, dask_client):
     """Several windows per task (one pass over the frames) write each window's file exactly as a
     task of its own does: serially, on the cluster by its default batches, and in batches of 3."""
-    one = jobs.extract_patch_sets([frames_folder], tmp_path / "one", dask_client, frames_per_shard=6,
+    one = features_jobs.patch_sets_of_videos([frames_folder], tmp_path / "one", dask_client, frames_per_shard=6,
                                   windows_per_task=1)
     runs = {"serial": (None, None), "cluster": (dask_client, None), "threes": (dask_client, 3)}
     for name, (client, per_task) in runs.items():
-        sets = jobs.extract_patch_sets([frames_folder], tmp_path / name, client, frames_per_shard=6,
+        sets = features_jobs.patch_sets_of_videos([frames_folder], tmp_path / name, client, frames_per_shard=6,
                                        windows_per_task=per_task)
         assert all(_same_patch_sets(a, b) for a, b in zip(one, sets)) and len(sets) == 4
         assert _window_files(tmp_path / name) == _window_files(tmp_path / "one")
@@ -65,50 +70,50 @@ def test_windows_read_in_one_pass_give_the_files_of_one_window_tasks(frames_fold
 
 
 def test_window_batches_spread_each_video_over_the_cluster(frames_folder, dask_client):
-    shards = jobs.patch_set_shards([frames_folder], frames_per_shard=6)
+    shards = features_jobs.patch_set_shards([frames_folder], frames_per_shard=6)
     keys = [k for k, _ in shards]
-    assert jobs.window_batches(shards) == [keys]  # serially: one pass over the video
-    assert jobs.window_batches(shards, client=dask_client) == [keys[:2], keys[2:]]  # 2 threads
-    assert jobs.window_batches(shards, 3) == [keys[:3], keys[3:]]
-    twice = [k for k, _ in jobs.patch_set_shards([frames_folder, frames_folder], frames_per_shard=12)]
-    assert jobs.window_batches(jobs.patch_set_shards([frames_folder, frames_folder], frames_per_shard=12),
+    assert features_jobs.window_batches(shards) == [keys]  # serially: one pass over the video
+    assert features_jobs.window_batches(shards, client=dask_client) == [keys[:2], keys[2:]]  # 2 threads
+    assert features_jobs.window_batches(shards, 3) == [keys[:3], keys[3:]]
+    twice = [k for k, _ in features_jobs.patch_set_shards([frames_folder, frames_folder], frames_per_shard=12)]
+    assert features_jobs.window_batches(features_jobs.patch_set_shards([frames_folder, frames_folder], frames_per_shard=12),
                                client=dask_client) == [twice[:2], twice[2:]]  # a video (2 windows) per thread
     with pytest.raises(ParameterError, match="windows_per_task"):
-        jobs.window_batches(shards, 0)
+        features_jobs.window_batches(shards, 0)
 
 
 def test_a_rerun_recomputes_only_the_missing_window(frames_folder, tmp_path, dask_client):
-    first = jobs.extract_patch_sets([frames_folder], tmp_path, dask_client, frames_per_shard=6, windows_per_task=4)
+    first = features_jobs.patch_sets_of_videos([frames_folder], tmp_path, dask_client, frames_per_shard=6, windows_per_task=4)
     files = sorted(tmp_path.glob("*.npz"))
     files[1].unlink()  # a window inside the batch: the pass reads its frames and drops the next one's
     kept = {p: p.stat().st_mtime_ns for p in files if p != files[1]}
-    again = jobs.extract_patch_sets([frames_folder], tmp_path, dask_client, frames_per_shard=6, windows_per_task=4)
+    again = features_jobs.patch_sets_of_videos([frames_folder], tmp_path, dask_client, frames_per_shard=6, windows_per_task=4)
     assert {p: p.stat().st_mtime_ns for p in kept} == kept
     assert all(_same_patch_sets(a, b) for a, b in zip(first, again))
 
 
 def test_windows_of_one_pass_must_follow_each_other(frames_folder):
-    (_, a), (_, b) = jobs.patch_set_shards([frames_folder], frames_per_shard=12)
+    (_, a), (_, b) = features_jobs.patch_set_shards([frames_folder], frames_per_shard=12)
     with pytest.raises(ParameterError, match="follow each other"):
-        next(jobs.patch_sets_windows([b, a]))
+        next(features_jobs.patch_sets_windows([b, a]))
 
 
 def test_short_tail_joins_the_last_window(frames_folder):
-    windows = [(w["start"], w["stop"]) for _, w in jobs.patch_set_shards([frames_folder], frames_per_shard=10)]
+    windows = [(w["start"], w["stop"]) for _, w in features_jobs.patch_set_shards([frames_folder], frames_per_shard=10)]
     assert windows == [(0, 10), (10, 24)]
-    windows = [(w["start"], w["stop"]) for _, w in jobs.patch_set_shards([frames_folder], frames_per_shard=9)]
+    windows = [(w["start"], w["stop"]) for _, w in features_jobs.patch_set_shards([frames_folder], frames_per_shard=9)]
     assert windows == [(0, 9), (9, 18), (18, 24)]
 
 
 def test_patch_set_shards_validate():
     with pytest.raises(ParameterError, match="frames_per_shard"):
-        jobs.patch_set_shards(["x.mp4"], frames_per_shard=1)
+        features_jobs.patch_set_shards(["x.mp4"], frames_per_shard=1)
     with pytest.raises(DataFormatError, match="no such"):
-        jobs.patch_set_shards(["/nonexistent/video.mp4"], frames_per_shard=10)
+        features_jobs.patch_set_shards(["/nonexistent/video.mp4"], frames_per_shard=10)
 
 
 def test_shard_keys_are_safe_and_unique():
-    assert jobs.shard_keys(["a b", "a b", ".x", "ok-1.2", "_y", "r|t"]) == ["a_b", "a_b-2", "x", "ok-1.2", "y", "r_t"]
+    assert shard_keys(["a b", "a b", ".x", "ok-1.2", "_y", "r|t"]) == ["a_b", "a_b-2", "x", "ok-1.2", "y", "r_t"]
 
 
 @pytest.fixture(scope="module")
@@ -127,19 +132,19 @@ def test_descriptors_codebook_and_codes_parallel_equal_serial(image_files, tmp_p
     from learn2drive.camera.coding import CodebookView, PyramidCoder
     from learn2drive.camera.descriptors import DescriptorExtractor
 
-    shards = jobs.image_shards(image_files, 4)
+    shards = camera_jobs.image_shards(image_files, 4)
     assert [k for k, _ in shards] == ["images-000000", "images-000004", "images-000008"]
-    files_s = jobs.extract_descriptors(shards, tmp_path / "ds")
-    files_p = jobs.extract_descriptors(shards, tmp_path / "dp", dask_client)
+    files_s = camera_jobs.extract_descriptors(shards, tmp_path / "ds")
+    files_p = camera_jobs.extract_descriptors(shards, tmp_path / "dp", dask_client)
     for a, b in zip(files_s, files_p):
         assert open(a, "rb").read() == open(b, "rb").read()
-    book_s = jobs.fit_codebook(files_s, 12, seed=3, max_iter=4)
-    book_p = jobs.fit_codebook(files_p, 12, dask_client, seed=3, max_iter=4)
+    book_s = camera_jobs.codebook_from_shards(files_s, 12, seed=3, max_iter=4)
+    book_p = camera_jobs.codebook_from_shards(files_p, 12, dask_client, seed=3, max_iter=4)
     assert book_s.cluster_centers_.tobytes() == book_p.cluster_centers_.tobytes()
-    assert book_p.cluster_centers_.shape == (12, 128) and book_p.n_descriptors_fit_ == sum(len(jobs.read_features(f).descriptors) for f in files_p) == 10 * 8 * 8 * 3
+    assert book_p.cluster_centers_.shape == (12, 128) and book_p.n_descriptors_fit_ == sum(len(camera_jobs.read_features(f).descriptors) for f in files_p) == 10 * 8 * 8 * 3
 
-    codes_s = jobs.encode_images(shards, book_s, tmp_path / "cs")
-    codes_p = jobs.encode_images(shards, book_p, tmp_path / "cp", dask_client)
+    codes_s = camera_jobs.encode_images(shards, book_s, tmp_path / "cs")
+    codes_p = camera_jobs.encode_images(shards, book_p, tmp_path / "cp", dask_client)
     direct = PyramidCoder().transform(CodebookView(DescriptorExtractor().transform(image_files), book_s.cluster_centers_))
     stacked = np.concatenate([c["codes"] for c in codes_p])
     assert stacked.tobytes() == np.concatenate([c["codes"] for c in codes_s]).tobytes()
@@ -150,32 +155,14 @@ def test_descriptors_codebook_and_codes_parallel_equal_serial(image_files, tmp_p
 
 def test_encode_needs_centres(image_files, tmp_path):
     with pytest.raises(ParameterError, match="codebook"):
-        jobs.encode_images(jobs.image_shards(image_files, 5), np.zeros(5), tmp_path)
-
-
-def test_training_size_sweep_parallel_equals_serial(tmp_path, dask_client):
-    from sklearn.neighbors import KNeighborsClassifier
-
-    rng = np.random.default_rng(0)
-    X = np.vstack([rng.normal(0, 1, (60, 3)), rng.normal(1.5, 1, (60, 3))])
-    y = np.repeat([0, 1], 60)
-    Xt = np.vstack([rng.normal(0, 1, (40, 3)), rng.normal(1.5, 1, (40, 3))])
-    yt = np.repeat([0, 1], 40)
-    est = KNeighborsClassifier(n_neighbors=3)
-    serial = jobs.training_size_sweep(est, X, y, Xt, yt, [3, 30], tmp_path / "s", trials=4, seed=1)
-    par = jobs.training_size_sweep(est, X, y, Xt, yt, [3, 30], tmp_path / "p", dask_client, trials=4, seed=1)
-    np.testing.assert_array_equal(serial.accuracy, par.accuracy)
-    assert serial.accuracy.shape == (2, 4) and len(list((tmp_path / "p").glob("*.json"))) == 8
-    assert serial.mean[1] > 0.7 and serial.std[1] < serial.std[0] + 0.1
-    with pytest.raises(ParameterError, match="exceeds"):
-        jobs.training_size_sweep(est, X, y, Xt, yt, [61], tmp_path / "x")
+        camera_jobs.encode_images(camera_jobs.image_shards(image_files, 5), np.zeros(5), tmp_path)
 
 
 @pytest.mark.slow
 def test_label_routes_parallel_equal_serial(tmp_path, dask_client):
     runs = [("rough", 0.03, 1), ("easy", 0.03, 2)]
-    serial = jobs.label_routes(runs, tmp_path / "s")
-    par = jobs.label_routes(runs, tmp_path / "p", dask_client)
+    serial = terrain_jobs.label_routes(runs, tmp_path / "s")
+    par = terrain_jobs.label_routes(runs, tmp_path / "p", dask_client)
     assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["easy-0.03mi-seed2.npz", "rough-0.03mi-seed1.npz"]
     for a, b in zip(serial, par):
         assert len(a.offsets) > 2
@@ -184,9 +171,9 @@ def test_label_routes_parallel_equal_serial(tmp_path, dask_client):
 
 @pytest.mark.slow
 def test_simulate_routes_writes_one_drive_per_route(tmp_path, dask_client):
-    paths = jobs.simulate_routes([{"route": "easy", "miles": 0.02, "seed": 3}], tmp_path, dask_client, lasers=0)
+    paths = sim_jobs.simulate_routes([{"route": "easy", "miles": 0.02, "seed": 3}], tmp_path, dask_client, lasers=0)
     assert paths == [str(tmp_path / "easy-0.02mi-seed3.mcap")]
-    drive = jobs.DRIVE_MCAP.read(paths[0])
+    drive = sim_jobs.DRIVE_MCAP.read(paths[0])
     assert {"imu", "pose"} <= set(drive.streams)
 
 
@@ -202,25 +189,25 @@ def test_one_task_per_setting_equals_serial_and_resumes(objective_data, tmp_path
     from learn2drive.features.objective import score_setting
 
     settings = [{"ori_bins": b, "rotation_invariant": r} for b in (4, 8) for r in (True, False)]
-    par = jobs.score_settings("sift", settings, objective_data, tmp_path, dask_client)
+    par = features_jobs.score_settings("sift", settings, objective_data, tmp_path, dask_client)
     assert len(list(tmp_path.glob("sift-*.json"))) == 4
     for s, r in zip(settings, par):
         assert r == {"params": s, "score": score_setting("sift", s, objective_data)}
-    assert jobs.score_settings("sift", settings, objective_data, tmp_path) == par  # served from the files
+    assert features_jobs.score_settings("sift", settings, objective_data, tmp_path) == par  # served from the files
 
 
 def test_search_on_the_cluster_equals_serial(objective_data, dask_client):
     space = {"ori_bins": [4, 8, 12], "magnification": [2.0, 3.0]}
-    serial = jobs.search_descriptor_params("sift", objective_data, space=space, passes=1)
-    par = jobs.search_descriptor_params("sift", objective_data, dask_client, space=space, passes=1)
+    serial = features_jobs.search_descriptor_params("sift", objective_data, space=space, passes=1)
+    par = features_jobs.search_descriptor_params("sift", objective_data, dask_client, space=space, passes=1)
     assert par.best == serial.best and par.best_score == serial.best_score
     assert [s for _, s in par.history] == [s for _, s in serial.history] and len(par.history) == 5  # start, 3 ori_bins, 1 other magnification
 
 
 @pytest.mark.slow
 def test_label_logged_drives_parallel_equal_serial(tmp_path, dask_client):
-    paths = jobs.simulate_routes([("rough", 0.03, 4)], tmp_path / "drives", dask_client, lasers=2)
-    serial = jobs.label_drives(paths, tmp_path / "s")
-    par = jobs.label_drives(paths, tmp_path / "p", dask_client)
+    paths = sim_jobs.simulate_routes([("rough", 0.03, 4)], tmp_path / "drives", dask_client, lasers=2)
+    serial = terrain_jobs.label_drives(paths, tmp_path / "s")
+    par = terrain_jobs.label_drives(paths, tmp_path / "p", dask_client)
     assert [p.name for p in (tmp_path / "p").iterdir()] == ["drives-rough-0.03mi-seed4.npz"]
     assert len(serial[0]) > 0 and serial[0].points.tobytes() == par[0].points.tobytes()

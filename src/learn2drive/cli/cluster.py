@@ -1,10 +1,12 @@
-"""``learn2drive cluster ...``: see where work would run, and run the heavy stages on it, one shard
-per drive, video window or image batch, one result file per shard in ``--out`` (a rerun skips
-finished shards).
+"""``learn2drive cluster ...``: see where work would run, and run the parts' heavy stages on it, one
+shard per drive, video window or image batch, one result file per shard in ``--out`` (a rerun skips
+finished shards). Each command calls its part's stage (``sim.jobs``, ``terrain.jobs``,
+``features.jobs``, ``camera.jobs``) with the client of :mod:`learn2drive.parallel`.
 
-Other parts' commands take the same ``--scheduler`` / ``--workers`` options through
-:func:`add_scheduler_option` and open the client with :func:`client_from_args`. Dask is imported only
-when a command runs, not when the parser is built, so every ``learn2drive`` call stays quick.
+Other commands take the same ``--scheduler`` / ``--workers`` options through
+:func:`add_scheduler_option` and open the client with :func:`client_from_args`. Dask and the parts
+are imported only when a command runs, not when the parser is built, so every ``learn2drive`` call
+stays quick.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2drive import savefile
 from learn2drive.cli import checks
 from learn2drive.errors import DataFormatError, ParameterError
 
@@ -40,7 +43,7 @@ def add_scheduler_option(parser: argparse.ArgumentParser) -> None:
                        help="a running Dask scheduler (tcp://host:8786), or local / threads; default "
                             "$LEARN2DRIVE_SCHEDULER, else a local cluster of one process per core")
     group.add_argument("--workers", metavar="N", type=_positive_int, default=None,
-                       help="workers of the local cluster (default: one per core); not with an address")
+                       help="workers of the local cluster, not with an address (default: one per core)")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -82,7 +85,10 @@ def client_from_args(args):
 
 
 def register(sub) -> None:
-    p = sub.add_parser("cluster", help="the Dask cluster that heavy stages run on")
+    p = sub.add_parser("cluster", help="the Dask cluster that heavy stages run on",
+                       description="See the Dask cluster work would run on, and run the parts' heavy stages "
+                                   "on it: one task and one result file per shard in --out (a rerun skips "
+                                   "finished shards).")
     csub = p.add_subparsers(dest="cluster_command", required=True, metavar="COMMAND")
 
     info = csub.add_parser("info", help="scheduler address, workers, threads and memory")
@@ -92,7 +98,7 @@ def register(sub) -> None:
 
     sim = csub.add_parser("simulate", help="simulate many routes, one MCAP file per drive")
     _route_options(sim)
-    sim.add_argument("--lasers", type=int, default=None, help="lasers per car (default: the preset's; 0: none)")
+    sim.add_argument("--lasers", type=int, default=None, help="lasers per car, 0 for none (default: the preset's)")
     add_scheduler_option(sim)
     sim.set_defaults(func=run_simulate)
 
@@ -100,36 +106,37 @@ def register(sub) -> None:
                                         "(simulated routes, or logged drives given as paths)")
     lab.add_argument("drives", nargs="*", help="logged drives (any readable format); else --route/--seeds")
     _route_options(lab, required=False)
-    lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car (default 2)")
+    lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car")
     add_scheduler_option(lab)
     lab.set_defaults(func=run_label)
 
     ps = csub.add_parser("patch-sets", help="patch sets of videos or image folders, one .npz per video or window")
-    ps.add_argument("videos", nargs="+")
-    ps.add_argument("--out", required=True, type=Path)
+    ps.add_argument("videos", nargs="+", help="video files or folders of frame images")
+    ps.add_argument("--out", required=True, type=Path, help="folder of the result files, one .npz per shard")
     ps.add_argument("--frames-per-shard", type=_positive_int, default=None,
-                    help="cut each video into windows of this many frames (tracks end at window edges)")
+                    help="cut each video into windows of this many frames, tracks ending at window edges "
+                         "(default: one shard per whole video)")
     ps.add_argument("--windows-per-task", type=_positive_int, default=None,
                     help="windows of a video per task, read in one pass (default: spread each video over the "
                          "cluster's threads)")
-    ps.add_argument("--mask", default=None, help="region mask image (nonzero = valid)")
+    ps.add_argument("--mask", default=None, help="region mask image, nonzero = valid (default: the whole frame)")
     ps.add_argument("--pattern", default="*", help="file pattern inside an image folder")
     add_scheduler_option(ps)
     ps.set_defaults(func=run_patch_sets)
 
     de = csub.add_parser("descriptors", help="keypoint descriptors of images, one .npz per shard of images")
     de.add_argument("images", nargs="+", help="image files or folders")
-    de.add_argument("--shard-size", type=_positive_int, default=500)
-    de.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift")
-    de.add_argument("--out", required=True, type=Path)
+    de.add_argument("--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)")
+    de.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift", help="descriptor kind")
+    de.add_argument("--out", required=True, type=Path, help="folder of the descriptor shards, one .npz each")
     add_scheduler_option(de)
     de.set_defaults(func=run_descriptors)
 
     cb = csub.add_parser("codebook", help="k-means codebook over descriptor shards from `cluster descriptors`")
     cb.add_argument("shards", nargs="+", help="the .npz files (or their folder)")
     cb.add_argument("--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)")
-    cb.add_argument("--max-iter", type=_positive_int, default=100)
-    cb.add_argument("--seed", type=int, default=0)
+    cb.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
+    cb.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
     cb.add_argument("--out", required=True, type=Path, help="the centres (.npz)")
     add_scheduler_option(cb)
     cb.set_defaults(func=run_codebook)
@@ -137,29 +144,34 @@ def register(sub) -> None:
     en = csub.add_parser("encode", help="pyramid codes of images against a codebook, one .npz per shard")
     en.add_argument("images", nargs="+", help="image files or folders")
     en.add_argument("--codebook", required=True, type=Path, help="centres from `cluster codebook` or `cluster kmeans`")
-    en.add_argument("--shard-size", type=_positive_int, default=500)
-    en.add_argument("--coding", choices=("triangle", "probabilistic"), default="triangle")
-    en.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift")
-    en.add_argument("--out", required=True, type=Path)
+    en.add_argument("--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)")
+    en.add_argument("--coding", choices=("triangle", "probabilistic"), default="triangle",
+                    help="how descriptors vote for centres (thesis 5.5.2)")
+    en.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift",
+                    help="descriptor kind (the one the codebook was fitted on)")
+    en.add_argument("--out", required=True, type=Path, help="folder of the code shards, one .npz each")
     add_scheduler_option(en)
     en.set_defaults(func=run_encode)
 
     km = csub.add_parser("kmeans", help="a k-means codebook over descriptor shards (.npy / .npz), data left in place")
     km.add_argument("shards", nargs="+", help="shard files, read by the workers (a shared file system on a cluster)")
     km.add_argument("--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)")
-    km.add_argument("--array-key", default=None, help="member of the .npz files holding the descriptors")
-    km.add_argument("--max-iter", type=_positive_int, default=100)
-    km.add_argument("--seed", type=int, default=0)
+    km.add_argument("--array-key", default=None,
+                    help="member of the .npz files holding the descriptors (default: their only member)")
+    km.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
+    km.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
     km.add_argument("--out", required=True, type=Path, help="where to write the centres (.npz)")
     add_scheduler_option(km)
     km.set_defaults(func=run_kmeans)
 
 
 def _route_options(p, *, required: bool = True) -> None:
-    p.add_argument("--route", required=required, help="simulator route preset (easy, mountain, rough, flat)")
-    p.add_argument("--miles", type=float, default=1.0, help="miles per drive (default 1)")
-    p.add_argument("--seeds", type=parse_seeds, default=None, required=required, help="one drive per seed: 1-8 or 1,5,9")
-    p.add_argument("--out", required=True, type=Path)
+    instead = "" if required else " (default: none, for logged drives)"
+    p.add_argument("--route", required=required, help=f"simulator route preset (easy, mountain, rough, flat){instead}")
+    p.add_argument("--miles", type=float, default=1.0, help="miles per drive")
+    p.add_argument("--seeds", type=parse_seeds, default=None, required=required,
+                   help=f"one drive per seed: 1-8 or 1,5,9{instead}")
+    p.add_argument("--out", required=True, type=Path, help="folder of the result files, one per drive")
 
 
 def _say(text: str) -> None:
@@ -179,19 +191,19 @@ def _runs(args) -> list[dict]:
 
 
 def run_simulate(args) -> int:
-    from learn2drive.parallel import jobs
+    from learn2drive.sim.jobs import simulate_routes
 
     _check(args, out=checks.out_dir)
 
     with client_from_args(args) as client:
         _say(f"simulating {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
-        paths = jobs.simulate_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
+        paths = simulate_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
     print(f"{len(paths)} drive(s) in {args.out}")
     return 0
 
 
 def run_label(args) -> int:
-    from learn2drive.parallel import jobs
+    from learn2drive.terrain.jobs import label_drives, label_routes
 
     _check(args, out=checks.out_dir, drives=checks.input_path)
 
@@ -202,16 +214,16 @@ def run_label(args) -> int:
     with client_from_args(args) as client:
         if args.drives:
             _say(f"labelling {len(args.drives)} drive(s) on {client.scheduler.address}")
-            sets = jobs.label_drives([str(Path(d).resolve()) for d in args.drives], args.out, client, progress=True)
+            sets = label_drives([str(Path(d).resolve()) for d in args.drives], args.out, client, progress=True)
         else:
             _say(f"simulating and labelling {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
-            sets = jobs.label_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
+            sets = label_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
     print(f"{sum(len(d) for d in sets)} labelled event(s) in {len(sets)} drive(s) -> {args.out}")
     return 0
 
 
 def run_patch_sets(args) -> int:
-    from learn2drive.parallel import jobs
+    from learn2drive.features.jobs import patch_sets_of_videos
 
     _check(args, out=checks.out_dir, videos=checks.input_path)
 
@@ -219,9 +231,9 @@ def run_patch_sets(args) -> int:
     mask = str(Path(args.mask).resolve()) if args.mask else None
     with client_from_args(args) as client:
         _say(f"patch sets of {len(videos)} video(s) on {client.scheduler.address}")
-        sets = jobs.extract_patch_sets(videos, args.out, client, frames_per_shard=args.frames_per_shard,
-                                       windows_per_task=args.windows_per_task, mask=mask, pattern=args.pattern,
-                                       progress=True)
+        sets = patch_sets_of_videos(videos, args.out, client, frames_per_shard=args.frames_per_shard,
+                                    windows_per_task=args.windows_per_task, mask=mask, pattern=args.pattern,
+                                    progress=True)
     print(f"{sum(s.n_sets for s in sets)} patch set(s), {sum(len(s.set_ids) for s in sets)} patches "
           f"in {len(sets)} shard(s) -> {args.out}")
     return 0
@@ -234,15 +246,15 @@ def _extractor(descriptor: str):
 
 
 def run_descriptors(args) -> int:
-    from learn2drive.parallel import jobs
+    from learn2drive.camera.jobs import extract_descriptors, image_shards
 
     _check(args, out=checks.out_dir)
 
-    shards = jobs.image_shards(image_paths(args.images), args.shard_size)
+    shards = image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
         _say(f"descriptors of {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on "
              f"{client.scheduler.address}")
-        files = jobs.extract_descriptors(shards, args.out, client, extractor=_extractor(args.descriptor), progress=True)
+        files = extract_descriptors(shards, args.out, client, extractor=_extractor(args.descriptor), progress=True)
     print(f"{len(files)} descriptor shard(s) -> {args.out}")
     return 0
 
@@ -260,16 +272,12 @@ def _shard_files(items: list[str]) -> list[str]:
 
 def _save_centres(path: Path, centres: np.ndarray, **extra) -> None:
     """Cluster centres (and ``extra`` arrays) as a versioned learn2drive ``.npz``, written atomically."""
-    from learn2drive import savefile
-
     savefile.write_npz(path, savefile.CLUSTER_CENTRES, {"centres": centres, **extra})
 
 
 def load_centres(path) -> np.ndarray:
     """The (K, D) centres of a file written by ``cluster codebook`` or ``cluster kmeans``; a damaged,
     foreign or pre-versioning file is a :class:`~learn2drive.errors.DataFormatError` naming it."""
-    from learn2drive import savefile
-
     arrays, _ = savefile.read_npz(path, savefile.CLUSTER_CENTRES,
                                   {"centres": savefile.Member("f", (None, None)),
                                    "counts": savefile.Member("iu", (None,), optional=True)})
@@ -279,17 +287,16 @@ def load_centres(path) -> np.ndarray:
 
 
 def run_codebook(args) -> int:
-    from learn2drive import savefile
-    from learn2drive.parallel import jobs
+    from learn2drive.camera.jobs import FEATURE_MEMBERS, codebook_from_shards
 
     _check(args, out=checks.out_file)
 
     files = _shard_files(args.shards)
     for f in files:  # a foreign or damaged shard is refused here, not in a worker
-        savefile.check_npz(f, savefile.DESCRIPTOR_SHARD, jobs.FEATURE_MEMBERS)
+        savefile.check_npz(f, savefile.DESCRIPTOR_SHARD, FEATURE_MEMBERS)
     with client_from_args(args) as client:
         _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
-        book = jobs.fit_codebook(files, args.k, client, seed=args.seed, max_iter=args.max_iter)
+        book = codebook_from_shards(files, args.k, client, seed=args.seed, max_iter=args.max_iter)
     _save_centres(args.out, book.cluster_centers_)
     print(f"{book.n_descriptors_fit_} descriptors, {args.k} centres, inertia {book.inertia_:.6g} -> {args.out}")
     return 0
@@ -297,18 +304,18 @@ def run_codebook(args) -> int:
 
 def run_encode(args) -> int:
     from learn2drive.camera.coding import PyramidCoder
-    from learn2drive.parallel import jobs
+    from learn2drive.camera.jobs import encode_images, image_shards
 
     _check(args, out=checks.out_dir)
     centres = load_centres(args.codebook)
     if centres.shape[1] != 128:
         raise DataFormatError(args.codebook,
                               f"centres have {centres.shape[1]} values each, SIFT descriptors 128")
-    shards = jobs.image_shards(image_paths(args.images), args.shard_size)
+    shards = image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
         _say(f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on {client.scheduler.address}")
-        codes = jobs.encode_images(shards, centres, args.out, client, extractor=_extractor(args.descriptor),
-                                   coder=PyramidCoder(coding=args.coding), progress=True)
+        codes = encode_images(shards, centres, args.out, client, extractor=_extractor(args.descriptor),
+                              coder=PyramidCoder(coding=args.coding), progress=True)
     print(f"{sum(len(c['codes']) for c in codes)} image vector(s) of {codes[0]['codes'].shape[1]} values "
           f"in {len(codes)} shard(s) -> {args.out}")
     return 0
