@@ -9,8 +9,9 @@ Jobs (real data from ``$LEARN2DRIVE_DATA``, default ``../shared/data``):
   K = ``--k`` codebook fitted (untimed) by :class:`DistributedKMeans` on the first shards;
 * **patch sets**: Shi-Tomasi + pyramidal LK patch sets (thesis 4.4) of ``video/driving/solidWhiteRight.mp4``
   (221 frames, 960x540) in windows of ``--frames`` frames, one file per window, by
-  :func:`jobs.extract_patch_sets` as a user calls it (its default batches: the windows of the video
-  in one task per worker thread, each task reading its part of the video in one pass);
+  :func:`learn2drive.features.jobs.patch_sets_of_videos` as a user calls it (its default batches:
+  the windows of the video in one task per worker thread, each task reading its part of the video in
+  one pass);
 * **k-means**: the codebook (K = ``--k``) by :class:`DistributedKMeans` over the descriptor shards of
   the same images (extracted once, untimed), read by the workers from their files, ``--iters``
   Lloyd iterations (tol 0, so every run does the same work).
@@ -49,8 +50,10 @@ os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")  # before distribu
 
 import numpy as np  # noqa: E402
 
+from learn2drive.camera import jobs as camera_jobs  # noqa: E402
+from learn2drive.features import jobs as features_jobs  # noqa: E402
 from learn2drive.io import shared_data_root  # noqa: E402
-from learn2drive.parallel import DistributedKMeans, get_client, jobs, limit_worker_threads  # noqa: E402
+from learn2drive.parallel import DistributedKMeans, get_client, limit_worker_threads  # noqa: E402
 from learn2drive.parallel.shards import map_shards  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "parallel.json"
@@ -71,26 +74,28 @@ class Workload:
         crops = load_crops(vehicles_root(root) / "train")
         step = max(1, len(crops) // n_images)  # spread over both classes and all sources
         paths = [str(p) for p in crops.paths[::step][:n_images]]
-        self.image_shards = jobs.image_shards(paths, shard)
-        feats = [jobs.describe_images(p) for _, p in self.image_shards[:2]]
+        self.image_shards = camera_jobs.image_shards(paths, shard)
+        feats = [camera_jobs.describe_images(p) for _, p in self.image_shards[:2]]
         km = DistributedKMeans(n_clusters=k, seed=0, max_iter=20).fit([f.float_descriptors() for f in feats])
         self.centres = km.cluster_centers_.astype(np.float32)
         self.video, self.frames = root / VIDEO, frames
-        self.video_shards = jobs.patch_set_shards([self.video], frames_per_shard=frames)
+        self.video_shards = features_jobs.patch_set_shards([self.video], frames_per_shard=frames)
         self.n_images = len(paths)
-        self.descriptor_files = jobs.extract_descriptors(self.image_shards, scratch / "descriptors")
+        self.descriptor_files = camera_jobs.extract_descriptors(self.image_shards, scratch / "descriptors")
         self.k, self.iters = k, iters
 
     def kmeans(self, out: Path, client) -> bytes:
-        book = jobs.fit_codebook(self.descriptor_files, self.k, client, seed=0, max_iter=self.iters, tol=0.0)
+        book = camera_jobs.codebook_from_shards(self.descriptor_files, self.k, client, seed=0, max_iter=self.iters,
+                                                tol=0.0)
         return book.cluster_centers_.tobytes()
 
     def encode(self, out: Path, client) -> bytes:
-        res = map_shards(jobs.encode_shard, self.image_shards, out, client, kwargs={"centres": self.centres})
+        res = map_shards(camera_jobs.encode_shard, self.image_shards, out, client,
+                         kwargs={"centres": self.centres})
         return np.concatenate([r["codes"] for r in res]).tobytes()
 
     def patch_sets(self, out: Path, client) -> bytes:
-        res = jobs.extract_patch_sets([self.video], out, client, frames_per_shard=self.frames)
+        res = features_jobs.patch_sets_of_videos([self.video], out, client, frames_per_shard=self.frames)
         return b"".join(s.patches.tobytes() + s.set_ids.tobytes() + s.xy.tobytes() for s in res)
 
     def warm(self, client, scratch: Path) -> None:
@@ -101,15 +106,17 @@ class Workload:
         small_images = [(f"w{i}", self.image_shards[0][1][:8]) for i in range(n)]
         small_video = [(f"w{i}", {**self.video_shards[0][1], "stop": 3}) for i in range(n)]
         client.run(warm_worker, small_images[0][1], self.centres, small_video[0][1])
-        map_shards(jobs.encode_shard, small_images, scratch / "enc", client, kwargs={"centres": self.centres})
-        map_shards(jobs.patch_sets_window, small_video, scratch / "ps", client, fmt=jobs.PATCH_SETS_NPZ)
-        jobs.fit_codebook(self.descriptor_files[:n], 8, client, max_iter=1)
+        map_shards(camera_jobs.encode_shard, small_images, scratch / "enc", client,
+                   kwargs={"centres": self.centres})
+        map_shards(features_jobs.patch_sets_window, small_video, scratch / "ps", client,
+                   fmt=features_jobs.PATCH_SETS_NPZ)
+        camera_jobs.codebook_from_shards(self.descriptor_files[:n], 8, client, max_iter=1)
         shutil.rmtree(scratch)
 
 
 def warm_worker(image_paths, centres, video_window) -> None:
-    jobs.encode_shard(image_paths, centres=centres)
-    jobs.patch_sets_window(video_window)
+    camera_jobs.encode_shard(image_paths, centres=centres)
+    features_jobs.patch_sets_window(video_window)
 
 
 def workers_cpu_seconds(client) -> float:
@@ -135,7 +142,7 @@ def free_port() -> int:
 
 class ExternalCluster:
     """``dask scheduler`` and ``dask worker`` processes, started from the shell as a user would, each
-    in its own session (as from separate terminals)."""
+    in its own session (as from separate terminals), all bound to 127.0.0.1 without a dashboard."""
 
     def __init__(self, log_dir: Path):
         self.dask_cli = str(Path(sys.executable).with_name("dask"))
@@ -150,8 +157,9 @@ class ExternalCluster:
     def add_worker(self) -> None:
         i = len(self.workers) + 1
         self.logs.append(open(self.log_dir / f"worker{i}.log", "w"))
-        self.workers.append(subprocess.Popen([self.dask_cli, "worker", self.address, "--nthreads", "1", "--nworkers", "1",
-                                              "--no-dashboard", "--name", f"w{i}"], stdout=self.logs[-1],
+        self.workers.append(subprocess.Popen([self.dask_cli, "worker", self.address, "--host", "127.0.0.1",
+                                              "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                              "--name", f"w{i}"], stdout=self.logs[-1],
                                              stderr=subprocess.STDOUT, start_new_session=True))
 
     def kill_worker(self, i: int) -> None:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from learn2drive.cli import main
-from learn2drive.parallel import DistributedKMeans
 from learn2drive.cli.cluster import add_scheduler_option
+from learn2drive.parallel import DistributedKMeans
 
 
 def test_scheduler_option_for_other_commands():

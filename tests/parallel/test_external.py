@@ -1,4 +1,5 @@
-"""The same code against a `dask scheduler` and two `dask worker` processes started as a user would."""
+"""The same code against a `dask scheduler` and two `dask worker` processes started as a user would,
+all on loopback (127.0.0.1, no dashboard)."""
 
 from __future__ import annotations
 
@@ -35,8 +36,8 @@ def external(tmp_path_factory):
                               stdout=open(logs / "scheduler.log", "w"), stderr=subprocess.STDOUT, start_new_session=True,
                               env=env)]
     for i in (1, 2):
-        procs.append(subprocess.Popen([dask_cli, "worker", address, "--nthreads", "1", "--no-dashboard",
-                                       "--name", f"w{i}"], env=env,
+        procs.append(subprocess.Popen([dask_cli, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                       "--no-dashboard", "--name", f"w{i}"], env=env,
                                       stdout=open(logs / f"worker{i}.log", "w"), stderr=subprocess.STDOUT,
                                       start_new_session=True))
     try:

@@ -28,18 +28,25 @@ def image_shards(paths, size: int, *, prefix: str = "images") -> list[tuple[str,
     if isinstance(size, bool) or int(size) != size or size < 1:
         raise ParameterError(f"shard size must be a positive integer, got {size!r}")
     paths = [str(p) for p in paths]
-    return [(f"{prefix}-{s:06d}", paths[s:s + int(size)]) for s in range(0, len(paths), int(size))]
+    return [(f"{prefix}-{s:06d}", paths[s : s + int(size)]) for s in range(0, len(paths), int(size))]
 
 
 #: The members of a descriptor shard (its descriptor kind, SIFT or RootSIFT, is in the header).
-FEATURE_MEMBERS = {"descriptors": savefile.Member("u", (None, 128)), "xy": savefile.Member("f", (None, 2)),
-                   "scale": savefile.Member("f", (None,)), "offsets": savefile.Member("iu", (None,))}
+FEATURE_MEMBERS = {
+    "descriptors": savefile.Member("u", (None, 128)),
+    "xy": savefile.Member("f", (None, 2)),
+    "scale": savefile.Member("f", (None,)),
+    "offsets": savefile.Member("iu", (None,)),
+}
 
 
 def _write_features(feats: FeatureSet, path: Path) -> None:
-    savefile.write_npz(path, savefile.DESCRIPTOR_SHARD, {"descriptors": feats.descriptors, "xy": feats.xy,
-                                                         "scale": feats.scale, "offsets": feats.offsets},
-                       meta={"kind": feats.kind})
+    savefile.write_npz(
+        path,
+        savefile.DESCRIPTOR_SHARD,
+        {"descriptors": feats.descriptors, "xy": feats.xy, "scale": feats.scale, "offsets": feats.offsets},
+        meta={"kind": feats.kind},
+    )
 
 
 def read_features(path) -> FeatureSet:
@@ -47,11 +54,22 @@ def read_features(path) -> FeatureSet:
     (a versioned learn2drive ``.npz``: :data:`learn2drive.savefile.DESCRIPTOR_SHARD`)."""
     z, meta = savefile.read_npz(path, savefile.DESCRIPTOR_SHARD, FEATURE_MEMBERS)
     n, offsets = len(z["descriptors"]), z["offsets"]
-    if not (len(z["xy"]) == len(z["scale"]) == n and len(offsets) and offsets[0] == 0 and offsets[-1] == n
-            and (np.diff(offsets.astype(np.int64)) >= 0).all()) or meta.get("kind") not in DESCRIPTORS:
-        raise DataFormatError(path, f"descriptor shard arrays disagree ({n} descriptors, {len(z['xy'])} "
-                                    f"positions, offsets up to {offsets[-1] if len(offsets) else None}) "
-                                    f"or its kind {meta.get('kind')!r} is not one of {DESCRIPTORS}")
+    if (
+        not (
+            len(z["xy"]) == len(z["scale"]) == n
+            and len(offsets)
+            and offsets[0] == 0
+            and offsets[-1] == n
+            and (np.diff(offsets.astype(np.int64)) >= 0).all()
+        )
+        or meta.get("kind") not in DESCRIPTORS
+    ):
+        raise DataFormatError(
+            path,
+            f"descriptor shard arrays disagree ({n} descriptors, {len(z['xy'])} "
+            f"positions, offsets up to {offsets[-1] if len(offsets) else None}) "
+            f"or its kind {meta.get('kind')!r} is not one of {DESCRIPTORS}",
+        )
     return FeatureSet(z["descriptors"], z["xy"], z["scale"], offsets.astype(np.int64), meta["kind"])
 
 
@@ -64,12 +82,22 @@ def describe_images(paths, *, extractor: DescriptorExtractor | None = None) -> F
     return (extractor or DescriptorExtractor()).transform(paths)
 
 
-def extract_descriptors(shards, out_dir, client=None, *, extractor: DescriptorExtractor | None = None,
-                        progress: bool = False) -> list[str]:
+def extract_descriptors(
+    shards, out_dir, client=None, *, extractor: DescriptorExtractor | None = None, progress: bool = False
+) -> list[str]:
     """Descriptors of every image shard (``{key: [paths]}`` or :func:`image_shards`), one ``.npz``
     each; returns the file paths, leaving the descriptors on disk for :func:`codebook_from_shards`."""
-    return map_shards(describe_images, shards, out_dir, client, fmt=FEATURES_NPZ, kwargs={"extractor": extractor},
-                      gather=False, progress=progress, desc="descriptors")
+    return map_shards(
+        describe_images,
+        shards,
+        out_dir,
+        client,
+        fmt=FEATURES_NPZ,
+        kwargs={"extractor": extractor},
+        gather=False,
+        progress=progress,
+        desc="descriptors",
+    )
 
 
 def float_descriptors(path, *, kind: str | None = None) -> np.ndarray:
@@ -79,15 +107,26 @@ def float_descriptors(path, *, kind: str | None = None) -> np.ndarray:
     return (feats.with_kind(kind) if kind else feats).float_descriptors()
 
 
-def codebook_from_shards(feature_files, n_clusters: int, client=None, *, kind: str | None = None, seed: int = 0,
-                         max_iter: int = 100, tol: float = 1e-4) -> Codebook:
+def codebook_from_shards(
+    feature_files,
+    n_clusters: int,
+    client=None,
+    *,
+    kind: str | None = None,
+    seed: int = 0,
+    max_iter: int = 100,
+    tol: float = 1e-4,
+) -> Codebook:
     """A fitted :class:`~learn2drive.camera.codebook.Codebook` whose centres :class:`DistributedKMeans`
     found over descriptor shard files that stay where they are (read by the workers, never
     gathered): for descriptor sets larger than one node holds, where ``Codebook.fit`` needs them
     all in memory. Its ``transform`` then works as after ``fit``."""
     km = DistributedKMeans(n_clusters=int(n_clusters), seed=seed, max_iter=max_iter, tol=tol)
-    km.fit([str(Path(f)) for f in feature_files], client=client,
-           loader=functools.partial(float_descriptors, kind=kind))
+    km.fit(
+        [str(Path(f)) for f in feature_files],
+        client=client,
+        loader=functools.partial(float_descriptors, kind=kind),
+    )
     book = Codebook(n_clusters=int(n_clusters), max_descriptors=None)
     book.cluster_centers_ = km.cluster_centers_.astype(np.float32)
     book.inertia_ = float(km.inertia_)
@@ -99,12 +138,15 @@ def _centres(codebook) -> np.ndarray:
     centres = getattr(codebook, "cluster_centers_", codebook)
     centres = np.asarray(centres, dtype=np.float32)
     if centres.ndim != 2:
-        raise ParameterError(f"codebook must be a fitted Codebook or a (K, D) array of centres, got shape {centres.shape}")
+        raise ParameterError(
+            f"codebook must be a fitted Codebook or a (K, D) array of centres, got shape {centres.shape}"
+        )
     return centres
 
 
-def encode_shard(paths, *, centres, extractor: DescriptorExtractor | None = None,
-                 coder: PyramidCoder | None = None) -> dict:
+def encode_shard(
+    paths, *, centres, extractor: DescriptorExtractor | None = None, coder: PyramidCoder | None = None
+) -> dict:
     """Pyramid codes of one image shard (thesis 5.5.2): the part's own extractor and coder, against
     ``centres`` (what ``Codebook.transform`` pairs the features with)."""
     feats = describe_images(paths, extractor=extractor)
@@ -112,10 +154,24 @@ def encode_shard(paths, *, centres, extractor: DescriptorExtractor | None = None
     return {"codes": codes, "counts": feats.counts}
 
 
-def encode_images(shards, codebook, out_dir, client=None, *, extractor: DescriptorExtractor | None = None,
-                  coder: PyramidCoder | None = None, progress: bool = False) -> list[dict]:
+def encode_images(
+    shards,
+    codebook,
+    out_dir,
+    client=None,
+    *,
+    extractor: DescriptorExtractor | None = None,
+    coder: PyramidCoder | None = None,
+    progress: bool = False,
+) -> list[dict]:
     """Image vectors of every image shard against ``codebook`` (a fitted Codebook or its centres),
     one ``.npz`` per shard with ``codes`` (n_images, K * cells) and ``counts`` (descriptors per image)."""
-    return map_shards(encode_shard, shards, out_dir, client,
-                      kwargs={"centres": _centres(codebook), "extractor": extractor, "coder": coder},
-                      progress=progress, desc="encode")
+    return map_shards(
+        encode_shard,
+        shards,
+        out_dir,
+        client,
+        kwargs={"centres": _centres(codebook), "extractor": extractor, "coder": coder},
+        progress=progress,
+        desc="encode",
+    )

@@ -39,11 +39,20 @@ def add_scheduler_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--scheduler ADDR`` and ``--workers N`` to ``parser`` (for any command that runs on Dask)."""
     group = parser.add_argument_group("where work runs")
     # spelled out (cluster.LOCAL_MODES, cluster.SCHEDULER_ENV): importing cluster would import Dask
-    group.add_argument("--scheduler", metavar="ADDR", default=None,
-                       help="a running Dask scheduler (tcp://host:8786), or local / threads; default "
-                            "$LEARN2DRIVE_SCHEDULER, else a local cluster of one process per core")
-    group.add_argument("--workers", metavar="N", type=_positive_int, default=None,
-                       help="workers of the local cluster, not with an address (default: one per core)")
+    group.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        default=None,
+        help="a running Dask scheduler (tcp://host:8786), or local / threads; default "
+        "$LEARN2DRIVE_SCHEDULER, else a local cluster of one process per core",
+    )
+    group.add_argument(
+        "--workers",
+        metavar="N",
+        type=_positive_int,
+        default=None,
+        help="workers of the local cluster, not with an address (default: one per core)",
+    )
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -85,10 +94,13 @@ def client_from_args(args):
 
 
 def register(sub) -> None:
-    p = sub.add_parser("cluster", help="the Dask cluster that heavy stages run on",
-                       description="See the Dask cluster work would run on, and run the parts' heavy stages "
-                                   "on it: one task and one result file per shard in --out (a rerun skips "
-                                   "finished shards).")
+    p = sub.add_parser(
+        "cluster",
+        help="the Dask cluster that heavy stages run on",
+        description="See the Dask cluster work would run on, and run the parts' heavy stages "
+        "on it: one task and one result file per shard in --out (a rerun skips "
+        "finished shards).",
+    )
     csub = p.add_subparsers(dest="cluster_command", required=True, metavar="COMMAND")
 
     info = csub.add_parser("info", help="scheduler address, workers, threads and memory")
@@ -98,43 +110,66 @@ def register(sub) -> None:
 
     sim = csub.add_parser("simulate", help="simulate many routes, one MCAP file per drive")
     _route_options(sim)
-    sim.add_argument("--lasers", type=int, default=None, help="lasers per car, 0 for none (default: the preset's)")
+    sim.add_argument(
+        "--lasers", type=int, default=None, help="lasers per car, 0 for none (default: the preset's)"
+    )
     add_scheduler_option(sim)
     sim.set_defaults(func=run_simulate)
 
-    lab = csub.add_parser("label", help="terrain patches labelled by shock, one .npz per drive "
-                                        "(simulated routes, or logged drives given as paths)")
+    lab = csub.add_parser(
+        "label",
+        help="terrain patches labelled by shock, one .npz per drive "
+        "(simulated routes, or logged drives given as paths)",
+    )
     lab.add_argument("drives", nargs="*", help="logged drives (any readable format); else --route/--seeds")
     _route_options(lab, required=False)
     lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car")
     add_scheduler_option(lab)
     lab.set_defaults(func=run_label)
 
-    ps = csub.add_parser("patch-sets", help="patch sets of videos or image folders, one .npz per video or window")
+    ps = csub.add_parser(
+        "patch-sets", help="patch sets of videos or image folders, one .npz per video or window"
+    )
     ps.add_argument("videos", nargs="+", help="video files or folders of frame images")
     ps.add_argument("--out", required=True, type=Path, help="folder of the result files, one .npz per shard")
-    ps.add_argument("--frames-per-shard", type=_positive_int, default=None,
-                    help="cut each video into windows of this many frames, tracks ending at window edges "
-                         "(default: one shard per whole video)")
-    ps.add_argument("--windows-per-task", type=_positive_int, default=None,
-                    help="windows of a video per task, read in one pass (default: spread each video over the "
-                         "cluster's threads)")
-    ps.add_argument("--mask", default=None, help="region mask image, nonzero = valid (default: the whole frame)")
+    ps.add_argument(
+        "--frames-per-shard",
+        type=_positive_int,
+        default=None,
+        help="cut each video into windows of this many frames, tracks ending at window edges "
+        "(default: one shard per whole video)",
+    )
+    ps.add_argument(
+        "--windows-per-task",
+        type=_positive_int,
+        default=None,
+        help="windows of a video per task, read in one pass (default: spread each video over the "
+        "cluster's threads)",
+    )
+    ps.add_argument(
+        "--mask", default=None, help="region mask image, nonzero = valid (default: the whole frame)"
+    )
     ps.add_argument("--pattern", default="*", help="file pattern inside an image folder")
     add_scheduler_option(ps)
     ps.set_defaults(func=run_patch_sets)
 
     de = csub.add_parser("descriptors", help="keypoint descriptors of images, one .npz per shard of images")
     de.add_argument("images", nargs="+", help="image files or folders")
-    de.add_argument("--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)")
+    de.add_argument(
+        "--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)"
+    )
     de.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift", help="descriptor kind")
     de.add_argument("--out", required=True, type=Path, help="folder of the descriptor shards, one .npz each")
     add_scheduler_option(de)
     de.set_defaults(func=run_descriptors)
 
-    cb = csub.add_parser("codebook", help="k-means codebook over descriptor shards from `cluster descriptors`")
+    cb = csub.add_parser(
+        "codebook", help="k-means codebook over descriptor shards from `cluster descriptors`"
+    )
     cb.add_argument("shards", nargs="+", help="the .npz files (or their folder)")
-    cb.add_argument("--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)")
+    cb.add_argument(
+        "--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)"
+    )
     cb.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
     cb.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
     cb.add_argument("--out", required=True, type=Path, help="the centres (.npz)")
@@ -143,21 +178,42 @@ def register(sub) -> None:
 
     en = csub.add_parser("encode", help="pyramid codes of images against a codebook, one .npz per shard")
     en.add_argument("images", nargs="+", help="image files or folders")
-    en.add_argument("--codebook", required=True, type=Path, help="centres from `cluster codebook` or `cluster kmeans`")
-    en.add_argument("--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)")
-    en.add_argument("--coding", choices=("triangle", "probabilistic"), default="triangle",
-                    help="how descriptors vote for centres (thesis 5.5.2)")
-    en.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift",
-                    help="descriptor kind (the one the codebook was fitted on)")
+    en.add_argument(
+        "--codebook", required=True, type=Path, help="centres from `cluster codebook` or `cluster kmeans`"
+    )
+    en.add_argument(
+        "--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)"
+    )
+    en.add_argument(
+        "--coding",
+        choices=("triangle", "probabilistic"),
+        default="triangle",
+        help="how descriptors vote for centres (thesis 5.5.2)",
+    )
+    en.add_argument(
+        "--descriptor",
+        choices=("rootsift", "sift"),
+        default="rootsift",
+        help="descriptor kind (the one the codebook was fitted on)",
+    )
     en.add_argument("--out", required=True, type=Path, help="folder of the code shards, one .npz each")
     add_scheduler_option(en)
     en.set_defaults(func=run_encode)
 
-    km = csub.add_parser("kmeans", help="a k-means codebook over descriptor shards (.npy / .npz), data left in place")
-    km.add_argument("shards", nargs="+", help="shard files, read by the workers (a shared file system on a cluster)")
-    km.add_argument("--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)")
-    km.add_argument("--array-key", default=None,
-                    help="member of the .npz files holding the descriptors (default: their only member)")
+    km = csub.add_parser(
+        "kmeans", help="a k-means codebook over descriptor shards (.npy / .npz), data left in place"
+    )
+    km.add_argument(
+        "shards", nargs="+", help="shard files, read by the workers (a shared file system on a cluster)"
+    )
+    km.add_argument(
+        "--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)"
+    )
+    km.add_argument(
+        "--array-key",
+        default=None,
+        help="member of the .npz files holding the descriptors (default: their only member)",
+    )
     km.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
     km.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
     km.add_argument("--out", required=True, type=Path, help="where to write the centres (.npz)")
@@ -167,10 +223,17 @@ def register(sub) -> None:
 
 def _route_options(p, *, required: bool = True) -> None:
     instead = "" if required else " (default: none, for logged drives)"
-    p.add_argument("--route", required=required, help=f"simulator route preset (easy, mountain, rough, flat){instead}")
+    p.add_argument(
+        "--route", required=required, help=f"simulator route preset (easy, mountain, rough, flat){instead}"
+    )
     p.add_argument("--miles", type=float, default=1.0, help="miles per drive")
-    p.add_argument("--seeds", type=parse_seeds, default=None, required=required,
-                   help=f"one drive per seed: 1-8 or 1,5,9{instead}")
+    p.add_argument(
+        "--seeds",
+        type=parse_seeds,
+        default=None,
+        required=required,
+        help=f"one drive per seed: 1-8 or 1,5,9{instead}",
+    )
     p.add_argument("--out", required=True, type=Path, help="folder of the result files, one per drive")
 
 
@@ -180,10 +243,19 @@ def _say(text: str) -> None:
 
 def _check(args, **rules) -> None:
     """Refuse bad options before a cluster is started: the shared ones the command has, and ``rules``."""
-    common = {"miles": checks.positive, "lasers": checks.nonnegative, "seed": checks.nonnegative,
-              "mask": checks.input_file, "codebook": checks.input_file}
-    checks.options(args, positional=("drives", "videos"),
-                   **{k: v for k, v in common.items() if hasattr(args, k)}, **rules)
+    common = {
+        "miles": checks.positive,
+        "lasers": checks.nonnegative,
+        "seed": checks.nonnegative,
+        "mask": checks.input_file,
+        "codebook": checks.input_file,
+    }
+    checks.options(
+        args,
+        positional=("drives", "videos"),
+        **{k: v for k, v in common.items() if hasattr(args, k)},
+        **rules,
+    )
 
 
 def _runs(args) -> list[dict]:
@@ -214,9 +286,14 @@ def run_label(args) -> int:
     with client_from_args(args) as client:
         if args.drives:
             _say(f"labelling {len(args.drives)} drive(s) on {client.scheduler.address}")
-            sets = label_drives([str(Path(d).resolve()) for d in args.drives], args.out, client, progress=True)
+            sets = label_drives(
+                [str(Path(d).resolve()) for d in args.drives], args.out, client, progress=True
+            )
         else:
-            _say(f"simulating and labelling {len(args.seeds)} drive(s) of {args.route} on {client.scheduler.address}")
+            _say(
+                f"simulating and labelling {len(args.seeds)} drive(s) of {args.route} "
+                f"on {client.scheduler.address}"
+            )
             sets = label_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
     print(f"{sum(len(d) for d in sets)} labelled event(s) in {len(sets)} drive(s) -> {args.out}")
     return 0
@@ -231,11 +308,20 @@ def run_patch_sets(args) -> int:
     mask = str(Path(args.mask).resolve()) if args.mask else None
     with client_from_args(args) as client:
         _say(f"patch sets of {len(videos)} video(s) on {client.scheduler.address}")
-        sets = patch_sets_of_videos(videos, args.out, client, frames_per_shard=args.frames_per_shard,
-                                    windows_per_task=args.windows_per_task, mask=mask, pattern=args.pattern,
-                                    progress=True)
-    print(f"{sum(s.n_sets for s in sets)} patch set(s), {sum(len(s.set_ids) for s in sets)} patches "
-          f"in {len(sets)} shard(s) -> {args.out}")
+        sets = patch_sets_of_videos(
+            videos,
+            args.out,
+            client,
+            frames_per_shard=args.frames_per_shard,
+            windows_per_task=args.windows_per_task,
+            mask=mask,
+            pattern=args.pattern,
+            progress=True,
+        )
+    print(
+        f"{sum(s.n_sets for s in sets)} patch set(s), {sum(len(s.set_ids) for s in sets)} patches "
+        f"in {len(sets)} shard(s) -> {args.out}"
+    )
     return 0
 
 
@@ -252,9 +338,13 @@ def run_descriptors(args) -> int:
 
     shards = image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
-        _say(f"descriptors of {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on "
-             f"{client.scheduler.address}")
-        files = extract_descriptors(shards, args.out, client, extractor=_extractor(args.descriptor), progress=True)
+        _say(
+            f"descriptors of {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on "
+            f"{client.scheduler.address}"
+        )
+        files = extract_descriptors(
+            shards, args.out, client, extractor=_extractor(args.descriptor), progress=True
+        )
     print(f"{len(files)} descriptor shard(s) -> {args.out}")
     return 0
 
@@ -278,9 +368,14 @@ def _save_centres(path: Path, centres: np.ndarray, **extra) -> None:
 def load_centres(path) -> np.ndarray:
     """The (K, D) centres of a file written by ``cluster codebook`` or ``cluster kmeans``; a damaged,
     foreign or pre-versioning file is a :class:`~learn2drive.errors.DataFormatError` naming it."""
-    arrays, _ = savefile.read_npz(path, savefile.CLUSTER_CENTRES,
-                                  {"centres": savefile.Member("f", (None, None)),
-                                   "counts": savefile.Member("iu", (None,), optional=True)})
+    arrays, _ = savefile.read_npz(
+        path,
+        savefile.CLUSTER_CENTRES,
+        {
+            "centres": savefile.Member("f", (None, None)),
+            "counts": savefile.Member("iu", (None,), optional=True),
+        },
+    )
     if not len(arrays["centres"]):
         raise DataFormatError(path, "no centres")
     return arrays["centres"]
@@ -298,7 +393,9 @@ def run_codebook(args) -> int:
         _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
         book = codebook_from_shards(files, args.k, client, seed=args.seed, max_iter=args.max_iter)
     _save_centres(args.out, book.cluster_centers_)
-    print(f"{book.n_descriptors_fit_} descriptors, {args.k} centres, inertia {book.inertia_:.6g} -> {args.out}")
+    print(
+        f"{book.n_descriptors_fit_} descriptors, {args.k} centres, inertia {book.inertia_:.6g} -> {args.out}"
+    )
     return 0
 
 
@@ -309,15 +406,28 @@ def run_encode(args) -> int:
     _check(args, out=checks.out_dir)
     centres = load_centres(args.codebook)
     if centres.shape[1] != 128:
-        raise DataFormatError(args.codebook,
-                              f"centres have {centres.shape[1]} values each, SIFT descriptors 128")
+        raise DataFormatError(
+            args.codebook, f"centres have {centres.shape[1]} values each, SIFT descriptors 128"
+        )
     shards = image_shards(image_paths(args.images), args.shard_size)
     with client_from_args(args) as client:
-        _say(f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) on {client.scheduler.address}")
-        codes = encode_images(shards, centres, args.out, client, extractor=_extractor(args.descriptor),
-                              coder=PyramidCoder(coding=args.coding), progress=True)
-    print(f"{sum(len(c['codes']) for c in codes)} image vector(s) of {codes[0]['codes'].shape[1]} values "
-          f"in {len(codes)} shard(s) -> {args.out}")
+        _say(
+            f"coding {sum(len(p) for _, p in shards)} image(s) in {len(shards)} shard(s) "
+            f"on {client.scheduler.address}"
+        )
+        codes = encode_images(
+            shards,
+            centres,
+            args.out,
+            client,
+            extractor=_extractor(args.descriptor),
+            coder=PyramidCoder(coding=args.coding),
+            progress=True,
+        )
+    print(
+        f"{sum(len(c['codes']) for c in codes)} image vector(s) of {codes[0]['codes'].shape[1]} values "
+        f"in {len(codes)} shard(s) -> {args.out}"
+    )
     return 0
 
 
@@ -347,10 +457,16 @@ def run_kmeans(args) -> int:
         raise ParameterError(f"shard file(s) not found: {', '.join(missing[:5])}")
     model = DistributedKMeans(n_clusters=args.k, max_iter=args.max_iter, seed=args.seed)
     with client_from_args(args) as client:
-        print(f"[cluster] k-means K={args.k} over {len(args.shards)} shard(s) on {client.scheduler.address}",
-              file=sys.stderr, flush=True)
+        print(
+            f"[cluster] k-means K={args.k} over {len(args.shards)} shard(s) on {client.scheduler.address}",
+            file=sys.stderr,
+            flush=True,
+        )
         model.fit([str(Path(s).resolve()) for s in args.shards], client=client, array_key=args.array_key)
     _save_centres(args.out, model.cluster_centers_, counts=model.counts_)
-    print(f"{model.n_samples_} points, {args.k} centres, {model.n_iter_} iteration(s), inertia {model.inertia_:.6g}"
-          f" -> {args.out}")
+    print(
+        f"{model.n_samples_} points, {args.k} centres, {model.n_iter_} iteration(s), "
+        f"inertia {model.inertia_:.6g}"
+        f" -> {args.out}"
+    )
     return 0

@@ -50,7 +50,8 @@ def frame_count(source, *, pattern: str = "*") -> int:
 
 
 def patch_sets_window(item: dict, *, params=None, pattern: str = "*") -> PatchSets:
-    """Patch sets of frames ``[start, stop)`` of one video (:func:`learn2drive.features.patchsets.extract_patch_sets`)."""
+    """Patch sets of frames ``[start, stop)`` of one video
+    (:func:`learn2drive.features.patchsets.extract_patch_sets`)."""
     return next(patch_sets_windows([item], params=params, pattern=pattern))
 
 
@@ -63,11 +64,15 @@ def patch_sets_windows(windows: Sequence[dict], *, params=None, pattern: str = "
         return
     for before, after in zip(windows, windows[1:]):
         if not _follows(before, after):
-            raise ParameterError(f"windows of one pass must follow each other in one video: {before!r} then {after!r}")
+            raise ParameterError(
+                f"windows of one pass must follow each other in one video: {before!r} then {after!r}"
+            )
     frames = iter_frames(windows[0]["source"], pattern=pattern, start=windows[0]["start"])
     position = windows[0]["start"]
     for item in windows:
-        collections.deque(itertools.islice(frames, item["start"] - position), maxlen=0)  # a finished window between
+        collections.deque(
+            itertools.islice(frames, item["start"] - position), maxlen=0
+        )  # a finished window between
         stop = item["stop"]
         window = itertools.islice(frames, None if stop is None else stop - item["start"])
         mask = None
@@ -83,8 +88,11 @@ def patch_sets_windows(windows: Sequence[dict], *, params=None, pattern: str = "
 
 def _follows(before: dict, after: dict) -> bool:
     """Whether window ``after`` comes after window ``before`` in the same video (one pass reads both)."""
-    return str(after["source"]) == str(before["source"]) and before["stop"] is not None \
+    return (
+        str(after["source"]) == str(before["source"])
+        and before["stop"] is not None
         and after["start"] >= before["stop"]
+    )
 
 
 def _write_patch_sets(sets, path: Path) -> None:
@@ -103,8 +111,11 @@ def patch_set_shards(videos, *, frames_per_shard: int | None = None, mask=None, 
     """``(key, window)`` shards of ``videos``: whole videos, or windows of ``frames_per_shard`` frames
     (tracks then end at window edges, so each window gives its own sets; a tail shorter than half a
     window joins the last window)."""
-    if frames_per_shard is not None and (isinstance(frames_per_shard, bool) or int(frames_per_shard) != frames_per_shard
-                                         or frames_per_shard < 2):
+    if frames_per_shard is not None and (
+        isinstance(frames_per_shard, bool)
+        or int(frames_per_shard) != frames_per_shard
+        or frames_per_shard < 2
+    ):
         raise ParameterError(f"frames_per_shard must be an integer >= 2, got {frames_per_shard!r}")
     names, items = [], []
     for video in videos:
@@ -133,8 +144,11 @@ def window_batches(shards, windows_per_task: int | None = None, client=None) -> 
     about as many near-equal batches as the cluster has threads per video (so every thread has one),
     and no more (each later batch first grabs the frames before it, and a task per window grabs
     those of all earlier windows)."""
-    if windows_per_task is not None and (isinstance(windows_per_task, bool) or int(windows_per_task) != windows_per_task
-                                         or windows_per_task < 1):
+    if windows_per_task is not None and (
+        isinstance(windows_per_task, bool)
+        or int(windows_per_task) != windows_per_task
+        or windows_per_task < 1
+    ):
         raise ParameterError(f"windows_per_task must be a positive integer, got {windows_per_task!r}")
     runs: list[list[str]] = []  # consecutive windows of one video
     last = None
@@ -145,7 +159,7 @@ def window_batches(shards, windows_per_task: int | None = None, client=None) -> 
         last = item
     if windows_per_task is not None:
         size = int(windows_per_task)
-        return [run[i:i + size] for run in runs for i in range(0, len(run), size)]
+        return [run[i : i + size] for run in runs for i in range(0, len(run), size)]
     threads = 1 if client is None else sum(client.nthreads().values())
     batches = []
     for run in runs:
@@ -155,19 +169,39 @@ def window_batches(shards, windows_per_task: int | None = None, client=None) -> 
     return batches
 
 
-def patch_sets_of_videos(videos, out_dir, client=None, *, params=None, frames_per_shard: int | None = None,
-                         windows_per_task: int | None = None, mask=None, pattern: str = "*", gather: bool = True,
-                         progress: bool = False) -> list:
+def patch_sets_of_videos(
+    videos,
+    out_dir,
+    client=None,
+    *,
+    params=None,
+    frames_per_shard: int | None = None,
+    windows_per_task: int | None = None,
+    mask=None,
+    pattern: str = "*",
+    gather: bool = True,
+    progress: bool = False,
+) -> list:
     """Patch sets (thesis 4.4) of many videos or image folders, one ``.npz`` per video or window;
     the windows of a video run in :func:`window_batches` (``windows_per_task``), each still
     written, and on a rerun skipped, on its own."""
     shards = patch_set_shards(videos, frames_per_shard=frames_per_shard, mask=mask, pattern=pattern)
-    return map_shard_batches(patch_sets_windows, shards, window_batches(shards, windows_per_task, client), out_dir,
-                             client, fmt=PATCH_SETS_NPZ, kwargs={"params": params, "pattern": pattern}, gather=gather,
-                             progress=progress, desc="patch sets")
+    return map_shard_batches(
+        patch_sets_windows,
+        shards,
+        window_batches(shards, windows_per_task, client),
+        out_dir,
+        client,
+        fmt=PATCH_SETS_NPZ,
+        kwargs={"params": params, "pattern": pattern},
+        gather=gather,
+        progress=progress,
+        desc="patch sets",
+    )
 
 
 # -- descriptor parameters: one shard per setting, or the search's steps as tasks ----------------------
+
 
 def score_one(setting: dict, *, feature: str, data) -> dict:
     """The objective (eq. 4.2) of one setting (:func:`learn2drive.features.objective.score_setting`)."""
@@ -179,14 +213,23 @@ def _setting_key(feature: str, i: int, setting: dict) -> str:
     return f"{feature}-{i:05d}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
-def score_settings(feature: str, settings: Sequence[dict], data, out_dir, client=None, *,
-                   progress: bool = False) -> list[dict]:
+def score_settings(
+    feature: str, settings: Sequence[dict], data, out_dir, client=None, *, progress: bool = False
+) -> list[dict]:
     """Score explicit settings, one task and one ``.json`` per setting (keyed by its position and
     hash), so an interrupted grid resumes where it stopped."""
     settings = [dict(s) for s in settings]
     keys = [_setting_key(feature, i, s) for i, s in enumerate(settings)]
-    return map_shards(score_one, list(zip(keys, settings)), out_dir, client, fmt="json",
-                      kwargs={"feature": feature, "data": data}, progress=progress, desc="settings")
+    return map_shards(
+        score_one,
+        list(zip(keys, settings)),
+        out_dir,
+        client,
+        fmt="json",
+        kwargs={"feature": feature, "data": data},
+        progress=progress,
+        desc="settings",
+    )
 
 
 def search_descriptor_params(feature: str, data, client=None, **search_options):

@@ -20,9 +20,7 @@ _HOMES = {**dict.fromkeys(("SCHEDULER_ENV", "client_for", "describe", "get_clien
           **dict.fromkeys(("CODECS", "Codec", "ShardError", "keyed", "map_shard_batches", "map_shards",
                            "shard_keys", "shard_path"), "shards")}
 
-__all__ = ["CODECS", "Codec", "DistributedKMeans", "SCHEDULER_ENV", "ShardError", "client_for", "describe",
-           "get_client", "joblib_backend", "keyed", "limit_worker_threads", "machine_cores", "map_shard_batches",
-           "map_shards", "resolve_scheduler", "shard_keys", "shard_path"]
+__all__ = sorted(_HOMES)
 
 
 def __getattr__(name: str):

@@ -25,7 +25,9 @@ def run_spec(run) -> dict:
 def run_shards(runs) -> list[tuple[str, dict]]:
     """``(key, spec)`` shards of ``runs``, keyed ``<route>-<miles>mi-seed<seed>``."""
     specs = [run_spec(r) for r in runs]
-    return list(zip(shard_keys([f"{s['route']}-{float(s['miles']):g}mi-seed{s['seed']}" for s in specs]), specs))
+    return list(
+        zip(shard_keys([f"{s['route']}-{float(s['miles']):g}mi-seed{s['seed']}" for s in specs]), specs)
+    )
 
 
 def simulate_route(spec: dict, *, lasers=None):
@@ -48,5 +50,14 @@ DRIVE_MCAP = Codec(".mcap", _write_drive, _open_drive)
 def simulate_routes(runs, out_dir, client=None, *, lasers=None, gather: bool = False, progress: bool = False):
     """Simulate many routes (:func:`run_spec`), one MCAP file per drive in ``out_dir``; returns the
     file paths (``gather=True``: the opened Drives)."""
-    return map_shards(simulate_route, run_shards(runs), out_dir, client, fmt=DRIVE_MCAP, kwargs={"lasers": lasers},
-                      gather=gather, progress=progress, desc="simulate")
+    return map_shards(
+        simulate_route,
+        run_shards(runs),
+        out_dir,
+        client,
+        fmt=DRIVE_MCAP,
+        kwargs={"lasers": lasers},
+        gather=gather,
+        progress=progress,
+        desc="simulate",
+    )

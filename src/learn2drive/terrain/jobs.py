@@ -29,27 +29,48 @@ TERRAIN_NPZ = Codec(".npz", _write_terrain, _read_terrain)
 
 
 def label_route(spec: dict, *, lasers: int = 2, config=None):
-    """Simulate one route and label its terrain patches (:func:`learn2drive.terrain.experiments.prepare_stretch`)."""
-    return prepare_stretch(spec["route"], spec["miles"], spec["seed"], lasers=lasers,
-                           config=config or THESIS_LABELS).dataset
+    """Simulate one route and label its terrain patches
+    (:func:`learn2drive.terrain.experiments.prepare_stretch`)."""
+    return prepare_stretch(
+        spec["route"], spec["miles"], spec["seed"], lasers=lasers, config=config or THESIS_LABELS
+    ).dataset
 
 
 def label_routes(runs, out_dir, client=None, *, lasers: int = 2, config=None, progress: bool = False) -> list:
     """Labelled terrain patches of many simulated routes (:func:`learn2drive.sim.jobs.run_spec`), one
     ``.npz`` per route."""
-    return map_shards(label_route, run_shards(runs), out_dir, client, fmt=TERRAIN_NPZ,
-                      kwargs={"lasers": lasers, "config": config}, progress=progress, desc="label")
+    return map_shards(
+        label_route,
+        run_shards(runs),
+        out_dir,
+        client,
+        fmt=TERRAIN_NPZ,
+        kwargs={"lasers": lasers, "config": config},
+        progress=progress,
+        desc="label",
+    )
 
 
 def label_drive_file(path, *, config=None, format=None):
-    """Open a logged drive and label its terrain patches (:func:`learn2drive.terrain.labelling.label_drive`)."""
+    """Open a logged drive and label its terrain patches
+    (:func:`learn2drive.terrain.labelling.label_drive`)."""
     return label_drive(open_drive(path, format=format), config or THESIS_LABELS)
 
 
 def label_drives(paths, out_dir, client=None, *, config=None, format=None, progress: bool = False) -> list:
     """Labelled terrain patches of logged drives (any format the readers know), one ``.npz`` per drive."""
     # folder and name: comma2k19 segments are numbered folders, KITTI drives named ones
-    shards = keyed([str(p) for p in paths] if not isinstance(paths, Mapping) else paths,
-                   lambda p: "-".join(Path(p).with_suffix("").parts[-2:]))
-    return map_shards(label_drive_file, shards, out_dir, client, fmt=TERRAIN_NPZ,
-                      kwargs={"config": config, "format": format}, progress=progress, desc="label")
+    shards = keyed(
+        [str(p) for p in paths] if not isinstance(paths, Mapping) else paths,
+        lambda p: "-".join(Path(p).with_suffix("").parts[-2:]),
+    )
+    return map_shards(
+        label_drive_file,
+        shards,
+        out_dir,
+        client,
+        fmt=TERRAIN_NPZ,
+        kwargs={"config": config, "format": format},
+        progress=progress,
+        desc="label",
+    )
