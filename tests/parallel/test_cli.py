@@ -133,3 +133,15 @@ def test_simulate_and_label_from_the_command_line(tmp_path, capsys):
     assert main(["cluster", "label", "--route", "rough", "--miles", "0.03", "--seeds", "3",
                  "--out", str(tmp_path / "lab"), "--scheduler", "threads"]) == 0
     assert "labelled event(s) in 1 drive(s)" in capsys.readouterr().out
+
+
+def test_every_cluster_option_has_a_help_text():
+    from learn2drive.cli import build_parser
+
+    top = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    group = next(a for a in top.choices["cluster"]._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(group.choices) == {"info", "simulate", "label", "patch-sets", "descriptors", "codebook", "encode",
+                                  "kmeans"}
+    silent = [f"{name} {action.dest}" for name, parser in group.choices.items() for action in parser._actions
+              if not (action.help or "").strip()]
+    assert not silent, f"options without help: {silent}"

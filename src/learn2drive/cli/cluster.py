@@ -43,8 +43,8 @@ def add_scheduler_option(parser: argparse.ArgumentParser) -> None:
         "--scheduler",
         metavar="ADDR",
         default=None,
-        help="a running Dask scheduler (tcp://host:8786), or local / threads; default "
-        "$LEARN2DRIVE_SCHEDULER, else a local cluster of one process per core",
+        help="a running Dask scheduler (tcp://host:8786), or local / threads (default: "
+        "$LEARN2DRIVE_SCHEDULER, else a local cluster of one process per core)",
     )
     group.add_argument(
         "--workers",
@@ -123,7 +123,7 @@ def register(sub) -> None:
     )
     lab.add_argument("drives", nargs="*", help="logged drives (any readable format); else --route/--seeds")
     _route_options(lab, required=False)
-    lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car")
+    lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car (default: %(default)s)")
     add_scheduler_option(lab)
     lab.set_defaults(func=run_label)
 
@@ -149,16 +149,26 @@ def register(sub) -> None:
     ps.add_argument(
         "--mask", default=None, help="region mask image, nonzero = valid (default: the whole frame)"
     )
-    ps.add_argument("--pattern", default="*", help="file pattern inside an image folder")
+    ps.add_argument(
+        "--pattern", default="*", help="file pattern inside an image folder (default: %(default)s)"
+    )
     add_scheduler_option(ps)
     ps.set_defaults(func=run_patch_sets)
 
     de = csub.add_parser("descriptors", help="keypoint descriptors of images, one .npz per shard of images")
     de.add_argument("images", nargs="+", help="image files or folders")
     de.add_argument(
-        "--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)"
+        "--shard-size",
+        type=_positive_int,
+        default=500,
+        help="images per shard, one task and one file each (default: %(default)s)",
     )
-    de.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift", help="descriptor kind")
+    de.add_argument(
+        "--descriptor",
+        choices=("rootsift", "sift"),
+        default="rootsift",
+        help="descriptor kind (default: %(default)s)",
+    )
     de.add_argument("--out", required=True, type=Path, help="folder of the descriptor shards, one .npz each")
     add_scheduler_option(de)
     de.set_defaults(func=run_descriptors)
@@ -170,8 +180,12 @@ def register(sub) -> None:
     cb.add_argument(
         "--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)"
     )
-    cb.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
-    cb.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
+    cb.add_argument(
+        "--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most (default: %(default)s)"
+    )
+    cb.add_argument(
+        "--seed", type=int, default=0, help="seed of the k-means|| initialisation (default: %(default)s)"
+    )
     cb.add_argument("--out", required=True, type=Path, help="the centres (.npz)")
     add_scheduler_option(cb)
     cb.set_defaults(func=run_codebook)
@@ -182,19 +196,22 @@ def register(sub) -> None:
         "--codebook", required=True, type=Path, help="centres from `cluster codebook` or `cluster kmeans`"
     )
     en.add_argument(
-        "--shard-size", type=_positive_int, default=500, help="images per shard (one task, one file)"
+        "--shard-size",
+        type=_positive_int,
+        default=500,
+        help="images per shard, one task and one file each (default: %(default)s)",
     )
     en.add_argument(
         "--coding",
         choices=("triangle", "probabilistic"),
         default="triangle",
-        help="how descriptors vote for centres (thesis 5.5.2)",
+        help="how descriptors vote for centres, thesis 5.5.2 (default: %(default)s)",
     )
     en.add_argument(
         "--descriptor",
         choices=("rootsift", "sift"),
         default="rootsift",
-        help="descriptor kind (the one the codebook was fitted on)",
+        help="descriptor kind, the one the codebook was fitted on (default: %(default)s)",
     )
     en.add_argument("--out", required=True, type=Path, help="folder of the code shards, one .npz each")
     add_scheduler_option(en)
@@ -214,8 +231,12 @@ def register(sub) -> None:
         default=None,
         help="member of the .npz files holding the descriptors (default: their only member)",
     )
-    km.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
-    km.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
+    km.add_argument(
+        "--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most (default: %(default)s)"
+    )
+    km.add_argument(
+        "--seed", type=int, default=0, help="seed of the k-means|| initialisation (default: %(default)s)"
+    )
     km.add_argument("--out", required=True, type=Path, help="where to write the centres (.npz)")
     add_scheduler_option(km)
     km.set_defaults(func=run_kmeans)
@@ -226,7 +247,7 @@ def _route_options(p, *, required: bool = True) -> None:
     p.add_argument(
         "--route", required=required, help=f"simulator route preset (easy, mountain, rough, flat){instead}"
     )
-    p.add_argument("--miles", type=float, default=1.0, help="miles per drive")
+    p.add_argument("--miles", type=float, default=1.0, help="miles per drive (default: %(default)s)")
     p.add_argument(
         "--seeds",
         type=parse_seeds,
