@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from learn2drive.cli import main
+from learn2drive.cli.cluster import add_scheduler_option
 from learn2drive.parallel import DistributedKMeans
-from learn2drive.parallel.cli import add_scheduler_option
 
 
 def test_scheduler_option_for_other_commands():
@@ -63,7 +63,7 @@ def test_cluster_kmeans_missing_file(tmp_path, capsys):
 
 
 def test_seed_ranges():
-    from learn2drive.parallel.cli import parse_seeds
+    from learn2drive.cli.cluster import parse_seeds
 
     assert parse_seeds("1-4,9") == [1, 2, 3, 4, 9]
     assert parse_seeds("7") == [7]
@@ -75,7 +75,7 @@ def test_seed_ranges():
 def test_descriptors_codebook_encode_from_the_command_line(tmp_path, dask_client, capsys):
     import cv2
 
-    from learn2drive.parallel import jobs
+    from learn2drive.camera.jobs import codebook_from_shards
 
     rng = np.random.default_rng(1)
     folder = tmp_path / "imgs"
@@ -91,7 +91,7 @@ def test_descriptors_codebook_encode_from_the_command_line(tmp_path, dask_client
                  "--out", str(tmp_path / "codes"), *where]) == 0
     assert "6 image vector(s) of 30 values in 2 shard(s)" in capsys.readouterr().out
     with np.load(tmp_path / "cb.npz") as z:
-        ref = jobs.fit_codebook(sorted(str(p) for p in (tmp_path / "d").glob("*.npz")), 6, seed=0, max_iter=3)
+        ref = codebook_from_shards(sorted(str(p) for p in (tmp_path / "d").glob("*.npz")), 6, seed=0, max_iter=3)
         assert z["centres"].tobytes() == ref.cluster_centers_.tobytes()
 
 
@@ -133,3 +133,15 @@ def test_simulate_and_label_from_the_command_line(tmp_path, capsys):
     assert main(["cluster", "label", "--route", "rough", "--miles", "0.03", "--seeds", "3",
                  "--out", str(tmp_path / "lab"), "--scheduler", "threads"]) == 0
     assert "labelled event(s) in 1 drive(s)" in capsys.readouterr().out
+
+
+def test_every_cluster_option_has_a_help_text():
+    from learn2drive.cli import build_parser
+
+    top = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    group = next(a for a in top.choices["cluster"]._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(group.choices) == {"info", "simulate", "label", "patch-sets", "descriptors", "codebook", "encode",
+                                  "kmeans"}
+    silent = [f"{name} {action.dest}" for name, parser in group.choices.items() for action in parser._actions
+              if not (action.help or "").strip()]
+    assert not silent, f"options without help: {silent}"
