@@ -20,13 +20,12 @@ import threading
 import time
 from pathlib import Path
 
-import cv2
-import numpy as np
 import pytest
 
 import learn2drive
 from learn2drive.io.mcap_writer import replaceable
 from tests.badinput.harness import assert_refused, run
+from tests.camera.synthetic import crop_folder
 
 SRC = Path(learn2drive.__file__).resolve().parents[1]
 CLI = "import sys; from learn2drive.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -154,17 +153,7 @@ def _delays(seed: int, n: int, span: float) -> list[tuple[None, float]]:
 
 def _crops(root: Path, n: int = 8, seed: int = 0) -> Path:
     """``n`` car-like and ``n`` plain 64 x 64 crops in the layout ``camera train`` reads."""
-    rng = np.random.default_rng(seed)
-    for cls in ("vehicles", "non-vehicles"):
-        d = root / cls / "synthetic"
-        d.mkdir(parents=True)
-        for i in range(n):
-            img = np.full((64, 64), 40, np.uint8) + rng.integers(0, 20, (64, 64)).astype(np.uint8)
-            if cls == "vehicles":
-                img[18 + i % 3:44, 10:54] = 210
-                img[28:33, 14:50] = 80
-            cv2.imwrite(str(d / f"{i:03d}.png"), img)
-    return root
+    return crop_folder(root, n, seed)
 
 
 def _train(crops: Path):

@@ -22,3 +22,19 @@ def textured_crop(seed: int) -> np.ndarray:
     img[18:46, 10:54] = 190
     img[28:34, 14:50] = 70
     return img
+
+
+def crop_folder(root, n: int = 12, seed: int = 0):
+    """``n`` car-like (a bright body with a dark band) and ``n`` plain noisy 64 x 64 crops, in the
+    ``vehicles/`` / ``non-vehicles/`` layout that ``camera train`` reads; returns ``root``."""
+    rng = np.random.default_rng(seed)
+    for cls in ("vehicles", "non-vehicles"):
+        d = root / cls / "synthetic"
+        d.mkdir(parents=True)
+        for i in range(n):
+            img = np.full((64, 64), 40, np.uint8) + rng.integers(0, 20, (64, 64)).astype(np.uint8)
+            if cls == "vehicles":
+                img[18 + i % 3:44, 10:54] = 210
+                img[28:33, 14:50] = 80
+            cv2.imwrite(str(d / f"{i:03d}.png"), img)
+    return root

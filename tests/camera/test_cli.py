@@ -7,26 +7,13 @@ import numpy as np
 import pytest
 
 from learn2drive.cli import main
-
-
-def _crop_folder(root, n=12, seed=0):
-    rng = np.random.default_rng(seed)
-    for cls in ("vehicles", "non-vehicles"):
-        d = root / cls / "synthetic"
-        d.mkdir(parents=True)
-        for i in range(n):
-            img = np.full((64, 64), 40, np.uint8) + rng.integers(0, 20, (64, 64)).astype(np.uint8)
-            if cls == "vehicles":
-                img[18 + i % 3:44, 10:54] = 210
-                img[28:33, 14:50] = 80
-            cv2.imwrite(str(d / f"{i:03d}.png"), img)
-    return root
+from tests.camera.synthetic import crop_folder
 
 
 @pytest.mark.slow
 def test_train_then_predict(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
-    crops = _crop_folder(tmp_path / "crops")
+    crops = crop_folder(tmp_path / "crops")
     model = tmp_path / "model.npz"
     assert main(["camera", "train", "--train-dir", str(crops), "--k", "8", "--classifier", "hik_exact",
                  "--out", str(model)]) == 0
