@@ -13,10 +13,8 @@ import pytest
 from learn2drive.cli import build_parser
 from learn2drive.cli.formatting import HelpFormatter
 
-#: Commands whose help is written on another branch (p2-parallel moves the cluster CLI into cli/ and
-#: writes its help with this formatter); checked, but a failure there is reported as xfail until the
-#: branches are merged. Remove this once they are.
-PENDING = ("cluster",)
+#: Commands whose help may fail a check without failing the test (reported as xfail): none.
+PENDING: tuple[str, ...] = ()
 
 
 def _walk(parser, words):

@@ -12,13 +12,16 @@ stays quick.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from learn2drive.cli import checks
+from learn2drive.cli.formatting import example
 from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.sim.cli import ROUTE_CHOICES
 
 if TYPE_CHECKING:  # numpy only names the centres' type here: building the parser does not import it
     import numpy as np
@@ -95,21 +98,42 @@ def client_from_args(args):
 
 
 def register(sub) -> None:
+    # the thesis's terrain setting (cluster label's defaults), from a module that imports nothing
+    from learn2drive.terrain.settings import THESIS_EXPERIMENT as thesis
+
     p = sub.add_parser(
         "cluster",
         help="the Dask cluster that heavy stages run on",
         description="See the Dask cluster work would run on, and run the parts' heavy stages "
         "on it: one task and one result file per shard in --out (a rerun skips "
         "finished shards).",
+        epilog=example(
+            "learn2drive cluster info --scheduler threads",
+            "learn2drive cluster label --route desert --miles 1 --seeds 1-4 --out out/cluster/labels",
+        ),
     )
     csub = p.add_subparsers(dest="cluster_command", required=True, metavar="COMMAND")
 
-    info = csub.add_parser("info", help="scheduler address, workers, threads and memory")
+    info = csub.add_parser(
+        "info",
+        help="scheduler address, workers, threads and memory",
+        description="Opens the cluster that --scheduler names (or starts the local one) and prints its "
+        "scheduler address and each worker's threads and memory limit.",
+        epilog=example("learn2drive cluster info --scheduler threads --workers 2"),
+    )
     add_scheduler_option(info)
     info.add_argument("--json", action="store_true", help="print as JSON")
     info.set_defaults(func=run_info)
 
-    sim = csub.add_parser("simulate", help="simulate many routes, one MCAP file per drive")
+    sim = csub.add_parser(
+        "simulate",
+        help="simulate many routes, one MCAP file per drive",
+        description="Simulates one drive of --route per seed, each in its own task, and writes each as "
+        "<route>-<miles>mi-seed<seed>.mcap into --out (as `learn2drive sim` writes one).",
+        epilog=example(
+            "learn2drive cluster simulate --route desert --miles 1 --seeds 1-8 --out out/cluster/drives"
+        ),
+    )
     _route_options(sim)
     sim.add_argument(
         "--lasers", type=int, default=None, help="lasers per car, 0 for none (default: the preset's)"
@@ -121,15 +145,48 @@ def register(sub) -> None:
         "label",
         help="terrain patches labelled by shock, one .npz per drive "
         "(simulated routes, or logged drives given as paths)",
+        description="Labels the laser patches under the rear wheels by the IMU shock felt there, as "
+        "`terrain label` does, one drive per task: simulated drives of --route (one per seed), or the "
+        "logged drives given. Writes one dataset .npz per drive into --out. The defaults are the "
+        "thesis experiment's (5 lasers at 1 degree, 10 cm patches), as `terrain label` takes them.",
+        epilog=example(
+            "learn2drive cluster label --route desert --miles 1 --seeds 11-14 --out out/cluster/labels",
+            "learn2drive cluster label drives/run1.mcap drives/run2.mcap --out out/cluster/labels",
+        ),
     )
-    lab.add_argument("drives", nargs="*", help="logged drives (any readable format); else --route/--seeds")
+    lab.add_argument(
+        "drives", nargs="*", help="logged drives (any readable format); without them, --route and --seeds"
+    )
     _route_options(lab, required=False)
-    lab.add_argument("--lasers", type=int, default=2, help="lasers per simulated car (default: %(default)s)")
+    lab.add_argument(
+        "--lasers",
+        type=int,
+        default=thesis["lasers"],
+        help="with --route: roof lasers, as the thesis experiment",
+    )
+    lab.add_argument(
+        "--laser-resolution",
+        type=float,
+        default=thesis["resolution_deg"],
+        help="with --route: degrees between a laser's beams (0.5: 181 beams over 90 degrees; 1: 91)",
+    )
+    lab.add_argument(
+        "--radius",
+        type=float,
+        default=thesis["radius"],
+        help="patch radius around each rear wheel's track, m, as the thesis experiment",
+    )
     add_scheduler_option(lab)
     lab.set_defaults(func=run_label)
 
     ps = csub.add_parser(
-        "patch-sets", help="patch sets of videos or image folders, one .npz per video or window"
+        "patch-sets",
+        help="patch sets of videos or image folders, one .npz per video or window",
+        description="Tracks patches through each video (or folder of frame images) and writes their "
+        "patch sets, one .npz per video, or per window of --frames-per-shard frames, into --out.",
+        epilog=example(
+            "learn2drive cluster patch-sets videos/drive1.mp4 --frames-per-shard 1000 --out out/cluster/sets"
+        ),
     )
     ps.add_argument("videos", nargs="+", help="video files or folders of frame images")
     ps.add_argument("--out", required=True, type=Path, help="folder of the result files, one .npz per shard")
@@ -150,76 +207,93 @@ def register(sub) -> None:
     ps.add_argument(
         "--mask", default=None, help="region mask image, nonzero = valid (default: the whole frame)"
     )
-    ps.add_argument(
-        "--pattern", default="*", help="file pattern inside an image folder (default: %(default)s)"
-    )
+    ps.add_argument("--pattern", default="*", help="file pattern inside an image folder")
     add_scheduler_option(ps)
     ps.set_defaults(func=run_patch_sets)
 
-    de = csub.add_parser("descriptors", help="keypoint descriptors of images, one .npz per shard of images")
+    de = csub.add_parser(
+        "descriptors",
+        help="keypoint descriptors of images, one .npz per shard of images",
+        description="Extracts the keypoint descriptors of the images given (and of those in the folders "
+        "given), --shard-size images per task, and writes one .npz per shard into --out: the input of "
+        "`cluster codebook`.",
+        epilog=example(
+            "learn2drive cluster descriptors images/ --shard-size 500 --out out/cluster/descriptors"
+        ),
+    )
     de.add_argument("images", nargs="+", help="image files or folders")
     de.add_argument(
-        "--shard-size",
-        type=_positive_int,
-        default=500,
-        help="images per shard, one task and one file each (default: %(default)s)",
+        "--shard-size", type=_positive_int, default=500, help="images per shard, one task and one file each"
     )
-    de.add_argument(
-        "--descriptor",
-        choices=("rootsift", "sift"),
-        default="rootsift",
-        help="descriptor kind (default: %(default)s)",
-    )
+    de.add_argument("--descriptor", choices=("rootsift", "sift"), default="rootsift", help="descriptor kind")
     de.add_argument("--out", required=True, type=Path, help="folder of the descriptor shards, one .npz each")
     add_scheduler_option(de)
     de.set_defaults(func=run_descriptors)
 
     cb = csub.add_parser(
-        "codebook", help="k-means codebook over descriptor shards from `cluster descriptors`"
+        "codebook",
+        help="k-means codebook over descriptor shards from `cluster descriptors`",
+        description="Fits a k-means codebook of --k centres over the descriptor shards that `cluster "
+        "descriptors` wrote, on the cluster, and writes the centres to one .npz file: the --codebook of "
+        "`cluster encode`.",
+        epilog=example(
+            "learn2drive cluster codebook out/cluster/descriptors --k 1000 -o out/cluster/codebook.npz"
+        ),
     )
     cb.add_argument("shards", nargs="+", help="the .npz files (or their folder)")
     cb.add_argument(
         "--k", type=_positive_int, required=True, help="number of centres (thesis: 100 / 1000 / 5000)"
     )
-    cb.add_argument(
-        "--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most (default: %(default)s)"
-    )
-    cb.add_argument(
-        "--seed", type=int, default=0, help="seed of the k-means|| initialisation (default: %(default)s)"
-    )
-    cb.add_argument("--out", required=True, type=Path, help="the centres (.npz)")
+    cb.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
+    cb.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
+    _centres_output(cb)
     add_scheduler_option(cb)
     cb.set_defaults(func=run_codebook)
 
-    en = csub.add_parser("encode", help="pyramid codes of images against a codebook, one .npz per shard")
+    en = csub.add_parser(
+        "encode",
+        help="pyramid codes of images against a codebook, one .npz per shard",
+        description="Codes the images given (and those in the folders given) against the --codebook's "
+        "centres as spatial-pyramid vectors, --shard-size images per task, one .npz per shard in --out.",
+        epilog=example(
+            "learn2drive cluster encode images/ --codebook out/cluster/codebook.npz --out out/cluster/codes"
+        ),
+    )
     en.add_argument("images", nargs="+", help="image files or folders")
     en.add_argument(
-        "--codebook", required=True, type=Path, help="centres from `cluster codebook` or `cluster kmeans`"
+        "--codebook",
+        required=True,
+        type=Path,
+        help="centres file from `cluster codebook` or `cluster kmeans`",
     )
     en.add_argument(
-        "--shard-size",
-        type=_positive_int,
-        default=500,
-        help="images per shard, one task and one file each (default: %(default)s)",
+        "--shard-size", type=_positive_int, default=500, help="images per shard, one task and one file each"
     )
     en.add_argument(
         "--coding",
         choices=("triangle", "probabilistic"),
         default="triangle",
-        help="how descriptors vote for centres, thesis 5.5.2 (default: %(default)s)",
+        help="how descriptors vote for centres, thesis 5.5.2",
     )
     en.add_argument(
         "--descriptor",
         choices=("rootsift", "sift"),
         default="rootsift",
-        help="descriptor kind, the one the codebook was fitted on (default: %(default)s)",
+        help="descriptor kind, the one the codebook was fitted on",
     )
     en.add_argument("--out", required=True, type=Path, help="folder of the code shards, one .npz each")
     add_scheduler_option(en)
     en.set_defaults(func=run_encode)
 
     km = csub.add_parser(
-        "kmeans", help="a k-means codebook over descriptor shards (.npy / .npz), data left in place"
+        "kmeans",
+        help="a k-means codebook over descriptor shards (.npy / .npz), data left in place",
+        description="Fits k-means of --k centres over descriptor arrays in .npy / .npz files, each "
+        "read by the worker that holds it (a shared file system on a cluster), and writes the centres "
+        "and their counts to one .npz file.",
+        epilog=example(
+            "learn2drive cluster kmeans shards/part-0.npy shards/part-1.npy --k 100 -o out/centres.npz"
+        ),
     )
     km.add_argument(
         "shards", nargs="+", help="shard files, read by the workers (a shared file system on a cluster)"
@@ -232,23 +306,30 @@ def register(sub) -> None:
         default=None,
         help="member of the .npz files holding the descriptors (default: their only member)",
     )
-    km.add_argument(
-        "--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most (default: %(default)s)"
-    )
-    km.add_argument(
-        "--seed", type=int, default=0, help="seed of the k-means|| initialisation (default: %(default)s)"
-    )
-    km.add_argument("--out", required=True, type=Path, help="where to write the centres (.npz)")
+    km.add_argument("--max-iter", type=_positive_int, default=100, help="Lloyd iterations at most")
+    km.add_argument("--seed", type=int, default=0, help="seed of the k-means|| initialisation")
+    _centres_output(km)
     add_scheduler_option(km)
     km.set_defaults(func=run_kmeans)
 
 
-def _route_options(p, *, required: bool = True) -> None:
-    instead = "" if required else " (default: none, for logged drives)"
+def _centres_output(p) -> None:
     p.add_argument(
-        "--route", required=required, help=f"simulator route preset (easy, mountain, rough, flat){instead}"
+        "-o", "--output", "--out", dest="output", metavar="FILE", type=Path, required=True,
+        help="file of the centres (.npz)",
     )
-    p.add_argument("--miles", type=float, default=1.0, help="miles per drive (default: %(default)s)")
+
+
+def _route_options(p, *, required: bool = True) -> None:
+    instead = "" if required else " (default: none, for the logged drives given instead)"
+    p.add_argument(
+        "--route",
+        choices=ROUTE_CHOICES,
+        metavar="ROUTE",
+        required=required,
+        help=f"simulator route preset: {', '.join(ROUTE_CHOICES)}{instead}",
+    )
+    p.add_argument("--miles", type=float, default=1.0, help="miles per drive")
     p.add_argument(
         "--seeds",
         type=parse_seeds,
@@ -298,25 +379,41 @@ def run_simulate(args) -> int:
 
 def run_label(args) -> int:
     from learn2drive.terrain.jobs import label_drives, label_routes
+    from learn2drive.terrain.labelling import THESIS_LABELS
 
-    _check(args, out=checks.out_dir, drives=checks.input_path)
+    _check(
+        args,
+        out=checks.out_dir,
+        drives=checks.input_path,
+        laser_resolution=checks.positive,
+        radius=checks.positive,
+    )
 
     if bool(args.drives) == bool(args.route or args.seeds):
         raise ParameterError("give either logged drives or --route with --seeds, not both or neither")
     if not args.drives and not (args.route and args.seeds):
         raise ParameterError("--route and --seeds go together")
+    config = dataclasses.replace(THESIS_LABELS, radius=args.radius)
     with client_from_args(args) as client:
         if args.drives:
             _say(f"labelling {len(args.drives)} drive(s) on {client.scheduler.address}")
             sets = label_drives(
-                [str(Path(d).resolve()) for d in args.drives], args.out, client, progress=True
+                [str(Path(d).resolve()) for d in args.drives], args.out, client, config=config, progress=True
             )
         else:
             _say(
                 f"simulating and labelling {len(args.seeds)} drive(s) of {args.route} "
                 f"on {client.scheduler.address}"
             )
-            sets = label_routes(_runs(args), args.out, client, lasers=args.lasers, progress=True)
+            sets = label_routes(
+                _runs(args),
+                args.out,
+                client,
+                lasers=args.lasers,
+                resolution_deg=args.laser_resolution,
+                config=config,
+                progress=True,
+            )
     print(f"{sum(len(d) for d in sets)} labelled event(s) in {len(sets)} drive(s) -> {args.out}")
     return 0
 
@@ -411,7 +508,7 @@ def run_codebook(args) -> int:
     from learn2drive import savefile
     from learn2drive.camera.jobs import FEATURE_MEMBERS, codebook_from_shards
 
-    _check(args, out=checks.out_file)
+    _check(args, output=checks.out_file)
 
     files = _shard_files(args.shards)
     for f in files:  # a foreign or damaged shard is refused here, not in a worker
@@ -419,9 +516,10 @@ def run_codebook(args) -> int:
     with client_from_args(args) as client:
         _say(f"codebook K={args.k} over {len(files)} descriptor shard(s) on {client.scheduler.address}")
         book = codebook_from_shards(files, args.k, client, seed=args.seed, max_iter=args.max_iter)
-    _save_centres(args.out, book.cluster_centers_)
+    _save_centres(args.output, book.cluster_centers_)
     print(
-        f"{book.n_descriptors_fit_} descriptors, {args.k} centres, inertia {book.inertia_:.6g} -> {args.out}"
+        f"{book.n_descriptors_fit_} descriptors, {args.k} centres, inertia {book.inertia_:.6g} "
+        f"-> {args.output}"
     )
     return 0
 
@@ -477,7 +575,7 @@ def run_info(args) -> int:
 def run_kmeans(args) -> int:
     from learn2drive.parallel.kmeans import DistributedKMeans
 
-    _check(args, out=checks.out_file)
+    _check(args, output=checks.out_file)
 
     missing = [s for s in args.shards if not Path(s).is_file()]
     if missing:
@@ -490,10 +588,10 @@ def run_kmeans(args) -> int:
             flush=True,
         )
         model.fit([str(Path(s).resolve()) for s in args.shards], client=client, array_key=args.array_key)
-    _save_centres(args.out, model.cluster_centers_, counts=model.counts_)
+    _save_centres(args.output, model.cluster_centers_, counts=model.counts_)
     print(
         f"{model.n_samples_} points, {args.k} centres, {model.n_iter_} iteration(s), "
         f"inertia {model.inertia_:.6g}"
-        f" -> {args.out}"
+        f" -> {args.output}"
     )
     return 0

@@ -28,24 +28,39 @@ def _read_terrain(path: Path):
 TERRAIN_NPZ = Codec(".npz", _write_terrain, _read_terrain)
 
 
-def label_route(spec: dict, *, lasers: int = 2, config=None):
-    """Simulate one route and label its terrain patches
+def label_route(spec: dict, *, lasers: int = 2, resolution_deg: float = 0.5, config=None):
+    """Simulate one route with ``lasers`` roof lasers of ``resolution_deg`` between beams and label its
+    terrain patches with ``config`` (the patch radius among them)
     (:func:`learn2drive.terrain.experiments.prepare_stretch`)."""
     return prepare_stretch(
-        spec["route"], spec["miles"], spec["seed"], lasers=lasers, config=config or THESIS_LABELS
+        spec["route"],
+        spec["miles"],
+        spec["seed"],
+        lasers=lasers,
+        resolution_deg=resolution_deg,
+        config=config or THESIS_LABELS,
     ).dataset
 
 
-def label_routes(runs, out_dir, client=None, *, lasers: int = 2, config=None, progress: bool = False) -> list:
+def label_routes(
+    runs,
+    out_dir,
+    client=None,
+    *,
+    lasers: int = 2,
+    resolution_deg: float = 0.5,
+    config=None,
+    progress: bool = False,
+) -> list:
     """Labelled terrain patches of many simulated routes (:func:`learn2drive.sim.jobs.run_spec`), one
-    ``.npz`` per route."""
+    ``.npz`` per route; ``lasers``, ``resolution_deg`` and ``config`` as :func:`label_route` takes them."""
     return map_shards(
         label_route,
         run_shards(runs),
         out_dir,
         client,
         fmt=TERRAIN_NPZ,
-        kwargs={"lasers": lasers, "config": config},
+        kwargs={"lasers": lasers, "resolution_deg": resolution_deg, "config": config},
         progress=progress,
         desc="label",
     )
