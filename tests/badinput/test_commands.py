@@ -110,6 +110,8 @@ BAD_OPTIONS = [
     ("cluster simulate --route rough --seeds 1 --miles -1 --out {out}", "--miles"),
     ("cluster simulate --route rough --seeds 1 --lasers -1 --out {out}", "--lasers"),
     ("cluster label --route rough --seeds 1 --miles nan --out {out}", "--miles"),
+    ("cluster label --route rough --seeds 1 --laser-resolution 0 --out {out}", "--laser-resolution"),
+    ("cluster label --route rough --seeds 1 --radius -0.1 --out {out}", "--radius"),
     ("cluster codebook {file} --k 2 --seed -1 --out {out}", "--seed"),
     ("cluster kmeans {file} --k 2 --seed -1 --out {out}", "--seed"),
 ]

@@ -119,6 +119,27 @@ def test_label_needs_drives_or_routes(tmp_path, capsys):
     assert "either logged drives or --route" in capsys.readouterr().err
 
 
+def test_label_takes_the_thesis_setting_and_passes_it_on(tmp_path, monkeypatch):
+    """Without options, `cluster label` simulates with the thesis experiment's lasers, resolution and patch
+    radius (as `terrain label` does), and hands all three to the label stage; given ones replace them."""
+    from learn2drive.terrain import jobs
+    from learn2drive.terrain.settings import THESIS_EXPERIMENT as T
+
+    seen = []
+
+    def label_routes(runs, out_dir, client=None, **kwargs):
+        seen.append((runs, kwargs["lasers"], kwargs["resolution_deg"], kwargs["config"].radius))
+        return [[]]
+
+    monkeypatch.setattr(jobs, "label_routes", label_routes)
+    argv = ["cluster", "label", "--route", "desert", "--miles", "0.5", "--seeds", "3", "--out", str(tmp_path),
+            "--scheduler", "threads"]
+    assert main(argv) == 0
+    assert main([*argv, "--lasers", "2", "--laser-resolution", "0.5", "--radius", "0.3"]) == 0
+    runs = [{"route": "desert", "miles": 0.5, "seed": 3}]
+    assert seen == [(runs, T["lasers"], T["resolution_deg"], T["radius"]), (runs, 2, 0.5, 0.3)]
+
+
 def test_images_must_exist(tmp_path, capsys):
     assert main(["cluster", "descriptors", str(tmp_path / "none"), "--out", str(tmp_path / "d"),
                  "--scheduler", "threads"]) == 2
