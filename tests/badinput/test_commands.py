@@ -755,10 +755,10 @@ def test_camera_teach_on_a_folder_without_scans(tmp_path):
 
 @pytest.mark.parametrize("damage", ["empty", "truncated", "truncated jpeg"])
 def test_camera_train_names_an_undecodable_crop(tmp_path, monkeypatch, damage):
-    from tests.camera.test_cli import _crop_folder
+    from tests.camera.synthetic import crop_folder
 
     monkeypatch.setenv("LEARN2DRIVE_CACHE", str(tmp_path / "cache"))
-    crops = _crop_folder(tmp_path / "crops", n=4)
+    crops = crop_folder(tmp_path / "crops", n=4)
     bad = crops / "non-vehicles" / "synthetic" / "001.png"
     if damage == "truncated jpeg":  # OpenCV decodes it, half grey: the missing end marker gives it away
         jpeg = bad.with_suffix(".jpg")
