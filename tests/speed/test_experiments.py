@@ -79,6 +79,14 @@ def test_tradeoff_curves(roads):
         assert res.learned[name].planner == "learned"
 
 
+def test_least_l4_within_a_time_budget_is_read_off_the_curve():
+    curves = {"r": (np.array([1.01, 1.03, 1.06, 1.2]), np.array([0.9, 0.4, 0.2, 0.1]))}
+    res = ex.TradeoffResult(0.25, np.array([8.0, 4.0, 2.0, 1.0]), curves, {})
+    assert res.least_l4_within("r", 0.05) == 0.4  # the 1.06 and 1.2 points cost too much time
+    assert res.least_l4_within("r", 0.25) == 0.1
+    assert np.isnan(res.least_l4_within("r", 0.0))  # no beta is free
+
+
 def test_real_data_on_a_few_drives(shared_data, tmp_path):
     """comma2k19 at its own ~104 Hz and three KITTI drives at 10 Hz, linked (not copied) into a
     folder."""

@@ -31,6 +31,12 @@ SPEED_RACE = {
 }
 
 SPEED_TRADEOFF = {
+    "curve_reduction_within_5pct_min_pct": R(
+        "shock reduction at most +5 % time on the curve, least of the hard routes",
+        50.0,
+        "% (lower bound)",
+        "Fig. 2.7",
+    ),
     "shock_reduction_min_pct": R(
         "shock reduction at the learned pair, least of the routes", 50.0, "%", "Fig. 2.7"
     ),

@@ -329,6 +329,13 @@ class TradeoffResult:
     curves: dict[str, tuple[np.ndarray, np.ndarray]]
     learned: dict[str, Score]
 
+    def least_l4_within(self, route: str, time_increase: float = 0.05) -> float:
+        """The least L4 ratio on ``route``'s curve among the betas that cost at most
+        ``time_increase`` (0.05: +5 %) completion time; NaN when none does."""
+        times, shocks = self.curves[route]
+        ok = times <= 1.0 + time_increase
+        return float(shocks[ok].min()) if ok.any() else float("nan")
+
 
 def tradeoff(
     roads: dict[str, RoughnessMap],

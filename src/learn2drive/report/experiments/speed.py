@@ -21,7 +21,9 @@ from learn2drive.report.registry import DRIVE, Experiment, Outcome, Table, regis
 
 EXPERIMENTS = "learn2drive.speed.experiments"
 FIGURES = "learn2drive.speed.figures"
-ROUTES = ("easy", "mountain", "rough", "flat")
+#: Fig. 2.7's four desert routes ('flat', the smooth sensor-test road, is not one); the hard ones.
+ROUTES = ("easy", "mountain", "rough", "desert")
+HARD_ROUTES = ("mountain", "rough")
 TEACHER = "mountain"
 
 
@@ -465,7 +467,11 @@ def run_tradeoff(data, out: Path, seed: int, quick: bool) -> Outcome:
     marks = list(res.learned.values())
     reduction = [100 * (1 - s.l4_ratio) for s in marks]
     increase = [100 * (s.time_ratio - 1) for s in marks]
+    # The thesis's trade-off read off the curves: the most a beta cuts L4 for at most +5 % time.
+    within = {r: 100 * (1 - res.least_l4_within(r, 0.05)) for r in HARD_ROUTES if r in maps}
     metrics = {
+        "curve_reduction_within_5pct_min_pct": min(within.values()),
+        **{f"curve_reduction_within_5pct_{r}_pct": v for r, v in within.items()},
         "shock_reduction_min_pct": min(reduction),
         "shock_reduction_max_pct": max(reduction),
         "time_increase_min_pct": min(increase),
@@ -490,7 +496,13 @@ def run_tradeoff(data, out: Path, seed: int, quick: bool) -> Outcome:
         ],
         notes=[
             "'learned' reduction and increase are at the pair learned from the simulated human "
-            "(alpha not fixed), as the thesis's asterisks are at its learned pair."
+            "(alpha not fixed), as the thesis's asterisks are at its learned pair.",
+            "'curve reduction within 5 pct' is the most a beta on the alpha = 0.25 G curve cuts L4 "
+            "for at most +5 % completion time, on each hard route.",
+            "The teacher here is the default near-limit human. The pair learned from the "
+            "calibrated human of fig. 2.3 is more cautious: on roads mapped from that human "
+            "(seed 2, 10 mi) it gives 0.016 x L4 for +7.6 % time on 'mountain' and 0.105 x L4 for "
+            "+13.3 % on 'rough', beyond the thesis's +5 % (docs/human_driver.md).",
         ],
     )
 
