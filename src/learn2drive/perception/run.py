@@ -13,13 +13,19 @@ What comes out (:class:`Output`, topic names in :data:`TOPICS`):
   run causally (it lags the road by the filter's group delay), and the reactive speed command of
   the bundle's planner (:func:`learn2drive.speed.model.planner_step`, the compiled step its offline
   :meth:`~learn2drive.speed.VelocityPlanner.plan` runs too), with the logged speed limit;
-* terrain part (ch. 3): on each laser scan, the points buffered so far that lie on either rear
-  wheel's predicted track (straight ahead from the latest pose, half a track to either side) are cut
-  into the bundle's events, each scored by the classifier's ``decision_function``; the scan's points
-  carry their event's score (``roughness``, NaN off the tracks), a rolling grid in the odometry
-  frame keeps the latest score of each cell, and the proactive speed command (3.8.2) is a second
-  planner whose limit is capped to arrive at each patch predicted rugged at the speed the planner
-  asks there, braking no harder than :class:`learn2drive.speed.Vehicle` can;
+* terrain part (ch. 3): the route is cut into the bundle's events, fixed windows of distance
+  driven along the odometry path, as the labeller cuts them. Each laser point ahead on either rear
+  wheel's predicted track (straight ahead from the latest pose, half a track to either side, up to
+  ``horizon_m``) goes once, as it arrives, into its wheel's patch of the event at its route
+  position (a patch keeps its newest ``max_patch_points``). An event is scored by the classifier's
+  ``decision_function`` once both its patches hold 2 points, and again whenever the points added
+  since are as many as it was last scored on (its score is refined a few times as its patches
+  fill, so a scan costs what its new points cost). The scan's points carry their event's latest
+  score (``roughness``, NaN off the tracks or not yet scored), a rolling grid in the odometry frame
+  keeps the latest score of each cell, and the proactive speed command (3.8.2) is a second planner
+  whose limit is capped to arrive at the nearest event predicted rugged at the speed the planner
+  asks there, braking no harder than :class:`learn2drive.speed.Vehicle` can; an event is forgotten
+  once the rear axle has passed it;
 * diagnostics once a second of log time: messages, messages skipped for NaN values, per-message
   latency (wall clock, so not reproducible), the parts skipped.
 
@@ -30,13 +36,13 @@ too); nothing in a message crashes the run.
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import math
 import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -73,11 +79,11 @@ class Output:
 
 @dataclasses.dataclass(frozen=True)
 class RunSettings:
-    """How far ahead the terrain is scored, how long points are kept, the grid, the diagnostics."""
+    """How far ahead the terrain is scored, how many points a patch keeps, the grid, the
+    diagnostics."""
 
-    horizon_m: float = 30.0  # events scored up to this far ahead of the rear axle
-    memory_s: float = 5.0  # laser points older than this are forgotten
-    max_patch_points: int = 100  # a patch is scored on its newest points, at most this many
+    horizon_m: float = 30.0  # laser points up to this far ahead of the rear axle are placed
+    max_patch_points: int = 100  # a patch keeps (and is scored on) its newest points, this many
     grid_resolution_m: float = 0.5
     grid_size_m: float = 40.0  # side of the square grid around the car
     grid_period_s: float = 0.2  # a grid at most this often (log time)
@@ -148,6 +154,36 @@ def causal_shock(t, accel_z, preset: str = "thesis") -> np.ndarray:
     return out
 
 
+@njit(cache=True, nogil=True)
+def place_points(xyz, tau, pose, route, geometry):
+    """Where a scan's points fall, from the rear axle at ``pose`` = (x, y, cos yaw, sin yaw) having
+    driven ``route`` m: ``(ahead, key, bad)``; ``key`` is ``2 k + wheel`` (0 left, 1 right) of a
+    point ahead within ``radius`` of a wheel's straight track (``half`` a track to its side) and
+    less than ``horizon`` ahead, in event ``k`` = its route position // ``length``, else -1;
+    ``bad`` counts the points with a non-finite value (neither ahead nor placed)."""
+    x0, y0, c, s = pose
+    half, radius, horizon, length = geometry
+    n = len(xyz)
+    ahead = np.zeros(n, np.bool_)
+    key = np.full(n, -1, np.int64)
+    bad = 0
+    for i in range(n):
+        x, y, z, t = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2]), tau[i]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z) and np.isfinite(t)):
+            bad += 1
+            continue
+        dx, dy = x - x0, y - y0
+        along, left = dx * c + dy * s, -dx * s + dy * c
+        if not along > 0:
+            continue
+        ahead[i] = True
+        if along < horizon:
+            wheel = 0 if abs(left - half) <= radius else 1 if abs(left + half) <= radius else -1
+            if wheel >= 0:
+                key[i] = 2 * int(math.floor((route + along) / length)) + wheel
+    return ahead, key, bad
+
+
 # -- streams of a log
 # --------------------------------------------------------------------------------
 @dataclasses.dataclass
@@ -189,30 +225,34 @@ class Roles:
 
 def messages(drive: Drive, roles: Roles) -> Iterator[tuple[float, str, object]]:
     """``(t, stream, message)`` of the streams ``roles`` names, in time order (ties by
-    :meth:`Roles.rank`); a time-series message is a dict of its fields' values at that sample."""
+    :meth:`Roles.rank`, then by stream, then by order in the stream); a time-series message is a
+    dict of its fields' values at that sample."""
     used = [roles.imu, roles.speed, roles.limit, roles.pose, *roles.lasers]
     names = [n for n in dict.fromkeys(used) if n is not None]
 
-    def series(k: int, name: str):
-        s = drive[name]
+    def series(s: TimeSeries):
         fields = {f: np.asarray(s[f]) for f in s.fields}
-        for i, t in enumerate(s.t.tolist()):
-            yield t, roles.rank(name), k, name, {f: v[i] for f, v in fields.items()}
+        cols = {f: v.tolist() if v.ndim == 1 else v for f, v in fields.items()}
+        for i in range(len(s.t)):
+            yield {f: v[i] for f, v in cols.items()}
 
-    def frames(k: int, name: str):
-        s = drive[name]
-        for t, item in zip(s.t.tolist(), s):
-            yield t, roles.rank(name), k, name, item
-
-    gens = [
-        (frames if isinstance(drive[n], FrameStream) else series)(k, n) for k, n in enumerate(names)
-    ]
-    for t, _, _, name, msg in heapq.merge(*gens, key=lambda m: (m[0], m[1], m[2])):
-        yield t, name, msg
+    streams = [drive[n] for n in names]
+    sources = [iter(s) if isinstance(s, FrameStream) else series(s) for s in streams]
+    # one stable sort of every stamp by (t, rank, stream) gives the merged order
+    t = np.concatenate([np.asarray(s.t, np.float64) for s in streams]) if streams else np.zeros(0)
+    which = np.concatenate([np.full(len(s.t), k, np.int64) for k, s in enumerate(streams)])
+    rank = np.asarray([roles.rank(n) for n in names], np.int64)[which] if streams else which
+    order = np.lexsort((which, rank, t))
+    for t_i, k in zip(t[order].tolist(), which[order].tolist()):
+        yield t_i, names[k], next(sources[k])
 
 
 def _finite(msg: dict) -> bool:
     for v in msg.values():
+        if isinstance(v, float):  # numpy's float64 too
+            if not math.isfinite(v):
+                return False
+            continue
         a = np.asarray(v)
         if a.dtype.kind == "f" and not np.isfinite(a).all():
             return False
@@ -319,10 +359,14 @@ class Perception:
         self._predicted_ruggedness = (
             float(np.mean(rug)) if len(rug) else float(self._clf.positive_threshold)
         )
-        self._pts = np.zeros((0, 6))  # x, y, z, tau, roll rate, pitch rate
         vehicle = Vehicle()
         self._decel = vehicle.down / vehicle.step_s  # the proactive cap's braking, m/s^2
-        self._pts_laser = np.zeros(0, np.int16)
+        self._route = 0.0  # m driven along the odometry path since the first pose
+        self._patches: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # 2 k + wheel: points, laser
+        self._scores: dict[int, float] = {}  # event k: its latest score
+        self._growth: dict[int, list[int]] = {}  # event k: [points scored on, points added since]
+        self._rugged: set[int] = set()  # events whose latest score is above mu
+        self._passed = 0  # events before this one are behind the rear axle
 
     # -- one message ------------------------------------------------------------------------------
     def step(self, stream: str, t: float, message) -> list[Output]:
@@ -397,138 +441,158 @@ class Perception:
     def _take_pose(self, t: float, message) -> None:
         pos = np.asarray(message["position"], dtype=np.float64).reshape(3)
         rpy = np.asarray(message["rpy"], dtype=np.float64).reshape(3)
-        if self._pose is not None and t > self._pose[0]:
-            d = np.angle(np.exp(1j * (rpy[:2] - self._pose[2][:2])))
-            self._rates = d / (t - self._pose[0])
+        if self._pose is not None:
+            _, last, last_rpy = self._pose
+            self._route += math.hypot(pos[0] - last[0], pos[1] - last[1])
+            if t > self._pose[0]:
+                d = (rpy[:2] - last_rpy[:2] + math.pi) % (2 * math.pi) - math.pi
+                self._rates = d / (t - self._pose[0])
         self._pose = (t, pos, rpy)
-
-    def _frame(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Along-track and leftward coordinates of ``xy`` (N, 2) from the rear axle, heading yaw."""
-        _, pos, rpy = self._pose
-        c, s = math.cos(rpy[2]), math.sin(rpy[2])
-        dx, dy = xy[:, 0] - pos[0], xy[:, 1] - pos[1]
-        return dx * c + dy * s, -dx * s + dy * c
 
     def _scan(self, stream: str, t: float, cloud) -> list[Output]:
         if "terrain" in self.skipped:
             return []
-        xyz = np.asarray(cloud.xyz, dtype=np.float64).reshape(-1, 3)
+        xyz = np.asarray(cloud.xyz).reshape(-1, 3)
         tau = np.broadcast_to(np.asarray(cloud.t, dtype=np.float64), (len(xyz),))
-        good = np.isfinite(xyz).all(axis=1) & np.isfinite(tau)
-        if not good.all():
-            self.nan_points += int((~good).sum())
-            if not good.any():
+        if self._pose is None:
+            bad = int((~(np.isfinite(xyz).all(axis=1) & np.isfinite(tau))).sum())
+            ahead, key = np.zeros(len(xyz), np.bool_), np.full(len(xyz), -1, np.int64)
+        else:
+            _, pos, rpy = self._pose
+            ahead, key, bad = place_points(
+                xyz,
+                tau,
+                (pos[0], pos[1], math.cos(rpy[2]), math.sin(rpy[2])),
+                self._route,
+                (self._half, self._radius, self.settings.horizon_m, self._event),
+            )
+        if bad:
+            self.nan_points += bad
+            if bad == len(xyz):
                 self.nan_skipped[stream] = self.nan_skipped.get(stream, 0) + 1
                 return []
-            xyz, tau = xyz[good], tau[good]
         if self._pose is None:
             return []
         st = self.settings
-        along, left = self._frame(xyz[:, :2])
-        corridor = (np.abs(np.abs(left) - self._half) <= self._radius + 1.0) & (along > 0)
-        new = np.column_stack([xyz, tau, np.broadcast_to(self._rates, (len(xyz), 2))])[corridor]
-        laser = np.full(len(new), self.roles.lasers.index(stream), np.int16)
-        pts = np.concatenate([self._pts, new])
-        lid = np.concatenate([self._pts_laser, laser])
-        a_all, l_all = self._frame(pts[:, :2])
-        keep = (pts[:, 3] > t - st.memory_s) & (a_all > -self._radius)
-        self._pts, self._pts_laser = pts[keep], lid[keep]
-        a_all, l_all = a_all[keep], l_all[keep]
-        scores, event_of, data = self._score(a_all, l_all)
-        # this scan's points ahead, each with the score of the event it lies in
-        ahead = along > 0
-        a_s, l_s = along[ahead], left[ahead]
-        k_s = np.floor(a_s / self._event).astype(np.int64)
-        on = (np.abs(l_s - self._half) <= self._radius) | (np.abs(l_s + self._half) <= self._radius)
-        rough = np.full(len(a_s), np.nan, np.float32)
-        idx = np.where(on & (k_s < len(event_of)), k_s, -1)
-        hit = idx >= 0
-        ev = event_of[idx[hit]]
-        scored = np.flatnonzero(hit)[ev >= 0]
-        rough[scored] = scores[ev[ev >= 0]].astype(np.float32)
+        rough = np.full(len(xyz), np.nan, np.float32)
+        scores, data = np.zeros(0), None
+        on = np.flatnonzero(key >= 0)
+        if len(on):
+            pts = np.empty((len(on), 6))
+            pts[:, :3], pts[:, 3], pts[:, 4:] = xyz[on], tau[on], self._rates
+            touched = self._add(key[on], pts, self.roles.lasers.index(stream))
+            scores, data = self._rescore(touched)
+            events = np.asarray(touched)
+            known = np.array([self._scores.get(e, math.nan) for e in touched], np.float32)
+            rough[on] = known[np.searchsorted(events, key[on] // 2)]
+        self._forget()
         out = [
             Output(
                 t,
                 "/perception/terrain/scan",
                 {
                     "xyz": xyz[ahead].astype(np.float32),
-                    "roughness": rough,
+                    "roughness": rough[ahead],
                     "laser": stream,
                     "scores": scores,
                     "events": data,
                 },
             )
         ]
-        self._update_cells(a_all, l_all, scores, event_of)
-        self._update_cap(scores, event_of)
+        self._update_cap()
         if self._next_grid is None or t >= self._next_grid:
             self._next_grid = t + st.grid_period_s
             out.append(Output(t, "/perception/terrain/grid", self._grid()))
         return out
 
-    def _score(self, along, left):
-        """Score the events ahead: ``(scores, event_of, dataset)``, ``event_of[k]`` the row in
-        ``scores`` of the k-th event ahead (-1 when a patch has under 2 points)."""
-        n_events = int(math.ceil(self.settings.horizon_m / self._event))
-        k = np.floor(along / self._event).astype(np.int64)
-        inside = (k >= 0) & (k < n_events)
-        wheel_l = inside & (np.abs(left - self._half) <= self._radius)
-        wheel_r = inside & (np.abs(left + self._half) <= self._radius)
-        # patch p = 2 k + wheel (0 left, 1 right); points of a patch in time order
-        patch = np.concatenate([2 * k[wheel_l], 2 * k[wheel_r] + 1])
-        rows = np.concatenate([np.flatnonzero(wheel_l), np.flatnonzero(wheel_r)])
-        sizes = np.bincount(patch, minlength=2 * n_events).reshape(n_events, 2)
-        ok = (sizes >= 2).all(axis=1)
-        event_of = np.where(ok, np.cumsum(ok) - 1, -1)
-        sel = ok[patch // 2]
-        patch, rows = patch[sel], rows[sel]
-        order = np.lexsort((self._pts[rows, 3], patch))
-        patch, rows = patch[order], rows[order]
-        # the newest max_patch_points of each patch (a slow car piles up points on one patch)
-        end = np.r_[np.flatnonzero(np.diff(patch)), len(patch) - 1] if len(patch) else patch
-        from_end = np.repeat(end, np.diff(np.r_[-1, end])) - np.arange(len(patch))
-        newest = from_end < self.settings.max_patch_points
-        patch, rows = patch[newest], rows[newest]
-        n_ok = int(ok.sum())
-        if not n_ok:
-            return np.zeros(0), event_of, None
-        new_patch = 2 * event_of[patch // 2] + patch % 2
-        counts = np.bincount(new_patch, minlength=2 * n_ok)
+    def _add(self, patch: np.ndarray, pts: np.ndarray, laser: int) -> list[int]:
+        """Put ``pts`` into their patches (kept in time order, the newest ``max_patch_points``);
+        return the events that got points, in route order."""
+        cap = self.settings.max_patch_points
+        keys = np.unique(patch).tolist()
+        for key in keys:
+            chunk = pts[patch == key] if len(keys) > 1 else pts
+            n_new = len(chunk)
+            ids = np.full(n_new, laser, np.int16)
+            if key in self._patches:
+                old, old_ids = self._patches[key]
+                chunk, ids = np.concatenate([old, chunk]), np.concatenate([old_ids, ids])
+            if len(chunk) > 1:
+                by_time = np.argsort(chunk[:, 3], kind="stable")[-cap:]
+                chunk, ids = chunk[by_time], ids[by_time]
+            self._patches[key] = (chunk, ids)
+            self._growth.setdefault(key // 2, [0, 0])[1] += n_new
+        return sorted({key // 2 for key in keys})
+
+    def _rescore(self, events: list[int]):
+        """Score those of ``events`` due (:meth:`_due`): ``(scores, dataset)``, the dataset of
+        exactly what was scored (None when nothing was)."""
+        ready = []
+        for e in events:
+            left, right = self._patches.get(2 * e), self._patches.get(2 * e + 1)
+            if left is not None and right is not None and self._due(e, len(left[0]), len(right[0])):
+                ready.append((e, left, right))
+        if not ready:
+            return np.zeros(0), None
+        n = len(ready)
+        patches = [p for _, left, right in ready for p in (left, right)]
         pose_t, pos, _ = self._pose
         data = TerrainDataset(
-            points=self._pts[rows],
-            offsets=np.r_[0, np.cumsum(counts)],
-            laser=self._pts_laser[rows],
-            t=np.full(n_ok, pose_t),
-            shock=np.zeros(n_ok),
-            speed=np.full(n_ok, self._speed),
-            ruggedness=np.zeros(n_ok),
-            distance=self._event * np.flatnonzero(ok),
-            position=np.broadcast_to(pos[:2], (n_ok, 2)),
+            points=np.concatenate([p[0] for p in patches]),
+            offsets=np.r_[0, np.cumsum([len(p[0]) for p in patches])],
+            laser=np.concatenate([p[1] for p in patches]),
+            t=np.full(n, pose_t),
+            shock=np.zeros(n),
+            speed=np.full(n, self._speed),
+            ruggedness=np.zeros(n),
+            distance=self._event * np.array([e for e, _, _ in ready], np.float64),
+            position=np.broadcast_to(pos[:2], (n, 2)),
             meta={"source": "run"},
         )
-        return self._clf.decision_function(data), event_of, data
-
-    def _update_cells(self, along, left, scores, event_of) -> None:
-        if not len(scores):
-            return
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)  # a few small patches: threads would cost more than they save
+        try:
+            scores = self._clf.decision_function(data)
+        finally:
+            numba.set_num_threads(threads)
+        self._scores.update(zip([e for e, _, _ in ready], scores.tolist()))
+        for (e, left, right), v in zip(ready, scores.tolist()):
+            self._growth[e] = [len(left[0]) + len(right[0]), 0]
+            (self._rugged.add if v > self._mu else self._rugged.discard)(e)
+        # the grid: each cell under a scored event's points takes the event's latest score
         res = self.settings.grid_resolution_m
-        k = np.floor(along / self._event).astype(np.int64)
-        on = (np.abs(np.abs(left) - self._half) <= self._radius) & (k >= 0) & (k < len(event_of))
-        e = np.where(on, event_of[np.where(on, k, 0)], -1)
-        use = e >= 0
-        cells = np.floor(self._pts[use, :2] / res).astype(np.int64)
-        for (cx, cy), v in zip(cells.tolist(), scores[e[use]].tolist()):
-            self._cells[(cx, cy)] = v
+        cells = np.floor(data.points[:, :2] / res).astype(np.int64).tolist()
+        values = np.repeat(scores, np.diff(data.offsets[::2])).tolist()
+        self._cells.update(zip(map(tuple, cells), values))
+        return scores, data
 
-    def _update_cap(self, scores, event_of) -> None:
-        """The speed cap now: arrive at every event predicted rugged at the planner's speed
+    def _due(self, e: int, n_left: int, n_right: int) -> bool:
+        """Whether event ``e`` is to be scored now: each patch holds at least 2 points, and the
+        points added since it was last scored are at least as many as it was scored on (so an event
+        is scored a few times as its patches fill, and a point costs a bounded share of scoring
+        however long its event stays in view)."""
+        scored_on, added = self._growth[e]
+        return min(n_left, n_right) >= 2 and added >= scored_on
+
+    def _forget(self) -> None:
+        """Drop the events the rear axle has left behind."""
+        passed = math.floor(self._route / self._event)
+        if passed <= self._passed:
+            return
+        self._passed = passed
+        for e in [e for e in self._growth if e < passed]:
+            del self._growth[e]
+            self._scores.pop(e, None)
+            self._rugged.discard(e)
+        for key in [key for key in self._patches if key // 2 < passed]:
+            del self._patches[key]
+
+    def _update_cap(self) -> None:
+        """The speed cap now: arrive at the nearest event predicted rugged at the planner's speed
         there."""
         if "proactive" in self.skipped:
             return
-        ahead = np.flatnonzero(event_of >= 0)
-        rugged = ahead[scores[event_of[ahead]] > self._mu] if len(ahead) else ahead
-        if not len(rugged):
+        if not self._rugged:
             self._cap = math.inf
             return
         p, (alpha, beta) = self._planner, self._pair
@@ -536,8 +600,8 @@ class Perception:
         v_lim = lim if math.isfinite(lim) else 100.0
         felt = self._predicted_ruggedness * v_lim
         target = planner_step(math.inf, felt, v_lim, lim, 0.0, alpha, beta, p.floor, 0.0, False)
-        d = np.maximum(rugged * self._event - self._radius, 0.0)
-        self._cap = float(np.min(np.sqrt(target * target + 2.0 * self._decel * d)))
+        d = max(min(self._rugged) * self._event - self._route - self._radius, 0.0)
+        self._cap = math.sqrt(target * target + 2.0 * self._decel * d)
 
     def _grid(self) -> dict:
         st = self.settings
