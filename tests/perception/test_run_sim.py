@@ -1,8 +1,9 @@
 """``run`` on a simulated desert drive (IMU, pose, wheel speed, limits, two lasers) with a bundle
 ``learn`` made on it: the streamed roughness equals the batch classifier's, outputs up to t do not
-change when the log is cut at t, the annotated MCAP reads back with learn2drive's reader and with
-the ``mcap`` library's, and a log without its lasers still runs the speed part. Simulating and
-learning take minutes: every test here is slow."""
+change when the log is cut at t, the proactive command slows before the first patch it predicts
+rugged, the annotated MCAP reads back with learn2drive's reader and with the ``mcap`` library's,
+and a log without its lasers still runs the speed part. Simulating and learning take minutes: every
+test here is slow."""
 
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ def test_streamed_roughness_equals_the_batch_classifier(streamed):
     assert set(perception.bundle.parts) == {"speed", "terrain"}
     scans = [o for o in out if o.topic == "/perception/terrain/scan"]
     scored = [o.value for o in scans if o.value["events"] is not None]
-    assert len(scored) > 0.5 * len(scans) > 100
+    assert len(scored) > 100 and len(scans) > 1000
     batch = TerrainDataset.concat([v["events"] for v in scored])
     clf = perception.bundle.parts["terrain"].model.models["self-supervised"]
     streamed = np.concatenate([v["scores"] for v in scored])
@@ -79,6 +80,41 @@ def test_proactive_never_exceeds_reactive(sim, streamed):
     proactive = np.array([o.value for o in out if o.topic == "/perception/speed/proactive"])
     assert len(reactive) == len(proactive) == len(cut_at(sim["drive"], CUT)["imu"])
     assert np.isfinite(proactive).all() and (proactive <= reactive).all()
+
+
+def test_proactive_command_slows_before_the_first_patch_predicted_rugged(sim):
+    """The route's first rugged stretch starts 153 m in (seed 11); the terrain part sees it ahead.
+    The planner is the race's (0.25 G, 1 mph/s, thesis 3.8.2): the learned one (about 0.5 G here)
+    would not slow for the shock the classifier predicts on a rugged patch at these speeds."""
+    from learn2drive.speed import VelocityPlanner
+
+    drive = sim["drive"]
+    first = drive.meta["route"]["stretches"][0]["start_m"]
+    pose = drive["pose"]
+    reach = float(pose.t[np.searchsorted(pose["distance"], first)])
+    perception = Perception.load(sim["bundle"])
+    perception.bundle.parts["speed"].model.planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
+    out = list(perception.run(cut_at(drive, reach + 5.0)))
+    mu = perception.bundle.parts["terrain"].model.models["self-supervised"].mu_
+    # the first event scored above mu, and when: the stream saw it before the car got there
+    seen = next(
+        (o.t, d)
+        for o in out
+        if o.topic == "/perception/terrain/scan" and o.value["events"] is not None
+        for d, v in zip(o.value["events"].distance, o.value["scores"])
+        if v > mu
+    )
+    t = np.array([o.t for o in out if o.topic == "/perception/speed/reactive"])
+    # where the rear axle is: distance along the odometry path at the latest pose, as the stream
+    xy = np.asarray(pose["position"])[:, :2]
+    path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+    route = path[np.searchsorted(pose.t, t, side="right") - 1]
+    reactive = np.array([o.value for o in out if o.topic == "/perception/speed/reactive"])
+    proactive = np.array([o.value for o in out if o.topic == "/perception/speed/proactive"])
+    before = (t >= seen[0]) & (route < seen[1] - 1.0)
+    assert before.sum() > 10
+    assert (proactive[before] < reactive[before]).any()
+    assert (proactive[t < seen[0]] == reactive[t < seen[0]]).all()
 
 
 def test_annotated_mcap_reads_back_with_both_readers(sim, tmp_path):

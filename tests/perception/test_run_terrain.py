@@ -1,10 +1,10 @@
 """The terrain path of ``Perception`` on a small synthetic log: a car at 10 m/s down a straight
 road, one laser scanning a line across it 12 m ahead, two rugged stretches that shake the IMU when
-the rear axle rolls over them; the terrain part is learned from the log itself (one sweep). The
-streamed roughness equals the batch classifier's on the same events, a scan costs what its new
-points cost, outputs up to t do not change when the log is cut at t, the proactive command slows
-before the first rugged stretch, NaN points are dropped and counted, a log without a pose runs the
-speed part and names what it skipped."""
+the rear axle rolls over them; the terrain part is learned from the log itself (its starting
+parameters and threshold, no sweep: fast). The streamed roughness equals the batch classifier's on
+the same events, a scan costs what its new points cost, the proactive command slows before the
+first rugged stretch, NaN points are dropped and counted, a log without a pose runs the speed part
+and names what it skipped; outputs up to t do not change when the log is cut at t (slow)."""
 
 from __future__ import annotations
 
@@ -80,8 +80,8 @@ def drive():
 
 @pytest.fixture(scope="module")
 def bundle(drive, tmp_path_factory):
-    """Speed (the race's planner) and terrain (learned from ``drive``, one sweep) as ``learn``
-    writes them."""
+    """Speed (the race's planner) and terrain (learned from ``drive``, its starting parameters), as
+    ``learn`` writes them."""
     folder = tmp_path_factory.mktemp("bundle") / "both"
     folder.mkdir()
     planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
@@ -90,7 +90,7 @@ def bundle(drive, tmp_path_factory):
         np.arange(n) * 0.1, np.arange(n) * 1.0, np.full(n, 10.0), np.zeros(n), np.full(n, 15.0)
     )
     speed = PartLearned({"alpha_g": 0.25}, {}, SpeedModel(planner, [trace], [True]))
-    terrain = TerrainLearner(sweeps=1, restarts=1)
+    terrain = TerrainLearner(sweeps=0, restarts=1)
     learned = terrain.learn([drive])
     assert learned.metrics["test_positives"] > 0  # the held-out stretch is there to be found
     write_parts(
@@ -171,6 +171,7 @@ def test_proactive_command_slows_before_the_first_rugged_stretch(streamed, drive
     assert np.array_equal(proactive[far], reactive[far])
 
 
+@pytest.mark.slow
 def test_outputs_up_to_t_do_not_change_when_the_laser_log_is_cut_at_t(bundle, drive, streamed):
     _, full = streamed
     for cut in (6.66,):  # the proactive command is slowing by then

@@ -155,20 +155,24 @@ def causal_shock(t, accel_z, preset: str = "thesis") -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def place_points(xyz, tau, pose, route, geometry):
+def place_points(xyz, tau, pose, rates, route, geometry):
     """Where a scan's points fall, from the rear axle at ``pose`` = (x, y, cos yaw, sin yaw) having
-    driven ``route`` m: ``(ahead, key, bad)``; ``key`` is ``2 k + wheel`` (0 left, 1 right) of a
-    point ahead within ``radius`` of a wheel's straight track (``half`` a track to its side) and
-    less than ``horizon`` ahead, in event ``k`` = its route position // ``length``, else -1;
-    ``bad`` counts the points with a non-finite value (neither ahead nor placed)."""
+    driven ``route`` m: ``(ahead, points, keys, index, bad)``. ``ahead`` (float32) holds the finite
+    points in front of the axle; ``points`` (``[x, y, z, tau, roll rate, pitch rate]``, the
+    ``rates`` now) those of them within ``radius`` of a wheel's straight track (``half`` a track to
+    its side) and less than ``horizon`` ahead, ``keys`` their patch ``2 k + wheel`` (0 left, 1
+    right) in event ``k`` = route position // ``length``, ``index`` their rows in ``ahead``;
+    ``bad`` counts the points with a non-finite value."""
     x0, y0, c, s = pose
     half, radius, horizon, length = geometry
     n = len(xyz)
-    ahead = np.zeros(n, np.bool_)
-    key = np.full(n, -1, np.int64)
-    bad = 0
+    ahead = np.empty((n, 3), np.float32)
+    points = np.empty((n, 6))
+    keys = np.empty(n, np.int64)
+    index = np.empty(n, np.int64)
+    bad = n_ahead = n_on = 0
     for i in range(n):
-        x, y, z, t = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2]), tau[i]
+        x, y, z, t = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2]), float(tau[i])
         if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z) and np.isfinite(t)):
             bad += 1
             continue
@@ -176,12 +180,17 @@ def place_points(xyz, tau, pose, route, geometry):
         along, left = dx * c + dy * s, -dx * s + dy * c
         if not along > 0:
             continue
-        ahead[i] = True
+        ahead[n_ahead, 0], ahead[n_ahead, 1], ahead[n_ahead, 2] = x, y, z
         if along < horizon:
             wheel = 0 if abs(left - half) <= radius else 1 if abs(left + half) <= radius else -1
             if wheel >= 0:
-                key[i] = 2 * int(math.floor((route + along) / length)) + wheel
-    return ahead, key, bad
+                points[n_on, 0], points[n_on, 1], points[n_on, 2], points[n_on, 3] = x, y, z, t
+                points[n_on, 4], points[n_on, 5] = rates[0], rates[1]
+                keys[n_on] = 2 * int(math.floor((route + along) / length)) + wheel
+                index[n_on] = n_ahead
+                n_on += 1
+        n_ahead += 1
+    return ahead[:n_ahead], points[:n_on], keys[:n_on], index[:n_on], bad
 
 
 # -- streams of a log
@@ -453,16 +462,18 @@ class Perception:
         if "terrain" in self.skipped:
             return []
         xyz = np.asarray(cloud.xyz).reshape(-1, 3)
-        tau = np.broadcast_to(np.asarray(cloud.t, dtype=np.float64), (len(xyz),))
+        tau = np.asarray(cloud.t, dtype=np.float64)
+        if tau.shape != (len(xyz),):
+            tau = np.broadcast_to(tau, (len(xyz),))
         if self._pose is None:
             bad = int((~(np.isfinite(xyz).all(axis=1) & np.isfinite(tau))).sum())
-            ahead, key = np.zeros(len(xyz), np.bool_), np.full(len(xyz), -1, np.int64)
         else:
             _, pos, rpy = self._pose
-            ahead, key, bad = place_points(
+            ahead, pts, keys, index, bad = place_points(
                 xyz,
                 tau,
                 (pos[0], pos[1], math.cos(rpy[2]), math.sin(rpy[2])),
+                self._rates,
                 self._route,
                 (self._half, self._radius, self.settings.horizon_m, self._event),
             )
@@ -474,25 +485,21 @@ class Perception:
         if self._pose is None:
             return []
         st = self.settings
-        rough = np.full(len(xyz), np.nan, np.float32)
+        rough = np.full(len(ahead), np.nan, np.float32)
         scores, data = np.zeros(0), None
-        on = np.flatnonzero(key >= 0)
-        if len(on):
-            pts = np.empty((len(on), 6))
-            pts[:, :3], pts[:, 3], pts[:, 4:] = xyz[on], tau[on], self._rates
-            touched = self._add(key[on], pts, self.roles.lasers.index(stream))
+        if len(keys):
+            touched = self._add(keys, pts, self.roles.lasers.index(stream))
             scores, data = self._rescore(touched)
-            events = np.asarray(touched)
             known = np.array([self._scores.get(e, math.nan) for e in touched], np.float32)
-            rough[on] = known[np.searchsorted(events, key[on] // 2)]
+            rough[index] = known[np.searchsorted(touched, keys // 2)]
         self._forget()
         out = [
             Output(
                 t,
                 "/perception/terrain/scan",
                 {
-                    "xyz": xyz[ahead].astype(np.float32),
-                    "roughness": rough[ahead],
+                    "xyz": ahead,
+                    "roughness": rough,
                     "laser": stream,
                     "scores": scores,
                     "events": data,
