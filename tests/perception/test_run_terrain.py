@@ -3,8 +3,9 @@ road, one laser scanning a line across it 12 m ahead, two rugged stretches that 
 the rear axle rolls over them; the terrain part is learned from the log itself (its starting
 parameters and threshold, no sweep: fast). The streamed roughness equals the batch classifier's on
 the same events, a scan costs what its new points cost, the proactive command slows before the
-first rugged stretch, NaN points are dropped and counted, a log without a pose runs the speed part
-and names what it skipped; outputs up to t do not change when the log is cut at t (slow)."""
+first rugged stretch, NaN points are dropped and counted, a log without a pose or without the
+laser runs the speed part and names what it skipped; outputs up to t do not change when the log
+is cut at t (slow)."""
 
 from __future__ import annotations
 
@@ -190,17 +191,20 @@ def test_nan_points_are_dropped_and_counted(bundle):
     assert points["values"]["dropped"] == str(2 * len(range(0, 40, 7)))
 
 
-def test_a_log_without_a_pose_runs_the_speed_part_and_names_what_it_skipped(bundle):
+@pytest.mark.parametrize("stream, says", [("pose", "no pose"), ("laser", "no laser stream")])
+def test_a_log_without_a_stream_of_terrain_runs_the_speed_part_and_names_what_it_skipped(
+    bundle, stream, says
+):
     drive = _drive(3.0)
-    del drive.streams["pose"]
+    del drive.streams[stream]
     perception = Perception.load(bundle)
     out = list(perception.run(drive))
     assert set(perception.skipped) == {"terrain", "proactive"}
-    assert "no pose" in perception.skipped["terrain"]
+    assert says in perception.skipped["terrain"]
     assert {o.topic for o in out} == {
         "/perception/shock",
         "/perception/speed/reactive",
         "/diagnostics",
     }
     diag = [s["message"] for o in out if o.topic == "/diagnostics" for s in o.value["status"]]
-    assert any("skipped: no pose" in m for m in diag)
+    assert any(f"skipped: {says}" in m for m in diag)

@@ -332,6 +332,7 @@ class Perception:
         self._speed = 0.0  # no speed reading yet: the planner learns nothing from shock
         self._limit = None
         self._pose = None  # (t, position, rpy) of the latest pose
+        self._route = 0.0  # m driven along the odometry path since the first pose
         self._rates = np.zeros(2)
         self._cap = math.inf
         self._reactive = None
@@ -370,7 +371,6 @@ class Perception:
         )
         vehicle = Vehicle()
         self._decel = vehicle.down / vehicle.step_s  # the proactive cap's braking, m/s^2
-        self._route = 0.0  # m driven along the odometry path since the first pose
         self._patches: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # 2 k + wheel: points, laser
         self._scores: dict[int, float] = {}  # event k: its latest score
         self._growth: dict[int, list[int]] = {}  # event k: [points scored on, points added since]
