@@ -42,8 +42,10 @@ from learn2drive.tables import format_table
 from learn2drive.terrain.dataset import TerrainDataset
 
 RESULTS = Path(__file__).parent / "results" / "run.json"
-#: The training drive: a stretch of the desert route with rough zones (seed 7: 45 % of 0.6 mi).
-TRAIN_SEED, TRAIN_MILES = 7, 0.6
+#: The training drive: the one tests/perception/test_sim_logs.py learns both parts from (1.2 mi of
+#: the desert route, seed 11, two lasers; 0.6 mi of seed 7 holds no rugged event in its held-out
+#: stretch, so no terrain part). The classifier does not depend on how many lasers the run has.
+TRAIN_SEED, TRAIN_MILES, TRAIN_LASERS = 11, 1.2, 2
 
 
 class PerScanRescoring(Perception):
@@ -196,8 +198,8 @@ class PerScanRescoring(Perception):
         self._cap = float(np.min(np.sqrt(target * target + 2.0 * self._decel * d)))
 
 
-def learn_bundle(work: Path, lasers: int, resolution: float) -> Path:
-    drive = simulate("desert", TRAIN_MILES, TRAIN_SEED, lasers=laser_set(lasers, resolution))
+def learn_bundle(work: Path) -> Path:
+    drive = simulate("desert", TRAIN_MILES, TRAIN_SEED, lasers=laser_set(TRAIN_LASERS, 1.0))
     log = write_mcap(drive, work / "train.mcap")
     bundle = work / "bundle"
     argv = ["learn", str(log), "--out", str(bundle), "--restarts", "1", "--sweeps", "2"]
@@ -241,7 +243,7 @@ def main_(argv=None) -> int:
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="run-bench-") as tmp:
         work = Path(tmp)
-        bundle = args.bundle or learn_bundle(work, lasers, args.resolution)
+        bundle = args.bundle or learn_bundle(work)
         drive = simulate("desert", miles, 8, lasers=laser_set(lasers, args.resolution))
         t0, t1 = drive.span
         log_s = t1 - t0
