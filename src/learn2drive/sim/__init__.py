@@ -37,6 +37,9 @@ controller limits changes to +0.02 / -0.09 mph per step. ``lasers=0`` skips the 
 planner sweeps. The vehicle, IMU and laser ray casting run in numba kernels
 (:mod:`learn2drive.sim.kernels`).
 
+:class:`LiveSim` is the same world stepped by its caller (sensor messages out every 10 ms, laser
+scans included; a speed command in): what ``learn2drive sim --driver BUNDLE`` closes the loop with.
+
 The CLI is ``learn2drive sim --route mountain --miles 10 --seed 1 -o drive.mcap``.
 """
 
@@ -50,6 +53,7 @@ _HOMES = {
     **dict.fromkeys(("PRESETS", "SimConfig", "Truth", "simulate"), "simulate"),
     **dict.fromkeys(("KINDS", "ROUTES", "Route", "RouteConfig", "build_route"), "terrain"),
     **dict.fromkeys(("QuarterCar", "VehicleConfig"), "vehicle"),
+    "LiveSim": "live",
 }
 
 __all__ = [
@@ -70,6 +74,7 @@ __all__ = [
     "build_route",
     "QuarterCar",
     "VehicleConfig",
+    "LiveSim",
 ]
 
 #: The simulator's stage sharded through Dask, imported on first use.

@@ -174,23 +174,95 @@ def simulate(
     )
     rec[:, kn.R_LIMIT] = world.speed_limit_at(rec[:, kn.R_S])
     n = len(rec)
-    dt = config.vehicle.dt
-
-    pos_err, rpy_err = sn.pose_errors(config.pose_error, n, dt, rng(4))
-    true_pos = np.ascontiguousarray(rec[:, [kn.R_X, kn.R_Y, kn.R_Z]])
-    true_rpy = np.ascontiguousarray(rec[:, [kn.R_ROLL, kn.R_PITCH, kn.R_YAW]])
-    est_pos = true_pos + pos_err
-    est_rpy = true_rpy + rpy_err
-    est_rpy[:, 2] = (est_rpy[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    v_world = _world_velocity(rec)
+    pos_err, rpy_err = sn.pose_errors(config.pose_error, n, config.vehicle.dt, rng(4))
+    true_pos, true_rpy, est_pos, est_rpy = estimated_pose(rec, pos_err, rpy_err)
     wheel_rng = rng(5)
     scale = 1.0 + config.pose_error.speed_scale * wheel_rng.standard_normal()
     wheel = np.maximum(
         rec[:, kn.R_V] * scale + config.pose_error.speed_noise * wheel_rng.standard_normal(n), 0.0
     )
+    t = rec[:, kn.R_T].copy()
+    src = f"learn2drive.sim:{config.route.name}"
+    lasers = []
+    for i, (lname, laser) in enumerate(zip(laser_names(config), config.lasers)):
+
+        def done(f, i=i, lname=lname):
+            return report(1 - laser_weight + laser_weight * (i + f) / len(config.lasers), lname)
+
+        lasers.append(
+            _laser_stream(
+                world,
+                laser,
+                t,
+                true_pos,
+                true_rpy,
+                rec[:, kn.R_S],
+                est_pos,
+                est_rpy,
+                rng(10 + i),
+                f"{src}/{lname}",
+                done,
+            )
+        )
+    drive = assemble(
+        world,
+        config,
+        miles,
+        int(seed),
+        rec,
+        (pos_err, rpy_err),
+        (est_pos, est_rpy),
+        scale,
+        wheel,
+        lasers,
+        plan,
+    )
+    report(1.0, "done")
+    return drive
+
+
+def laser_names(config: SimConfig) -> list[str]:
+    """The lasers' stream names: ``laser`` for one laser, else ``laser_0``, ``laser_1``, ..."""
+    n = len(config.lasers)
+    return ["laser"] if n == 1 else [f"laser_{i}" for i in range(n)]
+
+
+def estimated_pose(rec: np.ndarray, pos_err: np.ndarray, rpy_err: np.ndarray):
+    """``(true position, true rpy, estimated position, estimated rpy)`` of the record's rows: the
+    estimate is the truth plus the errors, yaw wrapped to [-pi, pi)."""
+    true_pos = np.ascontiguousarray(rec[:, [kn.R_X, kn.R_Y, kn.R_Z]])
+    true_rpy = np.ascontiguousarray(rec[:, [kn.R_ROLL, kn.R_PITCH, kn.R_YAW]])
+    est_pos = true_pos + pos_err
+    est_rpy = true_rpy + rpy_err
+    est_rpy[:, 2] = (est_rpy[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return true_pos, true_rpy, est_pos, est_rpy
+
+
+def assemble(
+    world: tr.Route,
+    config: SimConfig,
+    miles: float,
+    seed: int,
+    rec: np.ndarray,
+    errors: tuple[np.ndarray, np.ndarray],
+    estimate: tuple[np.ndarray, np.ndarray],
+    scale: float,
+    wheel: np.ndarray,
+    lasers: Sequence[FrameStream],
+    plan,
+) -> Drive:
+    """The :class:`Drive` of a finished record (rows of ``kernels.R_*``, the speed limit filled
+    in): its sensor streams, the laser streams ``lasers`` (one per ``config.lasers``), the
+    transforms and the ground truth in ``meta``. ``errors`` and ``estimate`` are the pose errors and
+    the estimated pose per row, ``scale`` the wheel-speed scale error, ``wheel`` the wheel speed."""
+    pos_err, rpy_err = errors
+    est_pos, est_rpy = estimate
+    n = len(rec)
+    true_pos = np.ascontiguousarray(rec[:, [kn.R_X, kn.R_Y, kn.R_Z]])
+    true_rpy = np.ascontiguousarray(rec[:, [kn.R_ROLL, kn.R_PITCH, kn.R_YAW]])
+    v_world = _world_velocity(rec)
     est_speed = rec[:, kn.R_V] * scale
     v_body = _to_body(v_world * scale, est_rpy)
-
     t = rec[:, kn.R_T].copy()
     name = f"sim-{config.route.name}-{miles:g}mi-seed{seed}"
     src = f"learn2drive.sim:{config.route.name}"
@@ -237,31 +309,8 @@ def simulate(
         ),
     )
     drive.transforms["imu"] = Transform("base_link", "imu", np.eye(4))
-
-    names = (
-        ["laser"] if len(config.lasers) == 1 else [f"laser_{i}" for i in range(len(config.lasers))]
-    )
-    for i, (lname, laser) in enumerate(zip(names, config.lasers)):
-
-        def done(f, i=i):
-            return report(1 - laser_weight + laser_weight * (i + f) / len(config.lasers), lname)
-
-        drive.add(
-            lname,
-            _laser_stream(
-                world,
-                laser,
-                t,
-                true_pos,
-                true_rpy,
-                rec[:, kn.R_S],
-                est_pos,
-                est_rpy,
-                rng(10 + i),
-                f"{src}/{lname}",
-                done,
-            ),
-        )
+    for lname, laser, stream in zip(laser_names(config), config.lasers, lasers):
+        drive.add(lname, stream)
         drive.transforms[lname] = Transform("base_link", lname, laser.mount_matrix())
 
     wheel_st = rec[:, [kn.R_SL, kn.R_SR]]
@@ -297,7 +346,6 @@ def simulate(
             ),
         }
     )
-    report(1.0, "done")
     return drive
 
 
