@@ -10,7 +10,9 @@ from pathlib import Path
 from learn2drive.cli import checks
 from learn2drive.cli.formatting import example
 from learn2drive.cli.reader import add_reader_options, reader_options
+from learn2drive.errors import ParameterError
 from learn2drive.progress import reporter
+from learn2drive.sim import cli as sim_cli
 from learn2drive.terrain.settings import THESIS_EXPERIMENT
 
 log = logging.getLogger(__name__)
@@ -90,6 +92,7 @@ def register(sub) -> None:
     )
     p.set_defaults(func=run)
     register_run(sub)
+    sim_cli.BUNDLE_DRIVER = run_sim_driver
 
 
 def register_run(sub) -> None:
@@ -144,8 +147,6 @@ def _start_ns(text: str | None, t0: float) -> int:
     """Nanoseconds to add to log times so that ``t0`` is stamped ``text``."""
     import datetime
 
-    from learn2drive.errors import ParameterError
-
     if text is None:
         return 0
     try:
@@ -165,7 +166,6 @@ def _start_ns(text: str | None, t0: float) -> int:
 def run_log(args) -> int:
     import time
 
-    from learn2drive.errors import ParameterError
     from learn2drive.io import open_drive
     from learn2drive.io.mcap_writer import check_target
     from learn2drive.perception.annotate import write_annotated
@@ -290,4 +290,83 @@ def run(args) -> int:
     return 1 if bundle.failed else 0
 
 
-__all__ = ["register"]
+def run_sim_driver(args) -> int:
+    """``learn2drive sim --driver BUNDLE``: the bundle drives the simulated car in closed loop
+    (:class:`learn2drive.perception.loop.ClosedLoop`); writes the recorded drive (``-o``), the
+    result JSON and, with ``--annotated``, the perception's outputs."""
+    import dataclasses
+
+    from learn2drive import io, outputs, sim
+    from learn2drive.io.mcap_writer import check_target
+    from learn2drive.perception.annotate import write_annotated
+    from learn2drive.perception.loop import ClosedLoop, LoopScore
+    from learn2drive.perception.run import Perception
+    from learn2drive.tables import format_table
+
+    args.driver = Path(args.driver)
+    result = args.result or args.output.with_suffix(".json")
+    checks.options(
+        args,
+        miles=checks.positive,
+        seed=checks.nonnegative,
+        lasers=checks.nonnegative,
+        laser_resolution=checks.positive,
+        output=checks.out_path,
+        driver=checks.input_dir,
+        result=checks.out_file,
+        annotated=checks.out_file,
+    )
+    if args.annotated is not None:
+        if args.annotated.suffix != ".mcap":
+            raise ParameterError(f"{args.annotated}: --annotated must name a .mcap file")
+        check_target(args.annotated, overwrite=args.overwrite)
+    io.check_target(args.output, overwrite=args.overwrite)
+    perception = Perception.load(args.driver)
+    system = args.system
+    if system == "auto":
+        system = "proactive" if "terrain" in perception.bundle.parts else "reactive"
+    lasers = sim.laser_set(args.lasers, args.laser_resolution)
+    loop = ClosedLoop(perception, args.route, args.miles, args.seed, system=system, lasers=lasers)
+    progress = reporter("closed loop (m)")
+    if args.annotated is not None:
+        write_annotated(
+            loop.outputs(progress),
+            args.annotated,
+            offset_ns=_start_ns(args.start_time, 0.0),
+            compress=args.compress,
+        )
+    else:
+        loop.run(progress)
+    drive = loop.drive()
+    score = LoopScore.of(loop, drive, args.route, args.seed)
+    path = io.write_mcap(
+        drive,
+        args.output,
+        overwrite=args.overwrite,
+        compress=args.compress,
+        progress=reporter("write mcap"),
+    )
+    info = perception.summary()
+    outputs.write_result(
+        result,
+        {
+            "bundle": str(args.driver),
+            "system": system,
+            "drive": str(path),
+            "annotated": None if args.annotated is None else str(args.annotated),
+            "score": dataclasses.asdict(score),
+            "skipped": dict(loop.skipped),
+            "latency": info["latency"],
+        },
+        args,
+    )
+    print(format_table([{k: v for k, v in dataclasses.asdict(score).items()}]))
+    for part, why in loop.skipped.items():
+        print(f"skipped {part}: {why}")
+    log.info(
+        "%.1f s of driving in %.1f s; wrote %s and %s", score.time_s, loop.wall_s, path, result
+    )
+    return 0
+
+
+__all__ = ["register", "run_sim_driver"]

@@ -1,9 +1,14 @@
-"""``learn2drive sim``: simulate a drive and write it as MCAP (standard ROS 2 messages)."""
+"""``learn2drive sim``: simulate a drive and write it as MCAP (standard ROS 2 messages).
+
+``--driver BUNDLE`` drives in closed loop with a learned bundle. That runs the perception, a layer
+above the simulator, which the simulator does not import: the command is set into
+:data:`BUNDLE_DRIVER` by :mod:`learn2drive.perception.cli` (``learn2drive.perception.loop``)."""
 
 from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 # The faces of the simulator and the readers: the simulator (numba) and the MCAP writer are imported
@@ -11,6 +16,7 @@ from pathlib import Path
 from learn2drive import io, sim
 from learn2drive.cli import checks
 from learn2drive.cli.formatting import example
+from learn2drive.errors import ParameterError
 from learn2drive.progress import reporter
 
 log = logging.getLogger(__name__)
@@ -20,6 +26,11 @@ log = logging.getLogger(__name__)
 ROUTE_CHOICES = ("easy", "mountain", "rough", "desert", "flat")
 #: The human-driver models of :data:`learn2drive.sim.driver.HUMANS`, named here for the same reason.
 HUMAN_CHOICES = ("near-limit", "calibrated")
+#: The closed-loop systems of :data:`learn2drive.perception.loop.SYSTEMS`, and auto.
+SYSTEM_CHOICES = ("auto", "proactive", "reactive", "limits")
+#: Runs ``sim --driver BUNDLE`` (the parsed options in, the exit status out); set by
+#: :mod:`learn2drive.perception.cli`, which every ``learn2drive`` parser imports.
+BUNDLE_DRIVER: Callable | None = None
 
 
 def register(sub) -> None:
@@ -33,6 +44,8 @@ def register(sub) -> None:
         epilog=example(
             "learn2drive sim --route mountain --miles 0.5 -o drive.mcap",
             "learn2drive info drive.mcap",
+            "learn2drive sim --route rough --miles 0.5 --lasers 2 --laser-resolution 1 "
+            "--driver bundle -o loop.mcap --annotated loop-annotated.mcap",
         ),
     )
     p.add_argument(
@@ -72,9 +85,11 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--driver",
-        choices=("human", "limit"),
         default="human",
-        help="human-driver model, or the speed limits alone",
+        metavar="{human,limit,BUNDLE}",
+        help="human (the human-driver model), limit (the speed limits alone), or a bundle folder "
+        "from `learn2drive learn`: closed loop, the bundle's planner sets the car's speed every "
+        "10 ms from the simulated IMU and lasers (see --system)",
     )
     p.add_argument(
         "--human",
@@ -91,11 +106,46 @@ def register(sub) -> None:
         "or a rosbag2 folder (nothing else is removed)",
     )
     p.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
+    loop = p.add_argument_group("closed loop (--driver BUNDLE)")
+    loop.add_argument(
+        "--system",
+        choices=SYSTEM_CHOICES,
+        default="auto",
+        help="what drives: proactive (the planner slowing before ground predicted rugged; needs "
+        "the bundle's terrain part), reactive (the planner on the felt shock alone), limits (the "
+        "speed limits alone); auto: proactive when the bundle has a terrain part, else reactive",
+    )
+    loop.add_argument(
+        "--result",
+        type=Path,
+        metavar="PATH",
+        default=None,
+        help="the closed loop's result JSON: completion time, L4 shock, the perception's "
+        "latency (default: the output's name with .json)",
+    )
+    loop.add_argument(
+        "--annotated",
+        type=Path,
+        metavar="PATH",
+        default=None,
+        help="also write the perception's outputs as `learn2drive run` does, into this .mcap "
+        "(default: none)",
+    )
+    loop.add_argument(
+        "--start-time",
+        metavar="ISO8601",
+        default=None,
+        help="with --annotated: the wall-clock time of the drive's start, e.g. "
+        "2026-06-01T12:00:00Z (default: the simulated clock, from 0)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-
+    if args.driver not in ("human", "limit"):
+        if BUNDLE_DRIVER is None:  # the parser was built without learn2drive.perception.cli
+            raise ParameterError("--driver BUNDLE needs learn2drive.perception")
+        return BUNDLE_DRIVER(args)
     checks.options(
         args,
         miles=checks.positive,
