@@ -565,3 +565,103 @@ register(
         params=loop_params,
     )
 )
+
+
+# -- issue 20: the learned system (speed and terrain parts) driving in closed loop
+# ------------------------------------------------------------------------------------------------
+def system_loop_params(quick: bool) -> dict:
+    return {
+        "train_route": "desert",
+        "train_miles": 1.2 if quick else 10.0,
+        "tests": ["desert"] if quick else ["rough", "mountain", "desert"],
+        "test_miles": 0.1 if quick else 10.0,
+        "lasers": 2,
+        "resolution_deg": 1.0,
+        "terrain": {"restarts": 1, "sweeps": 2} if quick else {},
+    }
+
+
+def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
+    """``learn`` on one simulated drive with lasers; then the bundle drives other roads in closed
+    loop (speed limits alone, the reactive planner, the proactive system) beside the thesis's
+    replay of the same planner over the map of the human's drive on each road."""
+    import dataclasses
+
+    from learn2drive.perception import experiments as loop_experiments
+    from learn2drive.perception import figures as loop_figures
+
+    p = system_loop_params(quick)
+    bundle = loop_experiments.learn_on_sim(
+        out / "work",
+        route=p["train_route"],
+        miles=p["train_miles"],
+        seed=seed + 10,
+        lasers=p["lasers"],
+        resolution_deg=p["resolution_deg"],
+        settings={"terrain": p["terrain"]} if p["terrain"] else None,
+        random_state=seed,
+    )
+    tests = [(route, seed + 11 + i) for i, route in enumerate(p["tests"])]
+    res = loop_experiments.system_loop(
+        bundle,
+        tests,
+        miles=p["test_miles"],
+        lasers=p["lasers"],
+        resolution_deg=p["resolution_deg"],
+        progress=reporter("closed loop (m)"),
+    )
+    totals = res.totals()
+    metrics = {
+        f"{system}: {what} %": v for system, row in totals.items() for what, v in row.items()
+    }
+    for r in res.replay:
+        metrics[f"replay {r['route']}: L4_change %"] = r["L4_change_pct"]
+        metrics[f"replay {r['route']}: time_change %"] = r["time_change_pct"]
+    done = res.done()
+    return Outcome(
+        metrics=metrics,
+        figures=[
+            (
+                save(loop_figures.plot_closed_loop_tradeoff(res), out, "closed_loop_system"),
+                "Completion time vs L4 shock against speed limits alone: the learned reactive "
+                "and proactive systems driving in closed loop (filled) and the thesis's map "
+                "replay of the same planner (hollow, fig. 2.7's method).",
+            )
+        ],
+        tables=[
+            _table("closed loop, each test drive against speed limits alone", res.rows()),
+            _table("map replay of the bundle's planner (thesis 2.5.2)", res.replay),
+        ],
+        data=[
+            f"learn2drive.sim: learned on {p['train_route']!r} {p['train_miles']:g} mi seed "
+            f"{seed + 10} ({p['lasers']} lasers at {p['resolution_deg']:g} deg); driven on "
+            + ", ".join(f"{r} seed {s}" for r, s in tests)
+            + f", {p['test_miles']:g} mi each"
+        ],
+        notes=[
+            f"bundle: alpha {res.train['alpha_g']:.3f} G, beta {res.train['beta_mph_s']:.3f} "
+            f"mph/s; terrain part: {res.train['terrain']}",
+            "issue 20's bar (proactive: L4 -30 % or better, time +5 % or less, beats reactive): "
+            + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in done.items()),
+            "L4 is per metre (sum of shock^4 x distance) of the shock the speed part's filter "
+            "extracts from the recorded IMU, so that drives at different speeds compare.",
+        ],
+        details={"train": res.train, "scores": [dataclasses.asdict(s) for s in res.scores]},
+    )
+
+
+register(
+    Experiment(
+        name="speed.closed_loop_system",
+        title="Beyond the thesis: the learned system driving in closed loop vs the map replay",
+        thesis="sec. 2.5.2, fig. 2.7 (evaluation method); sec. 3.8.2 (proactive)",
+        thesis_data="map replay only",
+        run=run_system_loop,
+        modules=(
+            "learn2drive.perception.experiments:system_loop",
+            "learn2drive.perception.figures:plot_closed_loop_tradeoff",
+            "learn2drive.sim:LiveSim",
+        ),
+        params=system_loop_params,
+    )
+)
