@@ -323,6 +323,7 @@ class Perception:
         self._speed = 0.0  # no speed reading yet: the planner learns nothing from shock
         self._limit = None
         self._pose = None  # (t, position, rpy) of the latest pose
+        self._route = 0.0  # m driven along the odometry path (with or without a terrain part)
         self._rates = np.zeros(2)
         self._cap = math.inf
         self._reactive = None
