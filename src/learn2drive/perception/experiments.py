@@ -32,19 +32,23 @@ def learn_on_sim(
     seed: int = 1,
     lasers: int = 2,
     resolution_deg: float = 1.0,
+    human: str = "calibrated",
     settings: dict | None = None,
     random_state: int = 0,
 ) -> Path:
-    """Simulate ``miles`` of ``route`` with the human driver and ``lasers`` roof lasers, write it
-    into ``folder`` as MCAP and ``learn`` the speed and terrain parts from it; returns the bundle
-    folder (``folder/bundle``). The MCAP is removed afterwards (a mile is ~80 MB per laser)."""
+    """Simulate ``miles`` of ``route`` with the ``human`` driver model
+    (:data:`learn2drive.sim.driver.HUMANS`; the calibrated one, the thesis's desert driver, slows to
+    a comfortable shock on rough road and so teaches a planner that slows) and ``lasers`` roof
+    lasers, write it into ``folder`` as MCAP and ``learn`` the speed and terrain parts from it;
+    returns the bundle folder (``folder/bundle``). The MCAP is removed afterwards (a mile is ~80 MB
+    per laser)."""
     from learn2drive.io import write_mcap
     from learn2drive.perception.learn import learn
     from learn2drive.sim import laser_set, simulate
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    drive = simulate(route, miles, seed, lasers=laser_set(lasers, resolution_deg))
+    drive = simulate(route, miles, seed, lasers=laser_set(lasers, resolution_deg), human=human)
     log = write_mcap(drive, folder / f"train-{route}-{miles:g}mi-seed{seed}.mcap", overwrite=True)
     del drive
     bundle = folder / "bundle"

@@ -573,6 +573,7 @@ def system_loop_params(quick: bool) -> dict:
     return {
         "train_route": "desert",
         "train_miles": 1.2 if quick else 10.0,
+        "human": "calibrated",
         "tests": ["desert"] if quick else ["rough", "mountain", "desert"],
         "test_miles": 0.1 if quick else 10.0,
         "lasers": 2,
@@ -598,6 +599,7 @@ def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
         seed=seed + 10,
         lasers=p["lasers"],
         resolution_deg=p["resolution_deg"],
+        human=p["human"],
         settings={"terrain": p["terrain"]} if p["terrain"] else None,
         random_state=seed,
     )
@@ -634,7 +636,8 @@ def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
         ],
         data=[
             f"learn2drive.sim: learned on {p['train_route']!r} {p['train_miles']:g} mi seed "
-            f"{seed + 10} ({p['lasers']} lasers at {p['resolution_deg']:g} deg); driven on "
+            f"{seed + 10}, {p['human']} human ({p['lasers']} lasers at {p['resolution_deg']:g} "
+            "deg); driven on "
             + ", ".join(f"{r} seed {s}" for r, s in tests)
             + f", {p['test_miles']:g} mi each"
         ],
