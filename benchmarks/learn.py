@@ -1,18 +1,15 @@
 """``learn2drive learn`` against the per-part commands it chains, and 2 Dask workers against 1.
 
-Simulated desert drives (IMU, pose, wheel speed, speed limit, two roof lasers at 1 degree) are
-written
-as MCAP files (not timed), then learned three ways, every command run in this process:
+Simulated desert drives (IMU, pose, wheel speed, speed limit, two roof lasers at 1 degree, the
+calibrated human driving) are written as MCAP files (not timed), then learned three ways, every
+command run in this process:
 
 1. parts    -- per log, one after another: ``speed fit --drive LOG``, ``terrain label --log LOG``
-   and
-               ``terrain fit`` of the classifier and both z-difference baselines on its dataset;
+               and ``terrain fit`` of the classifier and both z-difference baselines on its dataset;
 2. learn    -- ``learn LOG ... --out BUNDLE`` (the same sweeps, one visiting order: ``--restarts
-   1``),
-               here, one log after another;
+               1``), here, one log after another;
 3. dask N   -- the same with ``--scheduler local --workers N`` for N = 1 and 2 (reading and
-   labelling
-               each log is one task; the fits run here).
+               labelling each log is one task; the fits run here).
 
 Logs learned per minute (wall clock) for each: the bundle must not be slower than the parts' own
 steps. Usage: .venv/bin/python benchmarks/learn.py [--logs 4] [--miles 2] [--quick]; ``--quick`` (2
@@ -22,6 +19,7 @@ logs of 0.2 mile) shows that it runs and measures little. Writes benchmarks/resu
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import tempfile
@@ -91,11 +89,12 @@ def main_(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS, help="results JSON")
     args = ap.parse_args(argv)
     n, miles = (2, 0.2) if args.quick else (args.logs, args.miles)
+    load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="learn-bench-") as tmp:
         work = Path(tmp)
         logs = []
         for seed in range(11, 11 + n):
-            drive = simulate("desert", miles, seed, lasers=laser_set(2, 1.0))
+            drive = simulate("desert", miles, seed, lasers=laser_set(2, 1.0), human="calibrated")
             logs.append(write_mcap(drive, work / f"desert-{seed}.mcap"))
         runs = {"parts one after another": parts(logs, work, args.sweeps)}
         runs["learn, here"] = learn(logs, work, args.sweeps, None)
@@ -105,6 +104,7 @@ def main_(argv=None) -> int:
         {"how": how, "seconds": round(s, 2), "logs_per_minute": round(60 * n / s, 3)}
         for how, s in runs.items()
     ]
+    load = os.getloadavg()
     print(f"{n} simulated desert drive(s) of {miles:g} mi, 2 lasers, {args.sweeps} sweeps")
     print(format_table(rows))
     for cmd in FAILED:
@@ -118,6 +118,10 @@ def main_(argv=None) -> int:
             "sweeps": args.sweeps,
             "quick": args.quick,
             "rows": rows,
+            "load_average_1_5_15_min": {
+                "start": [round(x, 2) for x in load0],
+                "end": [round(x, 2) for x in load],
+            },
             "failed_commands": FAILED,
             "python": platform.python_version(),
             "machine": platform.machine(),

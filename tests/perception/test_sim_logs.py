@@ -18,7 +18,10 @@ from tests.perception.bags import foreign_ros2, ros1_from_ros2, topics_toml
 
 pytestmark = pytest.mark.slow
 
-#: A short drive of the terrain experiment's road, two roof lasers at 1 degree; quick fits.
+#: A short drive of the terrain experiment's road, two roof lasers at 1 degree; quick fits. The
+#: calibrated human drives it (docs/human_driver.md): the default near-limit human follows the
+#: limits within a few per cent, and on this drive's tail a constant speed matched it better than
+#: the learned planner (2.46 against 2.69).
 MILES, SEED = 1.2, 11
 FAST = ["--restarts", "1", "--sweeps", "2", "--parts", "speed", "terrain"]
 
@@ -26,7 +29,7 @@ FAST = ["--restarts", "1", "--sweeps", "2", "--parts", "speed", "terrain"]
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("sim-logs")
-    drive = simulate("desert", MILES, SEED, lasers=laser_set(2, 1.0))
+    drive = simulate("desert", MILES, SEED, lasers=laser_set(2, 1.0), human="calibrated")
     bag2 = write_mcap(drive, folder / "drive")  # a rosbag2 folder around one MCAP file
     mcap = next(bag2.glob("*.mcap"))
     ros2 = foreign_ros2(bag2, folder / "foreign-ros2")
@@ -48,6 +51,8 @@ def test_mcap_learns_speed_and_terrain(mcap_bundle):
     assert speed["metrics"]["test_loss"] > 0 and not any(
         "no speed limits" in n for n in speed["notes"]
     )
+    # the learned planner drives the held-out tail more like the human than the best constant speed
+    assert speed["metrics"]["beats_constant"], speed["metrics"]
     auroc = terrain["metrics"]["auroc"]
     assert set(auroc) == {
         "self-supervised",
