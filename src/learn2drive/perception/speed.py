@@ -148,6 +148,17 @@ class SpeedLearner:
                     f"({np.nanmax(tr.speed) / MPH:.1f} mph) stands in for them, so 'limits alone' "
                     "is driving at that speed"
                 )
+        if res.test_loss >= res.constant_test:
+            notes.append(
+                f"a constant {res.constant_speed_mph:.1f} mph matches the held-out tail better "
+                f"({res.constant_test:.3f} against {res.test_loss:.3f}): the human's speed there "
+                "hardly varies with the shock felt; learn from longer or more logs"
+            )
+        if res.test_loss >= res.limits_test:
+            notes.append(
+                f"limits alone match the held-out tail better ({res.limits_test:.3f} against "
+                f"{res.test_loss:.3f}): this human hardly slows for the shock felt"
+            )
         metrics = {
             "test_loss": res.test_loss,
             "constant_test_loss": res.constant_test,
