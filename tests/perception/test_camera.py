@@ -77,6 +77,10 @@ def test_the_student_on_the_gti_test_crops_reports_its_accuracy(learned, shared_
     print(f"student from 3 KITTI frames on 200 GTI crops: {score}")
     assert (score["n_car"], score["n_noncar"]) == (100, 100)
     assert 0.0 <= score["car"] <= 1.0 and 0.0 <= score["noncar"] <= 1.0
+    # the score says how little taught it: the two training frames and their windows
+    train = result.metrics["windows_train"]
+    assert score["trained_on"] == {"frames": 2, "windows": train["car"] + train["non_car"]}
+    assert score["note"].startswith("2 frame(s) teach little")
 
 
 @pytest.mark.slow

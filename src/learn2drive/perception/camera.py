@@ -386,7 +386,8 @@ class CameraLearner:
 
     def score_crops(self, model: CameraStudent, folder, *, per_class: int | None = None) -> dict:
         """Accuracy of the student on labelled crops laid out as ``vehicles/`` and
-        ``non-vehicles/`` (the shared GTI test set): per class and their mean, with counts;
+        ``non-vehicles/`` (the shared GTI test set): per class and their mean, with counts, the
+        frames and windows the student trained on, and a note when they were few;
         ``per_class`` takes the first that many of each class (in name order)."""
         from learn2drive.camera.dataset import load_crops
         from learn2drive.camera.descriptors import read_gray
@@ -398,4 +399,14 @@ class CameraLearner:
             idx = np.concatenate([np.flatnonzero(crops.labels == c)[:per_class] for c in (1, 0)])
         crops = crops.subset(idx)
         pred = model.pipeline.predict([read_gray(p) for p in crops.paths])
-        return Score.of(crops.labels, pred, crops.groups).as_dict()
+        out = Score.of(crops.labels, pred, crops.groups).as_dict()
+        trained = ~np.asarray(model.held_out, bool)
+        frames = len({s for s, t in zip(model.windows.source, trained) if t})
+        out["trained_on"] = {"frames": frames, "windows": int(trained.sum())}
+        if frames < FEW_FRAMES:
+            out["note"] = (
+                f"{frames} frame(s) teach little: the student trained on {int(trained.sum())} "
+                "windows, so this accuracy is what so few frames give, not what the camera part "
+                "reaches from a fleet's logs"
+            )
+        return out

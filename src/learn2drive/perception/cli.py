@@ -32,7 +32,7 @@ def register(sub) -> None:
         "skipped with the reason; a log that cannot be read is reported and the others still "
         "learn (exit status 1). The summary prints as a table and goes to BUNDLE.summary.json.",
         epilog=example(
-            "learn2drive sim --route desert --miles 1 --lasers 2 -o drive.mcap",
+            "learn2drive sim --route desert --miles 1 --lasers 2 --human calibrated -o drive.mcap",
             "learn2drive learn drive.mcap --out bundle",
             "learn2drive learn trip1_sensors.csv --time-policy spread --out phone-bundle",
             "learn2drive learn next.mcap --update bundle --out bundle",
