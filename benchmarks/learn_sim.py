@@ -1,4 +1,4 @@
-"""``learn2drive learn`` on simulated desert drives written as MCAP: the issue's two targets.
+"""``learn2drive learn`` on simulated desert drives written as MCAP: the targets of issue 19.
 
 1. ``drive``: one long drive (default 10 miles, seed 11, two roof lasers at 1 degree, the
    calibrated human driving) learned by ``learn LOG --out BUNDLE``: its wall and CPU time (with the
@@ -12,11 +12,15 @@
    of its road, and its planner by its loss (eq. 2.4) on that drive's human. The planner's
    run-to-run noise is the spread (std) of that loss over planners learned from each drive alone.
    Plotted: AUROC vs miles learned.
+3. ``humans``: the speed part alone on drives of each simulated human (default 1.2 miles, seeds
+   11-13, no lasers: the speed part needs none): the near-limit human follows the limits within a
+   few per cent, so there is little for the planner to learn.
 
 Simulated drives are cached in ``--work`` (simulating is not timed). Usage::
 
     .venv/bin/python benchmarks/learn_sim.py drive [--miles 10] [--workers 2]
     .venv/bin/python benchmarks/learn_sim.py updates [--miles 0.25] [--drives 5]
+    .venv/bin/python benchmarks/learn_sim.py humans [--miles 1.2] [--seeds 11 12 13]
 
 Writes benchmarks/results/learn_sim_<mode>.json (and learn_sim_updates.png).
 """
@@ -252,14 +256,42 @@ def updates_mode(args) -> dict:
     }
 
 
+def humans_mode(args) -> dict:
+    """The speed part on each simulated human (no lasers: the speed part needs none), per seed."""
+    from learn2drive.perception.speed import SpeedLearner
+    from learn2drive.sim import simulate
+
+    rows = []
+    for human in ("near-limit", "calibrated"):
+        for seed in args.seeds:
+            drive = simulate("desert", args.miles, seed, human=human)
+            m = SpeedLearner().learn([drive]).metrics
+            rows.append(
+                {
+                    "human": human,
+                    "seed": seed,
+                    "planner": round(m["test_loss"], 3),
+                    "constant": round(m["constant_test_loss"], 3),
+                    "limits": round(m["limits_test_loss"], 3),
+                    "beats_constant": m["beats_constant"],
+                    "beats_limits": m["beats_limits"],
+                }
+            )
+            print(format_table(rows[-1:]), flush=True)
+    return {"miles": args.miles, "rows": rows}
+
+
 def main_(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("mode", choices=("drive", "updates"), help="which target to measure")
+    ap.add_argument("mode", choices=("drive", "updates", "humans"), help="which target to measure")
     ap.add_argument("--work", type=Path, default=Path("/tmp/learn-sim"), help="drives cached here")
     ap.add_argument("--miles", type=float, default=None, help="miles of each drive learned")
     ap.add_argument("--seed", type=int, default=11, help="drive: the drive's seed")
     ap.add_argument("--workers", type=int, default=None, help="drive: --scheduler local workers")
     ap.add_argument("--drives", type=int, default=5, help="updates: successive drives")
+    ap.add_argument(
+        "--seeds", type=int, nargs="+", default=[11, 12, 13], help="humans: the drives' seeds"
+    )
     ap.add_argument("--zones-per-mile", type=float, default=12.0, help="updates: rough zones")
     ap.add_argument("--test-miles", type=float, default=0.5, help="updates: held-out drive miles")
     ap.add_argument("--test-seed", type=int, default=101, help="updates: held-out drive seed")
@@ -269,9 +301,10 @@ def main_(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     if args.miles is None:
-        args.miles = 10.0 if args.mode == "drive" else 0.25
+        args.miles = {"drive": 10.0, "updates": 0.25, "humans": 1.2}[args.mode]
     args.work.mkdir(parents=True, exist_ok=True)
-    doc = drive_mode(args) if args.mode == "drive" else updates_mode(args)
+    modes = {"drive": drive_mode, "updates": updates_mode, "humans": humans_mode}
+    doc = modes[args.mode](args)
     doc.update(
         benchmark=f"learn_sim {args.mode}",
         python=platform.python_version(),
