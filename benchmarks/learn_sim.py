@@ -172,7 +172,7 @@ def updates_mode(args) -> dict:
     bundle = args.work / f"bundle-updates-{args.miles:g}mi"
     fast = ["--parts", "speed", "terrain", "--restarts", str(args.restarts), "-q"]
     weights = block_bootstrap_weights(events.distance, block_m=50.0, n_boot=1000, seed=0)
-    rows, scores, tp, obj, traces = [], [], [], [], []
+    rows, scores, tp, obj, traces, positives = [], [], [], [], [], []
     for k, log in enumerate(logs):
         argv = ["learn", str(log), "--out", str(bundle), *fast]
         if k:
@@ -188,6 +188,7 @@ def updates_mode(args) -> dict:
         scores.append(score)
         tp.append(float(pred[truth].mean() - clf.lam * pred[~truth].mean()))
         obj.append(float(getattr(clf, "objective_", np.nan)))
+        positives.append(b.parts["terrain"].metrics["train_positives"])
         model = b.parts["speed"].model
         traces = model.traces
         rows.append(
@@ -217,7 +218,7 @@ def updates_mode(args) -> dict:
         [r["bundle after"] for r in rows],
         np.array([r["miles_learned"] for r in rows]),
         np.array([r["terrain_train_events"] for r in rows]),
-        np.array([int(truth.sum())] * len(rows)),
+        np.array(positives),
         auroc,
         np.nanpercentile(boot, [2.5, 97.5], axis=1).T,
         np.array(tp),
