@@ -20,6 +20,7 @@ log = logging.getLogger(__name__)
 #: :data:`learn2drive.perception.registry.LEARNERS`' names, spelled out to keep the parser light.
 PART_NAMES = ("speed", "terrain", "camera", "features")
 SCHEDULER_ENV = "LEARN2DRIVE_SCHEDULER"  # learn2drive.parallel.cluster.SCHEDULER_ENV
+LIVE_HOST, LIVE_PORT = "127.0.0.1", 8765  # learn2drive.perception.live.DEFAULT_HOST / _PORT
 
 
 def register(sub) -> None:
@@ -119,10 +120,9 @@ def register_run(sub) -> None:
         "--output",
         "--out",
         dest="output",
-        required=True,
         type=Path,
         metavar="PATH",
-        help="the annotated MCAP file to write (.mcap)",
+        help="the annotated MCAP file to write (.mcap) (default: none; needs --foxglove then)",
     )
     p.add_argument(
         "--start-time",
@@ -136,6 +136,33 @@ def register_run(sub) -> None:
         "--overwrite", action="store_true", help="replace an existing MCAP file at --output"
     )
     p.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
+    live = p.add_argument_group("live view (needs the foxglove-sdk package: the 'live' extra)")
+    live.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="also serve the outputs live over the Foxglove WebSocket protocol (open "
+        "ws://HOST:PORT in Foxglove), the same topics and messages as the MCAP",
+    )
+    live.add_argument(
+        "--host",
+        default=LIVE_HOST,
+        help="the address the live server binds to (another than 127.0.0.1 lets other "
+        "machines watch)",
+    )
+    live.add_argument(
+        "--port", type=int, default=LIVE_PORT, help="the live server's port (0: any free port)"
+    )
+    live.add_argument(
+        "--rate",
+        type=float,
+        default=1.0,
+        help="replay speed with --foxglove: 1 real time, 2 twice as fast, 0 as fast as possible",
+    )
+    live.add_argument(
+        "--wait-client",
+        action="store_true",
+        help="with --foxglove, start the replay only when a client has subscribed to a topic",
+    )
     add_reader_options(p)
     p.set_defaults(func=run_log)
 
@@ -163,6 +190,7 @@ def _start_ns(text: str | None, t0: float) -> int:
 
 
 def run_log(args) -> int:
+    import contextlib
     import time
 
     from learn2drive.errors import ParameterError
@@ -178,10 +206,19 @@ def run_log(args) -> int:
         output=checks.out_file,
         bundle=checks.input_dir,
         log=checks.input_path,
+        port=checks.number(0, 65535),
+        rate=checks.nonnegative,
     )
-    if args.output.suffix != ".mcap":
-        raise ParameterError(f"{args.output}: --output must name a .mcap file")
-    check_target(args.output, overwrite=args.overwrite)
+    if args.output is None and not args.foxglove:
+        raise ParameterError("give --output FILE.mcap, --foxglove, or both")
+    if args.output is not None:
+        if args.output.suffix != ".mcap":
+            raise ParameterError(f"{args.output}: --output must name a .mcap file")
+        check_target(args.output, overwrite=args.overwrite)
+    if args.foxglove:
+        from learn2drive.perception import live
+
+        live.require_sdk()  # before any work
     reader = reader_options(args)
     perception = Perception.load(args.bundle)
     drive = open_drive(args.log, **reader)
@@ -193,15 +230,24 @@ def run_log(args) -> int:
     def count(out) -> None:
         counts[out.topic] = counts.get(out.topic, 0) + 1
 
-    start = time.perf_counter()
-    write_annotated(
-        perception.run(drive),
-        args.output,
-        offset_ns=offset,
-        compress=args.compress,
-        on_output=count,
-    )
-    wall = time.perf_counter() - start
+    with contextlib.ExitStack() as stack:
+        results = perception.run(drive)
+        if args.foxglove:
+            server = stack.enter_context(live.LiveServer(args.host, args.port))
+            print(f"serving on {server.url} (open it in Foxglove)", flush=True)
+            if args.wait_client:
+                log.info("waiting for a client to subscribe on %s", server.url)
+                server.wait_for_client()
+            results = live.served(results, server, rate=args.rate, offset_ns=offset)
+        start = time.perf_counter()
+        if args.output is not None:
+            write_annotated(
+                results, args.output, offset_ns=offset, compress=args.compress, on_output=count
+            )
+        else:
+            for out in results:
+                count(out)
+        wall = time.perf_counter() - start
     info = perception.summary()
     print(format_table([{"topic": k, "messages": v} for k, v in sorted(counts.items())]))
     print()
@@ -224,7 +270,8 @@ def run_log(args) -> int:
     log.info(
         "%.1f s of log in %.1f s (%.1fx real time)", t1 - t0, wall, (t1 - t0) / max(wall, 1e-9)
     )
-    log.info("wrote %s", args.output)
+    if args.output is not None:
+        log.info("wrote %s", args.output)
     return 0
 
 
