@@ -32,7 +32,7 @@ def _last(stderr: str) -> str:
     return stderr.strip().splitlines()[-1]
 
 
-@pytest.mark.parametrize("command", [["reproduce"], ["demo"]])
+@pytest.mark.parametrize("command", [["reproduce"], ["demo", "--report-only"]])
 def test_a_failed_experiment_exits_1_naming_it(tmp_path, fake_registry, command):
     out = tmp_path / "out"
     outcome = run([*command, "--out", out])

@@ -12,6 +12,8 @@ from learn2drive.cli.formatting import example
 
 log = logging.getLogger(__name__)
 
+DEMO_MILES = 0.6  # learn2drive.report.demo.MILES, spelled out to keep the parser light
+
 # The report's face imports the runner and its HTML (Pillow, and every part when an experiment runs)
 # when a command uses them: every ``learn2drive`` call builds this parser, and must not pay for
 # them.
@@ -89,19 +91,37 @@ def register(sub) -> None:
 
     d = sub.add_parser(
         "demo",
-        help="simulate a drive, run the parts on it, write the report (a few minutes)",
-        description="Simulates a short drive and runs speed selection, terrain learning, "
-        "proactive control and the vision parts that need no outside data on it, "
-        "with quick settings; writes report.html and prints where it is. " + EXIT_STATUS,
-        epilog=example("learn2drive demo --out out/demo"),
+        help="the whole loop on the simulator: drive, learn, run, report (a few minutes)",
+        description="Runs the whole loop on the simulator, one step after another, printing "
+        "each step's command and wall time: simulates a training drive (train.mcap), learns "
+        "the speed and terrain parts from it (bundle/), simulates a different drive "
+        "(test.mcap), runs the bundle on it causally into annotated.mcap (open it in "
+        "Foxglove), then runs the thesis's experiments that need no outside data with quick "
+        "settings and writes report.html; the step times go to demo.json. " + EXIT_STATUS,
+        epilog=example(
+            "learn2drive demo --out out/demo",
+            "learn2drive demo --miles 1 --out out/demo-long",
+        ),
     )
     d.add_argument(
         "--out",
         type=Path,
         default=Path("out/demo"),
-        help="output folder: report.html, report.json and one folder per experiment",
+        help="output folder: the drives, the bundle, annotated.mcap, report.html, report.json, "
+        "demo.json and one folder per experiment",
     )
     d.add_argument("--seed", type=int, default=1, help="seed of every stochastic step")
+    d.add_argument(
+        "--miles",
+        type=float,
+        default=DEMO_MILES,
+        help="length of each simulated drive of the loop",
+    )
+    d.add_argument(
+        "--report-only",
+        action="store_true",
+        help="skip the loop (drive, learn, run): only the quick report",
+    )
     d.set_defaults(func=run_demo)
 
 
@@ -137,6 +157,21 @@ def run_reproduce(args) -> int:
 
 
 def run_demo(args) -> int:
+    import time
+
+    from learn2drive import outputs
+    from learn2drive.cli import checks, main
+    from learn2drive.report import demo
+
+    checks.options(args, out=checks.out_dir, miles=checks.positive, seed=checks.nonnegative)
+    steps = [] if args.report_only else demo.loop_steps(args.out, miles=args.miles, seed=args.seed)
+    code, rows = demo.run_steps(steps, main, total=len(steps) + 1)
+    if code:
+        print(f"learn2drive demo: the step '{rows[-1]['step']}' failed", file=sys.stderr)
+        return code
+    n = len(steps) + 1
+    print(f"[{n}/{n}] the quick report: learn2drive reproduce --quick --out {args.out}")
+    start = time.perf_counter()
     report = report_face.reproduce(
         None,
         args.out,
@@ -144,6 +179,11 @@ def run_demo(args) -> int:
         quick=True,
         title="learn2drive demo: the thesis on a simulated drive",
     )
+    rows.append({"step": "the quick report", "command": "", "wall_s": time.perf_counter() - start})
+    print(f"[{n}/{n}] the quick report: {rows[-1]['wall_s']:.1f} s")
+    outputs.write_result(args.out / demo.DEMO_JSON, {"steps": rows}, args)
+    if steps:
+        print(f"annotated MCAP: {(args.out / 'annotated.mcap').resolve()}")
     print(f"report: {(args.out / report_face.REPORT_HTML).resolve()}")
     return _failures("demo", report, args.out)
 

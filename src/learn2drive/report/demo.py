@@ -1,0 +1,86 @@
+"""``learn2drive demo``: the whole loop on the simulator, step by step, each step the command a user
+would type (printed before it runs, its wall time after): simulate a training drive, ``learn`` a
+bundle from it, simulate a different drive, ``run`` the bundle on it into an annotated MCAP, then
+the quick report (``reproduce --quick``). The step times go to ``demo.json`` beside the report.
+
+The drives are short and ``learn`` runs one restart of two sweeps so that ``make demo`` stays within
+its budget (timings: benchmarks/README.md); a step is one more entry in :func:`loop_steps`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import shlex
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+#: The demo's drives: the terrain experiment's road, two lasers at 1 degree (the `run` tests').
+ROUTE, LASERS, LASER_RESOLUTION_DEG = "desert", 2, 1.0
+#: Miles of each drive by default: enough rugged ground for the terrain part to learn from.
+MILES = 0.6
+#: The annotated MCAP's first stamp (a simulated clock starts at 0, which Foxglove shows as 1970).
+START_TIME = "2026-06-01T12:00:00Z"
+DEMO_JSON = "demo.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One step of the demo: what it does and the ``learn2drive`` command line that does it."""
+
+    title: str
+    argv: tuple[str, ...]
+
+
+def loop_steps(out: Path, *, miles: float = MILES, seed: int = 1) -> list[Step]:
+    """The simulated loop's steps writing into ``out``: train.mcap, bundle/, test.mcap (another
+    seed: a different drive) and annotated.mcap."""
+    train, test = out / "train.mcap", out / "test.mcap"
+    bundle, annotated = out / "bundle", out / "annotated.mcap"
+
+    def sim(path: Path, s: int) -> tuple[str, ...]:
+        return ("sim", "--route", ROUTE, "--miles", f"{miles:g}", "--seed", str(s)) + (
+            "--lasers", str(LASERS), "--laser-resolution", f"{LASER_RESOLUTION_DEG:g}",
+            "--human", "calibrated", "-o", str(path), "--overwrite",
+        )  # fmt: skip
+
+    return [
+        Step("simulate a training drive", sim(train, seed)),
+        Step(
+            "learn the speed and terrain parts from it",
+            ("learn", str(train), "--out", str(bundle), "--parts", "speed", "terrain")
+            + ("--restarts", "1", "--sweeps", "2", "--seed", str(seed)),
+        ),
+        Step("simulate a different drive", sim(test, seed + 1)),
+        Step(
+            "run the bundle on it, causally, into an annotated MCAP",
+            ("run", str(bundle), str(test), "-o", str(annotated), "--overwrite")
+            + ("--start-time", START_TIME),
+        ),
+    ]
+
+
+def run_steps(
+    steps: list[Step], main: Callable[[list[str]], int], *, total: int | None = None
+) -> tuple[int, list[dict]]:
+    """Run each step's command with ``main`` (``learn2drive.cli.main``) in order, printing
+    ``[k/total]`` with the command before and its wall time after; stop at the first that fails.
+    Returns (its exit status or 0, one row per step run)."""
+    total = len(steps) if total is None else total
+    rows = []
+    for k, step in enumerate(steps, 1):
+        command = shlex.join(step.argv)
+        print(f"[{k}/{total}] {step.title}: learn2drive {command}", flush=True)
+        start = time.perf_counter()
+        code = main(list(step.argv))
+        rows.append({"step": step.title, "command": command, "wall_s": time.perf_counter() - start})
+        print(f"[{k}/{total}] {step.title}: {rows[-1]['wall_s']:.1f} s", flush=True)
+        if code:
+            return code, rows
+    return 0, rows
+
+
+__all__ = ["DEMO_JSON", "MILES", "Step", "loop_steps", "run_steps"]
