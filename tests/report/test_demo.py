@@ -15,8 +15,8 @@ from learn2drive.report.demo import loop_steps
 from tests.badinput.harness import run
 from tests.report.fakes import gaussian_experiment
 
-#: The shortest drive on which the demo's learn still learns the terrain part.
-TINY_MILES = 0.15
+#: Tiny drives: the speed part learns, the terrain part is skipped (too few rugged events).
+TINY = ["--miles", "0.05", "--run-miles", "0.02"]
 
 
 @pytest.fixture
@@ -27,7 +27,7 @@ def one_experiment(monkeypatch):
 
 def test_the_demo_runs_the_loop_then_the_report(tmp_path, one_experiment):
     out = tmp_path / "demo"
-    outcome = run(["demo", "--out", str(out), "--miles", str(TINY_MILES)])
+    outcome = run(["demo", "--out", str(out), *TINY])
     assert outcome.code == 0 and outcome.escaped is None, outcome.describe()
     titles = [s.title for s in loop_steps(out)] + ["the quick report"]
     for k, title in enumerate(titles, 1):
@@ -35,7 +35,7 @@ def test_the_demo_runs_the_loop_then_the_report(tmp_path, one_experiment):
         assert re.search(head + "learn2drive ", outcome.stdout), title  # the command before
         assert re.search(head + r"\d+\.\d s$", outcome.stdout, re.M), title  # its time after
     manifest = json.loads((out / "bundle" / "manifest.json").read_text())
-    assert {"speed", "terrain"} <= set(manifest["parts"])
+    assert "speed" in manifest["parts"]
     assert (out / "annotated.mcap").stat().st_size > 0 and (out / "report.html").is_file()
     steps = json.loads((out / "demo.json").read_text())["steps"]
     assert [s["step"] for s in steps] == titles and all(s["wall_s"] > 0 for s in steps)
@@ -44,8 +44,10 @@ def test_the_demo_runs_the_loop_then_the_report(tmp_path, one_experiment):
 
 def test_a_failing_step_stops_the_demo_naming_it(tmp_path, one_experiment):
     out = tmp_path / "demo"
-    (out / "train.mcap").mkdir(parents=True)  # a folder where the first drive goes
-    outcome = run(["demo", "--out", str(out), "--miles", str(TINY_MILES)])
+    (out / "train.mcap").mkdir(parents=True)
+    (out / "train.mcap" / "notes.txt").write_text("a folder of mine where the first drive goes")
+    outcome = run(["demo", "--out", str(out), *TINY])
     assert outcome.code == 2, outcome.describe()
     assert "learn2drive demo: the step 'simulate a training drive' failed" in outcome.stderr
-    assert not (out / "report.html").exists()
+    assert "[1/5] " in outcome.stdout and "[2/5] " not in outcome.stdout
+    assert (out / "train.mcap" / "notes.txt").is_file() and not (out / "report.html").exists()

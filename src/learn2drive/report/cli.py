@@ -12,7 +12,8 @@ from learn2drive.cli.formatting import example
 
 log = logging.getLogger(__name__)
 
-DEMO_MILES = 0.6  # learn2drive.report.demo.MILES, spelled out to keep the parser light
+DEMO_MILES, DEMO_RUN_MILES = 1.0, 0.1  # learn2drive.report.demo.MILES / RUN_MILES, spelled out
+# here to keep the parser light
 
 # The report's face imports the runner and its HTML (Pillow, and every part when an experiment runs)
 # when a command uses them: every ``learn2drive`` call builds this parser, and must not pay for
@@ -100,7 +101,7 @@ def register(sub) -> None:
         "settings and writes report.html; the step times go to demo.json. " + EXIT_STATUS,
         epilog=example(
             "learn2drive demo --out out/demo",
-            "learn2drive demo --miles 1 --out out/demo-long",
+            "learn2drive demo --miles 3 --run-miles 1 --out out/demo-long",
         ),
     )
     d.add_argument(
@@ -112,10 +113,13 @@ def register(sub) -> None:
     )
     d.add_argument("--seed", type=int, default=1, help="seed of every stochastic step")
     d.add_argument(
-        "--miles",
+        "--miles", type=float, default=DEMO_MILES, help="length of the simulated training drive"
+    )
+    d.add_argument(
+        "--run-miles",
         type=float,
-        default=DEMO_MILES,
-        help="length of each simulated drive of the loop",
+        default=DEMO_RUN_MILES,
+        help="length of the simulated drive the learned bundle runs on",
     )
     d.add_argument(
         "--report-only",
@@ -163,8 +167,15 @@ def run_demo(args) -> int:
     from learn2drive.cli import checks, main
     from learn2drive.report import demo
 
-    checks.options(args, out=checks.out_dir, miles=checks.positive, seed=checks.nonnegative)
-    steps = [] if args.report_only else demo.loop_steps(args.out, miles=args.miles, seed=args.seed)
+    checks.options(
+        args,
+        out=checks.out_dir,
+        miles=checks.positive,
+        run_miles=checks.positive,
+        seed=checks.nonnegative,
+    )
+    steps = demo.loop_steps(args.out, miles=args.miles, run_miles=args.run_miles, seed=args.seed)
+    steps = [] if args.report_only else steps
     code, rows = demo.run_steps(steps, main, total=len(steps) + 1)
     if code:
         print(f"learn2drive demo: the step '{rows[-1]['step']}' failed", file=sys.stderr)

@@ -18,10 +18,14 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-#: The demo's drives: the terrain experiment's road, two lasers at 1 degree (the `run` tests').
-ROUTE, LASERS, LASER_RESOLUTION_DEG = "desert", 2, 1.0
-#: Miles of each drive by default: enough rugged ground for the terrain part to learn from.
-MILES = 0.6
+#: The demo's drives: the terrain experiment's road, one laser at 1 degree (`run` scores every
+#: scan: a second laser doubles its time).
+ROUTE, LASERS, LASER_RESOLUTION_DEG = "desert", 1, 1.0
+#: Miles of the training drive: on shorter ones of this road the terrain part meets too few
+#: rugged events to learn (it is then skipped, with the reason, and the speed part runs alone).
+MILES = 1.0
+#: Miles of the drive the bundle runs on.
+RUN_MILES = 0.1
 #: The annotated MCAP's first stamp (a simulated clock starts at 0, which Foxglove shows as 1970).
 START_TIME = "2026-06-01T12:00:00Z"
 DEMO_JSON = "demo.json"
@@ -35,26 +39,28 @@ class Step:
     argv: tuple[str, ...]
 
 
-def loop_steps(out: Path, *, miles: float = MILES, seed: int = 1) -> list[Step]:
-    """The simulated loop's steps writing into ``out``: train.mcap, bundle/, test.mcap (another
-    seed: a different drive) and annotated.mcap."""
+def loop_steps(
+    out: Path, *, miles: float = MILES, run_miles: float = RUN_MILES, seed: int = 1
+) -> list[Step]:
+    """The simulated loop's steps writing into ``out``: train.mcap (``miles``), bundle/, test.mcap
+    (``run_miles``, another seed: a different drive) and annotated.mcap."""
     train, test = out / "train.mcap", out / "test.mcap"
     bundle, annotated = out / "bundle", out / "annotated.mcap"
 
-    def sim(path: Path, s: int) -> tuple[str, ...]:
-        return ("sim", "--route", ROUTE, "--miles", f"{miles:g}", "--seed", str(s)) + (
+    def sim(path: Path, length: float, s: int) -> tuple[str, ...]:
+        return ("sim", "--route", ROUTE, "--miles", f"{length:g}", "--seed", str(s)) + (
             "--lasers", str(LASERS), "--laser-resolution", f"{LASER_RESOLUTION_DEG:g}",
-            "--human", "calibrated", "-o", str(path), "--overwrite",
+            "-o", str(path), "--overwrite",
         )  # fmt: skip
 
     return [
-        Step("simulate a training drive", sim(train, seed)),
+        Step("simulate a training drive", sim(train, miles, seed)),
         Step(
             "learn the speed and terrain parts from it",
             ("learn", str(train), "--out", str(bundle), "--parts", "speed", "terrain")
             + ("--restarts", "1", "--sweeps", "2", "--seed", str(seed)),
         ),
-        Step("simulate a different drive", sim(test, seed + 1)),
+        Step("simulate a different drive", sim(test, run_miles, seed + 1)),
         Step(
             "run the bundle on it, causally, into an annotated MCAP",
             ("run", str(bundle), str(test), "-o", str(annotated), "--overwrite")
@@ -83,4 +89,4 @@ def run_steps(
     return 0, rows
 
 
-__all__ = ["DEMO_JSON", "MILES", "Step", "loop_steps", "run_steps"]
+__all__ = ["DEMO_JSON", "MILES", "RUN_MILES", "Step", "loop_steps", "run_steps"]

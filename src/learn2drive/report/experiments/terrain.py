@@ -39,8 +39,9 @@ def params(quick: bool) -> dict:
     one race route, labelled and fit as
     :data:`~learn2drive.terrain.experiments.THESIS_EXPERIMENT`: the full setting is that
     experiment (10 miles each), the one the slow test checks; the quick one, for the demo, is a
-    mile each with fewer sweeps, points and restarts. Each stretch is ``[route,
-    miles, seed]``: the seeds at the report's default seed (:data:`BASE_SEED`)."""
+    mile each seen by 2 of the 5 lasers (the simulated lasers are most of its time; two still
+    tell all lasers from the closest one), with fewer sweeps, points and restarts. Each stretch is
+    ``[route, miles, seed]``: the seeds at the report's default seed (:data:`BASE_SEED`)."""
     common = {
         "lasers": terrain.THESIS_EXPERIMENT["lasers"],
         "resolution_deg": terrain.THESIS_EXPERIMENT["resolution_deg"],
@@ -52,6 +53,7 @@ def params(quick: bool) -> dict:
             "train": ["desert", 1.0, 11],
             "test": ["desert", 1.0, 12],
             **common,
+            "lasers": 2,
             "sweeps": 2,
             "max_points": 32,
             "restarts": 1,
