@@ -12,7 +12,7 @@ from learn2drive.cli.formatting import example
 
 log = logging.getLogger(__name__)
 
-DEMO_MILES, DEMO_RUN_MILES = 1.0, 0.1  # learn2drive.report.demo.MILES / RUN_MILES, spelled out
+DEMO_MILES, DEMO_RUN_MILES = 1.2, 0.1  # learn2drive.report.demo.MILES / RUN_MILES, spelled out
 # here to keep the parser light
 
 # The report's face imports the runner and its HTML (Pillow, and every part when an experiment runs)

@@ -18,12 +18,13 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-#: The demo's drives: the terrain experiment's road, one laser at 1 degree (`run` scores every
-#: scan: a second laser doubles its time).
-ROUTE, LASERS, LASER_RESOLUTION_DEG = "desert", 1, 1.0
-#: Miles of the training drive: on shorter ones of this road the terrain part meets too few
-#: rugged events to learn (it is then skipped, with the reason, and the speed part runs alone).
-MILES = 1.0
+#: The demo's drives: the terrain experiment's road with two lasers at 1 degree, as the drive
+#: tests/perception/test_sim_logs.py learns both parts from (1.2 miles, seed 11). On one laser, or
+#: a mile of seed 1, the terrain part met too few rugged events to learn (it is then skipped,
+#: with the reason, and the speed part runs alone).
+ROUTE, LASERS, LASER_RESOLUTION_DEG = "desert", 2, 1.0
+#: Miles of the training drive, and its seed at the demo's default ``--seed`` 1.
+MILES, TRAIN_SEED = 1.2, 11
 #: Miles of the drive the bundle runs on.
 RUN_MILES = 0.1
 #: The annotated MCAP's first stamp (a simulated clock starts at 0, which Foxglove shows as 1970).
@@ -54,13 +55,13 @@ def loop_steps(
         )  # fmt: skip
 
     return [
-        Step("simulate a training drive", sim(train, miles, seed)),
+        Step("simulate a training drive", sim(train, miles, TRAIN_SEED + seed - 1)),
         Step(
             "learn the speed and terrain parts from it",
             ("learn", str(train), "--out", str(bundle), "--parts", "speed", "terrain")
             + ("--restarts", "1", "--sweeps", "2", "--seed", str(seed)),
         ),
-        Step("simulate a different drive", sim(test, run_miles, seed + 1)),
+        Step("simulate a different drive", sim(test, run_miles, TRAIN_SEED + seed)),
         Step(
             "run the bundle on it, causally, into an annotated MCAP",
             ("run", str(bundle), str(test), "-o", str(annotated), "--overwrite")
