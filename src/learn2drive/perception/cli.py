@@ -203,11 +203,11 @@ def run_log(args) -> int:
     checks.options(
         args,
         positional=("bundle", "log"),
+        port=checks.number(0, 65535),
+        rate=checks.nonnegative,
         output=checks.out_file,
         bundle=checks.input_dir,
         log=checks.input_path,
-        port=checks.number(0, 65535),
-        rate=checks.nonnegative,
     )
     if args.output is None and not args.foxglove:
         raise ParameterError("give --output FILE.mcap, --foxglove, or both")
