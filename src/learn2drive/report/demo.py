@@ -10,13 +10,10 @@ its budget (timings: benchmarks/README.md); a step is one more entry in :func:`l
 from __future__ import annotations
 
 import dataclasses
-import logging
 import shlex
 import time
 from collections.abc import Callable
 from pathlib import Path
-
-log = logging.getLogger(__name__)
 
 #: The demo's drives: the terrain experiment's road with two lasers at 1 degree, as the drive
 #: tests/perception/test_sim_logs.py learns both parts from (1.2 miles, seed 11). On one laser, or
