@@ -1,6 +1,7 @@
-"""``learn2drive demo``: its steps in order (drive, learn, drive, run, report), each printed with
-its command and wall time, on a tiny drive with the report's registry replaced by one fast
-experiment: the bundle, the annotated MCAP, the report and demo.json are written."""
+"""``learn2drive demo``: its steps in order (drive, learn, drive, run, closed loop, report), each
+printed with its command and wall time, on a tiny drive with the report's registry replaced by one
+fast experiment: the bundle, the annotated MCAP, the closed-loop result, the report and demo.json
+are written."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ def one_experiment(monkeypatch):
     monkeypatch.setattr(registry, "REGISTRY", {exp.name: exp})
 
 
+@pytest.mark.slow  # about 20 s on a quiet machine: it compiles the simulator and learns
 def test_the_demo_runs_the_loop_then_the_report(tmp_path, one_experiment):
     out = tmp_path / "demo"
     outcome = run(["demo", "--out", str(out), *TINY])
@@ -37,6 +39,8 @@ def test_the_demo_runs_the_loop_then_the_report(tmp_path, one_experiment):
     manifest = json.loads((out / "bundle" / "manifest.json").read_text())
     assert "speed" in manifest["parts"]
     assert (out / "annotated.mcap").stat().st_size > 0 and (out / "report.html").is_file()
+    loop = json.loads((out / "closed_loop.json").read_text())
+    assert loop["command"].startswith("learn2drive sim") and (out / "closed_loop.mcap").is_file()
     steps = json.loads((out / "demo.json").read_text())["steps"]
     assert [s["step"] for s in steps] == titles and all(s["wall_s"] > 0 for s in steps)
     assert "annotated.mcap" in outcome.stdout and "report.html" in outcome.stdout
@@ -49,5 +53,5 @@ def test_a_failing_step_stops_the_demo_naming_it(tmp_path, one_experiment):
     outcome = run(["demo", "--out", str(out), *TINY])
     assert outcome.code == 2, outcome.describe()
     assert "learn2drive demo: the step 'simulate a training drive' failed" in outcome.stderr
-    assert "[1/5] " in outcome.stdout and "[2/5] " not in outcome.stdout
+    assert "[1/6] " in outcome.stdout and "[2/6] " not in outcome.stdout
     assert (out / "train.mcap" / "notes.txt").is_file() and not (out / "report.html").exists()

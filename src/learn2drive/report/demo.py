@@ -1,7 +1,8 @@
 """``learn2drive demo``: the whole loop on the simulator, step by step, each step the command a user
 would type (printed before it runs, its wall time after): simulate a training drive, ``learn`` a
-bundle from it, simulate a different drive, ``run`` the bundle on it into an annotated MCAP, then
-the quick report (``reproduce --quick``). The step times go to ``demo.json`` beside the report.
+bundle from it, simulate a different drive, ``run`` the bundle on it into an annotated MCAP, drive
+the simulated car on that road with the bundle in closed loop (``sim --driver``), then the quick
+report (``reproduce --quick``). The step times go to ``demo.json`` beside the report.
 
 The drives are short and ``learn`` runs one restart of two sweeps so that ``make demo`` stays within
 its budget (timings: benchmarks/README.md); a step is one more entry in :func:`loop_steps`.
@@ -41,7 +42,8 @@ def loop_steps(
     out: Path, *, miles: float = MILES, run_miles: float = RUN_MILES, seed: int = 1
 ) -> list[Step]:
     """The simulated loop's steps writing into ``out``: train.mcap (``miles``), bundle/, test.mcap
-    (``run_miles``, another seed: a different drive) and annotated.mcap."""
+    (``run_miles``, another seed: a different drive), annotated.mcap, and the closed-loop drive of
+    the same road (closed_loop.mcap, closed_loop.json)."""
     train, test = out / "train.mcap", out / "test.mcap"
     bundle, annotated = out / "bundle", out / "annotated.mcap"
 
@@ -63,6 +65,11 @@ def loop_steps(
             "run the bundle on it, causally, into an annotated MCAP",
             ("run", str(bundle), str(test), "-o", str(annotated), "--overwrite")
             + ("--start-time", START_TIME),
+        ),
+        Step(
+            "drive the simulated car with the bundle, closed loop",
+            sim(out / "closed_loop.mcap", run_miles, TRAIN_SEED + seed)
+            + ("--driver", str(bundle), "--result", str(out / "closed_loop.json")),
         ),
     ]
 
