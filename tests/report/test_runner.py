@@ -3,6 +3,7 @@ reported."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sys
@@ -500,3 +501,14 @@ def test_a_lock_that_is_a_symbolic_link_is_not_followed(tmp_path):
         with OutputLock(tmp_path / "out"):
             pass
     assert err.value.errno == errno.ELOOP and victim.read_text() == "keep me"
+
+
+def test_a_full_only_experiment_is_listed_not_run_under_quick(tmp_path):
+    calls = []
+    exp = dataclasses.replace(gaussian_experiment("test.full", calls), full_only=True)
+    report = reproduce(None, tmp_path, quick=True, experiments=[exp])
+    entry = report["experiments"][0]
+    assert calls == [] and entry["status"] == "unsupported"
+    assert "full setting only" in entry["reason"]
+    report = reproduce(None, tmp_path, quick=False, experiments=[exp])
+    assert calls == ["test.full"] and report["experiments"][0]["status"] == "done"

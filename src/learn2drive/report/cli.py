@@ -132,7 +132,7 @@ def register(sub) -> None:
 def run_reproduce(args) -> int:
     if args.list:
         for exp in report_face.experiments.select(args.only):
-            why = exp.unsupported(args.data)
+            why = exp.unsupported(args.data, args.quick)
             print(
                 f"{exp.name:34s} {exp.thesis:22s} needs: {', '.join(exp.needs) or 'simulator'}"
                 f"{'  [' + why + ']' if why else ''}"

@@ -97,6 +97,7 @@ class Experiment:
     needs: tuple[str, ...] = ()  # data folders under the root, or DRIVE; () = simulator only
     references: dict[str, Reference] = dataclasses.field(default_factory=dict)
     params: Callable[[bool], dict] = lambda quick: {}
+    full_only: bool = False  # too long for --quick: listed there as not run, with the reason
 
     @property
     def part(self) -> str:
@@ -131,7 +132,10 @@ class Experiment:
             return f"data root {data} has no {', '.join(missing)}"
         return None
 
-    def unsupported(self, data: Path | None) -> str | None:
+    def unsupported(self, data: Path | None, quick: bool = False) -> str | None:
+        """Why this run cannot make it (data, code, or --quick for a full-only experiment)."""
+        if quick and self.full_only:
+            return "runs in the full setting only (too long for --quick)"
         return self.missing_data(data) or self.missing_code()
 
 

@@ -246,7 +246,7 @@ def _kept_entry(exp: Experiment, data, out: Path, seed: int, quick: bool, earlie
     result in ``out`` when whole (marked when made with other parameters, code or data, also data
     this run does not have), else why this run could not make it, else its earlier failure from
     ``report.json``, else pending."""
-    reason = exp.unsupported(data)
+    reason = exp.unsupported(data, quick)
     folder = out / exp.name
     outputs.remove_stale_temporaries(folder)  # of a run killed in it
     previous = load_result(folder)
@@ -342,7 +342,7 @@ def _reproduce(data, out, seed, quick, universe, chosen, title, run) -> dict:
     for i, exp in enumerate(chosen, 1):
         entry = by_name[exp.name]
         head = f"[{i}/{len(chosen)}] {exp.name}"
-        reason = exp.unsupported(data)
+        reason = exp.unsupported(data, quick)
         if reason:
             entry.update(status="unsupported", reason=reason)
             log.info(f"{head}: not produced: {reason}")

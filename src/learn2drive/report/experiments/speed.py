@@ -584,10 +584,11 @@ register(
 def system_loop_params(quick: bool) -> dict:
     return {
         "train_route": "desert",
-        "train_miles": 1.2 if quick else 10.0,
+        # The 10-mile drives do not fit the report's hour with lasers cast in the loop.
+        "train_miles": 1.2 if quick else 3.0,
         "human": "calibrated",
         "tests": ["desert"] if quick else ["rough", "mountain", "desert"],
-        "test_miles": 0.1 if quick else 10.0,
+        "test_miles": 0.1 if quick else 2.0,
         "lasers": 2,
         "resolution_deg": 1.0,
         "terrain": {"restarts": 1, "sweeps": 2} if quick else {},
@@ -678,5 +679,6 @@ register(
             "learn2drive.sim:LiveSim",
         ),
         params=system_loop_params,
+        full_only=True,  # learning a terrain part takes a 1.2-mile drive; `demo` drives the loop
     )
 )
