@@ -90,6 +90,8 @@ def test_the_whole_result_leaves_out_what_was_not_run():
         "searches",
         "comparisons",
         "verdict",
+        "declared_before_scoring",
+        "claims",
     ]
     assert written["config"]["tracker"]["max_corners"] == cfg.tracker.max_corners
     assert result.comparison("cars", "hog") is comps[0]

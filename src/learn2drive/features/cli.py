@@ -3,6 +3,7 @@ experiment."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -20,6 +21,8 @@ from learn2drive.progress import reporter
 # ``learn2drive`` call builds this parser, and must not pay for them.
 
 _POSITIONAL = ("source", "patch_sets", "sequence", "image", "results")
+# features.experiments.DRIVING_SOURCES, spelled here so the parser need not import OpenCV
+_DRIVING_DEFAULT = ("video/driving/solidWhiteRight.mp4", "video/driving/test_video.mp4")
 
 
 def register(sub) -> None:
@@ -169,11 +172,28 @@ def register(sub) -> None:
         help="where task A's test crops come from: test (GTI), train (disjoint KITTI/Extras "
         "crops, same source as training), or both, comma-separated",
     )
+    x.add_argument(
+        "--domain-video",
+        action="append",
+        metavar="FILE",
+        help="a video the driving (cars-task) domain learns from; repeat for several; with "
+        "--domain-frames, both kinds are used (default: "
+        + ", ".join(_DRIVING_DEFAULT)
+        + " under --data)",
+    )
+    x.add_argument(
+        "--domain-frames",
+        action="append",
+        metavar="FOLDER",
+        help="a folder of frames (name order) the driving domain learns from; repeat for "
+        "several (default: none, the videos above)",
+    )
     x.add_argument("--no-correspondence", action="store_true", help="skip task B")
     x.add_argument(
-        "--scale-invariant",
+        "--raw-objective",
         action="store_true",
-        help="divide eq. 4.2 by the mean between-set distance (beyond the thesis)",
+        help="score eq. 4.2 as printed, without dividing by the mean between-set distance "
+        "(default: divided, which tracks task accuracy better: docs/features_claim.md)",
     )
     x.add_argument(
         "--reuse-searches",
@@ -310,6 +330,8 @@ def _experiment(args) -> int:
         jobs=checks.at_least(1),
         seed=checks.nonnegative,
         reuse_searches=checks.input_file,
+        domain_video=checks.input_file,
+        domain_frames=checks.input_dir,
     )
     experiments, figures = features.experiments, features.figures
 
@@ -328,13 +350,21 @@ def _experiment(args) -> int:
         cars_test_from=cars,
         correspondence=not args.no_correspondence,
         reuse_searches=args.reuse_searches,
-        scale_invariant=args.scale_invariant,
+        scale_invariant=not args.raw_objective,
     )
+    domain = [
+        str(Path(p).resolve()) for p in (args.domain_video or []) + (args.domain_frames or [])
+    ]
+    if domain:
+        cfg = dataclasses.replace(cfg, driving_sources=tuple(domain))
     result = experiments.chapter4(cfg, progress=reporter("frames"))
     out = Path(args.out)
     write_result(out / "results.json", to_jsonable(result.to_dict()), args, indent=1)
     for p in figures.save_all(result.comparisons, result.rotation, out):
         print(f"figure: {p}")
+    print("Evaluation settings fixed before any test accuracy was computed (results.json:")
+    print("declared_before_scoring); the claims of figs. 4.4, 4.5, 4.7 and 4.8:")
+    print("\n".join(experiments.claim_sentences(result.claims)))
     print("\n".join(result.verdict))
     print(f"results: {out / 'results.json'}")
     return 0

@@ -42,11 +42,20 @@ from learn2drive.features.evaluation import (
 )
 from learn2drive.features.objective import ObjectiveData, feature_params
 from learn2drive.features.patchsets import PatchSets, TrackerParams, patch_sets_from, read_mask
-from learn2drive.features.search import SPACES, per_parameter, search
-from learn2drive.features.sfm import check_patch_sets, load_reconstruction
+from learn2drive.features.search import SPACES, THESIS_HOG_LENGTH, hog_space, per_parameter, search
+from learn2drive.features.sfm import (
+    check_patch_sets,
+    load_reconstruction,
+    near_any,
+    point_patch_sets,
+)
 from learn2drive.progress import Progress
 
 log = logging.getLogger(__name__)
+
+
+#: Every driving video with tracks in the shared data (the 6 still test images have none).
+DRIVING_SOURCES = ("video/driving/solidWhiteRight.mp4", "video/driving/test_video.mp4")
 
 
 @dataclass(frozen=True)
@@ -54,20 +63,25 @@ class ExperimentConfig:
     """Sizes of every stage; the defaults finish in minutes on 2 cores."""
 
     data_root: str
+    # the driving domain's videos / frame folders (relative to data_root unless absolute)
+    driving_sources: tuple[str, ...] = DRIVING_SOURCES
     cache_dir: str = field(default_factory=lambda: str(cache.cache_dir("features")))
     features: tuple[str, ...] = ("hog", "sift")
     tracker: TrackerParams = TrackerParams()
     objective_sets: int = 400
     objective_per_set: int = 10
     gamma: float = 1.0
-    scale_invariant: bool = (
-        False  # divide eq. 4.2 by the mean between-set distance (beyond the thesis)
-    )
+    # divide eq. 4.2 by the mean between-set distance: the raw value follows the descriptor's
+    # element size, not its discrimination (docs/features_claim.md)
+    scale_invariant: bool = True
     passes: int = 2
+    # HOG geometries searched: only those of this descriptor length (the thesis's 36; None: all)
+    hog_length: int | None = THESIS_HOG_LENGTH
     n_trials: int = 10
     cars_pool_per_class: int = 200
     cars_test_from: tuple[str, ...] = ("test",)  # "test": GTI crops; "train": disjoint KITTI crops
     correspondence: bool = True
+    sfm_extend: int = 60  # task B: frames before / after an SfM point's matches where it is viewed
     reuse_searches: str | None = None  # a previous results.json: take its optimised parameters
     grids: tuple[int, ...] = (1, 2, 4, 6)
     best_search_trials: int = 3
@@ -75,10 +89,13 @@ class ExperimentConfig:
     n_jobs: int = 2
     seed: int = 0
 
+    def driving_paths(self) -> list[Path]:
+        return [Path(self.data_root) / s for s in self.driving_sources]
+
     def paths(self) -> dict:
         root = Path(self.data_root)
         return {
-            "driving": root / "video" / "driving" / "solidWhiteRight.mp4",
+            **{f"driving {i + 1}": p for i, p in enumerate(self.driving_paths())},
             "endoscopy": root / "video" / "endoscopy" / "seq1",
             "vehicles": root / "images" / "vehicles",
             "opencv": root / "video" / "opencv",
@@ -109,11 +126,16 @@ def cached_patch_sets(
 
 
 def domain_patch_sets(cfg: ExperimentConfig, progress=None) -> dict[str, PatchSets]:
-    """The patch sets of the driving video and of the endoscopy sequence (inside its mask)."""
+    """The patch sets of the driving sources (each tracked on its own, then pooled) and of the
+    endoscopy sequence (inside its mask)."""
     p = cfg.paths()
     endo = p["endoscopy"]
+    driving = [
+        cached_patch_sets(src, cfg.tracker, cfg.cache_dir, progress=progress)
+        for src in cfg.driving_paths()
+    ]
     return {
-        "driving": cached_patch_sets(p["driving"], cfg.tracker, cfg.cache_dir, progress=progress),
+        "driving": PatchSets.concat(driving),
         "endoscopy": cached_patch_sets(
             endo,
             cfg.tracker,
@@ -125,16 +147,33 @@ def domain_patch_sets(cfg: ExperimentConfig, progress=None) -> dict[str, PatchSe
     }
 
 
-def split_endoscopy(
-    sets: PatchSets, *, per_set: int = 20, seed: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Held-out evaluation sets (half of those with ``per_set`` views) and the rest for
-    optimisation."""
-    sizes = np.bincount(sets.set_ids)
-    long_sets = np.flatnonzero(sizes >= per_set)
-    rng = np.random.default_rng(seed)
-    held = np.sort(rng.choice(long_sets, len(long_sets) // 2, replace=False))
-    return held, np.setdiff1d(np.arange(len(sizes)), held)
+def endoscopy_evaluation(
+    cfg: ExperimentConfig, tracked: PatchSets
+) -> tuple[PatchSets, np.ndarray, dict]:
+    """Task B's sets and the tracked sets left for optimisation.
+
+    Task B's sets are SfM points, each seen in views seconds apart
+    (:func:`learn2drive.features.sfm.point_patch_sets`, ``cfg.sfm_extend``); every tracked set with
+    a view within a patch of one of them in the same frame is kept out of the optimisation, so the
+    optimisation never sees the evaluation's physical points there."""
+    endo = cfg.paths()["endoscopy"]
+    rec = load_reconstruction(endo)
+    first = cv2.imread(str(sorted(endo.glob("*.jpg"))[0]))
+    mask = read_mask(endo / "undistorted_mask.png", first.shape)
+    size = int(tracked.patches.shape[1])
+    points = point_patch_sets(endo, rec, mask, patch_size=size, extend=cfg.sfm_extend)
+    near = near_any(tracked, points, size)
+    optimise = np.setdiff1d(np.arange(tracked.n_sets), near)
+    summary = {
+        "evaluation_points": points.n_sets,
+        "evaluation_views": int(len(points.set_ids)),
+        "evaluation_median_frame_span": float(
+            np.median([np.ptp(points.frame_ids[m]) for m in points.set_members()])
+        ),
+        "optimisation_sets": int(len(optimise)),
+        "tracked_sets_near_evaluation_points": int(len(near)),
+    }
+    return points, optimise, summary
 
 
 def sfm_agreement(endoscopy_dir, sets: PatchSets) -> dict:
@@ -189,7 +228,10 @@ def optimise_per_domain(
                 out.summaries[key] = {**previous[key], "reused_from": cfg.reuse_searches}
                 log.info(f"search {feature} on {domain}: reused {out.best[(feature, domain)]}")
                 continue
-            r = search(feature, data, passes=cfg.passes, n_jobs=cfg.n_jobs, seed=cfg.seed)
+            space = hog_space(cfg.hog_length) if feature == "hog" else None
+            r = search(
+                feature, data, space=space, passes=cfg.passes, n_jobs=cfg.n_jobs, seed=cfg.seed
+            )
             out.best[(feature, domain)] = r.best
             out.summaries[key] = {k: v for k, v in r.to_dict().items() if k != "history"}
             log.info(
@@ -394,6 +436,116 @@ def verdict(comparisons: list[ComparisonResult]) -> list[str]:
     return lines
 
 
+#: The thesis's figure of each (task, feature), and whether it claims own beats the defaults too.
+FIGURES = {
+    ("cars", "hog"): ("4.4", True),
+    ("correspondence", "hog"): ("4.5", False),
+    ("cars", "sift"): ("4.7", True),
+    ("correspondence", "sift"): ("4.8", False),
+}
+
+
+def claims(comparisons: list[ComparisonResult]) -> list[dict]:
+    """One row per thesis figure: own / other / defaults accuracy (mean, std at the finest grid
+    with all examples) and whether the figure's claim holds -- own-domain above the other domain's
+    (and, on the cars task, above the defaults: issue #21's reading of fig. 4.7, applied to HOG
+    too) by more than the larger of the two error bars (one std over trials)."""
+    out = []
+    for c in comparisons:
+        if (c.task, c.feature) not in FIGURES:
+            continue
+        figure, vs_defaults = FIGURES[(c.task, c.feature)]
+        rows = {r["params"]: r for r in c.table}
+        pick = {
+            "own": next(r for k, r in rows.items() if k.endswith("(own)")),
+            "other": next(r for k, r in rows.items() if k.endswith("(other)")),
+            "defaults": rows["library defaults"],
+        }
+        failed = [
+            name
+            for name in (("other", "defaults") if vs_defaults else ("other",))
+            if pick["own"]["accuracy_mean"] - pick[name]["accuracy_mean"]
+            <= max(pick["own"]["accuracy_std"], pick[name]["accuracy_std"])
+        ]
+        out.append(
+            {
+                "figure": figure,
+                "task": c.task,
+                "feature": c.feature,
+                **{f"{k}_mean": v["accuracy_mean"] for k, v in pick.items()},
+                **{f"{k}_std": v["accuracy_std"] for k, v in pick.items()},
+                "grid": pick["own"]["grid"],
+                "holds": not failed,
+                "fails_against": failed,
+            }
+        )
+    return sorted(out, key=lambda r: r["figure"])
+
+
+def claim_sentences(rows: list[dict]) -> list[str]:
+    """The rows of :func:`claims` in plain words."""
+    out = []
+    for r in rows:
+
+        def fmt(k):
+            return f"{r[k + '_mean']:.3f}±{r[k + '_std']:.3f}"
+
+        against = "the other domain's" + (" and the defaults" if r["task"] == "cars" else "")
+        head = (
+            f"Fig. {r['figure']} ({r['feature'].upper()}, {r['task']}): own {fmt('own')}, "
+            f"other {fmt('other')}, defaults {fmt('defaults')} (grid {r['grid']}): "
+        )
+        if r["holds"]:
+            out.append(head + f"HOLDS: own beats {against} by more than the error bars.")
+        else:
+            out.append(
+                head
+                + "DOES NOT HOLD: own is not above "
+                + " nor ".join(
+                    "the other domain's" if n == "other" else "the defaults"
+                    for n in r["fails_against"]
+                )
+                + " by more than the error bars."
+            )
+    return out
+
+
+def declared_settings(cfg: ExperimentConfig) -> dict:
+    """The evaluation's settings, fixed by the configuration before any test accuracy is computed
+    (:func:`chapter4` logs them and records them first); nothing in them is chosen from a test
+    score. The 'approx. best / worst (test set)' curves alone are chosen on the test set, as in
+    the thesis, and are never part of a claim."""
+    return {
+        "fixed_before_scoring": True,
+        "n_trials": cfg.n_trials,
+        "grids": list(cfg.grids),
+        "seed": cfg.seed,
+        "cars": {
+            "train": "train/ (KITTI cars, Extras background)",
+            "test_from": list(cfg.cars_test_from),
+            "per_class": 100,
+            "pool_per_class": cfg.cars_pool_per_class,
+        },
+        "correspondence": {
+            "n_way": 20,
+            "per_set": 20,
+            "train_test": "10 / 10",
+            "views": f"SfM points, {cfg.sfm_extend} frames either side of their matches",
+        }
+        if cfg.correspondence
+        else None,
+        "objective": {
+            "sets": cfg.objective_sets,
+            "per_set": cfg.objective_per_set,
+            "gamma": cfg.gamma,
+            "scale_invariant": cfg.scale_invariant,
+            "hog_length": cfg.hog_length,
+            "passes": cfg.passes,
+        },
+        "driving_sources": list(cfg.driving_sources),
+    }
+
+
 # -- rotation (eq. 4.3, fig. 4.9) and the graffiti pair --------------------------------------------
 
 
@@ -497,6 +649,8 @@ class Chapter4Result:
     rotation: RotationResult | None = None
     graffiti: dict | None = None
     sift_vs_opencv: dict | None = None
+    declared: dict = field(default_factory=dict)
+    claims: list[dict] = field(default_factory=list)
 
     def comparison(self, task: str, feature: str) -> ComparisonResult:
         return next(c for c in self.comparisons if c.task == task and c.feature == feature)
@@ -511,6 +665,8 @@ class Chapter4Result:
             "searches": self.searches,
             "comparisons": [c.to_dict() for c in self.comparisons],
             "verdict": self.verdict,
+            "declared_before_scoring": self.declared,
+            "claims": self.claims,
         }
         if self.rotation is not None:
             out["rotation"] = self.rotation.to_dict()
@@ -529,26 +685,32 @@ def chapter4(cfg: ExperimentConfig, *, progress: Progress | None = None) -> Chap
             raise DataFormatError(path, f"{name} data not found")
     previous = read_reused_searches(cfg.reuse_searches) if cfg.reuse_searches else {}
     sets = domain_patch_sets(cfg, progress)
-    held, optimise = split_endoscopy(sets["endoscopy"], seed=cfg.seed)
+    points, optimise, split = endoscopy_evaluation(cfg, sets["endoscopy"])
     log.info(
         f"patch sets: driving {sets['driving'].n_sets}, endoscopy {sets['endoscopy'].n_sets} "
-        f"({len(held)} held out for task B)"
+        f"({len(optimise)} for optimisation); task B: {points.n_sets} SfM points"
     )
     sfm = sfm_agreement(paths["endoscopy"], sets["endoscopy"])
     log.info(f"SfM agreement: {sfm}")
     searches = optimise_per_domain(cfg, objective_data(cfg, sets, optimise), previous)
-    comparisons = compare_parameters(cfg, tasks(cfg, sets["endoscopy"], held), searches.best)
+    declared = declared_settings(cfg)
+    log.info(f"evaluation settings, fixed before any test accuracy: {json.dumps(declared)}")
+    comparisons = compare_parameters(
+        cfg, tasks(cfg, points, np.arange(points.n_sets)), searches.best
+    )
     result = Chapter4Result(
         config=cfg,
         patch_sets={
             d: {"sets": s.n_sets, "patches": int(len(s.set_ids)), "stats": s.stats}
             for d, s in sets.items()
         },
-        endoscopy_split={"held_out_sets": int(len(held)), "optimisation_sets": int(len(optimise))},
+        endoscopy_split=split,
         sfm=sfm,
         searches=searches.summaries,
         comparisons=comparisons,
         verdict=verdict(comparisons),
+        declared=declared,
+        claims=claims(comparisons),
     )
     if "sift" in cfg.features:
         on = {

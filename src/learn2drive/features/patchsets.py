@@ -146,6 +146,27 @@ class PatchSets:
             stats=meta.get("stats", {}),
         )
 
+    @classmethod
+    def concat(cls, parts: list["PatchSets"]) -> "PatchSets":
+        """The sets of several sources as one: set ids renumbered, and each source's frame ids
+        shifted past the previous one's so that frames of different sources never share an id;
+        ``stats`` holds each source's under its name."""
+        if len(parts) == 1:
+            return parts[0]
+        set_off = np.cumsum([0] + [p.n_sets for p in parts[:-1]])
+        frame_off = np.cumsum(
+            [0] + [int(p.frame_ids.max()) + 1 if len(p.frame_ids) else 0 for p in parts[:-1]]
+        )
+        return cls(
+            np.concatenate([p.patches for p in parts]),
+            np.concatenate([p.set_ids + o for p, o in zip(parts, set_off)]).astype(np.int32),
+            np.concatenate([p.frame_ids + o for p, o in zip(parts, frame_off)]).astype(np.int64),
+            np.concatenate([p.xy for p in parts]),
+            source="; ".join(p.source for p in parts),
+            params=parts[0].params,
+            stats={p.source: p.stats for p in parts},
+        )
+
 
 _MEMBERS = {
     "patches": savefile.Member("u", (None, None, None, None)),
@@ -280,7 +301,8 @@ def crop_patches(image: np.ndarray, xy: np.ndarray, size: int) -> np.ndarray:
     return windows.transpose(0, 1, 3, 4, 2)[corner[:, 1], corner[:, 0]]
 
 
-def _inside(valid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+def inside_region(valid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Which (x, y) positions, rounded, fall on True pixels of ``valid``."""
     h, w = valid.shape
     r = np.rint(xy).astype(np.intp)
     ok = (r[:, 0] >= 0) & (r[:, 0] < w) & (r[:, 1] >= 0) & (r[:, 1] < h)
@@ -333,7 +355,7 @@ def extract_patch_sets(
             back, st2, _ = cv2.calcOpticalFlowPyrLK(gray, prev, nxt, None, **lk)
             solved = (st.ravel() == 1) & (st2.ravel() == 1)
             fb_ok = np.linalg.norm(back - pts, axis=1) < params.fb_threshold
-            inside = _inside(valid, nxt)
+            inside = inside_region(valid, nxt)
             good = solved & fb_ok & inside
             stats.lost += int((~solved).sum())
             stats.fb_failed += int((solved & ~fb_ok).sum())

@@ -70,6 +70,27 @@ SPACES: dict[str, dict] = {
 
 METHODS = ("coordinate", "random", "exhaustive")
 
+#: The thesis's learned HOGs (table 4.1: 32/32/10/16 and 12/12/4/6) are both 36 long: it searched
+#: every parameter "except parameters varying descriptor length" (sec. 4.6.2).
+THESIS_HOG_LENGTH = 36
+
+
+def hog_space(length: int | None = THESIS_HOG_LENGTH) -> dict:
+    """:data:`SPACES` ``["hog"]`` with only the geometries whose descriptor is ``length`` long
+    (None: all). Eq. 4.2 is a per-element mean, so over lengths it compares unlike quantities
+    (docs/features_claim.md measures it favouring tiny windows)."""
+    space = dict(SPACES["hog"])
+    if length is not None:
+        geometries = [
+            g
+            for g in space[HOG_GEOMETRY]
+            if ((g[0] - g[1]) // g[2] + 1) ** 2 * (g[1] // g[3]) ** 2 * 9 == length
+        ]
+        if not geometries:
+            raise ParameterError(f"no HOG geometry in the search grid is {length} long")
+        space[HOG_GEOMETRY] = geometries
+    return space
+
 
 def per_parameter(space: dict) -> dict:
     """The same space with joint (tuple) keys split into one grid per parameter (cheaper,

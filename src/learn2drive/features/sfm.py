@@ -12,9 +12,11 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from learn2drive.errors import DataFormatError, ParameterError
+from learn2drive.features.patchsets import PatchSets, crop_patches, inside_region, valid_region
 
 
 @dataclass(frozen=True)
@@ -243,3 +245,84 @@ def check_patch_sets(
         tolerance,
         float(np.radians(min_parallax_deg)),
     )
+
+
+def point_patch_sets(
+    folder,
+    rec: Reconstruction,
+    mask: np.ndarray,
+    *,
+    per_set: int = 20,
+    patch_size: int = 32,
+    min_views: int = 10,
+    extend: int = 60,
+) -> PatchSets:
+    """Ground-truth patch sets for 20-way correspondence, views far apart in time and viewpoint.
+
+    For every SfM point matched in at least ``min_views`` frames: its projection (SfM poses) in
+    every frame from ``extend`` frames before the first of them to ``extend`` after the last
+    where it lies in front of the camera and its patch inside the image and ``mask``; of those,
+    ``per_set`` frames spread evenly from first to last. A tracker links neighbouring frames,
+    whose views are nearly the same (every parameter choice then solves the task); these are
+    seconds apart."""
+    folder = Path(folder)
+    if per_set < 2 or min_views < 1 or extend < 0:
+        raise ParameterError(
+            f"point_patch_sets: need per_set >= 2, min_views >= 1, extend >= 0 "
+            f"(got {per_set}, {min_views}, {extend})"
+        )
+    files = {int(p.stem): p for p in folder.glob("*.jpg") if p.stem.isdigit()}
+    cams_all = np.flatnonzero(np.isin(rec.frame_ids, list(files)))
+    valid = valid_region(mask.shape, patch_size, mask)
+    picks = []  # (point, frame id, x, y)
+    for pid, views in enumerate(rec.point_views):
+        if len(views) < min_views:
+            continue
+        fid = rec.frame_ids[cams_all]
+        cams = cams_all[(fid >= views.min() - extend) & (fid <= views.max() + extend)]
+        xy = rec.project(np.repeat(rec.points[pid][None], len(cams), 0), cams)
+        ok = np.isfinite(xy).all(1)
+        ok[ok] = inside_region(valid, xy[ok])
+        cams, xy = cams[ok], xy[ok]
+        if len(cams) < per_set:
+            continue
+        take = np.unique(np.rint(np.linspace(0, len(cams) - 1, per_set)).astype(int))
+        picks += [(pid, int(rec.frame_ids[cams[i]]), *xy[i]) for i in take]
+    if not picks:
+        raise ParameterError(f"no SfM point of {folder} has {per_set} views inside the mask")
+    table = np.array(picks, float)
+    table = table[np.lexsort((table[:, 0], table[:, 1]))]  # by frame: each image read once
+    patches = np.empty((len(table), patch_size, patch_size, 3), np.uint8)
+    for f in np.unique(table[:, 1]).astype(int):
+        rows = np.flatnonzero(table[:, 1] == f)
+        img = cv2.imread(str(files[f]), cv2.IMREAD_COLOR)
+        if img is None:
+            raise DataFormatError(files[f], "cannot decode image")
+        patches[rows] = crop_patches(img, table[rows, 2:4], patch_size)
+    points, set_ids = np.unique(table[:, 0], return_inverse=True)
+    return PatchSets(
+        patches,
+        set_ids.astype(np.int32),
+        table[:, 1].astype(np.int64),
+        table[:, 2:4].astype(np.float32),
+        source=str(folder),
+        params={
+            "per_set": per_set,
+            "patch_size": patch_size,
+            "min_views": min_views,
+            "extend": extend,
+        },
+        stats={"points": points.astype(int).tolist()},
+    )
+
+
+def near_any(sets: PatchSets, others: PatchSets, radius: float) -> np.ndarray:
+    """Set ids of ``sets`` with a view within ``radius`` px of a view of ``others`` in the same
+    frame (to keep the evaluation's physical points out of the optimisation)."""
+    hit = np.zeros(sets.n_sets, bool)
+    for f in np.intersect1d(sets.frame_ids, others.frame_ids):
+        a = np.flatnonzero(sets.frame_ids == f)
+        b = others.xy[others.frame_ids == f]
+        d = np.abs(sets.xy[a][:, None, :] - b[None]).max(-1)
+        hit[sets.set_ids[a[(d <= radius).any(1)]]] = True
+    return np.flatnonzero(hit)

@@ -10,13 +10,14 @@ one reproduce share it. Patch sets are cached where the part caches them
 from __future__ import annotations
 
 import functools
+import json
 from pathlib import Path
 
 from learn2drive import features
 from learn2drive.progress import reporter
 from learn2drive.report import thesis
 from learn2drive.report.experiments.common import save
-from learn2drive.report.registry import Experiment, Outcome, Table, register
+from learn2drive.report.registry import Experiment, Outcome, Reference, Table, register
 
 MODULES = ("learn2drive.features.experiments:chapter4", "learn2drive.features.figures")
 NEEDS = ("video/driving", "video/endoscopy/seq1", "images/vehicles", "video/opencv")
@@ -62,7 +63,7 @@ def _used(data) -> list[str]:
 
 def _comparison(task: str, feature: str):
     def run(data, out: Path, seed: int, quick: bool) -> Outcome:
-        figures = features.figures
+        figures, experiments = features.figures, features.experiments
 
         result = _get(data, out, seed, quick)
         comp = result.comparison(task, feature)
@@ -74,8 +75,21 @@ def _comparison(task: str, feature: str):
         else:
             metrics["cars_chance"] = 0.5
         metrics["trials"] = result.config.n_trials
+        claim = next(
+            (r for r in result.claims if (r["task"], r["feature"]) == (task, feature)), None
+        )
+        if claim is not None:
+            metrics["claim"] = " / ".join(
+                f"{claim[k + '_mean']:.3f}±{claim[k + '_std']:.3f}"
+                for k in ("own", "other", "defaults")
+            ) + (": holds" if claim["holds"] else ": does not hold")
         cols = list(rows[0]) if rows else []
-        verdict = [v for v in result.verdict if v.startswith(f"{task}/{feature} (")]
+        verdict = experiments.claim_sentences([claim] if claim else [])
+        verdict.append(
+            "Evaluation settings fixed before any test accuracy was computed: "
+            + json.dumps(result.declared)
+        )
+        verdict += [v for v in result.verdict if v.startswith(f"{task}/{feature} (")]
         return Outcome(
             metrics=metrics,
             figures=[
@@ -96,6 +110,18 @@ def _comparison(task: str, feature: str):
     return run
 
 
+def _claim_reference(task: str, fig: str) -> Reference:
+    """The figure's claim as a README row: ours is own / other / defaults (mean±std) and the
+    verdict (:func:`learn2drive.features.experiments.claims`)."""
+    beats = "other domain's and defaults" if task == "cars" else "other domain's"
+    return Reference(
+        "own / other / defaults accuracy, mean±std; own beats " + beats + " beyond std?",
+        f"own beats {beats}",
+        "",
+        f"Fig. {fig.replace('_', '.')}",
+    )
+
+
 for _task, _feature, _fig in (
     ("cars", "hog", "4_4"),
     ("correspondence", "hog", "4_5"),
@@ -113,9 +139,12 @@ for _task, _feature, _fig in (
             modules=MODULES,
             needs=NEEDS,
             references={
-                k: thesis.FEATURES_TASKS[k]
-                for k in (("cars_chance",) if _task == "cars" else ("correspondence_chance",))
-                + ("trials",)
+                "claim": _claim_reference(_task, _fig),
+                **{
+                    k: thesis.FEATURES_TASKS[k]
+                    for k in (("cars_chance",) if _task == "cars" else ("correspondence_chance",))
+                    + ("trials",)
+                },
             },
             params=params,
         )
