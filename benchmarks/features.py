@@ -8,8 +8,8 @@
 2. Descriptors/s on 32x32 patches, one core (cv2.setNumThreads(1), numba single-threaded): batched
    HOG against a per-patch ``HOGDescriptor.compute`` loop (target >= 20,000/s), and our batched SIFT
    against OpenCV's ``SIFT.compute`` with one keypoint per patch.
-3. The whole search (HOG and SIFT, eq. 4.2, default sizes) for one domain on 2 workers (target < 600
-   s).
+3. The whole search (HOG and SIFT, eq. 4.2, the experiment's defaults: scale-invariant objective,
+   HOG at length 36) for the endoscopy domain on 2 workers (target < 600 s).
 
 Usage: .venv/bin/python benchmarks/features.py [--repeat 3] [--skip-search]
 """
@@ -27,10 +27,14 @@ import cv2
 import numpy as np
 
 from learn2drive.features import hog, sift
-from learn2drive.features.experiments import ExperimentConfig, domain_patch_sets, split_endoscopy
-from learn2drive.features.objective import ObjectiveData
+from learn2drive.features.experiments import (
+    ExperimentConfig,
+    domain_patch_sets,
+    endoscopy_evaluation,
+    objective_data,
+)
 from learn2drive.features.patchsets import TrackerParams, extract_patch_sets, iter_frames
-from learn2drive.features.search import search
+from learn2drive.features.search import hog_space, search
 from learn2drive.io import shared_data_root
 
 ROOT = Path(__file__).resolve().parent
@@ -150,15 +154,11 @@ def main() -> None:
             data_root=str(data), cache_dir=str(ROOT.parent / "out" / "features" / "cache")
         )
         sets = domain_patch_sets(cfg)
-        _, optimise = split_endoscopy(sets["endoscopy"])
-        od = ObjectiveData.sample(
-            sets["endoscopy"],
-            n_sets=cfg.objective_sets,
-            per_set=cfg.objective_per_set,
-            set_ids=optimise,
-        )
+        _, optimise, _ = endoscopy_evaluation(cfg, sets["endoscopy"])
+        od = objective_data(cfg, sets, optimise)["endoscopy"]
+        spaces = {"hog": hog_space(cfg.hog_length), "sift": None}
         t = time.perf_counter()
-        res = {f: search(f, od, passes=cfg.passes, n_jobs=2) for f in ("hog", "sift")}
+        res = {f: search(f, od, space=spaces[f], passes=cfg.passes, n_jobs=2) for f in spaces}
         total = time.perf_counter() - t
         rows["search_endoscopy"] = {
             "seconds": total,

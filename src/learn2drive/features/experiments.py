@@ -1,7 +1,7 @@
 """The experiments of thesis ch. 4 as functions from data to result objects (no printing, no plots).
 
-* :func:`domain_patch_sets` / :func:`split_endoscopy` -- patch sets of both videos (cached), and the
-  endoscopy sets held out for task B.
+* :func:`domain_patch_sets` / :func:`endoscopy_evaluation` -- patch sets of both domains (cached);
+  task B's SfM point sets and the tracked sets kept for optimisation.
 * :func:`sfm_agreement` -- do the endoscopy patch sets agree with the SfM reconstruction?
 * :func:`optimise_per_domain` -- the eq. 4.2 search of each feature on each domain (table 4.1).
 * :func:`compare_parameters` -- the five parameter choices on tasks A and B (figs. 4.4, 4.5, 4.7,
