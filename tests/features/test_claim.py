@@ -143,3 +143,29 @@ def test_a_missing_domain_video_or_a_file_as_frames_folder_is_refused(tmp_path):
     afile = tmp_path / "f.txt"
     afile.write_text("")
     assert_refused(run(base + ["--domain-frames", str(afile)]), afile)
+
+
+def test_a_subset_keeps_only_the_named_sets_renumbered():
+    sets = _sets(4, 3)
+    sets.xy[:, 0] = np.repeat([10, 20, 30, 40], 3)
+    sub = sets.subset([3, 1])
+    np.testing.assert_array_equal(sub.set_ids, [1, 1, 1, 0, 0, 0])  # rows keep their order
+    np.testing.assert_array_equal(sub.xy[:, 0], [20, 20, 20, 40, 40, 40])
+
+
+@pytest.mark.slow
+def test_the_sfm_correspondence_task_does_not_saturate_with_the_defaults(shared_data):
+    """Issue #21: 20-way correspondence from SfM points viewed seconds apart; Lowe's SIFT and
+    OpenCV's HOG defaults stay below 0.98 (they scored 1.0 on tracked neighbouring views)."""
+    from learn2drive.features.evaluation import accuracy_trials, correspondence_task
+    from learn2drive.features.patchsets import read_mask
+    from learn2drive.features.sfm import load_reconstruction
+
+    seq = shared_data / "video" / "endoscopy" / "seq1"
+    mask = read_mask(seq / "undistorted_mask.png")
+    ps = point_patch_sets(seq, load_reconstruction(seq), mask)
+    spans = [np.ptp(ps.frame_ids[m]) for m in ps.set_members()]
+    assert ps.n_sets > 1000 and np.median(spans) >= 60
+    task = correspondence_task(ps, np.arange(ps.n_sets), n_trials=3)
+    for feature in ("hog", "sift"):
+        assert 0.05 < accuracy_trials(task, feature, {}, 6).mean() < 0.98

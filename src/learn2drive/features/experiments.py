@@ -82,6 +82,7 @@ class ExperimentConfig:
     cars_test_from: tuple[str, ...] = ("test",)  # "test": GTI crops; "train": disjoint KITTI crops
     correspondence: bool = True
     sfm_extend: int = 60  # task B: frames before / after an SfM point's matches where it is viewed
+    sfm_points: int = 60  # task B: SfM points drawn (its trials draw 20 of them each)
     reuse_searches: str | None = None  # a previous results.json: take its optimised parameters
     grids: tuple[int, ...] = (1, 2, 4, 6)
     best_search_trials: int = 3
@@ -152,7 +153,7 @@ def endoscopy_evaluation(
 ) -> tuple[PatchSets, np.ndarray, dict]:
     """Task B's sets and the tracked sets left for optimisation.
 
-    Task B's sets are SfM points, each seen in views seconds apart
+    Task B's sets are ``cfg.sfm_points`` SfM points drawn from those seen in views seconds apart
     (:func:`learn2drive.features.sfm.point_patch_sets`, ``cfg.sfm_extend``); every tracked set with
     a view within a patch of one of them in the same frame is kept out of the optimisation, so the
     optimisation never sees the evaluation's physical points there."""
@@ -161,10 +162,14 @@ def endoscopy_evaluation(
     first = cv2.imread(str(sorted(endo.glob("*.jpg"))[0]))
     mask = read_mask(endo / "undistorted_mask.png", first.shape)
     size = int(tracked.patches.shape[1])
-    points = point_patch_sets(endo, rec, mask, patch_size=size, extend=cfg.sfm_extend)
+    every = point_patch_sets(endo, rec, mask, patch_size=size, extend=cfg.sfm_extend)
+    rng = np.random.default_rng(cfg.seed)
+    keep = np.sort(rng.choice(every.n_sets, min(cfg.sfm_points, every.n_sets), replace=False))
+    points = every.subset(keep)
     near = near_any(tracked, points, size)
     optimise = np.setdiff1d(np.arange(tracked.n_sets), near)
     summary = {
+        "sfm_points_eligible": every.n_sets,
         "evaluation_points": points.n_sets,
         "evaluation_views": int(len(points.set_ids)),
         "evaluation_median_frame_span": float(
@@ -530,6 +535,7 @@ def declared_settings(cfg: ExperimentConfig) -> dict:
             "n_way": 20,
             "per_set": 20,
             "train_test": "10 / 10",
+            "sfm_points": cfg.sfm_points,
             "views": f"SfM points, {cfg.sfm_extend} frames either side of their matches",
         }
         if cfg.correspondence

@@ -146,6 +146,22 @@ class PatchSets:
             stats=meta.get("stats", {}),
         )
 
+    def subset(self, set_ids) -> "PatchSets":
+        """Only the sets ``set_ids``, renumbered 0.. in that order."""
+        set_ids = np.asarray(set_ids)
+        new = np.full(self.n_sets, -1, np.int64)
+        new[set_ids] = np.arange(len(set_ids))
+        rows = np.flatnonzero(new[self.set_ids] >= 0)
+        return PatchSets(
+            self.patches[rows],
+            new[self.set_ids[rows]].astype(np.int32),
+            self.frame_ids[rows],
+            self.xy[rows],
+            source=self.source,
+            params=self.params,
+            stats=self.stats,
+        )
+
     @classmethod
     def concat(cls, parts: list["PatchSets"]) -> "PatchSets":
         """The sets of several sources as one: set ids renumbered, and each source's frame ids

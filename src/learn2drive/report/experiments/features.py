@@ -223,8 +223,9 @@ def run_hog_table(data, out: Path, seed: int, quick: bool) -> Outcome:
         ],
         data=_used(data)[:2],
         notes=[
-            "our 'cars' domain is the driving video "
-            "(solidWhiteRight), 'surgical' the endoscopy video"
+            "our 'cars' domain is the driving videos "
+            "(solidWhiteRight, test_video), 'surgical' the endoscopy video; HOG geometries are "
+            "held at the thesis's length 36 (sec. 4.6.2)"
         ],
     )
 
