@@ -9,6 +9,8 @@ from learn2drive.features.experiments import (
     ExperimentConfig,
     RotationCurve,
     RotationResult,
+    claims,
+    declared_settings,
     verdict,
 )
 from learn2drive.report.experiments import features as wiring
@@ -38,8 +40,9 @@ def _comparison(task: str) -> ComparisonResult:
 def _result() -> Chapter4Result:
     comps = [_comparison("cars"), _comparison("correspondence")]
     hog = {"win_size": 16, "cell_size": 4, "gamma_correction": True}
+    cfg = ExperimentConfig(data_root="d", cache_dir="c", n_trials=3)
     return Chapter4Result(
-        config=ExperimentConfig(data_root="d", cache_dir="c", n_trials=3),
+        config=cfg,
         patch_sets={},
         endoscopy_split={},
         sfm={},
@@ -52,6 +55,8 @@ def _result() -> Chapter4Result:
             ["a.jpg", "b.jpg"],
         ),
         graffiti={"opencv": {"matches": 10, "correct": 8, "precision": 0.8}},
+        declared=declared_settings(cfg),
+        claims=claims(comps),
     )
 
 
@@ -61,7 +66,13 @@ def test_the_report_reads_tables_figures_rotation_and_the_hog_parameters(monkeyp
     cars = wiring._comparison("cars", "hog")(data, tmp_path, 0, True)
     assert cars.metrics["optimised on driving (own): accuracy"] == 0.9
     assert cars.metrics["trials"] == 3 and cars.metrics["cars_chance"] == 0.5
-    assert len(cars.notes) == 4 and all(n.startswith("cars/hog (") for n in cars.notes)
+    assert cars.metrics["claim"] == "0.900±0.010 / 0.800±0.010 / 0.700±0.010: holds"
+    assert (
+        cars.notes[0].startswith("Fig. 4.4 (HOG, cars): own 0.900±0.010")
+        and "HOLDS" in cars.notes[0]
+    )
+    assert cars.notes[1].startswith("Evaluation settings fixed before any test accuracy")
+    assert len(cars.notes) == 6 and all(n.startswith("cars/hog (") for n in cars.notes[2:])
     assert (tmp_path / cars.figures[0][0]).stat().st_size > 1000
     rot = wiring.run_rotation(data, tmp_path, 0, True)
     assert rot.metrics["trials"] == 2 and rot.metrics["step_deg"] == 10

@@ -192,8 +192,8 @@ def register(sub) -> None:
     x.add_argument(
         "--raw-objective",
         action="store_true",
-        help="score eq. 4.2 as printed, without dividing by the mean between-set distance "
-        "(default: divided, which tracks task accuracy better: docs/features_claim.md)",
+        help="score eq. 4.2 as printed, not divided by the mean between-set distance (the "
+        "division tracks task accuracy better: docs/features_claim.md) (default: off)",
     )
     x.add_argument(
         "--reuse-searches",
