@@ -451,9 +451,10 @@ def run_predict(args) -> int:
     names = _image_files(args.images)
     pipe = camera.load_model(args.model).pipeline.set_params(descriptors__n_jobs=camera.N_JOBS)
     images = [camera.read_gray(p) for p in names]
+    scores = pipe.car_score_batched(images)
     rows = [
         {"image": n, "score": float(v), "label": "car" if y == 1 else "non-car"}
-        for n, v, y in zip(names, pipe.car_score(images), pipe.predict(images))
+        for n, v, y in zip(names, scores, pipe.car_label(scores))
     ]
     if args.json:
         payload = {"score": pipe.score_kind, "images": rows}

@@ -17,6 +17,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
 from sklearn.base import BaseEstimator, TransformerMixin, clone
 
@@ -240,6 +241,104 @@ def augment(img: np.ndarray, seed: int) -> np.ndarray:
     return cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
 
 
+#: OpenCV's SIFT constants (modules/features2d/src/sift.simd.hpp): the base image's blur, the
+#: assumed camera blur, a descriptor cell's width in keypoint scales, the clip of a normalised
+#: descriptor value and the factor of the byte descriptor.
+_SIFT_SIGMA, _SIFT_INIT_SIGMA, _SIFT_SCL, _SIFT_MAG_THR, _SIFT_INT = 1.6, 0.5, 3.0, 0.2, 512.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _orientation_channels(mag, ori, out):  # pragma: no cover - compiled
+    """Spread each pixel's gradient magnitude over the two nearest of 8 orientation bins (linear
+    in the angle, as OpenCV's SIFT does): ``out`` (n, 8, h, w) from ``mag`` and ``ori`` (degrees)
+    (n, h, w)."""
+    per_deg = np.float32(8.0) / np.float32(360.0)
+    n, h, w = mag.shape
+    for a in range(n):
+        for r in range(h):
+            for c in range(w):
+                obin = ori[a, r, c] * per_deg
+                o0 = int(np.floor(obin))
+                f = obin - np.float32(o0)
+                if o0 < 0:
+                    o0 += 8
+                if o0 >= 8:
+                    o0 -= 8
+                m = mag[a, r, c]
+                v1 = m * f
+                out[a, o0, r, c] += m - v1
+                out[a, (o0 + 1) % 8, r, c] += v1
+
+
+def _cell_weights(centres: np.ndarray, size: float, side: int) -> np.ndarray:
+    """(len(centres) * 4, side - 2): the weight of interior pixel row (or column) 1..side-2 in the
+    4 descriptor cells along that axis of each keypoint at ``centres``, OpenCV's Gaussian window
+    times the linear interpolation between cells (its radius and cell bounds included)."""
+    hist_width = np.float32(_SIFT_SCL) * np.float32(np.float32(size) * np.float32(0.5))
+    radius = min(
+        int(np.rint(np.float32(hist_width * np.float32(np.sqrt(2.0)) * np.float32(2.5)))),
+        int(np.sqrt(2.0 * side * side)),
+    )
+    pix = np.arange(1, side - 1)
+    out = np.zeros((len(centres), 4, side - 2), np.float32)
+    for k, centre in enumerate(np.rint(centres).astype(np.int64)):
+        i = (pix - centre).astype(np.float32)
+        rot = i * (np.float32(1.0) / hist_width)
+        cell = rot + np.float32(1.5)
+        ok = (cell > -1) & (cell < 4) & (np.abs(pix - centre) <= radius)
+        gauss = np.exp(rot * rot * np.float32(-1.0 / 8.0)).astype(np.float32)
+        for b in range(4):
+            out[k, b] = np.where(ok, gauss * np.maximum(0.0, 1.0 - np.abs(cell - b)), 0.0)
+    return out.reshape(len(centres) * 4, side - 2)
+
+
+def dense_sift(images: np.ndarray, coords: np.ndarray, sizes: Sequence[float]) -> np.ndarray:
+    """Upright SIFT descriptors of every image of ``images`` (n, w, w) uint8 at the grid
+    ``coords`` x ``coords`` (pixels) for each keypoint size of ``sizes``: (n, len(sizes) *
+    len(coords)^2, 128) uint8, keypoints ordered by size, row, column (as
+    :meth:`DescriptorExtractor._grid`), what OpenCV's ``SIFT.compute`` gives at those keypoints up
+    to float32 rounding.
+
+    OpenCV blurs the image to sigma 1.6 and, for each keypoint, adds every pixel's gradient into
+    4 x 4 cells x 8 orientations with a Gaussian weight and trilinear interpolation. For upright
+    keypoints on one grid both the Gaussian and the cell interpolation are products of a row and
+    a column weight, so a descriptor is ``rows @ channel @ columns`` for each orientation channel:
+    two BLAS products over all images and keypoints instead of a loop over pixels per keypoint.
+    """
+    images = np.asarray(images)
+    n, side = len(images), images.shape[1]
+    if not n:
+        return np.zeros((0, len(sizes) * len(coords) ** 2, 128), np.uint8)
+    sig = float(np.sqrt(np.float32(max(_SIFT_SIGMA**2 - _SIFT_INIT_SIGMA**2, 0.01))))
+    base = np.stack(
+        [cv2.GaussianBlur(im.astype(np.float32), (0, 0), sig, sigmaY=sig) for im in images]
+    )
+    dx = base[:, 1:-1, 2:] - base[:, 1:-1, :-2]
+    dy = base[:, :-2, 1:-1] - base[:, 2:, 1:-1]
+    flat_x = np.ascontiguousarray(dx).reshape(-1, side - 2)
+    flat_y = np.ascontiguousarray(dy).reshape(-1, side - 2)
+    ori = cv2.phase(flat_x, flat_y, angleInDegrees=True).reshape(dx.shape)
+    mag = cv2.magnitude(flat_x, flat_y).reshape(dx.shape)
+    chan = np.zeros((n, 8, side - 2, side - 2), np.float32)
+    _orientation_channels(mag, ori, chan)
+    g = len(coords)
+    weights = [_cell_weights(np.asarray(coords), s, side) for s in sizes]
+    cols = np.concatenate([wt.T for wt in weights], axis=1)  # (side - 2, sizes * g * 4)
+    t = (chan.reshape(-1, side - 2) @ cols).reshape(n * 8, side - 2, len(sizes), g * 4)
+    out = np.empty((n, len(sizes), g, g, 128), np.float32)
+    for k, wt in enumerate(weights):
+        tk = np.ascontiguousarray(t[:, :, k, :].transpose(1, 0, 2)).reshape(side - 2, -1)
+        d = (wt @ tk).reshape(g, 4, n, 8, g, 4)  # y, row, image, orientation, x, column
+        out[:, k] = d.transpose(2, 0, 4, 1, 5, 3).reshape(n, g, g, 128)
+    raw = out.reshape(n, -1, 128)
+    thr = np.sqrt(np.einsum("nkd,nkd->nk", raw, raw))[..., None] * np.float32(_SIFT_MAG_THR)
+    np.minimum(raw, thr, out=raw)
+    norm = np.sqrt(np.einsum("nkd,nkd->nk", raw, raw))[..., None]
+    raw *= np.float32(_SIFT_INT) / np.maximum(norm, np.finfo(np.float32).eps)
+    np.minimum(raw, 255.0, out=raw)
+    return np.rint(raw, out=raw).astype(np.uint8)
+
+
 class DescriptorExtractor(TransformerMixin, BaseEstimator):
     """Images -> :class:`FeatureSet` of keypoint descriptors (stateless transformer).
 
@@ -391,14 +490,18 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         feats, rows = self.keypoint_windows(X)
         return feats, y[rows]
 
-    def _grid(self) -> list:
+    def _grid_coords(self) -> np.ndarray:
+        """The dense grid's x (and y) positions, pixels of the ``window`` x ``window`` image."""
         w, s = int(self.window), int(self.step)
         margin = s // 2
-        coords = (
+        return (
             np.arange(margin, w - margin + 1e-9, s, dtype=np.float32)
             if w > 2 * margin
             else np.array([w / 2], np.float32)
         )
+
+    def _grid(self) -> list:
+        coords = self._grid_coords()
         # angle 0: upright descriptors (OpenCV's default -1 turns them by 1 degree, which breaks the
         # exact mirror symmetry used by FeatureSet.mirrored)
         return [
@@ -407,6 +510,72 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
             for y in coords
             for x in coords
         ]
+
+    def _preparer(self):
+        """``prepare(i, image)``: window ``i`` as the 2-D uint8 ``window`` x ``window`` image the
+        descriptors are taken from (resized, then the optional changes in :meth:`transform`'s
+        order)."""
+        w = int(self.window)
+        clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4)) if self.equalize else None
+
+        def prepare(i, image):
+            img = as_gray(
+                image, source=str(image) if isinstance(image, (str, Path)) else f"image {i}"
+            )
+            if img.shape != (w, w):
+                img = cv2.resize(
+                    img,
+                    (w, w),
+                    interpolation=cv2.INTER_AREA if min(img.shape) > w else cv2.INTER_LINEAR,
+                )
+            if self.source_size is not None and int(self.source_size) < w:
+                small = cv2.resize(img, (int(self.source_size),) * 2, interpolation=cv2.INTER_AREA)
+                img = cv2.resize(small, (w, w), interpolation=cv2.INTER_LINEAR)
+            if self.camera_seed is not None:
+                img = camera_change(img, self.camera_seed)
+            if self.mirror:
+                img = np.ascontiguousarray(img[:, ::-1])
+            if self.augment_seed is not None:
+                img = augment(img, self.augment_seed)
+            if clahe is not None:
+                img = clahe.apply(img)
+            if self.smooth is not None:
+                img = cv2.GaussianBlur(img, (0, 0), float(self.smooth))
+            return img
+
+        return prepare
+
+    def transform_batched(self, X: Iterable, *, block: int = 512) -> FeatureSet:
+        """:meth:`transform` computed over many windows at once: on the dense grid the SIFT
+        descriptors of ``block`` windows come from a few BLAS products (:func:`dense_sift`) instead
+        of OpenCV window by window; equal to :meth:`transform` up to float32 rounding (a
+        descriptor value of 0-255 may differ by one where OpenCV's float sum lands next to a
+        half). The "sift" detector is :meth:`transform` itself."""
+        self._validate()
+        if self.detector != "dense":
+            return self.transform(X)
+        prepare = self._preparer()
+        w = int(self.window)
+        grid = self._grid()
+        xy = np.clip(
+            np.array([kp.pt for kp in grid], np.float32) / w, 0.0, np.nextafter(1.0, 0.0)
+        ).astype(np.float32)
+        size = np.array([kp.size for kp in grid], np.float32)
+        X = list(X)
+        parts = []
+        for s in range(0, len(X), int(block)):
+            imgs = np.stack([prepare(s + i, x) for i, x in enumerate(X[s : s + int(block)])])
+            parts.append(dense_sift(imgs, self._grid_coords(), tuple(self.sizes)))
+        n = len(X)
+        D = np.concatenate(parts).reshape(-1, 128) if parts else np.zeros((0, 128), np.uint8)
+        k = len(grid)
+        return FeatureSet(
+            D,
+            np.tile(xy, (n, 1)),
+            np.tile(size, n),
+            (np.arange(n + 1) * k).astype(np.int64),
+            self.descriptor,
+        )
 
     def transform(self, X: Iterable) -> FeatureSet:
         """``X``: image arrays or paths (any size: each is resized to ``window`` x ``window``)."""
@@ -426,31 +595,10 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
             edgeThreshold=float(self.edge_threshold),
         )
         grid = self._grid() if self.detector == "dense" else None
-        clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4)) if self.equalize else None
+        prepare = self._preparer()
         descs, xys, scales, counts = [], [], [], []
         for i, image in enumerate(X):
-            img = as_gray(
-                image, source=str(image) if isinstance(image, (str, Path)) else f"image {i}"
-            )
-            if img.shape != (w, w):
-                img = cv2.resize(
-                    img,
-                    (w, w),
-                    interpolation=cv2.INTER_AREA if min(img.shape) > w else cv2.INTER_LINEAR,
-                )
-            if self.source_size is not None and int(self.source_size) < w:
-                small = cv2.resize(img, (int(self.source_size),) * 2, interpolation=cv2.INTER_AREA)
-                img = cv2.resize(small, (w, w), interpolation=cv2.INTER_LINEAR)
-            if self.camera_seed is not None:
-                img = camera_change(img, self.camera_seed)
-            if self.mirror:
-                img = np.ascontiguousarray(img[:, ::-1])
-            if self.augment_seed is not None:
-                img = augment(img, self.augment_seed)
-            if self.equalize:
-                img = clahe.apply(img)
-            if self.smooth is not None:
-                img = cv2.GaussianBlur(img, (0, 0), float(self.smooth))
+            img = prepare(i, image)
             if grid is not None:
                 kps, d = sift.compute(img, grid)
             else:

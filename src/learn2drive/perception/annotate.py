@@ -12,6 +12,11 @@ a laser scan's points ahead             ``sensor_msgs/msg/PointCloud2``: x, y, z
 the rolling roughness grid              ``nav_msgs/msg/OccupancyGrid`` in ``odom``: -1 unknown,
 0-100
                                         the score scaled so the classifier's threshold is 50
+car detections on a camera image        ``vision_msgs/msg/Detection2DArray`` (class ``car``, the
+                                        student's score, the box's centre and size in pixels), and
+                                        ``visualization_msgs/msg/ImageMarker`` (a LINE_LIST of the
+                                        boxes, which Foxglove's image panel draws), frame: the
+                                        camera's
 diagnostics                             ``diagnostic_msgs/msg/DiagnosticArray``
 ======================================  ==========================================================
 
@@ -33,15 +38,38 @@ from learn2drive.perception.run import TOPICS, Output
 
 #: PointField FLOAT32.
 _FLOAT32 = 7
+#: ImageMarker LINE_LIST.
+_LINE_LIST = 2
+#: vision_msgs (ROS 2 Humble, vision_msgs 4), which rosbags' typestore does not carry.
+VISION_MSGS = {
+    "vision_msgs/msg/Point2D": "float64 x\nfloat64 y\n",
+    "vision_msgs/msg/Pose2D": "vision_msgs/Point2D position\nfloat64 theta\n",
+    "vision_msgs/msg/BoundingBox2D": "vision_msgs/Pose2D center\nfloat64 size_x\nfloat64 size_y\n",
+    "vision_msgs/msg/ObjectHypothesis": "string class_id\nfloat64 score\n",
+    "vision_msgs/msg/ObjectHypothesisWithPose": (
+        "vision_msgs/ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n"
+    ),
+    "vision_msgs/msg/Detection2D": (
+        "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\n"
+        "vision_msgs/BoundingBox2D bbox\nstring id\n"
+    ),
+    "vision_msgs/msg/Detection2DArray": (
+        "std_msgs/Header header\nvision_msgs/Detection2D[] detections\n"
+    ),
+}
 
 
 class Messages:
     """Builds and serializes the messages of the outputs (rosbags' ROS 2 Humble typestore)."""
 
     def __init__(self):
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
         self.store = get_typestore(Stores.ROS2_HUMBLE)
+        types = {}
+        for name, text in VISION_MSGS.items():
+            types.update(get_types_from_msg(text, name))
+        self.store.register(types)
         self.T = self.store.types
 
     def _stamp(self, ns: int):
@@ -71,7 +99,67 @@ class Messages:
             return self._grid(v, ns)
         if topic == "/diagnostics":
             return self._diagnostics(v, ns)
+        if topic == "/perception/camera/detections":
+            return self._detections(v, ns)
+        if topic == "/perception/camera/boxes":
+            return self._box_marker(v, ns)
         raise KeyError(topic)
+
+    def _detections(self, v: dict, ns: int):
+        T = self.T
+        header = self._header(ns, v["frame_id"])
+        zero = T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0)
+        quat = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+        pose = T["geometry_msgs/msg/PoseWithCovariance"](
+            pose=T["geometry_msgs/msg/Pose"](position=zero, orientation=quat),
+            covariance=np.zeros(36),
+        )
+        dets = []
+        for k, (b, score) in enumerate(zip(np.asarray(v["boxes"]).tolist(), v["scores"])):
+            hyp = T["vision_msgs/msg/ObjectHypothesis"](class_id="car", score=float(score))
+            centre = T["vision_msgs/msg/Pose2D"](
+                position=T["vision_msgs/msg/Point2D"](x=0.5 * (b[0] + b[2]), y=0.5 * (b[1] + b[3])),
+                theta=0.0,
+            )
+            dets.append(
+                T["vision_msgs/msg/Detection2D"](
+                    header=header,
+                    results=[
+                        T["vision_msgs/msg/ObjectHypothesisWithPose"](hypothesis=hyp, pose=pose)
+                    ],
+                    bbox=T["vision_msgs/msg/BoundingBox2D"](
+                        center=centre, size_x=b[2] - b[0], size_y=b[3] - b[1]
+                    ),
+                    id=str(k),
+                )
+            )
+        return T["vision_msgs/msg/Detection2DArray"](header=header, detections=dets)
+
+    def _box_marker(self, v: dict, ns: int):
+        T = self.T
+        point = T["geometry_msgs/msg/Point"]
+        pts = []
+        for x0, y0, x1, y1 in np.asarray(v["boxes"]).tolist():
+            corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+            for a, b in zip(corners, corners[1:] + corners[:1]):
+                pts += [point(x=a[0], y=a[1], z=0.0), point(x=b[0], y=b[1], z=0.0)]
+        color = T["std_msgs/msg/ColorRGBA"]
+        green = color(r=0.1, g=1.0, b=0.2, a=1.0)
+        return T["visualization_msgs/msg/ImageMarker"](
+            header=self._header(ns, v["frame_id"]),
+            ns="cars",
+            id=0,
+            type=_LINE_LIST,
+            action=0,
+            position=point(x=0.0, y=0.0, z=0.0),
+            scale=2.0,
+            outline_color=green,
+            filled=0,
+            fill_color=color(r=0.0, g=0.0, b=0.0, a=0.0),
+            lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+            points=pts,
+            outline_colors=[],
+        )
 
     def serialize(self, out: Output, ns: int) -> bytes:
         return bytes(self.store.serialize_cdr(self.message(out, ns), TOPICS[out.topic]))

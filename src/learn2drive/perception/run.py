@@ -20,6 +20,8 @@ What comes out (:class:`Output`, topic names in :data:`TOPICS`):
   frame keeps the latest score of each cell, and the proactive speed command (3.8.2) is a second
   planner whose limit is capped to arrive at each patch predicted rugged at the speed the planner
   asks there, braking no harder than :class:`learn2drive.speed.Vehicle` can;
+* camera part (ch. 5): car detections on each camera image
+  (:mod:`learn2drive.perception.detect`);
 * diagnostics once a second of log time: messages, messages skipped for NaN values, per-message
   latency (wall clock, so not reproducible), the parts skipped.
 
@@ -53,6 +55,8 @@ TOPICS: dict[str, str] = {
     "/perception/speed/proactive": "geometry_msgs/msg/TwistStamped",
     "/perception/terrain/scan": "sensor_msgs/msg/PointCloud2",
     "/perception/terrain/grid": "nav_msgs/msg/OccupancyGrid",
+    "/perception/camera/detections": "vision_msgs/msg/Detection2DArray",
+    "/perception/camera/boxes": "visualization_msgs/msg/ImageMarker",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 #: IMU samples whose median step sets the shock filter's sample rate (before it: shock 0).
@@ -187,10 +191,13 @@ class Roles:
         return 1 if name == self.imu else 0
 
 
-def messages(drive: Drive, roles: Roles) -> Iterator[tuple[float, str, object]]:
-    """``(t, stream, message)`` of the streams ``roles`` names, in time order (ties by
-    :meth:`Roles.rank`); a time-series message is a dict of its fields' values at that sample."""
-    used = [roles.imu, roles.speed, roles.limit, roles.pose, *roles.lasers]
+def messages(
+    drive: Drive, roles: Roles, cameras: tuple[str, ...] = ()
+) -> Iterator[tuple[float, str, object]]:
+    """``(t, stream, message)`` of the streams ``roles`` names and the image streams ``cameras``,
+    in time order (ties by :meth:`Roles.rank`, images last); a time-series message is a dict of its
+    fields' values at that sample."""
+    used = [roles.imu, roles.speed, roles.limit, roles.pose, *roles.lasers, *cameras]
     names = [n for n in dict.fromkeys(used) if n is not None]
 
     def series(k: int, name: str):
@@ -201,8 +208,9 @@ def messages(drive: Drive, roles: Roles) -> Iterator[tuple[float, str, object]]:
 
     def frames(k: int, name: str):
         s = drive[name]
+        rank = 3 if name in cameras else roles.rank(name)
         for t, item in zip(s.t.tolist(), s):
-            yield t, roles.rank(name), k, name, item
+            yield t, rank, k, name, item
 
     gens = [
         (frames if isinstance(drive[n], FrameStream) else series)(k, n) for k, n in enumerate(names)
@@ -230,6 +238,7 @@ class Perception:
         self.settings = settings
         self.roles: Roles | None = None
         self.skipped: dict[str, str] = {}
+        self._camera = None
 
     @classmethod
     def load(cls, folder, settings: RunSettings = RunSettings()) -> Perception:
@@ -264,13 +273,20 @@ class Perception:
                 skipped["terrain"] = f"no pose (odometry with position and rpy); the log has {have}"
         if "speed" in skipped or "terrain" in skipped:
             skipped["proactive"] = "needs both the speed and the terrain part"
-        if len(skipped) == 3 and "speed" in skipped and "terrain" in skipped:
+        # the camera part (perception/detect.py) binds itself
+        from learn2drive.perception.detect import camera_part
+
+        camera, why = camera_part(self.bundle, drive)
+        if why is not None:
+            skipped["camera"] = why
+        if all(p in skipped for p in ("speed", "terrain", "camera")):
             raise MissingStreamError(
                 f"{drive.name}: nothing to run: speed: {skipped['speed']}; "
-                f"terrain: {skipped['terrain']}"
+                f"terrain: {skipped['terrain']}; camera: {skipped['camera']}"
             )
         self.roles, self.skipped = roles, skipped
         self._reset()
+        self._camera = camera
         return dict(skipped)
 
     def _reset(self) -> None:
@@ -335,8 +351,13 @@ class Perception:
         out = self._diagnostics(t)
         r = self.roles
         self.counts[stream] = self.counts.get(stream, 0) + 1
+        camera = self._camera is not None and stream in self._camera.streams
+        if camera:  # the camera part: perception/detect.py
+            out += [Output(t, topic, v) for topic, v in self._camera.step(stream, t, message)]
         if stream in r.lasers:
             out += self._scan(stream, t, message)
+        elif camera:
+            pass
         elif not _finite(message):
             self.nan_skipped[stream] = self.nan_skipped.get(stream, 0) + 1
         else:
@@ -356,7 +377,8 @@ class Perception:
     def run(self, drive: Drive) -> Iterator[Output]:
         """Every output over ``drive``, in time order (binds first)."""
         self.bind(drive)
-        for t, stream, msg in messages(drive, self.roles):
+        cameras = (self._camera.images,) if self._camera is not None else ()
+        for t, stream, msg in messages(drive, self.roles, cameras):
             yield from self.step(stream, t, msg)
 
     # -- speed ------------------------------------------------------------------------------------
