@@ -113,8 +113,9 @@ def test_streamed_speed_commands_equal_the_offline_plan_sample_for_sample(bundle
 def test_a_log_without_laser_runs_speed_and_names_the_skipped_parts(bundle):
     perception = Perception.load(bundle)
     skipped = perception.bind(_drive(5.0))
-    assert set(skipped) == {"terrain", "proactive"}
+    assert set(skipped) == {"terrain", "proactive", "camera"}
     assert "not in the bundle" in skipped["terrain"] and "no laser stream" in skipped["terrain"]
+    assert skipped["camera"].startswith("not in the bundle")
     out = list(perception.run(_drive(5.0)))
     diag = [s for o in out if o.topic == "/diagnostics" for s in o.value["status"]]
     assert any("skipped" in s["message"] and "terrain" in s["name"] for s in diag)
@@ -201,6 +202,8 @@ def test_run_writes_an_annotated_mcap_that_both_readers_read(bundle, tmp_path):
     assert set(back.meta["skipped_topics"]) == {
         "/perception/shock",
         "/perception/terrain/grid",
+        "/perception/camera/detections",
+        "/perception/camera/boxes",
         "/diagnostics",
     }  # types learn2drive's reader has no stream kind for, listed by name
     assert back.span[0] == 1780315200.0

@@ -122,7 +122,7 @@ def test_a_log_without_its_lasers_runs_the_speed_part_and_says_so(sim):
         del drive.streams[name]
     perception = Perception.load(sim["bundle"])
     out = list(perception.run(drive))
-    assert set(perception.skipped) == {"terrain", "proactive"}
+    assert set(perception.skipped) == {"terrain", "proactive", "camera"}
     assert "no laser stream" in perception.skipped["terrain"]
     assert {o.topic for o in out} == {
         "/perception/shock",
