@@ -157,7 +157,7 @@ def camera_speed(per_crop: int = 40, batched: int = 2000, frames: int = 3) -> di
 
     root = shared_data_root()
     train = load_crops(root / "images/vehicles/train")
-    pick = np.r_[np.flatnonzero(train.labels == 1)[:300], np.flatnonzero(train.labels == 0)[:300]]
+    pick = np.r_[np.flatnonzero(train.labels == 1)[:200], np.flatnonzero(train.labels == 0)[:200]]
     train = train.subset(pick)
     test = load_crops(root / "images/vehicles/test")
     windows = [read_gray(p) for p in test.paths[:batched]]

@@ -31,7 +31,9 @@ def _noise(seed: int, shape=(64, 64)) -> np.ndarray:
 @pytest.fixture(scope="module")
 def bundle():
     """A bundle holding only a camera student (fitted on car-like crops against noise)."""
-    cfg = StudentConfig(K=16, sizes=(8.0, 12.0, 16.0), classifier="linear", codebook_descriptors=1000)
+    cfg = StudentConfig(
+        K=16, sizes=(8.0, 12.0, 16.0), classifier="linear", codebook_descriptors=1000
+    )
     crops = [textured_crop(s) for s in range(8)] + [_noise(100 + s) for s in range(8)]
     labels = np.r_[np.ones(8), np.zeros(8)].astype(int)
     pipe = cfg.pipeline().fit(crops, labels)
@@ -124,3 +126,14 @@ def test_detections_are_written_as_vision_msgs_that_read_back(bundle, tmp_path):
         assert d.results[0].hypothesis.class_id == "car"
         assert d.results[0].hypothesis.score == pytest.approx(o.value["scores"][0])
         assert (d.bbox.center.position.x, d.bbox.size_x) == ((b[0] + b[2]) / 2, b[2] - b[0])
+
+
+def test_an_image_with_nan_values_is_skipped_and_counted(bundle):
+    drive = _drive(3)
+    frames = [np.asarray(f, np.float32) / 255 for f in drive["camera"]]
+    frames[1][5, 5, 0] = np.nan
+    drive.streams["camera"] = FrameStream.from_items("images", np.arange(3) / 10, frames)
+    perception = Perception(bundle)
+    out = list(perception.run(drive))
+    assert [o.t for o in out if o.topic == TOPIC] == [0.0, 0.2]
+    assert perception.summary()["skipped_nan"] == {"camera": 1}

@@ -327,9 +327,8 @@ def dense_sift(images: np.ndarray, coords: np.ndarray, sizes: Sequence[float]) -
     t = (chan.reshape(-1, side - 2) @ cols).reshape(n * 8, side - 2, len(sizes), g * 4)
     out = np.empty((n, len(sizes), g, g, 128), np.float32)
     for k, wt in enumerate(weights):
-        tk = np.ascontiguousarray(t[:, :, k, :].transpose(1, 0, 2)).reshape(side - 2, -1)
-        d = (wt @ tk).reshape(g, 4, n, 8, g, 4)  # y, row, image, orientation, x, column
-        out[:, k] = d.transpose(2, 0, 4, 1, 5, 3).reshape(n, g, g, 128)
+        d = np.matmul(wt, t[:, :, k, :]).reshape(n, 8, g, 4, g, 4)  # image, orient, y, row, x, col
+        out[:, k] = d.transpose(0, 2, 4, 3, 5, 1).reshape(n, g, g, 128)
     raw = out.reshape(n, -1, 128)
     thr = np.sqrt(np.einsum("nkd,nkd->nk", raw, raw))[..., None] * np.float32(_SIFT_MAG_THR)
     np.minimum(raw, thr, out=raw)
@@ -545,7 +544,7 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
 
         return prepare
 
-    def transform_batched(self, X: Iterable, *, block: int = 512) -> FeatureSet:
+    def transform_batched(self, X: Iterable, *, block: int = 64) -> FeatureSet:
         """:meth:`transform` computed over many windows at once: on the dense grid the SIFT
         descriptors of ``block`` windows come from a few BLAS products (:func:`dense_sift`) instead
         of OpenCV window by window; equal to :meth:`transform` up to float32 rounding (a

@@ -54,11 +54,12 @@ class CameraRun:
         self._scan = None  # (t, xyz) of the newest scan
         self._frame = 0  # index of the next image of the stream
         self.frame_id = drive[self.images].frame_id or self.images
-        self.counts = {"laser": 0, "sliding": 0, "laser_failed": 0, "skipped_nan": 0}
+        self.counts = {"laser": 0, "sliding": 0, "laser_failed": 0}  # frames by their windows
 
-    def step(self, stream: str, t: float, message) -> list[tuple[str, dict]]:
+    def step(self, stream: str, t: float, message) -> list[tuple[str, dict]] | None:
         """Take one message (a scan or an image): ``(topic, value)`` of what it produced (an
-        image: its detections, on :data:`TOPIC` and :data:`MARKERS`)."""
+        image: its detections, on :data:`TOPIC` and :data:`MARKERS`); None for an image with
+        non-finite values, skipped (the caller counts it)."""
         if stream == self.laser:
             xyz = np.asarray(message.xyz, np.float64).reshape(-1, 3)
             self._scan = (t, xyz[np.isfinite(xyz).all(axis=1)])
@@ -69,8 +70,7 @@ class CameraRun:
         self._frame += 1
         image = np.asarray(message)
         if image.dtype.kind == "f" and not np.isfinite(image).all():
-            self.counts["skipped_nan"] += 1
-            return []
+            return None
         xyz = cam = None
         if self._scan is not None and t - self._scan[0] <= MAX_PAIR_GAP and len(self._scan[1]):
             cam = camera_model(self.drive, self.sensors, i, image)

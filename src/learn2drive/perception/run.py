@@ -353,7 +353,10 @@ class Perception:
         self.counts[stream] = self.counts.get(stream, 0) + 1
         camera = self._camera is not None and stream in self._camera.streams
         if camera:  # the camera part: perception/detect.py
-            out += [Output(t, topic, v) for topic, v in self._camera.step(stream, t, message)]
+            made = self._camera.step(stream, t, message)
+            if made is None:
+                self.nan_skipped[stream] = self.nan_skipped.get(stream, 0) + 1
+            out += [Output(t, topic, v) for topic, v in made or ()]
         if stream in r.lasers:
             out += self._scan(stream, t, message)
         elif camera:
@@ -617,6 +620,15 @@ class Perception:
                     "level": 0,
                     "message": "non-finite points dropped",
                     "values": {"dropped": str(self.nan_points)},
+                }
+            )
+        if self._camera is not None:  # the camera part: perception/detect.py
+            status.append(
+                {
+                    "name": "learn2drive run: camera frames",
+                    "level": 0,
+                    "message": "frames by how their windows were proposed",
+                    "values": {k: str(v) for k, v in self._camera.counts.items()},
                 }
             )
         for part, why in self.skipped.items():
