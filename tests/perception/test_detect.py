@@ -137,3 +137,27 @@ def test_an_image_with_nan_values_is_skipped_and_counted(bundle):
     out = list(perception.run(drive))
     assert [o.t for o in out if o.topic == TOPIC] == [0.0, 0.2]
     assert perception.summary()["skipped_nan"] == {"camera": 1}
+
+
+@pytest.mark.slow
+def test_kitti_frames_get_laser_proposed_windows_causally(bundle, kitti_mcap):
+    from learn2drive.camera.detect import laser_proposals
+    from learn2drive.io import open_drive
+    from learn2drive.perception.camera import camera_model, sensors_of
+
+    drive = open_drive(kitti_mcap)
+    perception = Perception(bundle)
+    out = list(perception.run(drive))
+    dets = [o for o in out if o.topic == TOPIC]
+    sensors, _ = sensors_of(drive)
+    assert [o.value["proposals"] for o in dets] == ["laser"] * 3
+    for i, o in enumerate(dets):  # the windows are the teacher's segments of that frame's scan
+        image = np.asarray(drive[sensors.images][i])
+        boxes = laser_proposals(
+            drive[sensors.points][i].xyz, camera_model(drive, sensors, i, image)
+        )
+        assert o.value["windows"] == len(boxes) > 0
+        assert all(any(np.allclose(b, p) for p in boxes) for b in o.value["boxes"])
+    short = drive.slice(None, float(np.nextafter(1.0, np.inf)))
+    part = _bytes(Perception(bundle).run(short))
+    assert part == [row for row in _bytes(out) if row[0] <= 1.0]

@@ -4,7 +4,8 @@ student learns from them.
 ``teacher`` (laser scans -> car boxes in the image), ``windows`` (boxes -> labelled windows), the
 student's steps ``descriptors``, ``codebook``, ``coding``, ``classifiers``, assembled as one
 :class:`StudentPipeline` (``student``) by :meth:`StudentConfig.pipeline`; ``modelfile`` (saved
-students), ``dataset`` (the labelled crop folders), ``experiments`` (Table 5.1, figs. 5.4, 5.7-5.9,
+students), ``detect`` (cars in whole frames: laser or sliding windows, NMS), ``dataset`` (the
+labelled crop folders), ``experiments`` (Table 5.1, figs. 5.4, 5.7-5.9,
 shift-aware model selection), ``figures``, ``jobs`` (the heavy stages sharded through
 :mod:`learn2drive.parallel`); ``learn2drive camera ...`` on the command line.
 """
@@ -18,8 +19,17 @@ _HOMES = {
     **dict.fromkeys(("THESIS_K", "Codebook"), "codebook"),
     **dict.fromkeys(("CODINGS", "PyramidCoder"), "coding"),
     **dict.fromkeys(("IMAGE_SUFFIXES", "CropSet", "load_crops"), "dataset"),
+    **dict.fromkeys(("CarDetector", "Detections", "nms"), "detect"),
     **dict.fromkeys(
-        ("DESCRIPTORS", "DETECTORS", "DescriptorExtractor", "FeatureSet", "as_gray", "read_gray"),
+        (
+            "DESCRIPTORS",
+            "DETECTORS",
+            "DescriptorExtractor",
+            "FeatureSet",
+            "as_gray",
+            "dense_sift",
+            "read_gray",
+        ),
         "descriptors",
     ),
     **dict.fromkeys(
