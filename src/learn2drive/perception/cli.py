@@ -100,7 +100,9 @@ def register_run(sub) -> None:
         "log's sensors feed (an output at time t uses only messages at or before t) and writes "
         "standard ROS 2 messages: shock and the reactive speed command, each laser scan's points "
         "ahead with their roughness, a roughness grid in the odometry frame, the proactive speed "
-        "command and per-message diagnostics. A part the log cannot feed is skipped and named; a "
+        "command, car detections on each camera image (vision_msgs/Detection2DArray; windows from "
+        "the laser's segments, or sliding windows without a calibrated laser) and per-message "
+        "diagnostics. A part the log cannot feed is skipped and named; a "
         "message with NaN values is skipped and counted.",
         epilog=example(
             "learn2drive sim --route desert --miles 1 --lasers 2 -o drive.mcap",

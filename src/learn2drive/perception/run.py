@@ -360,7 +360,7 @@ class Perception:
         if stream in r.lasers:
             out += self._scan(stream, t, message)
         elif camera:
-            pass
+            pass  # an image is the camera part's alone
         elif not _finite(message):
             self.nan_skipped[stream] = self.nan_skipped.get(stream, 0) + 1
         else:
