@@ -63,6 +63,8 @@ def test_a_car_planted_in_a_frame_is_found_where_it_is(student):
     assert len(found) >= 1
     assert box_ious([128, 32, 192, 96], found.boxes[:1])[0] >= 0.5  # the best is the planted car
     assert (np.diff(found.scores) <= 0).all()
+    tiny = CarDetector(student).detect(frame[:40, :40])  # smaller than any window: none scored
+    assert (tiny.n_windows, len(tiny)) == (0, 0)
 
 
 def test_nms_keeps_the_best_and_drops_only_what_a_better_box_covers():

@@ -141,10 +141,12 @@ class CarDetector:
 
     def proposals(self, image, *, xyz=None, camera: CameraModel | None = None, source="frame"):
         """``(boxes, kind)``: the laser segments' boxes when ``xyz`` and ``camera`` are given, the
-        sliding windows otherwise."""
+        sliding windows otherwise (none in an image smaller than the smallest window)."""
         h, w = np.asarray(image).shape[:2]
         if xyz is not None and camera is not None:
             return laser_proposals(xyz, camera, seed=self.seed, source=source), "laser"
+        if min(w, h) < self.window * min(self.scales):
+            return np.zeros((0, 4)), "sliding"
         grid = sliding_windows(
             (w, h), window=self.window, stride=self.stride, scales=self.scales, source=source
         )

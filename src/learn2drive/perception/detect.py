@@ -71,18 +71,17 @@ class CameraRun:
         image = np.asarray(message)
         if image.dtype.kind == "f" and not np.isfinite(image).all():
             return None
-        xyz = cam = None
-        if self._scan is not None and t - self._scan[0] <= MAX_PAIR_GAP and len(self._scan[1]):
-            cam = camera_model(self.drive, self.sensors, i, image)
-            xyz = self._scan[1]
         source = f"{self.drive.name}:{self.images}:{i}"
-        try:
-            found = self.detector.detect(image, xyz=xyz, camera=cam, source=source)
-        except DataFormatError:
-            if xyz is None:
-                raise
-            # a scan the teacher cannot segment (none of it in view): this frame slides windows
-            self.counts["laser_failed"] += 1
+        found = None
+        if self._scan is not None and t - self._scan[0] <= MAX_PAIR_GAP and len(self._scan[1]):
+            try:
+                cam = camera_model(self.drive, self.sensors, i, image)
+                found = self.detector.detect(image, xyz=self._scan[1], camera=cam, source=source)
+            except DataFormatError:
+                # no calibration for this image, or a scan the teacher cannot segment (none of it
+                # in view): this frame slides windows, counted
+                self.counts["laser_failed"] += 1
+        if found is None:
             found = self.detector.detect(image, source=source)
         self.counts[found.proposals] += 1
         h, w = image.shape[:2]
