@@ -67,7 +67,8 @@ def test_streamed_roughness_equals_the_batch_classifier(streamed):
 
 def test_outputs_up_to_t_are_the_same_when_the_sim_log_is_cut_at_t(sim, streamed):
     _, full = streamed
-    assert {o.topic for o in full} == set(TOPICS)
+    camera = {"/perception/camera/detections", "/perception/camera/boxes"}  # no camera simulated
+    assert {o.topic for o in full} == set(TOPICS) - camera
     for cut in (12.345, 25.0):
         part = list(Perception.load(sim["bundle"]).run(cut_at(sim["drive"], cut)))
         assert _bytes(part) == _bytes([o for o in full if o.t <= cut]), cut
