@@ -26,6 +26,8 @@ What comes out (:class:`Output`, topic names in :data:`TOPICS`):
   whose limit is capped to arrive at the nearest event predicted rugged at the speed the planner
   asks there, braking no harder than :class:`learn2drive.speed.Vehicle` can; an event is forgotten
   once the rear axle has passed it;
+* camera part (ch. 5): car detections on each camera image
+  (:mod:`learn2drive.perception.detect`);
 * diagnostics once a second of log time: messages, messages skipped for NaN values, per-message
   latency (wall clock, so not reproducible), the parts skipped.
 
@@ -59,6 +61,8 @@ TOPICS: dict[str, str] = {
     "/perception/speed/proactive": "geometry_msgs/msg/TwistStamped",
     "/perception/terrain/scan": "sensor_msgs/msg/PointCloud2",
     "/perception/terrain/grid": "nav_msgs/msg/OccupancyGrid",
+    "/perception/camera/detections": "vision_msgs/msg/Detection2DArray",
+    "/perception/camera/boxes": "visualization_msgs/msg/ImageMarker",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 #: IMU samples whose median step sets the shock filter's sample rate (before it: shock 0).
@@ -232,11 +236,13 @@ class Roles:
         return 1 if name == self.imu else 0
 
 
-def messages(drive: Drive, roles: Roles) -> Iterator[tuple[float, str, object]]:
-    """``(t, stream, message)`` of the streams ``roles`` names, in time order (ties by
-    :meth:`Roles.rank`, then by stream, then by order in the stream); a time-series message is a
-    dict of its fields' values at that sample."""
-    used = [roles.imu, roles.speed, roles.limit, roles.pose, *roles.lasers]
+def messages(
+    drive: Drive, roles: Roles, cameras: tuple[str, ...] = ()
+) -> Iterator[tuple[float, str, object]]:
+    """``(t, stream, message)`` of the streams ``roles`` names and the image streams ``cameras``,
+    in time order (ties by :meth:`Roles.rank`, images last); a time-series message is a dict of its
+    fields' values at that sample."""
+    used = [roles.imu, roles.speed, roles.limit, roles.pose, *roles.lasers, *cameras]
     names = [n for n in dict.fromkeys(used) if n is not None]
 
     def series(s: TimeSeries):
@@ -250,7 +256,8 @@ def messages(drive: Drive, roles: Roles) -> Iterator[tuple[float, str, object]]:
     # one stable sort of every stamp by (t, rank, stream) gives the merged order
     t = np.concatenate([np.asarray(s.t, np.float64) for s in streams]) if streams else np.zeros(0)
     which = np.concatenate([np.full(len(s.t), k, np.int64) for k, s in enumerate(streams)])
-    rank = np.asarray([roles.rank(n) for n in names], np.int64)[which] if streams else which
+    ranks = [3 if n in cameras else roles.rank(n) for n in names]  # images last at equal times
+    rank = np.asarray(ranks, np.int64)[which] if streams else which
     order = np.lexsort((which, rank, t))
     for t_i, k in zip(t[order].tolist(), which[order].tolist()):
         yield t_i, names[k], next(sources[k])
@@ -279,6 +286,7 @@ class Perception:
         self.settings = settings
         self.roles: Roles | None = None
         self.skipped: dict[str, str] = {}
+        self._camera = None
 
     @classmethod
     def load(cls, folder, settings: RunSettings = RunSettings()) -> Perception:
@@ -313,13 +321,20 @@ class Perception:
                 skipped["terrain"] = f"no pose (odometry with position and rpy); the log has {have}"
         if "speed" in skipped or "terrain" in skipped:
             skipped["proactive"] = "needs both the speed and the terrain part"
-        if len(skipped) == 3 and "speed" in skipped and "terrain" in skipped:
+        # the camera part (perception/detect.py) binds itself
+        from learn2drive.perception.detect import camera_part
+
+        camera, why = camera_part(self.bundle, drive)
+        if why is not None:
+            skipped["camera"] = why
+        if all(p in skipped for p in ("speed", "terrain", "camera")):
             raise MissingStreamError(
                 f"{drive.name}: nothing to run: speed: {skipped['speed']}; "
-                f"terrain: {skipped['terrain']}"
+                f"terrain: {skipped['terrain']}; camera: {skipped['camera']}"
             )
         self.roles, self.skipped = roles, skipped
         self._reset()
+        self._camera = camera
         return dict(skipped)
 
     def _reset(self) -> None:
@@ -388,8 +403,16 @@ class Perception:
         out = self._diagnostics(t)
         r = self.roles
         self.counts[stream] = self.counts.get(stream, 0) + 1
+        camera = self._camera is not None and stream in self._camera.streams
+        if camera:  # the camera part: perception/detect.py
+            made = self._camera.step(stream, t, message)
+            if made is None:
+                self.nan_skipped[stream] = self.nan_skipped.get(stream, 0) + 1
+            out += [Output(t, topic, v) for topic, v in made or ()]
         if stream in r.lasers:
             out += self._scan(stream, t, message)
+        elif camera:
+            pass  # an image is the camera part's alone
         elif not _finite(message):
             self.nan_skipped[stream] = self.nan_skipped.get(stream, 0) + 1
         else:
@@ -409,7 +432,8 @@ class Perception:
     def run(self, drive: Drive) -> Iterator[Output]:
         """Every output over ``drive``, in time order (binds first)."""
         self.bind(drive)
-        for t, stream, msg in messages(drive, self.roles):
+        cameras = (self._camera.images,) if self._camera is not None else ()
+        for t, stream, msg in messages(drive, self.roles, cameras):
             yield from self.step(stream, t, msg)
 
     # -- speed ------------------------------------------------------------------------------------
@@ -666,6 +690,15 @@ class Perception:
                     "level": 0,
                     "message": "non-finite points dropped",
                     "values": {"dropped": str(self.nan_points)},
+                }
+            )
+        if self._camera is not None:  # the camera part: perception/detect.py
+            status.append(
+                {
+                    "name": "learn2drive run: camera frames",
+                    "level": 0,
+                    "message": "frames by how their windows were proposed",
+                    "values": {k: str(v) for k, v in self._camera.counts.items()},
                 }
             )
         for part, why in self.skipped.items():
