@@ -152,7 +152,9 @@ def test_camera_predict_prints_the_scores_of_the_saved_pipeline(
     _assert_header(doc, "camera predict", None)
     assert doc["score"] == method == pipe.score_kind
     assert [r["image"] for r in doc["images"]] == [str(p) for p in images]
-    np.testing.assert_array_equal([r["score"] for r in doc["images"]], want)
+    batched = pipe.car_score_batched(grey)  # what `camera predict` prints, exactly
+    np.testing.assert_array_equal([r["score"] for r in doc["images"]], batched)
+    np.testing.assert_allclose(batched, want, atol=1e-4)  # = the per-window path up to float32
     assert [r["label"] for r in doc["images"]] == labels
 
     assert main(["camera", "predict", str(model), *map(str, images)]) == 0

@@ -199,7 +199,7 @@ def test_a_log_without_a_stream_of_terrain_runs_the_speed_part_and_names_what_it
     del drive.streams[stream]
     perception = Perception.load(bundle)
     out = list(perception.run(drive))
-    assert set(perception.skipped) == {"terrain", "proactive"}
+    assert set(perception.skipped) == {"terrain", "proactive", "camera"}  # no camera part
     assert says in perception.skipped["terrain"]
     assert {o.topic for o in out} == {
         "/perception/shock",

@@ -50,7 +50,7 @@ class StudentPipeline(Pipeline):
         return "decision_function" if hasattr(self, "decision_function") else "predict_proba"
 
     def car_score(self, X):
-        """One score per window (:attr:`score_kind`): what ``camera predict`` prints."""
+        """One score per window (:attr:`score_kind`), OpenCV's descriptors window by window."""
         if self.score_kind == "decision_function":
             return self.decision_function(X)
         return self.predict_proba(X)[:, list(self.classes_).index(1)]
