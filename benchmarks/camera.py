@@ -254,7 +254,7 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
     book = cfg.codebook().fit(feats)
     times["codebook_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    coder = PyramidCoder(coding=cfg.coding, power=cfg.power)
+    coder = cfg.coder()
     X = coder.transform(book.transform(feats))
     times["coding_s"] = time.perf_counter() - t
     del feats  # only the vectors are needed from here on (0.7 GB of descriptors off the SVM's peak)
@@ -303,7 +303,7 @@ def bench_mirror(train_dir, test_dir, cfg, *, every_train: int = 4, every_test: 
     with tempfile.TemporaryDirectory() as tmp:
         train = _linked_subset(Path(train_dir), Path(tmp) / "train", every_train)
         test = _linked_subset(Path(test_dir), Path(tmp) / "test", every_test)
-        configs = [dataclasses.replace(cfg, mirror=m) for m in (False, True)]
+        configs = [dataclasses.replace(cfg, mirror=m, symmetric=False) for m in (False, True)]
         t = time.perf_counter()
         table = table_5_1(train, test, configs)
         wall = time.perf_counter() - t

@@ -33,6 +33,7 @@ from learn2drive.camera.codebook import THESIS_K, Codebook
 from learn2drive.camera.coding import CODINGS, PyramidCoder
 from learn2drive.camera.dataset import CropSet, cache_dir, extract_cached, load_crops
 from learn2drive.camera.descriptors import DESCRIPTORS, DETECTORS, DescriptorExtractor, FeatureSet
+from learn2drive.camera.pooling import MirrorPyramidCoder
 from learn2drive.camera.student import StudentPipeline
 from learn2drive.errors import ParameterError
 
@@ -61,6 +62,7 @@ class StudentConfig:
     )
     smooth: float | None = None  # Gaussian blur sigma (px) of every crop before its descriptors
     equalize: bool = False  # CLAHE of every crop before its descriptors
+    symmetric: bool = False  # mirror-symmetric pooling (pooling.MirrorPyramidCoder; dense only)
     codebook_descriptors: int = 300_000
     codebook_epochs: int = 20  # MiniBatchKMeans passes over the codebook descriptors
     seed: int = 0
@@ -78,6 +80,11 @@ class StudentConfig:
             )
         if int(self.K) < 2 or self.codebook_descriptors < self.K:
             raise ParameterError(f"K must be >= 2 and codebook_descriptors >= K, got K={self.K}")
+        if self.symmetric and (self.detector != "dense" or self.mirror):
+            raise ParameterError(
+                "symmetric pooling needs the upright dense grid and makes the mirrored training "
+                "crops copies: use it with detector='dense' and mirror=False"
+            )
         if self.augment and not self.mirror:
             raise ParameterError(
                 "augment applies to the mirrored training crops: it needs mirror=True"
@@ -89,6 +96,7 @@ class StudentConfig:
         c += "" if self.gamma_scale == 1 else f", gamma x{self.gamma_scale:g}"
         m = ", +augmented mirror" if self.augment else ", +mirror" if self.mirror else ""
         p = "" if self.power == 1 else f", power {self.power:g}"
+        p += ", mirror-symmetric pooling" if self.symmetric else ""
         pre = (f", smooth {self.smooth:g} px" if self.smooth else "") + (
             ", CLAHE" if self.equalize else ""
         )
@@ -129,10 +137,17 @@ class StudentConfig:
             self.K,
             self.coding,
             self.power,
+            self.symmetric,
             self.codebook_descriptors,
             self.codebook_epochs,
             self.seed,
         )
+
+    def coder(self) -> PyramidCoder:
+        """The coding step: :class:`.PyramidCoder`, or :class:`.MirrorPyramidCoder` when
+        ``symmetric``."""
+        cls = MirrorPyramidCoder if self.symmetric else PyramidCoder
+        return cls(coding=self.coding, power=self.power)
 
     def pipeline(self) -> StudentPipeline:
         """The whole student, unfitted: windows (image arrays or paths) -> car (1) / non-car (0).
@@ -146,7 +161,7 @@ class StudentConfig:
                     self.extractor(train_mirror=self.mirror, train_augment_seed=augment_seed),
                 ),
                 ("codebook", self.codebook()),
-                ("coding", PyramidCoder(coding=self.coding, power=self.power)),
+                ("coding", self.coder()),
                 (
                     "classifier",
                     make_classifier(
@@ -393,6 +408,8 @@ def encode(
             tag["power"] = config.power
         if config.codebook_epochs != 20:
             tag["epochs"] = config.codebook_epochs
+        if config.symmetric:
+            tag["symmetric"] = True
         return _array_cache(tag, run)
 
     return enc(train), [enc(o) for o in others], timings

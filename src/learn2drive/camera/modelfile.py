@@ -39,6 +39,7 @@ from learn2drive.camera.classifiers import (
 from learn2drive.camera.codebook import Codebook
 from learn2drive.camera.coding import PyramidCoder
 from learn2drive.camera.descriptors import DescriptorExtractor
+from learn2drive.camera.pooling import MirrorPyramidCoder
 from learn2drive.camera.student import StudentPipeline
 from learn2drive.errors import DataFormatError, ParameterError
 from learn2drive.jsonable import to_jsonable
@@ -48,6 +49,7 @@ _OWN = (
     DescriptorExtractor,
     Codebook,
     PyramidCoder,
+    MirrorPyramidCoder,
     AdditiveIntersectionMap,
     LinearSVM,
     IntersectionSVC,
@@ -207,15 +209,19 @@ def _fail(path, what: str):
 
 
 def _check_pipeline(path, pipe) -> None:
-    want = (("descriptors", DescriptorExtractor), ("codebook", Codebook), ("coding", PyramidCoder))
+    want = (
+        ("descriptors", (DescriptorExtractor,)),
+        ("codebook", (Codebook,)),
+        ("coding", (PyramidCoder, MirrorPyramidCoder)),
+    )
     if type(pipe) is not StudentPipeline or len(pipe.steps) != 4:
         _fail(path, f"expected a 4-step StudentPipeline, got {type(pipe).__name__}")
-    for (name, step), (want_name, cls) in zip(pipe.steps, want):
-        if name != want_name or type(step) is not cls:
+    for (name, step), (want_name, classes) in zip(pipe.steps, want):
+        if name != want_name or type(step) not in classes:
             _fail(
                 path,
                 f"step {name!r} is a {type(step).__name__}, "
-                f"expected {want_name!r} ({cls.__name__})",
+                f"expected {want_name!r} ({' or '.join(c.__name__ for c in classes)})",
             )
         try:
             step._validate()
