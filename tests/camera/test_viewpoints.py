@@ -12,7 +12,7 @@ import pytest
 
 from learn2drive.camera import load_crops, load_model, save_model
 from learn2drive.camera.codebook import Codebook
-from learn2drive.camera.coding import CodebookView, PyramidCoder
+from learn2drive.camera.coding import CodebookView, PyramidCoder, pyramid_cells
 from learn2drive.camera.descriptors import DescriptorExtractor
 from learn2drive.camera.experiments import StudentConfig
 from learn2drive.camera.pooling import MirrorPyramidCoder
@@ -36,20 +36,19 @@ def test_symmetric_pooling_gives_a_window_and_its_mirror_one_vector():
     feats, view = _view()
     mirrored = CodebookView(feats.mirrored(), view.centers)
     coder = MirrorPyramidCoder(power=0.5)
-    # equal up to the order the descriptors are summed in
-    np.testing.assert_allclose(coder.transform(view), coder.transform(mirrored), rtol=1e-5)
+    # equal up to float32 rounding (the mirrored descriptors are the same values permuted)
+    np.testing.assert_allclose(coder.transform(view), coder.transform(mirrored), atol=1e-6)
     plain = PyramidCoder(power=1.0)
     a, b = plain.transform(view), plain.transform(mirrored)
     assert not np.allclose(a[1], b[1])  # the plain pyramid tells them apart
     mean = (a + b) / 2
     np.testing.assert_allclose(MirrorPyramidCoder(power=1.0).transform(view), mean, rtol=1e-6)
     np.testing.assert_allclose(coder.transform(view), np.sqrt(mean), rtol=1e-5, atol=1e-7)
-    # level-1 cells of the mirror are the left-right swapped ones: top-left <-> top-right, ...
-    k = view.centers.shape[0]
-    cells = a.reshape(len(a), 5, k)
-    swapped = b.reshape(len(b), 5, k)[:, [0, 2, 1, 4, 3]]
-    np.testing.assert_allclose(cells[:, 0], swapped[:, 0], rtol=1e-5)
-    assert coder.transform(view).shape == a.shape == (len(feats), 5 * k)
+    assert coder.transform(view).shape == a.shape == (len(feats), 5 * view.centers.shape[0])
+    # every mirrored descriptor lands in the left-right swapped cell of its original
+    cells_of = pyramid_cells(feats.xy, feats.image_index, (1, 2)) % 5
+    mirrored_cells = pyramid_cells(feats.mirrored().xy, feats.image_index, (1, 2)) % 5
+    np.testing.assert_array_equal(np.array([0, 2, 1, 4, 3])[cells_of], mirrored_cells)
 
 
 def test_symmetric_pooling_is_refused_where_it_is_not_exact_or_doubles_the_crops():

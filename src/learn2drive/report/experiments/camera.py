@@ -130,6 +130,9 @@ def run_table(data, out: Path, seed: int, quick: bool) -> Outcome:
             )
             + " crops), from the same predictions as the per-class scores; the headline is the "
             "mean per-class accuracy, the worst folder the lowest of them",
+            "best: chosen on the training crops only (benchmarks/camera_viewpoints.py select: "
+            "grouped CV scored after a simulated camera change), fixed before the test folders "
+            "were scored (docs/camera_viewpoints.md)",
             "no laser row: the laser teacher's own accuracy needs laser frames with hand labels, "
             "which the shared data lacks; the sparse-coding row [49] is not implemented",
         ],
