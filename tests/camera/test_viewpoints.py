@@ -76,7 +76,11 @@ def _odd_sized_folder(root):
     return root
 
 
-@pytest.mark.parametrize("symmetric", [False, True], ids=["pyramid", "symmetric"])
+@pytest.mark.parametrize(
+    "symmetric",
+    [pytest.param(False, marks=pytest.mark.slow), True],  # one in the default run: the same CLI
+    ids=["pyramid", "symmetric"],
+)
 def test_camera_predict_on_a_folder_of_any_size_prints_the_pipelines_scores(
     symmetric, tmp_path, capsys
 ):
