@@ -19,6 +19,7 @@ from learn2drive.camera import (
     learning_curve,
     load_crops,
     load_model,
+    save_model,
     table_5_1,
 )
 from learn2drive.camera import experiments as ex
@@ -106,7 +107,8 @@ def test_numbers_on_shared_crops_are_unchanged(shared_data, tmp_path, monkeypatc
     small = dict(K=40, codebook_descriptors=20000, power=0.5)
     configs = {
         "linear, K=40": StudentConfig(classifier="linear", **small),
-        "best, K=40": dataclasses.replace(PRESETS["best"], **small),
+        # the preset before issue 23 (mirrored crops, plain pyramid), as the numbers were measured
+        "best, K=40": dataclasses.replace(PRESETS["best"], symmetric=False, mirror=True, **small),
     }
     table = table_5_1(train_dir, test_dir, list(configs.values()))
     assert (table.n_dropped_train, table.n_dropped_test) == (0, 0)
@@ -118,9 +120,12 @@ def test_numbers_on_shared_crops_are_unchanged(shared_data, tmp_path, monkeypatc
     for (car, noncar), run in zip(BEFORE_CURVE.values(), curve.runs):
         assert (run.score.car, run.score.noncar) == (car / 72, noncar / 72)
 
+    # trained as `camera train` trains (the pipeline's fit, saved with one extraction process)
     model = tmp_path / "best.npz"
-    argv = ["camera", "train", "--train-dir", str(train_dir), "--k", "40", "-o", str(model)]
-    assert main(argv) == 0
+    crops = load_crops(train_dir)
+    cfg = configs["best, K=40"]
+    pipe = cfg.pipeline().fit(crops.paths, crops.labels)
+    save_model(model, pipe.set_params(descriptors__n_jobs=1), cfg)
     images = sorted(str(p) for p in test_dir.rglob("*.png"))[::12]
     capsys.readouterr()
     assert main(["camera", "predict", str(model), *images, "--json"]) == 0

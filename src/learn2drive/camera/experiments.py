@@ -191,13 +191,15 @@ PRESETS: dict[str, StudentConfig] = {
 #: "best": this project's reported configuration, chosen on train/ only by :func:`shift_cv` (grouped
 #: CV scored after a simulated camera change). Dense RootSIFT at keypoint sizes 3 / 5 / 8 / 11 (18 -
 #: 66 px squares: parts of the 64 px crop rather than its framing), K = 1000, triangle coding,
-#: square-rooted histograms, training crops plus their mirror images, cubic SVM with gamma 2 x
-#: "scale" and C = 3. The evidence (CV and test scores, the candidates it beat): docs/presets.md.
+#: square-rooted histograms, mirror-symmetric pooling (a window and its mirror image get one vector,
+#: so no mirrored training crops: issue 23), cubic SVM with gamma 2 x "scale" and C = 3. The
+#: evidence (CV and test scores, the candidates it beat): docs/presets.md and
+#: docs/camera_viewpoints.md.
 PRESETS["best"] = StudentConfig(
     classifier="cubic",
     K=1000,
     power=0.5,
-    mirror=True,
+    symmetric=True,
     sizes=(3.0, 5.0, 8.0, 11.0),
     C=3.0,
     gamma_scale=2.0,
