@@ -123,7 +123,7 @@ def test_numbers_on_shared_crops_are_unchanged(shared_data, tmp_path, monkeypatc
     # trained as `camera train` trains (the pipeline's fit, saved with one extraction process)
     model = tmp_path / "best.npz"
     crops = load_crops(train_dir)
-    cfg = configs["best, K=40"]
+    cfg = dataclasses.replace(PRESETS["best"], symmetric=False, mirror=True, K=40)  # `--k 40`
     pipe = cfg.pipeline().fit(crops.paths, crops.labels)
     save_model(model, pipe.set_params(descriptors__n_jobs=1), cfg)
     images = sorted(str(p) for p in test_dir.rglob("*.png"))[::12]
