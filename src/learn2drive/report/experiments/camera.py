@@ -50,8 +50,8 @@ def _used(data) -> list[str]:
 
 def table_params(quick: bool) -> dict:
     """Every classifier of the thesis at K = 100 / 1000 / 5000 (one encoding per K, shared by the
-    rows) and this project's best (PRESETS["best"]: its own keypoint sizes, K = 1000, mirrored
-    training crops)."""
+    rows) and this project's best (PRESETS["best"]: its own keypoint sizes, K = 1000,
+    mirror-symmetric pooling)."""
 
     rows = ["linear_100", "cubic_100"] if quick else list(camera.PRESETS)
     return {"rows": rows}
@@ -130,6 +130,9 @@ def run_table(data, out: Path, seed: int, quick: bool) -> Outcome:
             )
             + " crops), from the same predictions as the per-class scores; the headline is the "
             "mean per-class accuracy, the worst folder the lowest of them",
+            "best: chosen on the training crops only (benchmarks/camera_viewpoints.py select: "
+            "grouped CV scored after a simulated camera change), fixed before the test folders "
+            "were scored (docs/camera_viewpoints.md)",
             "no laser row: the laser teacher's own accuracy needs laser frames with hand labels, "
             "which the shared data lacks; the sparse-coding row [49] is not implemented",
         ],
