@@ -99,11 +99,14 @@ def test_camera_predict_on_a_folder_of_any_size_prints_the_pipelines_scores(
     assert main(["camera", "predict", str(model), str(folder), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["images"]
     assert [r["image"] for r in rows] == files
-    np.testing.assert_array_equal([r["score"] for r in rows], loaded.car_score(files))
-    np.testing.assert_array_equal([r["score"] for r in rows], pipe.car_score(files))
+    scores = [r["score"] for r in rows]  # `camera predict` scores all windows in one batch
+    np.testing.assert_array_equal(scores, loaded.car_score_batched(files))
+    np.testing.assert_allclose(scores, pipe.car_score(files), atol=1e-4)  # window by window
     want = ["car" if y == 1 else "non-car" for y in loaded.predict(files)]
     assert [r["label"] for r in rows] == want
     assert main(["camera", "predict", str(model), str(folder)]) == 0
     lines = [line.split("\t") for line in capsys.readouterr().out.strip().splitlines()]
     assert [ln[0] for ln in lines] == files and [ln[2] for ln in lines] == want
-    np.testing.assert_allclose([float(ln[1]) for ln in lines], loaded.car_score(files), rtol=1e-5)
+    np.testing.assert_allclose(
+        [float(ln[1]) for ln in lines], scores, rtol=1e-5
+    )  # printed, rounded

@@ -24,7 +24,8 @@ def test_every_experiment_is_well_formed():
         for quick in (True, False):
             json.dumps(exp.params(quick), allow_nan=False)
         for key, ref in exp.references.items():
-            assert isinstance(ref.value, (int, float)) and ref.where, (exp.name, key)
+            assert isinstance(ref.value, (int, float, str)) and ref.where, (exp.name, key)
+            assert not isinstance(ref.value, str) or ref.value.strip(), (exp.name, key)
 
 
 def test_thesis_counterparts_cover_every_part():

@@ -30,10 +30,11 @@ DRIVE = "<drive log>"
 
 @dataclasses.dataclass(frozen=True)
 class Reference:
-    """One number from the thesis, with where it stands there."""
+    """One number from the thesis (or its claim in words, such as "own beats other domain's"),
+    with where it stands there."""
 
     label: str
-    value: float
+    value: float | str
     unit: str
     where: str  # "Table 5.1", "sec. 2.4.3", "Fig. 2.7"
 
