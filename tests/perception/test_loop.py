@@ -13,37 +13,15 @@ import numpy as np
 import pytest
 
 from learn2drive.io import MPH, FrameStream, TimeSeries
-from learn2drive.perception.bundle import write_parts
 from learn2drive.perception.loop import ClosedLoop, drive_and_score
-from learn2drive.perception.part import PartLearned
 from learn2drive.perception.run import Perception
-from learn2drive.perception.speed import SpeedLearner, SpeedModel
 from learn2drive.sim import LaserConfig, LiveSim, PoseErrorConfig, simulate
-from learn2drive.speed import HumanTrace, Vehicle, VelocityPlanner
+from learn2drive.speed import Vehicle
 from tests.badinput.harness import assert_refused, run
+from tests.perception.bundles import speed_only_bundle
 
 #: A small laser (31 beams at 3 degrees) so that casting stays cheap.
 SMALL_LASER = (LaserConfig(beams=31, resolution_deg=3.0),)
-
-
-def _bundle(folder, alpha_g: float, beta_mph_s: float):
-    """A speed-only bundle of the planner (alpha_g, beta_mph_s), written as ``learn`` writes one."""
-    folder.mkdir()
-    n = 50
-    trace = HumanTrace(
-        np.arange(n) * 0.1, np.arange(n) * 1.0, np.full(n, 10.0), np.zeros(n), np.full(n, 15.0)
-    )
-    planner = VelocityPlanner.from_thesis_units(alpha_g, beta_mph_s)
-    part = PartLearned({"alpha_g": alpha_g}, {}, SpeedModel(planner, [trace], [True]))
-    write_parts(
-        folder,
-        {"speed": (SpeedLearner(), part)},
-        logs=[],
-        skipped={"terrain": "no laser stream"},
-        failed={},
-        settings={"speed": {}},
-    )
-    return folder
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +29,8 @@ def bundles(tmp_path_factory):
     root = tmp_path_factory.mktemp("loop")
     return {
         # never slows: alpha so large that no shock reaches it
-        "constant": _bundle(root / "constant", 1e6, 1.0),
-        "race": _bundle(root / "race", 0.05, 1.0),
+        "constant": speed_only_bundle(root / "constant", 1e6, 1.0),
+        "race": speed_only_bundle(root / "race", 0.05, 1.0),
     }
 
 

@@ -13,12 +13,11 @@ import pytest
 from learn2drive.errors import DataFormatError, MissingStreamError
 from learn2drive.io import Drive, G, TimeSeries
 from learn2drive.perception.annotate import Messages
-from learn2drive.perception.bundle import MANIFEST, write_parts
-from learn2drive.perception.part import PartLearned
+from learn2drive.perception.bundle import MANIFEST
 from learn2drive.perception.run import Perception, causal_shock
-from learn2drive.perception.speed import SpeedLearner, SpeedModel
-from learn2drive.speed import HumanTrace, VelocityPlanner
+from learn2drive.speed import VelocityPlanner
 from tests.badinput.harness import assert_refused, run
+from tests.perception.bundles import speed_only_bundle
 
 
 def _drive(seconds: float = 30.0, seed: int = 3, nan_at: tuple[int, ...] = ()) -> Drive:
@@ -44,22 +43,7 @@ def _drive(seconds: float = 30.0, seed: int = 3, nan_at: tuple[int, ...] = ()) -
 def bundle(tmp_path_factory):
     """A speed-only bundle (the race's planner) written as ``learn`` writes one."""
     folder = tmp_path_factory.mktemp("bundle") / "speed-only"
-    folder.mkdir()
-    planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
-    n = 50
-    trace = HumanTrace(
-        np.arange(n) * 0.1, np.arange(n) * 1.0, np.full(n, 10.0), np.zeros(n), np.full(n, 15.0)
-    )
-    part = PartLearned({"alpha_g": 0.25}, {}, SpeedModel(planner, [trace], [True]))
-    write_parts(
-        folder,
-        {"speed": (SpeedLearner(), part)},
-        logs=[],
-        skipped={"terrain": "no laser stream"},
-        failed={},
-        settings={"speed": {}},
-    )
-    return folder
+    return speed_only_bundle(folder, 0.25, 1.0)
 
 
 def cut_at(drive: Drive, t: float) -> Drive:
