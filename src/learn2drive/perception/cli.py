@@ -354,17 +354,8 @@ def run_sim_driver(args) -> int:
 
     args.driver = Path(args.driver)
     result = args.result or args.output.with_suffix(".json")
-    checks.options(
-        args,
-        miles=checks.positive,
-        seed=checks.nonnegative,
-        lasers=checks.nonnegative,
-        laser_resolution=checks.positive,
-        output=checks.out_path,
-        driver=checks.input_dir,
-        result=checks.out_file,
-        annotated=checks.out_file,
-    )
+    # `sim` checked the drive's options (miles, seed, lasers, output) before handing over
+    checks.options(args, driver=checks.input_dir, result=checks.out_file, annotated=checks.out_file)
     if args.annotated is not None:
         if args.annotated.suffix != ".mcap":
             raise ParameterError(f"{args.annotated}: --annotated must name a .mcap file")

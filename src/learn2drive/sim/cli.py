@@ -142,10 +142,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    if args.driver not in ("human", "limit"):
-        if BUNDLE_DRIVER is None:  # the parser was built without learn2drive.perception.cli
-            raise ParameterError("--driver BUNDLE needs learn2drive.perception")
-        return BUNDLE_DRIVER(args)
     checks.options(
         args,
         miles=checks.positive,
@@ -154,6 +150,10 @@ def run(args) -> int:
         laser_resolution=checks.positive,
         output=checks.out_path,
     )
+    if args.driver not in ("human", "limit"):  # closed loop: the bundle's own options next
+        if BUNDLE_DRIVER is None:  # the parser was built without learn2drive.perception.cli
+            raise ParameterError("--driver BUNDLE needs learn2drive.perception")
+        return BUNDLE_DRIVER(args)
     io.check_target(
         args.output, overwrite=args.overwrite
     )  # before minutes of simulation, not after
