@@ -358,7 +358,10 @@ def test_as_many_batches_as_workers_run_one_on_each(tmp_path, dask_client, monke
         )
     batches = [t for t in ts.data if t["key"].startswith("squares-")]
     assert len(batches) == 2 and len({t["worker"] for t in batches}) == 2
-    starts = sorted(
-        ss["start"] for t in batches for ss in t["startstops"] if ss["action"] == "compute"
+    (_, first_stop), (second_start, _) = sorted(
+        (ss["start"], ss["stop"])
+        for t in batches
+        for ss in t["startstops"]
+        if ss["action"] == "compute"
     )
-    assert starts[1] - starts[0] < 0.25  # the second did not wait for the first (each takes 0.3 s)
+    assert second_start < first_stop  # the second did not wait for the first (each takes 0.3 s)
