@@ -5,7 +5,8 @@
    load average, the machine is shared), whether the terrain classifier's held-out ROC lies above
    both z-difference baselines at FPR 5-20 %, and whether the planner's held-out loss is below the
    best constant speed's.
-2. ``updates``: successive drives (default five quarter miles of the hard desert, seeds 102-106)
+2. ``updates``: successive drives (default five quarter miles of the hard desert, seeds 102-106;
+   ``--first-seed``)
    learned through the bundle path: ``learn`` on the first, then ``learn --update`` with each next
    one. After each bundle, its terrain classifier is scored on one fixed held-out drive (half a
    mile of the desert route itself, seed 101) by AUROC with a 95 % bootstrap band over 50 m blocks
@@ -53,8 +54,17 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def sim_log(work: Path, miles: float, seed: int, zones_per_mile: float | None = None) -> Path:
-    """A simulated desert drive (calibrated human, two lasers at 1 degree) as MCAP, made once."""
+def sim_log(
+    work: Path,
+    miles: float,
+    seed: int,
+    zones_per_mile: float | None = None,
+    *,
+    lasers: int = 2,
+    human: str = "calibrated",
+) -> Path:
+    """A simulated desert drive (by default the calibrated human, two lasers at 1 degree) as MCAP,
+    made once."""
     from learn2drive.io.mcap_writer import write_mcap
     from learn2drive.sim import laser_set, simulate
     from learn2drive.sim.terrain import ROUTES
@@ -64,11 +74,14 @@ def sim_log(work: Path, miles: float, seed: int, zones_per_mile: float | None = 
     if zones_per_mile is not None:
         route = dataclasses.replace(route, name="desert-hard", zones_per_mile=zones_per_mile)
         tag = f"desert-{zones_per_mile:g}zones"
+    if (lasers, human) != (2, "calibrated"):
+        tag += f"-{lasers}lasers-{human}"
     path = work / f"{tag}-{miles:g}mi-seed{seed}.mcap"
     if not path.exists():
         t0 = time.perf_counter()
-        lasers = laser_set(2, 1.0)
-        drive = simulate(route=route, miles=miles, seed=seed, lasers=lasers, human="calibrated")
+        drive = simulate(
+            route=route, miles=miles, seed=seed, lasers=laser_set(lasers, 1.0), human=human
+        )
         write_mcap(drive, path)
         print(f"simulated {path.name} in {time.perf_counter() - t0:.0f} s", flush=True)
     return path
@@ -167,7 +180,8 @@ def updates_mode(args) -> dict:
 
     zones = args.zones_per_mile
     test_log = sim_log(args.work, args.test_miles, args.test_seed)  # the desert route itself
-    logs = [sim_log(args.work, args.miles, s, zones) for s in range(102, 102 + args.drives)]
+    seeds = range(args.first_seed, args.first_seed + args.drives)
+    logs = [sim_log(args.work, args.miles, s, zones) for s in seeds]
     trace, events = held_out(test_log)
     bundle = args.work / f"bundle-updates-{args.miles:g}mi"
     fast = ["--parts", "speed", "terrain", "--restarts", str(args.restarts), "-q"]
@@ -196,6 +210,7 @@ def updates_mode(args) -> dict:
                 "bundle after": log.name,
                 "miles_learned": round(args.miles * (k + 1), 3),
                 "terrain_train_events": b.parts["terrain"].metrics["train_events"],
+                "terrain_bundle_test_events": b.parts["terrain"].metrics["test_events"],
                 "auroc": round(float(roc_auc_score(truth, score)), 4),
                 "planner_alpha_g": round(model.planner.alpha_g, 4),
                 "planner_beta_mph_s": round(model.planner.beta_mph_s, 4),
@@ -290,6 +305,7 @@ def main_(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=11, help="drive: the drive's seed")
     ap.add_argument("--workers", type=int, default=None, help="drive: --scheduler local workers")
     ap.add_argument("--drives", type=int, default=5, help="updates: successive drives")
+    ap.add_argument("--first-seed", type=int, default=102, help="updates: the first drive's seed")
     ap.add_argument(
         "--seeds", type=int, nargs="+", default=[11, 12, 13], help="humans: the drives' seeds"
     )

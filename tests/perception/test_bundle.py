@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 from learn2drive.errors import DataFormatError
-from learn2drive.perception.bundle import MANIFEST, load_bundle
+from learn2drive.perception.bundle import FORMAT_VERSION, MANIFEST, load_bundle
 from learn2drive.perception.learn import learn, summary_path
+from learn2drive.speed.learn import fit_to_human, loss
 from tests.badinput.harness import assert_refused, error_lines, run
 
 KITTI = ("2011_09_26_drive_0001_oxts", "2011_09_26_drive_0002_oxts")
@@ -39,7 +40,7 @@ def test_kitti_learns_speed_and_skips_the_rest_by_name(kitti, tmp_path):
     outcome = run(["learn", *map(str, kitti), "--out", str(out)])
     assert outcome.code == 0, outcome.describe()
     doc = _manifest(out)
-    assert doc["format"] == "learn2drive-bundle" and doc["format_version"] == 1
+    assert doc["format"] == "learn2drive-bundle" and doc["format_version"] == FORMAT_VERSION
     assert set(doc["parts"]) == {"speed"}
     assert doc["skipped"]["terrain"].startswith("no laser stream; the log has imu (imu)")
     assert doc["skipped"]["camera"].startswith("no laser stream; the log has imu")
@@ -87,11 +88,23 @@ def test_update_refits_on_every_trace_and_skips_a_log_seen(kitti, tmp_path):
     out = tmp_path / "bundle"
     first = learn(kitti[:1], out=out)
     second = learn(kitti[1:], out=out, update=out)
-    assert len(second.parts["speed"].model.traces) == 2
+    old, new = second.parts["speed"].model.traces
+    # the earlier log's trace learned whole, the new one's first half, scored on its second half
+    fit = fit_to_human([new], learned=[old])
+    assert second.parts["speed"].params["alpha_g"] == fit.alpha_g
+    assert second.parts["speed"].metrics["test_loss"] == pytest.approx(fit.test_loss)
+    tail = new.take(slice(new.cut(0.5), None))
     assert second.parts["speed"].metrics["previous_test_loss"] == pytest.approx(
-        first.parts["speed"].metrics["test_loss"]
+        sum(loss([tail], first.parts["speed"].model.planner))
     )
-    assert [e["log"] for e in _manifest(out)["logs"]] == [str(k) for k in kitti]
+    doc = _manifest(out)
+    assert [e["log"] for e in doc["logs"]] == [str(k) for k in kitti]
+    assert doc["parts"]["speed"]["metrics"]["learned_from"] == [
+        {"log": e["log"], "sha256": e["sha256"], "tail_held_out": held}
+        for e, held in zip(doc["logs"], (False, True))
+    ]
+    loaded = load_bundle(out).parts["speed"].model
+    assert loaded.planner.alpha_g == pytest.approx(fit.alpha_g) and len(loaded.traces) == 2
     third = learn(kitti[:1], out=out, update=out)  # nothing new: kept, and said
     assert "kept as learned before" in " ".join(third.parts["speed"].notes)
     assert third.parts["speed"].params == second.parts["speed"].params
@@ -131,7 +144,7 @@ def test_a_pickle_in_place_of_an_array_file_loads_nothing(kitti_bundle, tmp_path
 
 def test_a_newer_bundle_format_is_refused_saying_so(kitti_bundle):
     doc = _manifest(kitti_bundle)
-    doc["format_version"] = 2
+    doc["format_version"] = FORMAT_VERSION + 1
     (kitti_bundle / MANIFEST).write_text(json.dumps(doc))
     with pytest.raises(DataFormatError, match="a newer learn2drive is needed") as err:
         load_bundle(kitti_bundle)

@@ -97,7 +97,8 @@ def test_two_dask_workers_learn_what_a_local_run_learns(logs, mcap_bundle, tmp_p
 
 def test_update_warm_starts_terrain_with_another_log(logs, tmp_path):
     """The ROS 1 bag is the same drive under another digest: a new log to the bundle, so its events
-    are added (twice the same events: this checks the mechanics, not a gain from new miles)."""
+    are added (twice the same events: this checks the mechanics, not a gain from new miles); the
+    first log's held-out tail is folded in, the new log's tail held out."""
     first = learn(
         [logs["mcap"]],
         out=tmp_path / "b",
@@ -107,7 +108,9 @@ def test_update_warm_starts_terrain_with_another_log(logs, tmp_path):
     topics = read_topic_file(logs["topics"])
     second = learn([logs["ros1"]], out=tmp_path / "b", update=tmp_path / "b", topics=topics)
     terrain = second.parts["terrain"]
-    assert terrain.metrics["train_events"] == 2 * first.parts["terrain"].metrics["train_events"]
+    before = first.parts["terrain"].metrics
+    assert terrain.metrics["train_events"] == 2 * before["train_events"] + before["test_events"]
+    assert terrain.metrics["test_events"] == before["test_events"]
     assert "warm-started refit" in terrain.notes[0]
     assert terrain.metrics["previous_auroc_on_this_test"] is not None
     assert [e["format"] for e in second.logs] == ["mcap", "rosbag"]

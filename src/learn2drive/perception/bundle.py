@@ -35,7 +35,10 @@ from learn2drive.perception.part import PartLearned
 from learn2drive.perception.registry import LEARNERS, learner_class, make_learner
 
 FORMAT = "learn2drive-bundle"
-FORMAT_VERSION = 1
+#: 2: an update trains on the earlier logs' held-out tails too (the terrain part's ``test.npz``
+#: holds the newest logs' tails only), and each part's metrics list the logs it learned from.
+#: Format 1 is still read (its held-out events are folded in at the next update).
+FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 
 

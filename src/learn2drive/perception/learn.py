@@ -119,6 +119,7 @@ def learn(
             for n, why in head["skipped"].items():
                 why_not[n][head["log"]] = why
             for n, p in prep.items():
+                p.meta.update(log=head["log"], sha256=head["sha256"])  # what the part learned from
                 per_part[n].append(p)
             log_entries.append(_log_entry(head))
         _direct(learners, logs, heads, reader, per_part, why_not, log_entries)

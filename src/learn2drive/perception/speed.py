@@ -5,7 +5,9 @@ Each log reduces to its human trace (time, route position, the human's speed, sh
 the fit learns on the first ``train_fraction`` of every trace's route and reports the loss on the
 rest, against the best constant speed and against driving the limits alone. A log without speed
 limits gets the human's own top speed in their place, and the summary says so. The traces stay in
-the bundle (compact: five numbers a sample), so ``--update`` refits on every trace seen.
+the bundle (compact: five numbers a sample), so ``--update`` refits on every trace seen: the earlier
+logs' traces whole (their tails were scored when they were learned), the new logs' split, their
+tails scored by the refit and by the planner learned before.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class SpeedModel:
     planner: object  # learn2drive.speed.VelocityPlanner
     traces: list  # learn2drive.speed.HumanTrace
     limit_logged: list[bool]
+    logs: list[dict] = dataclasses.field(default_factory=list)  # each trace's log, digest, tail
 
 
 def speed_source(drive: Drive) -> str | None:
@@ -111,21 +114,29 @@ class SpeedLearner:
         self, prepared: list[Prepared], *, random_state: int = 0, progress=None
     ) -> PartLearned:
         traces = [self._trace(p) for p in prepared]
-        return self._fit(traces, [bool(p.meta.get("limit_logged")) for p in prepared], [])
+        logged = [bool(p.meta.get("limit_logged")) for p in prepared]
+        return self._fit([], traces, logged, [_log(p) for p in prepared], [])
 
     def update_prepared(
         self, previous: PartLearned, prepared: list[Prepared], *, random_state: int = 0, **_
     ) -> PartLearned:
-        """Refit on every trace seen: the previous bundle's and the new logs'."""
+        """Refit on every trace seen: the previous bundle's whole, the new logs' first
+        ``train_fraction``; the new logs' tails are scored by the refit and by the previous
+        planner."""
+        from learn2drive.speed.learn import loss
+
         old: SpeedModel = previous.model
-        traces = old.traces + [self._trace(p) for p in prepared]
+        traces = [self._trace(p) for p in prepared]
         logged = old.limit_logged + [bool(p.meta.get("limit_logged")) for p in prepared]
+        logs = [{**e, "tail_held_out": False} for e in _old_logs(old)]
+        logs += [_log(p) for p in prepared]
         note = (
-            f"refit on {len(traces)} trace(s): {len(old.traces)} learned before, "
-            f"{len(prepared)} new"
+            f"refit on {len(old.traces) + len(traces)} trace(s): {len(old.traces)} learned "
+            f"before (whole), {len(prepared)} new (their tails held out)"
         )
-        out = self._fit(traces, logged, [note])
-        out.metrics["previous_test_loss"] = previous.metrics.get("test_loss")
+        out = self._fit(old.traces, traces, logged, logs, [note])
+        test = [tr.take(slice(tr.cut(self.train_fraction), None)) for tr in traces]
+        out.metrics["previous_test_loss"] = float(sum(loss(test, old.planner)))
         return out
 
     @staticmethod
@@ -137,11 +148,14 @@ class SpeedLearner:
             source=str(p.meta.get("source", "")),
         )
 
-    def _fit(self, traces, limit_logged, notes) -> PartLearned:
+    def _fit(self, learned, traces, limit_logged, logs, notes) -> PartLearned:
+        """Fit on ``learned`` (whole) and the first part of ``traces``, scored on their tails."""
         from learn2drive.speed import fit_to_human
 
-        res = fit_to_human(traces, train_fraction=self.train_fraction, grid=self.grid)
-        for tr, logged in zip(traces, limit_logged):
+        res = fit_to_human(
+            traces, train_fraction=self.train_fraction, grid=self.grid, learned=learned
+        )
+        for tr, logged in zip(learned + traces, limit_logged):
             if not logged:
                 notes.append(
                     f"{tr.source}: no speed limits logged; the human's top speed "
@@ -171,8 +185,9 @@ class SpeedLearner:
             "beats_limits": bool(res.test_loss < res.limits_test),
             "train_length_m": float(sum(t.length for t in res.train)),
             "test_length_m": float(sum(t.length for t in res.test)),
-            "traces": len(traces),
+            "traces": len(learned) + len(traces),
             "evaluations": res.evaluations,
+            "learned_from": logs,
         }
         params = {
             "alpha_g": res.alpha_g,
@@ -180,7 +195,12 @@ class SpeedLearner:
             "floor_mph": res.planner.floor / MPH,
             "train_fraction": self.train_fraction,
         }
-        model = SpeedModel(res.planner, list(traces), list(limit_logged))
+        model = SpeedModel(
+            res.planner,
+            list(learned) + list(traces),
+            list(limit_logged),
+            logs,
+        )
         return PartLearned(params, metrics, model, notes)
 
     def headline(self, learned: PartLearned) -> str:
@@ -211,6 +231,7 @@ class SpeedLearner:
             meta={
                 "sources": [tr.source for tr in model.traces],
                 "limit_logged": model.limit_logged,
+                "logs": model.logs,
             },
             compressed=True,
         )
@@ -232,6 +253,7 @@ class SpeedLearner:
         path = folder / "traces.npz"
         arrays, meta = savefile.read_npz(path, SPEED_TRACES, _TRACE_MEMBERS)
         sources, logged = meta.get("sources"), meta.get("limit_logged")
+        logs = meta.get("logs", [])
         n = len(arrays["t"])
         if any(len(arrays[f]) != n for f in (*_TRACE_FIELDS, "trace")):
             raise DataFormatError(path, "trace members of different lengths")
@@ -240,10 +262,33 @@ class SpeedLearner:
             len(sources) == len(logged) == k
         ):
             raise DataFormatError(path, f"header meta must name the source of each of {k} traces")
+        if not (isinstance(logs, list) and all(isinstance(x, dict) for x in logs)):
+            raise DataFormatError(path, "header meta 'logs' must be a list of objects")
         traces = []
         for i in range(k):
             at = arrays["trace"] == i
             traces.append(
                 HumanTrace(*(arrays[f][at] for f in _TRACE_FIELDS), source=str(sources[i]))
             )
-        return SpeedModel(planner, traces, [bool(x) for x in logged])
+        return SpeedModel(
+            planner,
+            traces,
+            [bool(x) for x in logged],
+            logs,
+        )
+
+
+def _log(p: Prepared) -> dict:
+    """Which log a prepared trace came from (``learn`` adds its name and content digest)."""
+    return {
+        "log": p.meta.get("log", p.meta.get("source")),
+        "sha256": p.meta.get("sha256"),
+        "tail_held_out": True,
+    }
+
+
+def _old_logs(model: SpeedModel) -> list[dict]:
+    """The logs of an earlier bundle's traces (a format-1 bundle named only their sources)."""
+    if len(model.logs) == len(model.traces):
+        return list(model.logs)
+    return [{"log": tr.source, "sha256": None} for tr in model.traces]

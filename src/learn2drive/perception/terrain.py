@@ -10,7 +10,10 @@ the rest (:func:`learn2drive.terrain.experiments.fit_models`) and scored on it
 speed stream a recorder logs (:func:`learn2drive.perception.logs.standard_view`), so one drive
 learns the same from its MCAP and from a bag of standard messages. ``--update`` refits warm-started
 on every event seen (:class:`learn2drive.terrain.OnlineRoughnessLearner`), the patches kept in the
-bundle.
+bundle. An update trains on every event of the earlier logs, their held-out tails included (they
+were scored when those logs were learned), and on the new logs' first part; the new logs' tails are
+held out and scored by the refit and by the classifier learned before. (When those tails lack
+rugged or smooth events the earlier tails stay held out with them, so there is still a score.)
 """
 
 from __future__ import annotations
@@ -109,9 +112,11 @@ class TerrainLearner:
         )
 
     def _split(self, prepared: list[Prepared]):
+        """Each log's events: the first ``1 - holdout`` by route position, the rest, and which log
+        they came from (with the counts)."""
         from learn2drive.terrain import TerrainDataset
 
-        train, test = [], []
+        train, test, logs = [], [], []
         for p in prepared:
             data = TerrainDataset(
                 **{f: p.arrays[f] for f in ARRAY_FIELDS},
@@ -122,7 +127,15 @@ class TerrainLearner:
             cut = int(round(len(data) * (1 - self.holdout)))
             train.append(data.take(order[:cut]))
             test.append(data.take(order[cut:]))
-        return train, test
+            logs.append(
+                {
+                    "log": p.meta.get("log"),
+                    "sha256": p.meta.get("sha256"),
+                    "events": len(data),
+                    "held_out_events": len(data) - cut,
+                }
+            )
+        return train, test, logs
 
     def learn_prepared(
         self, prepared: list[Prepared], *, random_state: int = 0, progress=None
@@ -130,34 +143,54 @@ class TerrainLearner:
         from learn2drive.terrain import TerrainDataset
         from learn2drive.terrain.experiments import fit_models
 
-        train, test = (TerrainDataset.concat(x) for x in self._split(prepared))
+        train, test, logs = self._split(prepared)
+        train, test = TerrainDataset.concat(train), TerrainDataset.concat(test)
         models = fit_models(train, seed=random_state, n_sweeps=self.sweeps, restarts=self.restarts)
-        return self._scored(models, train, test, [])
+        out = self._scored(models, train, test, [])
+        out.metrics["learned_from"] = logs
+        return out
 
     def update_prepared(
         self, previous: PartLearned, prepared: list[Prepared], *, random_state: int = 0, **_
     ) -> PartLearned:
-        """Warm-started refit on every event seen: the previous bundle's and the new logs'."""
+        """Warm-started refit on every event seen: all of the previous bundle's (its held-out
+        events folded in) and the new logs' first part; scored on the new logs' tails."""
         from learn2drive.terrain import OnlineRoughnessLearner, TerrainDataset
 
         old: TerrainModel = previous.model
-        new_train, new_test = self._split(prepared)
-        train = TerrainDataset.concat([old.train, *new_train])
-        test = TerrainDataset.concat([old.test, *new_test])
+        new_train, new_test, logs = self._split(prepared)
+        before_logs = [dict(e) for e in previous.metrics.get("learned_from", [])]
+        test = TerrainDataset.concat(new_test)
+        truth = test.labels(old.models["self-supervised"].positive_threshold)
+        fold = bool(truth.any() and not truth.all())
+        if fold:
+            learned = TerrainDataset.concat([old.train, old.test])
+            for e in before_logs:
+                e["held_out_events"] = 0
+        else:
+            learned, test = old.train, TerrainDataset.concat([old.test, test])
+        train = TerrainDataset.concat([learned, *new_train])
         before = _auroc(old.models["self-supervised"], test)
         online = OnlineRoughnessLearner(old.models["self-supervised"], update_every=len(train))
-        online.partial_fit(old.train)
+        online.partial_fit(learned)
         online.partial_fit(TerrainDataset.concat(new_train))
         models = {"self-supervised": online.classifier}
         for name, model in old.models.items():
             if name != "self-supervised":
                 models[name] = model.fit(train, warm_start=True)
         note = (
-            f"warm-started refit on {len(train)} events: {len(old.train)} learned before, "
-            f"{len(train) - len(old.train)} new"
+            f"warm-started refit on {len(train)} events: {len(learned)} learned before"
+            + (f" ({len(old.test)} of them held out until now)" if fold else "")
+            + f", {len(train) - len(learned)} new; scored on "
+            + (
+                "the new logs' tails"
+                if fold
+                else "every log's tail (the new tails alone lack a class)"
+            )
         )
         out = self._scored(models, train, test, [note])
         out.metrics["previous_auroc_on_this_test"] = before
+        out.metrics["learned_from"] = before_logs + logs
         return out
 
     def _scored(self, models, train, test, notes) -> PartLearned:

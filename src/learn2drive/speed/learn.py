@@ -193,6 +193,7 @@ class FitResult:
     evaluations: int
     traces: list[HumanTrace]
     cuts: list[int]  # first test sample of each trace
+    learned: list[HumanTrace] = dataclasses.field(default_factory=list)  # trained on whole
 
     @property
     def planner(self) -> VelocityPlanner:
@@ -200,29 +201,31 @@ class FitResult:
 
     @property
     def train(self) -> list[HumanTrace]:
-        return [tr.take(slice(0, c)) for tr, c in zip(self.traces, self.cuts)]
+        return self.learned + [tr.take(slice(0, c)) for tr, c in zip(self.traces, self.cuts)]
 
     @property
     def test(self) -> list[HumanTrace]:
         return [tr.take(slice(c, None)) for tr, c in zip(self.traces, self.cuts)]
 
     def summary(self) -> dict:
-        skip = {"traces", "cuts", "path"}
+        skip = {"traces", "cuts", "path", "learned"}
         out = {
             f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip
         }
         out["path"] = [list(p) for p in self.path]
         out["train_length_m"] = float(sum(tr.length for tr in self.train))
         out["test_length_m"] = float(sum(tr.length for tr in self.test))
-        out["traces"] = len(self.traces)
+        out["traces"] = len(self.traces) + len(self.learned)
         return out
 
 
-def _split_losses(traces, cuts, planner) -> tuple[float, float]:
-    """Tracking loss on the train and the test part, the planner running over each whole trace."""
+def _split_losses(traces, cuts, planner, learned=()) -> tuple[float, float]:
+    """Tracking loss on the train part (with the ``learned`` traces, whole) and the test part, the
+    planner running over each whole trace."""
     plans = [plan_on(tr, planner) for tr in traces]
     train = tracking_loss(
-        [tr.take(slice(0, c)) for tr, c in zip(traces, cuts)], [p[:c] for p, c in zip(plans, cuts)]
+        [*learned, *(tr.take(slice(0, c)) for tr, c in zip(traces, cuts))],
+        [*(plan_on(tr, planner) for tr in learned), *(p[:c] for p, c in zip(plans, cuts))],
     )
     test = tracking_loss(
         [tr.take(slice(c, None)) for tr, c in zip(traces, cuts)],
@@ -240,28 +243,31 @@ def fit_to_human(
     tol: float = 1e-3,
     max_sweeps: int = 60,
     floor: float = 5.0 * MPH,
+    learned: list[HumanTrace] = (),
 ) -> FitResult:
     """Fig. 2.3's experiment: :meth:`VelocityPlanner.fit` on the first ``train_fraction`` of each
     trace's route, the loss reported on the rest, with the baselines (best constant speed, the
     limits alone, the race pair). ``grid`` x ``grid`` log-spaced pairs pick the descent's start
-    (``grid=1``: start at the race pair 0.25 G, 1 mph/s)."""
+    (``grid=1``: start at the race pair 0.25 G, 1 mph/s). ``learned``: traces learned from before
+    (``learn --update``'s earlier logs), trained on whole and not scored."""
     traces = [traces] if isinstance(traces, HumanTrace) else list(traces)
+    learned = list(learned)
     if not traces:
         raise ParameterError("no human trace to learn from")
     cuts = [tr.cut(train_fraction) for tr in traces]
-    train = [tr.take(slice(0, c)) for tr, c in zip(traces, cuts)]
+    train = learned + [tr.take(slice(0, c)) for tr, c in zip(traces, cuts)]
     test = [tr.take(slice(c, None)) for tr, c in zip(traces, cuts)]
     X, y = human_Xy(train)
-    learned = VelocityPlanner(
+    descent = VelocityPlanner(
         floor=floor, grid=grid, descent_step=step, tol=tol, max_sweeps=max_sweeps
     )
-    learned.fit(X, y, sources=[tr.source for tr in train])
-    a, b = learned.path_[-1][:2]  # the pair in thesis units, as the descent left it
+    descent.fit(X, y, sources=[tr.source for tr in train])
+    a, b = descent.path_[-1][:2]  # the pair in thesis units, as the descent left it
     planner = VelocityPlanner.from_thesis_units(a, b, floor=floor)
     pen = planner.alpha_g / planner.beta_mph_s
-    tr_track, te_track = _split_losses(traces, cuts, planner)
+    tr_track, te_track = _split_losses(traces, cuts, planner, learned)
     race = VelocityPlanner.preset("race", floor=floor)
-    race_tr, race_te = _split_losses(traces, cuts, race)
+    race_tr, race_te = _split_losses(traces, cuts, race, learned)
     race_pen = race.alpha_g / race.beta_mph_s
     const = best_constant_speed(train)
     return FitResult(
@@ -279,9 +285,10 @@ def fit_to_human(
         limits_test=tracking_loss(test, [t.limit for t in test]),
         race_train=race_tr + race_pen,
         race_test=race_te + race_pen,
-        start=learned.start_,
-        path=learned.path_,
-        evaluations=learned.n_evaluations_,
+        start=descent.start_,
+        path=descent.path_,
+        evaluations=descent.n_evaluations_,
         traces=traces,
         cuts=cuts,
+        learned=learned,
     )

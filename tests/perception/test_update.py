@@ -1,0 +1,70 @@
+"""``learn --update`` learns from every log seen: the terrain part's refit trains on the earlier
+logs' events, their held-out tails included, is scored on the new log's tail, and the bundle an
+update writes loads with the same model (synthetic events, so this runs in the default suite)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from learn2drive.perception.bundle import FORMAT_VERSION, load_bundle, write_parts
+from learn2drive.perception.logs import Prepared
+from learn2drive.perception.terrain import TerrainLearner
+from learn2drive.terrain.dataset import ARRAY_FIELDS
+from tests.terrain.test_classifier import synthetic_events
+
+
+def _log(name: str, seed: int, n: int) -> Prepared:
+    data = synthetic_events(seed, n=n, n_points=20)
+    return Prepared({f: getattr(data, f) for f in ARRAY_FIELDS}, _meta(name))
+
+
+def _meta(name: str) -> dict:
+    """What ``learn`` gives a part with a log's arrays: its name, digest and the labeller's meta."""
+    return {"log": name, "sha256": name * 4, "meta": {"closest_laser": 0}}
+
+
+def test_an_update_trains_on_the_earlier_logs_whole_and_scores_the_new_tail(tmp_path):
+    a, b = _log("a", 11, 100), _log("b", 12, 80)
+    learner = TerrainLearner(restarts=1, sweeps=1)
+    first = learner.learn_prepared([a])
+    assert (len(first.model.train), len(first.model.test)) == (70, 30)
+    second = learner.update_prepared(first, [b])
+    # all 100 events of a (its 30 held out before folded in) and the first 56 of b; b's 24 held out
+    assert (len(second.model.train), len(second.model.test)) == (156, 24)
+    np.testing.assert_array_equal(
+        second.model.train.distance, np.r_[np.arange(70), np.arange(70, 100), np.arange(56)]
+    )
+    np.testing.assert_array_equal(second.model.test.distance, np.arange(56, 80))
+    assert second.metrics["train_events"] == 156 and second.metrics["test_events"] == 24
+    assert second.metrics["previous_auroc_on_this_test"] is not None
+    assert second.metrics["learned_from"] == [
+        {"log": "a", "sha256": "aaaa", "events": 100, "held_out_events": 0},
+        {"log": "b", "sha256": "bbbb", "events": 80, "held_out_events": 24},
+    ]
+    assert "30 of them held out until now" in second.notes[0]
+
+    # the bundle the update writes loads, format 2, with the same events and classifier
+    bundle = write_parts(
+        tmp_path, {"terrain": (learner, second)}, logs=[], skipped={}, failed={}, settings={}
+    )
+    assert bundle.manifest["format_version"] == FORMAT_VERSION == 2
+    loaded = load_bundle(tmp_path).parts["terrain"]
+    assert len(loaded.model.train) == 156 and len(loaded.model.test) == 24
+    np.testing.assert_array_equal(loaded.model.train.points, second.model.train.points)
+    clf, back = (m.model.models["self-supervised"] for m in (second, loaded))
+    np.testing.assert_array_equal(
+        back.decision_function(second.model.test), clf.decision_function(second.model.test)
+    )
+    assert loaded.metrics["learned_from"] == second.metrics["learned_from"]
+
+
+def test_a_new_tail_without_both_classes_keeps_the_earlier_tails_held_out():
+    a = _log("a", 11, 100)
+    smooth = synthetic_events(13, n=40, n_points=20)
+    smooth.ruggedness[:] = 0.1  # no rugged event: the new tail alone cannot be scored
+    b = Prepared({f: getattr(smooth, f) for f in ARRAY_FIELDS}, _meta("b"))
+    learner = TerrainLearner(restarts=1, sweeps=1)
+    second = learner.update_prepared(learner.learn_prepared([a]), [b])
+    assert (len(second.model.train), len(second.model.test)) == (70 + 28, 30 + 12)
+    assert second.metrics["learned_from"][0]["held_out_events"] == 30
+    assert "the new tails alone lack a class" in second.notes[0]
