@@ -196,7 +196,7 @@ class TerrainLearner:
     def _scored(self, models, train, test, notes) -> PartLearned:
         from learn2drive.terrain.experiments import RocResult, roc_experiment
 
-        roc = roc_experiment(models, train, test)
+        roc = roc_experiment(models, train, test, resamples=0)  # its band is not reported
         grid = RocResult.FPR_GRID
         at = {
             n: {f"{f:.2f}": float(v) for f, v in zip(grid[::5], roc.tpr_at_fpr[n][::5])}
