@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from learn2drive import savefile
 from learn2drive.errors import DataFormatError
+from learn2drive.perception import speed as speed_part
 from learn2drive.perception.bundle import FORMAT_VERSION, MANIFEST, load_bundle
 from learn2drive.perception.learn import learn, summary_path
 from learn2drive.speed.learn import fit_to_human, loss
@@ -108,6 +110,27 @@ def test_update_refits_on_every_trace_and_skips_a_log_seen(kitti, tmp_path):
     third = learn(kitti[:1], out=out, update=out)  # nothing new: kept, and said
     assert "kept as learned before" in " ".join(third.parts["speed"].notes)
     assert third.parts["speed"].params == second.parts["speed"].params
+
+
+def test_a_format_1_bundle_loads_and_updates(kitti, kitti_bundle, tmp_path):
+    """Format 1 (before the parts listed their logs) is still read, and an update of it folds its
+    trace in whole like any earlier one."""
+    traces = kitti_bundle / "speed" / "traces.npz"
+    arrays, meta = savefile.read_npz(traces, savefile.SPEED_TRACES, speed_part._TRACE_MEMBERS)
+    del meta["logs"]
+    savefile.write_npz(traces, savefile.SPEED_TRACES, arrays, meta=meta, compressed=True)
+    doc = _manifest(kitti_bundle)
+    doc["format_version"] = 1
+    del doc["parts"]["speed"]["metrics"]["learned_from"]
+    entry = next(f for f in doc["parts"]["speed"]["files"] if f["name"] == "speed/traces.npz")
+    entry["sha256"] = hashlib.sha256(traces.read_bytes()).hexdigest()
+    (kitti_bundle / MANIFEST).write_text(json.dumps(doc))
+    assert load_bundle(kitti_bundle).parts["speed"].model.logs == []
+    second = learn(kitti[1:], out=tmp_path / "b2", update=kitti_bundle)
+    assert second.manifest["format_version"] == FORMAT_VERSION
+    first, new = second.parts["speed"].metrics["learned_from"]
+    assert first["sha256"] is None and first["tail_held_out"] is False  # format 1 kept no digest
+    assert new["sha256"] == second.logs[-1]["sha256"] and new["tail_held_out"] is True
 
 
 class _Payload:
