@@ -10,10 +10,12 @@ the rest (:func:`learn2drive.terrain.experiments.fit_models`) and scored on it
 speed stream a recorder logs (:func:`learn2drive.perception.logs.standard_view`), so one drive
 learns the same from its MCAP and from a bag of standard messages. ``--update`` refits warm-started
 on every event seen (:class:`learn2drive.terrain.OnlineRoughnessLearner`), the patches kept in the
-bundle. An update trains on every event of the earlier logs, their held-out tails included (they
-were scored when those logs were learned), and on the new logs' first part; the new logs' tails are
-held out and scored by the refit and by the classifier learned before. (When those tails lack
-rugged or smooth events the earlier tails stay held out with them, so there is still a score.)
+bundle; a search from scratch runs beside it and the one with the higher training objective is kept
+(a weak first model held the warm search in its basin: benchmarks/README.md, learn). An update
+trains on every event of the earlier logs, their held-out tails included (they were scored when
+those logs were learned), and on the new logs' first part; the new logs' tails are held out and
+scored by the refit and by the classifier learned before. (When those tails lack rugged or smooth
+events the earlier tails stay held out with them, so there is still a score.)
 """
 
 from __future__ import annotations
@@ -171,7 +173,9 @@ class TerrainLearner:
             learned, test = old.train, TerrainDataset.concat([old.test, test])
         train = TerrainDataset.concat([learned, *new_train])
         before = _auroc(old.models["self-supervised"], test)
-        online = OnlineRoughnessLearner(old.models["self-supervised"], update_every=len(train))
+        online = OnlineRoughnessLearner(
+            old.models["self-supervised"], update_every=len(train), fresh=True
+        )
         online.partial_fit(learned)
         online.partial_fit(TerrainDataset.concat(new_train))
         models = {"self-supervised": online.classifier}
@@ -187,6 +191,7 @@ class TerrainLearner:
                 if fold
                 else "every log's tail (the new tails alone lack a class)"
             )
+            + f"; the {online.updates_[-1][0]} search kept (the higher training objective)"
         )
         out = self._scored(models, train, test, [note])
         out.metrics["previous_auroc_on_this_test"] = before
