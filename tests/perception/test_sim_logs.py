@@ -111,6 +111,6 @@ def test_update_warm_starts_terrain_with_another_log(logs, tmp_path):
     before = first.parts["terrain"].metrics
     assert terrain.metrics["train_events"] == 2 * before["train_events"] + before["test_events"]
     assert terrain.metrics["test_events"] == before["test_events"]
-    assert "warm-started refit" in terrain.notes[0]
+    assert "of the warm-started and the from-scratch search" in terrain.notes[0]
     assert terrain.metrics["previous_auroc_on_this_test"] is not None
     assert [e["format"] for e in second.logs] == ["mcap", "rosbag"]

@@ -53,6 +53,7 @@ def test_an_update_trains_on_the_earlier_logs_whole_and_scores_the_new_tail(tmp_
         {"log": "b", "sha256": "bbbb", "events": 50, "held_out_events": 15},
     ]
     assert "18 of them held out until now" in second.notes[0]
+    assert "of the warm-started and the from-scratch search" in second.notes[0]
 
     # the bundle the update writes loads, format 2, with the same events and classifier
     bundle = write_parts(

@@ -178,12 +178,13 @@ class TerrainLearner:
         )
         online.partial_fit(learned)
         online.partial_fit(TerrainDataset.concat(new_train))
+        won = {"warm": "warm-started", "fresh": "from-scratch"}[online.updates_[-1][0]]
         models = {"self-supervised": online.classifier}
         for name, model in old.models.items():
             if name != "self-supervised":
                 models[name] = model.fit(train, warm_start=True)
         note = (
-            f"warm-started refit on {len(train)} events: {len(learned)} learned before"
+            f"refit on {len(train)} events: {len(learned)} learned before"
             + (f" ({len(old.test)} of them held out until now)" if fold else "")
             + f", {len(train) - len(learned)} new; scored on "
             + (
@@ -191,7 +192,8 @@ class TerrainLearner:
                 if fold
                 else "every log's tail (the new tails alone lack a class)"
             )
-            + f"; the {online.updates_[-1][0]} search kept (the higher training objective)"
+            + f"; of the warm-started and the from-scratch search, the {won} one kept (the "
+            "higher training objective)"
         )
         out = self._scored(models, train, test, [note])
         out.metrics["previous_auroc_on_this_test"] = before
