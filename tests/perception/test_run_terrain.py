@@ -15,7 +15,8 @@ import pytest
 from learn2drive.io import Drive, FrameStream, G, PointCloud, TimeSeries
 from learn2drive.perception.bundle import write_parts
 from learn2drive.perception.part import PartLearned
-from learn2drive.perception.run import Perception
+from learn2drive.perception.proactive import GAINS, choose_for_bundle
+from learn2drive.perception.run import Perception, RunSettings
 from learn2drive.perception.speed import SpeedLearner, SpeedModel
 from learn2drive.perception.terrain import TerrainLearner
 from learn2drive.speed import HumanTrace, VelocityPlanner
@@ -26,6 +27,9 @@ SECONDS = 20.0  # of log
 AHEAD = 12.0  # m from the rear axle to the laser's line
 #: Rugged stretches of the road (x, m): one the terrain part learns from, one held out.
 RUGGED = ((60.0, 80.0), (160.0, 175.0))
+#: The planner's own speed for the predicted shock (the gain chosen on this log's held-out stretch,
+#: nearly all rugged, slows less: test_the_gain_is_chosen_on_the_bundles_held_out_events).
+SETTINGS = RunSettings(proactive_gain=1.0)
 
 
 def _height(x, y):
@@ -107,7 +111,7 @@ def bundle(drive, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def streamed(bundle, drive):
-    perception = Perception.load(bundle)
+    perception = Perception.load(bundle, SETTINGS)
     return perception, list(perception.run(drive))
 
 
@@ -172,11 +176,23 @@ def test_proactive_command_slows_before_the_first_rugged_stretch(streamed, drive
     assert np.array_equal(proactive[far], reactive[far])
 
 
+def test_the_gain_is_chosen_on_the_bundles_held_out_events(bundle, drive):
+    perception = Perception.load(bundle)
+    perception.bind(drive)
+    chosen = perception.operating
+    assert chosen.gain in GAINS and chosen.table and not chosen.note
+    assert chosen.gain == choose_for_bundle(perception.bundle).gain  # the bundle alone decides
+    within = [r["gain"] for r in chosen.table if r["time_change_pct"] <= chosen.budget_pct]
+    assert chosen.gain == min(within) > 1.0  # the held-out stretch is rugged: gain 1 costs more
+    perception.bind(_drive(3.0))  # another log: the choice stays
+    assert perception.operating is chosen
+
+
 @pytest.mark.slow
 def test_outputs_up_to_t_do_not_change_when_the_laser_log_is_cut_at_t(bundle, drive, streamed):
     _, full = streamed
     for cut in (6.66,):  # the proactive command is slowing by then
-        part = list(Perception.load(bundle).run(cut_at(drive, cut)))
+        part = list(Perception.load(bundle, SETTINGS).run(cut_at(drive, cut)))
         assert _bytes(part) == _bytes([o for o in full if o.t <= cut]), cut
 
 

@@ -6,6 +6,9 @@ it (the bundle a user would get from ``learn2drive sim`` then ``learn2drive lear
 with speed limits alone, the bundle's reactive planner and the proactive system, and scores what the
 car felt (L4 shock per metre, completion time); beside it, the thesis's evaluation of the same
 planner (sec. 2.5.2, fig. 2.7): its replay over the map of shock of the human's drive on each road.
+The proactive system's one operating choice (how far it slows,
+:mod:`learn2drive.perception.proactive`) is made on the bundle's training drive before any test
+drive is driven, and kept in the result.
 """
 
 from __future__ import annotations
@@ -113,6 +116,11 @@ class SystemLoopResult:
             }
         return out
 
+    def worst(self, system: str = "proactive") -> dict | None:
+        """The test drive where ``system`` cut L4 least against limits alone (its row)."""
+        mine = [r for r in self.rows() if r["system"] == system]
+        return max(mine, key=lambda r: r["L4_change_pct"]) if mine else None
+
     def done(self) -> dict[str, bool]:
         """The issue's bar: proactive cuts L4 by >= 30 % for <= +5 % time and beats reactive."""
         tot = self.totals()
@@ -140,10 +148,14 @@ def system_loop(
     (:data:`SYSTEMS`; proactive only when the bundle has a terrain part) on a world with the lasers
     the bundle learned with (``lasers`` at ``resolution_deg``), and replay the bundle's planner over
     the map of the human's drive on each road, as the thesis evaluated its planner."""
+    from learn2drive.perception.proactive import choose_for_bundle
     from learn2drive.sim import laser_set, simulate
 
     perception = Perception.load(bundle)
     systems = [s for s in SYSTEMS if s != "proactive" or "terrain" in perception.bundle.parts]
+    operating = None
+    if "proactive" in systems:  # chosen on the training drive, before any test drive
+        operating = perception.operating = choose_for_bundle(perception.bundle)
     planner = perception.bundle.parts["speed"].model.planner
     scores, replay = [], []
     for route, seed in tests:
@@ -182,6 +194,7 @@ def system_loop(
         "miles": miles,
         "lasers": lasers,
         "resolution_deg": resolution_deg,
+        "proactive": operating.summary() if operating is not None else None,
     }
     return SystemLoopResult(train, scores, replay)
 

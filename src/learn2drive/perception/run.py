@@ -22,10 +22,12 @@ What comes out (:class:`Output`, topic names in :data:`TOPICS`):
   since are as many as it was last scored on (its score is refined a few times as its patches
   fill, so a scan costs what its new points cost). The scan's points carry their event's latest
   score (``roughness``, NaN off the tracks or not yet scored), a rolling grid in the odometry frame
-  keeps the latest score of each cell, and the proactive speed command (3.8.2) is a second planner
-  whose limit is capped to arrive at the nearest event predicted rugged at the speed the planner
-  asks there, braking no harder than :class:`learn2drive.speed.Vehicle` can; an event is forgotten
-  once the rear axle has passed it;
+  keeps the latest score of each cell, and the proactive speed command (3.8.2) is the reactive one
+  capped to arrive at every scored event ahead at the speed the planner would hold for the
+  ruggedness its score predicts (:mod:`learn2drive.perception.proactive`: the fit and the one
+  operating choice, made on the bundle's training drive), braking no harder than
+  :class:`learn2drive.speed.Vehicle` can; an event is forgotten, and its cap lifted, once the rear
+  axle has passed it;
 * camera part (ch. 5): car detections on each camera image
   (:mod:`learn2drive.perception.detect`);
 * diagnostics once a second of log time: messages, messages skipped for NaN values, per-message
@@ -92,10 +94,15 @@ class RunSettings:
     grid_size_m: float = 40.0  # side of the square grid around the car
     grid_period_s: float = 0.2  # a grid at most this often (log time)
     diagnostics_period_s: float = 1.0
+    # the proactive target's tolerated shock as a multiple of the planner's alpha; None: chosen on
+    # the bundle's own training drive (learn2drive.perception.proactive.choose_gain)
+    proactive_gain: float | None = None
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name == "proactive_gain":
+                continue
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"{f.name} must be a positive number, got {v}")
 
@@ -287,6 +294,7 @@ class Perception:
         self.roles: Roles | None = None
         self.skipped: dict[str, str] = {}
         self._camera = None
+        self.operating = None  # the proactive operating point (proactive.OperatingPoint)
 
     @classmethod
     def load(cls, folder, settings: RunSettings = RunSettings()) -> Perception:
@@ -379,18 +387,30 @@ class Perception:
         self._event = float(meta.get("event_length_m", 1.5))
         self._half = 0.5 * float(meta.get("track_m", 1.65))
         self._mu = float(self._clf._mu())
-        rugged = self._clf.predict(model.train)
-        rug = model.train.ruggedness[rugged]
-        self._predicted_ruggedness = (
-            float(np.mean(rug)) if len(rug) else float(self._clf.positive_threshold)
-        )
         vehicle = Vehicle()
         self._decel = vehicle.down / vehicle.step_s  # the proactive cap's braking, m/s^2
+        if "proactive" not in self.skipped:
+            self._proactive_setup(model)
         self._patches: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # 2 k + wheel: points, laser
         self._scores: dict[int, float] = {}  # event k: its latest score
         self._growth: dict[int, list[int]] = {}  # event k: [points scored on, points added since]
-        self._rugged: set[int] = set()  # events whose latest score is above mu
+        self._predicted: dict[int, float] = {}  # event k: the ruggedness its latest score predicts
         self._passed = 0  # events before this one are behind the rear axle
+
+    def _proactive_setup(self, model) -> None:
+        """The ruggedness each score predicts and the gain (perception/proactive.py), both from the
+        bundle's training drive; the gain chosen once per bundle unless the settings give it."""
+        from learn2drive.perception import proactive
+
+        if self.operating is not None:
+            return
+        self._knots = proactive.ruggedness_by_score(self._clf, proactive.held_out(model))
+        gain = self.settings.proactive_gain
+        if gain is None:
+            self.operating = proactive.choose_for_bundle(self.bundle, knots=self._knots)
+        else:
+            note = "given in the run settings"
+            self.operating = proactive.OperatingPoint(float(gain), [], 0.0, 0, note=note)
 
     # -- one message ------------------------------------------------------------------------------
     def step(self, stream: str, t: float, message) -> list[Output]:
@@ -464,9 +484,7 @@ class Perception:
             Output(t, "/perception/speed/reactive", self._v),
         ]
         if "proactive" not in self.skipped:
-            capped = min(limit, self._cap)
-            args = (self._speed, capped, dt, alpha, beta, p.floor, p.min_speed, True)
-            self._v_pro = float(planner_step(self._v_pro, shock, *args))
+            self._v_pro = min(self._v, self._cap)
             out.append(Output(t, "/perception/speed/proactive", self._v_pro))
         return out
 
@@ -587,9 +605,11 @@ class Perception:
         finally:
             numba.set_num_threads(threads)
         self._scores.update(zip([e for e, _, _ in ready], scores.tolist()))
-        for (e, left, right), v in zip(ready, scores.tolist()):
+        for e, left, right in ready:
             self._growth[e] = [len(left[0]) + len(right[0]), 0]
-            (self._rugged.add if v > self._mu else self._rugged.discard)(e)
+        if "proactive" not in self.skipped:
+            predicted = np.interp(scores, *self._knots).tolist()
+            self._predicted.update(zip([e for e, _, _ in ready], predicted))
         # the grid: each cell under a scored event's points takes the event's latest score
         res = self.settings.grid_resolution_m
         cells = np.floor(data.points[:, :2] / res).astype(np.int64).tolist()
@@ -614,25 +634,31 @@ class Perception:
         for e in [e for e in self._growth if e < passed]:
             del self._growth[e]
             self._scores.pop(e, None)
-            self._rugged.discard(e)
+            self._predicted.pop(e, None)
         for key in [key for key in self._patches if key // 2 < passed]:
             del self._patches[key]
 
     def _update_cap(self) -> None:
-        """The speed cap now: arrive at the nearest event predicted rugged at the planner's speed
-        there."""
+        """The speed cap now: arrive at every scored event ahead at the speed the planner would
+        hold for the shock its score predicts (x the gain), braking as the vehicle can; none once
+        the rear axle has passed it."""
         if "proactive" in self.skipped:
             return
-        if not self._rugged:
-            self._cap = math.inf
-            return
-        p, (alpha, beta) = self._planner, self._pair
-        lim = self.limit_now()
-        v_lim = lim if math.isfinite(lim) else 100.0
-        felt = self._predicted_ruggedness * v_lim
-        target = planner_step(math.inf, felt, v_lim, lim, 0.0, alpha, beta, p.floor, 0.0, False)
-        d = max(min(self._rugged) * self._event - self._route - self._radius, 0.0)
-        self._cap = math.sqrt(target * target + 2.0 * self._decel * d)
+        alpha, floor, lim = (
+            self._pair[0] * self.operating.gain,
+            self._planner.floor,
+            self.limit_now(),
+        )
+        cap = math.inf
+        for e, r in self._predicted.items():
+            if not r > 0:
+                continue
+            target = max(alpha / r, floor)
+            if target >= lim:
+                continue
+            d = max(e * self._event - self._route - self._radius, 0.0)
+            cap = min(cap, math.sqrt(target * target + 2.0 * self._decel * d))
+        self._cap = cap
 
     def _grid(self) -> dict:
         st = self.settings

@@ -581,21 +581,27 @@ register(
 
 # -- issue 20: the learned system (speed and terrain parts) driving in closed loop
 # ------------------------------------------------------------------------------------------------
-def system_loop_params(quick: bool) -> dict:
-    return {
+#: Issue 20's size: learned on one 10-mile drive, driven on 10-mile drives of each hard route
+#: (``run_system_loop(..., issue_size=True)``). With the lasers cast in the loop a proactive mile
+#: costs ~160 CPU s (benchmarks/README.md, closed loop): some 2 CPU hours, past the report's hour.
+ISSUE_SIZE = {"train_miles": 10.0, "test_miles": 10.0}
+
+
+def system_loop_params(quick: bool, issue_size: bool = False) -> dict:
+    p = {
         "train_route": "desert",
-        # The issue's 10-mile drives do not fit the report's hour with lasers cast in the loop.
         "train_miles": 1.2 if quick else 3.0,
         "human": "calibrated",
-        "tests": ["desert"] if quick else ["rough", "mountain", "desert"],
+        "tests": ["desert"] if quick else list(HARD_ROUTES),
         "test_miles": 0.1 if quick else 2.0,
         "lasers": 2,
         "resolution_deg": 1.0,
         "terrain": {"restarts": 1, "sweeps": 2} if quick else {},
     }
+    return {**p, **ISSUE_SIZE} if issue_size else p
 
 
-def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
+def run_system_loop(data, out: Path, seed: int, quick: bool, issue_size: bool = False) -> Outcome:
     """``learn`` on one simulated drive with lasers; then the bundle drives other roads in closed
     loop (speed limits alone, the reactive planner, the proactive system) beside the thesis's
     replay of the same planner over the map of the human's drive on each road."""
@@ -604,7 +610,7 @@ def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
     from learn2drive.perception import experiments as loop_experiments
     from learn2drive.perception import figures as loop_figures
 
-    p = system_loop_params(quick)
+    p = system_loop_params(quick, issue_size)
     bundle = loop_experiments.learn_on_sim(
         out / "work",
         route=p["train_route"],
@@ -632,6 +638,11 @@ def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
     for r in res.replay:
         metrics[f"replay {r['route']}: L4_change %"] = r["L4_change_pct"]
         metrics[f"replay {r['route']}: time_change %"] = r["time_change_pct"]
+    worst = res.worst()
+    if worst is not None:
+        metrics["proactive, worst drive: L4_change %"] = worst["L4_change_pct"]
+        metrics["proactive, worst drive: time_change %"] = worst["time_change_pct"]
+    op = res.train["proactive"]
     done = res.done()
     return Outcome(
         metrics=metrics,
@@ -646,6 +657,15 @@ def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
         tables=[
             _table("closed loop, each test drive against speed limits alone", res.rows()),
             _table("map replay of the bundle's planner (thesis 2.5.2)", res.replay),
+            *(
+                [
+                    _table(
+                        "proactive gain chosen on the training drive (held-out replay)", op["table"]
+                    )
+                ]
+                if op
+                else []
+            ),
         ],
         data=[
             f"learn2drive.sim: learned on {p['train_route']!r} {p['train_miles']:g} mi seed "
@@ -657,6 +677,25 @@ def run_system_loop(data, out: Path, seed: int, quick: bool) -> Outcome:
         notes=[
             f"bundle: alpha {res.train['alpha_g']:.3f} G, beta {res.train['beta_mph_s']:.3f} "
             f"mph/s; terrain part: {res.train['terrain']}",
+            *(
+                [
+                    f"proactive operating choice, made on the training drive only and fixed before "
+                    f"the test drives: gain {op['gain']:g} (target speed = gain x alpha / the "
+                    "ruggedness the event's score predicts), the deepest slowing within "
+                    f"+{op['budget_pct']:g} % time on a replay of the training drive's "
+                    f"{op['events']} held-out events ({op['stretch_m']:.0f} m) {op['note']}".strip()
+                ]
+                if op
+                else []
+            ),
+            *(
+                [
+                    f"worst test drive (proactive): {worst['route']} seed {worst['seed']}, L4 "
+                    f"{worst['L4_change_pct']:+.1f} %, time {worst['time_change_pct']:+.1f} %"
+                ]
+                if worst
+                else []
+            ),
             "issue 20's bar (proactive: L4 -30 % or better, time +5 % or less, beats reactive): "
             + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in done.items()),
             "L4 is per metre (sum of shock^4 x distance) of the shock the speed part's filter "

@@ -1,0 +1,186 @@
+"""How far the proactive command slows (thesis 3.8.2), chosen on the bundle's own training drive.
+
+Before an event the terrain classifier has scored, the proactive command caps the speed so that
+the car arrives at the speed the learned planner would hold for the shock it predicts there:
+``gain x alpha / r`` (floored as the planner is), ``r`` the ruggedness (shock / speed, 1/s) the
+event's score predicts. ``r`` is learned from the training drive's held-out events (an isotonic,
+increasing fit of felt ruggedness on the classifier's score: :func:`ruggedness_by_score`), so an
+event that scores like smooth road asks for nothing, and a sure one for the planner's speed. Past
+the event the cap lifts at once (the car re-accelerates as fast as its controller allows).
+
+The one operating choice, ``gain`` (the tolerated shock as a multiple of the planner's alpha: 1 is
+the planner's own speed; more slows less), is made on the training drive only
+(:func:`choose_gain`): the held-out events, in driving order, are replayed
+(:func:`learn2drive.speed.replay`, the thesis's method) with speed limits alone and under the cap
+of each gain in :data:`GAINS`; the deepest slowing whose completion time stays within
+:data:`TIME_BUDGET_PCT` of limits alone is chosen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from learn2drive.speed.replay import Vehicle
+
+#: Candidate gains, deepest slowing first: 1 to 8 in steps of 10 % (the replays cost milliseconds).
+GAINS = tuple(float(g) for g in np.round(1.1 ** np.arange(23), 4))
+#: The completion-time budget on the training drive's held-out replay (issue 20's +5 %).
+TIME_BUDGET_PCT = 5.0
+
+
+def ruggedness_by_score(classifier, events) -> tuple[np.ndarray, np.ndarray]:
+    """Knots ``(scores, ruggedness)`` of the increasing fit of ``events``' felt ruggedness (1/s) on
+    ``classifier``'s score (interpolate with ``np.interp``; flat outside the knots)."""
+    from sklearn.isotonic import IsotonicRegression
+
+    score = np.asarray(classifier.decision_function(events), dtype=np.float64)
+    iso = IsotonicRegression(increasing=True, out_of_bounds="clip").fit(score, events.ruggedness)
+    return np.asarray(iso.X_thresholds_, np.float64), np.asarray(iso.y_thresholds_, np.float64)
+
+
+def event_targets(predicted, limit, alpha: float, floor: float, gain: float) -> np.ndarray:
+    """The speed (m/s) to arrive at each event at: ``gain x alpha / predicted`` ruggedness, at least
+    ``floor``, at most the ``limit`` (no slowing where nothing is predicted)."""
+    predicted = np.asarray(predicted, np.float64)
+    with np.errstate(divide="ignore"):
+        target = np.where(predicted > 0, gain * alpha / predicted, np.inf)
+    return np.minimum(np.maximum(target, floor), limit)
+
+
+def arrival_cap(position, target, decel: float) -> np.ndarray:
+    """The cap (m/s) at each ``position`` (m, increasing) that arrives at every later ``target``
+    braking at ``decel`` (m/s^2): ``min over j >= i of sqrt(target_j^2 + 2 decel (p_j - p_i))``."""
+    position = np.asarray(position, np.float64)
+    cap = np.asarray(target, np.float64).copy()
+    for i in range(len(cap) - 2, -1, -1):
+        reach = math.sqrt(cap[i + 1] ** 2 + 2.0 * decel * (position[i + 1] - position[i]))
+        cap[i] = min(cap[i], reach)
+    # the replay applies the speed set at a reading on the way to the next: aim one reading early
+    return np.minimum(cap, np.r_[cap[1:], cap[-1]])
+
+
+@dataclasses.dataclass
+class OperatingPoint:
+    """The chosen ``gain`` and how it was chosen: one row per candidate (time and L4 change against
+    limits alone on the training drive's held-out replay), the stretch replayed, and why a
+    fallback was taken (``note``)."""
+
+    gain: float
+    table: list[dict]
+    stretch_m: float
+    events: int
+    budget_pct: float = TIME_BUDGET_PCT
+    note: str = ""
+
+    def summary(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _runs(events) -> list[np.ndarray]:
+    """Indices of each log's events (a dataset concatenates logs, each in driving order)."""
+    d = np.asarray(events.distance, np.float64)
+    cuts = np.flatnonzero(np.diff(d) < 0) + 1
+    return np.split(np.arange(len(d)), cuts)
+
+
+def choose_gain(
+    classifier,
+    events,
+    limits,
+    planner,
+    *,
+    knots=None,
+    gains=GAINS,
+    budget_pct: float = TIME_BUDGET_PCT,
+    vehicle: Vehicle = Vehicle(),
+) -> OperatingPoint:
+    """Choose the gain on the training drive's held-out ``events`` (a TerrainDataset, each log's
+    events in driving order) with ``limits(run_index, distance) -> speed limit (m/s)`` per log:
+    the deepest slowing (smallest gain) whose replayed completion time is within ``budget_pct`` of
+    limits alone; with none within, the shallowest, said in ``note``. ``knots`` as
+    :func:`ruggedness_by_score` gives (default: fitted on ``events``)."""
+    from learn2drive.shock import RoughnessMap
+    from learn2drive.speed.replay import replay
+
+    if knots is None:
+        knots = ruggedness_by_score(classifier, events)
+    predicted = np.interp(np.asarray(classifier.decision_function(events)), *knots)
+    alpha, _ = planner.pair
+    decel = vehicle.down / vehicle.step_s
+    roads = []
+    for k, idx in enumerate(_runs(events)):
+        d, keep = np.unique(np.asarray(events.distance, np.float64)[idx], return_index=True)
+        if len(d) < 2:
+            continue
+        idx = idx[keep]
+        limit = np.asarray(limits(k, d), np.float64)
+        road = RoughnessMap(d, np.asarray(events.ruggedness, np.float64)[idx], limit=limit)
+        roads.append((road, predicted[idx]))
+    if not roads:
+        return OperatingPoint(1.0, [], 0.0, len(events), budget_pct, "no held-out stretch: gain 1")
+    base = [replay(road, None, vehicle=vehicle) for road, _ in roads]
+    t0 = sum(r.completion_time for r in base)
+    l0 = sum(r.l4 for r in base)
+    table = []
+    for gain in gains:
+        runs = []
+        for road, pred in roads:
+            target = event_targets(pred, road.limit, alpha, planner.floor, gain)
+            cap = arrival_cap(road.position, target, decel)
+            runs.append(replay(road, None, limit=np.minimum(road.limit, cap), vehicle=vehicle))
+        time_pct = 100 * (sum(r.completion_time for r in runs) / t0 - 1)
+        l4_pct = 100 * (sum(r.l4 for r in runs) / l0 - 1) if l0 > 0 else 0.0
+        table.append({"gain": float(gain), "time_change_pct": time_pct, "L4_change_pct": l4_pct})
+    within = [row for row in table if row["time_change_pct"] <= budget_pct]
+    note = ""
+    if within:
+        best = min(within, key=lambda row: row["gain"])
+    else:
+        best = max(table, key=lambda row: row["gain"])
+        note = f"no gain within +{budget_pct:g} % on the training replay: the shallowest taken"
+    stretch = float(sum(road.position[-1] - road.position[0] for road, _ in roads))
+    return OperatingPoint(best["gain"], table, stretch, len(events), budget_pct, note)
+
+
+def held_out(terrain_model):
+    """The terrain part's held-out events (its training events when none were held out)."""
+    return terrain_model.test if len(terrain_model.test) else terrain_model.train
+
+
+def choose_for_bundle(bundle, **kw) -> OperatingPoint:
+    """:func:`choose_gain` on a bundle's own training drive: its terrain part's classifier and
+    held-out events, the limits of its speed part's traces (one per log, in the same order; a log
+    without limits takes the highest limit known, as ``run`` does), its planner."""
+    terrain = bundle.parts["terrain"].model
+    speed = bundle.parts["speed"].model
+    traces = speed.traces
+    known = [np.asarray(tr.limit, float) for tr in traces]
+    known = np.concatenate([x[np.isfinite(x)] for x in known]) if known else np.zeros(0)
+    stand_in = float(np.max(known)) if len(known) else float(np.max(held_out(terrain).speed))
+
+    def limits(k: int, d: np.ndarray) -> np.ndarray:
+        if k < len(traces):
+            tr = traces[k]
+            ok = np.isfinite(tr.limit) & np.isfinite(tr.position)
+            if ok.sum() >= 2:
+                return np.interp(d, tr.position[ok], tr.limit[ok])
+        return np.full(len(d), stand_in)
+
+    clf = terrain.models["self-supervised"]
+    return choose_gain(clf, held_out(terrain), limits, speed.planner, **kw)
+
+
+__all__ = [
+    "choose_for_bundle",
+    "held_out",
+    "GAINS",
+    "TIME_BUDGET_PCT",
+    "OperatingPoint",
+    "arrival_cap",
+    "choose_gain",
+    "event_targets",
+    "ruggedness_by_score",
+]
