@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from learn2drive.perception.proactive import (
-    GAINS,
+    FLAGGED,
     arrival_cap,
-    choose_gain,
+    choose_threshold,
     event_targets,
     ruggedness_by_score,
 )
@@ -58,7 +58,7 @@ def test_the_cap_slows_before_a_known_rough_stretch_and_lifts_once_past_it():
     planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
     knots = ruggedness_by_score(Classifier(), ev)
     predicted = np.interp(ev.score, *knots)
-    target = event_targets(predicted, LIMIT, planner.pair[0], planner.floor, 1.0)
+    target = event_targets(predicted, LIMIT, planner.pair[0], planner.floor)
     rough = (ev.distance >= ROUGH[0]) & (ev.distance < ROUGH[1])
     assert np.allclose(target[rough], planner.pair[0] / 0.5) and (target[~rough] == LIMIT).all()
     decel = Vehicle().down / Vehicle().step_s
@@ -77,39 +77,42 @@ def test_the_cap_slows_before_a_known_rough_stretch_and_lifts_once_past_it():
     assert run.l4 < 0.1 * base.l4 and run.completion_time > base.completion_time
 
 
-def test_the_gain_is_the_deepest_slowing_within_the_budget_on_the_training_events():
+def _choose(ev, **kw):
     planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
-    ev = _events(starts=((150.0, 165.0), (400.0, 410.0)), length_m=2000.0)
-    point = choose_gain(Classifier(), ev, lambda k, d: np.full(len(d), LIMIT), planner)
-    assert [r["gain"] for r in point.table] == list(GAINS) and point.events == len(ev)
-    times = np.array([r["time_change_pct"] for r in point.table])
-    l4 = np.array([r["L4_change_pct"] for r in point.table])
-    assert times[0] > point.budget_pct  # gain 1 would cost too much here
-    first = int(np.flatnonzero(times <= point.budget_pct)[0])
-    assert point.gain == GAINS[first] and l4[first] < -50 and not point.note
-    assert np.all(np.diff(times) <= 1e-9)  # a larger gain slows less
-    # nothing else decides: the same events give the same choice, a tighter budget a larger gain
-    again = choose_gain(Classifier(), ev, lambda k, d: np.full(len(d), LIMIT), planner)
-    assert again.gain == point.gain
-    tight = choose_gain(
-        Classifier(), ev, lambda k, d: np.full(len(d), LIMIT), planner, budget_pct=1.0
-    )
-    assert tight.gain > point.gain
+    return choose_threshold(Classifier(), ev, lambda k, d: np.full(len(d), LIMIT), planner, **kw)
 
 
-def test_with_no_gain_within_the_budget_the_shallowest_is_taken_and_said():
-    planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
-    ev = _events(starts=((0.0, 600.0),), rugged=50.0)  # rugged all the way: every gain slows
-    point = choose_gain(
-        Classifier(), ev, lambda k, d: np.full(len(d), LIMIT), planner, budget_pct=0.0
-    )
-    assert point.gain == max(GAINS) and "no gain within" in point.note
+def test_the_threshold_is_the_most_slowing_within_the_budget_on_the_training_events():
+    # three rugged stretches, the third scored like the false alarms (smooth events scoring
+    # between smooth road and rugged ground): flagging them too costs time
+    ev = _events(starts=((150.0, 165.0), (400.0, 410.0), (3000.0, 3030.0)), length_m=6000.0)
+    alarms = np.arange(0, len(ev), 9)
+    ev.score[alarms] = np.where(ev.ruggedness[alarms] > 0.1, ev.score[alarms], 4.0)
+    ev.score[(ev.distance >= 3000.0) & (ev.distance < 3030.0)] = 4.0
+    point = _choose(ev)
+    assert point.name == "threshold" and point.events == len(ev) and not point.note
+    assert [r["flagged_pct"] for r in point.table] == [100 * f for f in FLAGGED]
+    within = [r for r in point.table if r["time_change_pct"] <= point.budget_pct]
+    chosen = min(within, key=lambda r: r["threshold"])
+    assert point.value == chosen["threshold"] and chosen["L4_change_pct"] < -40
+    times = [r["time_change_pct"] for r in point.table]
+    assert times[0] >= times[-1] > 0  # the lower the threshold, the more it slows
+    # nothing else decides: the same events give the same choice, a tighter budget flags fewer
+    assert _choose(ev).value == point.value
+    assert _choose(ev, budget_pct=0.5).value > point.value
+
+
+def test_with_no_threshold_within_the_budget_the_highest_is_taken_and_said():
+    ev = _events(starts=((0.0, 600.0),), rugged=50.0)  # rugged all the way: every one slows
+    point = _choose(ev, budget_pct=0.0)
+    assert point.value == max(r["threshold"] for r in point.table)
+    assert "no threshold within" in point.note
 
 
 @pytest.mark.parametrize("limit", [3.0, 15.0])
 def test_targets_never_exceed_the_limit_nor_fall_below_the_floor(limit):
     planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
     predicted = np.array([0.0, 0.001, 0.5, 50.0])
-    target = event_targets(predicted, limit, planner.pair[0], planner.floor, 1.0)
+    target = event_targets(predicted, limit, planner.pair[0], planner.floor)
     assert (target <= limit).all()
     assert (target >= min(planner.floor, limit)).all() and target[0] == limit

@@ -75,12 +75,13 @@ def test_outputs_up_to_t_are_the_same_when_the_sim_log_is_cut_at_t(sim, streamed
         assert _bytes(part) == _bytes([o for o in full if o.t <= cut]), cut
 
 
-def test_proactive_never_exceeds_reactive(sim, streamed):
+def test_proactive_never_exceeds_the_limit(sim, streamed):
     _, out = streamed
     reactive = np.array([o.value for o in out if o.topic == "/perception/speed/reactive"])
     proactive = np.array([o.value for o in out if o.topic == "/perception/speed/proactive"])
     assert len(reactive) == len(proactive) == len(cut_at(sim["drive"], CUT)["imu"])
-    assert np.isfinite(proactive).all() and (proactive <= reactive).all()
+    limit = np.asarray(cut_at(sim["drive"], CUT)["speed_limit"]["speed_limit"])
+    assert np.isfinite(proactive).all() and (proactive <= limit.max()).all()
 
 
 def test_proactive_command_slows_before_the_first_patch_predicted_rugged(sim):

@@ -15,7 +15,7 @@ import pytest
 from learn2drive.io import Drive, FrameStream, G, PointCloud, TimeSeries
 from learn2drive.perception.bundle import write_parts
 from learn2drive.perception.part import PartLearned
-from learn2drive.perception.proactive import GAINS, choose_for_bundle
+from learn2drive.perception.proactive import choose_for_bundle
 from learn2drive.perception.run import Perception, RunSettings
 from learn2drive.perception.speed import SpeedLearner, SpeedModel
 from learn2drive.perception.terrain import TerrainLearner
@@ -27,9 +27,9 @@ SECONDS = 20.0  # of log
 AHEAD = 12.0  # m from the rear axle to the laser's line
 #: Rugged stretches of the road (x, m): one the terrain part learns from, one held out.
 RUGGED = ((60.0, 80.0), (160.0, 175.0))
-#: The planner's own speed for the predicted shock (the gain chosen on this log's held-out stretch,
-#: nearly all rugged, slows less: test_the_gain_is_chosen_on_the_bundles_held_out_events).
-SETTINGS = RunSettings(proactive_gain=1.0)
+#: Every event scored above smooth road's scores slows (the threshold chosen on this log's held-out
+#: stretch, nearly all rugged, lets fewer through: test_the_threshold_is_chosen_on_...).
+SETTINGS = RunSettings(proactive_threshold=0.0)
 
 
 def _height(x, y):
@@ -168,7 +168,7 @@ def test_proactive_command_slows_before_the_first_rugged_stretch(streamed, drive
     t = np.array([o.t for o in out if o.topic == "/perception/speed/reactive"])
     reactive = np.array([o.value for o in out if o.topic == "/perception/speed/reactive"])
     proactive = np.array([o.value for o in out if o.topic == "/perception/speed/proactive"])
-    assert (proactive <= reactive).all()
+    assert (proactive <= 15.0).all()  # never above the limit
     x = SPEED * t  # where the rear axle is
     before = (x > RUGGED[0][0] - 10.0) & (x < RUGGED[0][0])  # the last 10 m before it
     assert (proactive[before] < reactive[before] - 0.5).all()
@@ -176,14 +176,15 @@ def test_proactive_command_slows_before_the_first_rugged_stretch(streamed, drive
     assert np.array_equal(proactive[far], reactive[far])
 
 
-def test_the_gain_is_chosen_on_the_bundles_held_out_events(bundle, drive):
+def test_the_threshold_is_chosen_on_the_bundles_held_out_events(bundle, drive):
     perception = Perception.load(bundle)
     perception.bind(drive)
     chosen = perception.operating
-    assert chosen.gain in GAINS and chosen.table and not chosen.note
-    assert chosen.gain == choose_for_bundle(perception.bundle).gain  # the bundle alone decides
-    within = [r["gain"] for r in chosen.table if r["time_change_pct"] <= chosen.budget_pct]
-    assert chosen.gain == min(within) > 1.0  # the held-out stretch is rugged: gain 1 costs more
+    assert chosen.name == "threshold" and chosen.table and not chosen.note
+    assert chosen.value == choose_for_bundle(perception.bundle).value  # the bundle alone decides
+    within = [r["threshold"] for r in chosen.table if r["time_change_pct"] <= chosen.budget_pct]
+    lowest = chosen.table[0]  # flags the most: costs too much on this rugged held-out stretch
+    assert chosen.value == min(within) and lowest["time_change_pct"] > chosen.budget_pct
     perception.bind(_drive(3.0))  # another log: the choice stays
     assert perception.operating is chosen
 

@@ -23,8 +23,10 @@ from learn2drive.perception.loop import LoopScore, drive_and_score
 from learn2drive.perception.run import Perception
 from learn2drive.progress import Progress, labelled, silent
 
-#: The systems compared, baseline first.
-SYSTEMS = ("limits", "reactive", "proactive")
+#: The systems compared, baseline first; ``reactive-budget`` is the reactive planner with its alpha
+#: scaled to the proactive system's time budget on the training drive (thesis fig. 3.6 compares the
+#: two at equal completion time).
+SYSTEMS = ("limits", "reactive", "reactive-budget", "proactive")
 
 
 def learn_on_sim(
@@ -127,11 +129,15 @@ class SystemLoopResult:
         if "proactive" not in tot:
             return {"proactive_cuts_l4_30pct": False, "time_within_5pct": False}
         pro, rea = tot["proactive"], tot["reactive"]
-        return {
+        out = {
             "proactive_cuts_l4_30pct": pro["L4_change_pct"] <= -30.0,
             "time_within_5pct": pro["time_change_pct"] <= 5.0,
             "beats_reactive": pro["L4_change_pct"] < rea["L4_change_pct"],
         }
+        if "reactive-budget" in tot:
+            same = tot["reactive-budget"]["L4_change_pct"]
+            out["beats_reactive_at_same_budget"] = pro["L4_change_pct"] < same
+        return out
 
 
 def system_loop(
@@ -152,26 +158,34 @@ def system_loop(
     from learn2drive.sim import laser_set, simulate
 
     perception = Perception.load(bundle)
-    systems = [s for s in SYSTEMS if s != "proactive" or "terrain" in perception.bundle.parts]
-    operating = None
-    if "proactive" in systems:  # chosen on the training drive, before any test drive
+    terrain = "terrain" in perception.bundle.parts
+    systems = [s for s in SYSTEMS if terrain or s not in ("proactive", "reactive-budget")]
+    operating = same_budget = None
+    drivers = {s: perception for s in systems}
+    if terrain:  # both operating points chosen on the training drive, before any test drive
         operating = perception.operating = choose_for_bundle(perception.bundle)
+        same_budget = choose_for_bundle(perception.bundle, reactive=True)
+        drivers["reactive-budget"] = scaled = Perception.load(bundle)
+        model = scaled.bundle.parts["speed"].model
+        a, b = model.planner.pair
+        model.planner = speed.VelocityPlanner(
+            alpha=same_budget.value * a, beta=b, floor=model.planner.floor
+        )
     planner = perception.bundle.parts["speed"].model.planner
     scores, replay = [], []
     for route, seed in tests:
         for system in systems:
-            scores.append(
-                drive_and_score(
-                    perception,
-                    route,
-                    miles,
-                    seed,
-                    system,
-                    lasers=laser_set(lasers, resolution_deg),
-                    preset=preset,
-                    progress=labelled(progress, f"{route} seed {seed}: {system}"),
-                )
+            score = drive_and_score(
+                drivers[system],
+                route,
+                miles,
+                seed,
+                "reactive" if system == "reactive-budget" else system,
+                lasers=laser_set(lasers, resolution_deg),
+                preset=preset,
+                progress=labelled(progress, f"{route} seed {seed}: {system}"),
             )
+            scores.append(dataclasses.replace(score, system=system))
         road = speed.experiments.road_from_drive(simulate(route, miles, seed, lasers=0)).map
         for row in speed.experiments.route_table({route: road}, {"reactive (replay)": planner}):
             if row.planner != "limits alone":
@@ -195,6 +209,7 @@ def system_loop(
         "lasers": lasers,
         "resolution_deg": resolution_deg,
         "proactive": operating.summary() if operating is not None else None,
+        "reactive_budget": same_budget.summary() if same_budget is not None else None,
     }
     return SystemLoopResult(train, scores, replay)
 

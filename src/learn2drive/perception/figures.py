@@ -8,6 +8,7 @@ from learn2drive.perception.experiments import SystemLoopResult
 
 _STYLE = {
     "reactive": ("o", "tab:blue", "reactive, closed loop"),
+    "reactive-budget": ("^", "tab:green", "reactive, alpha for +5 % on training, closed loop"),
     "proactive": ("s", "tab:red", "proactive, closed loop"),
 }
 

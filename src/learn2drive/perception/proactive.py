@@ -1,19 +1,22 @@
-"""How far the proactive command slows (thesis 3.8.2), chosen on the bundle's own training drive.
+"""Where the proactive command slows (thesis 3.8.2), chosen on the bundle's own training drive.
 
-Before an event the terrain classifier has scored, the proactive command caps the speed so that
-the car arrives at the speed the learned planner would hold for the shock it predicts there:
-``gain x alpha / r`` (floored as the planner is), ``r`` the ruggedness (shock / speed, 1/s) the
-event's score predicts. ``r`` is learned from the training drive's held-out events (an isotonic,
-increasing fit of felt ruggedness on the classifier's score: :func:`ruggedness_by_score`), so an
-event that scores like smooth road asks for nothing, and a sure one for the planner's speed. Past
-the event the cap lifts at once (the car re-accelerates as fast as its controller allows).
+Before an event the terrain classifier scores above a threshold, the proactive command caps the
+speed so that the car arrives at the speed the learned planner would hold for the shock it
+predicts there: ``alpha / r`` (floored as the planner is), ``r`` the ruggedness (shock / speed,
+1/s) the event's score predicts, learned from the training drive's held-out events (an isotonic,
+increasing fit of felt ruggedness on the score: :func:`ruggedness_by_score`). Past the event the
+cap lifts at once (the car re-accelerates as fast as its controller allows). The threshold gates
+the trigger: the learned alpha is often below what smooth road gives at the limit (the planner
+would slow everywhere), so only the events the classifier singles out slow the car.
 
-The one operating choice, ``gain`` (the tolerated shock as a multiple of the planner's alpha: 1 is
-the planner's own speed; more slows less), is made on the training drive only
-(:func:`choose_gain`): the held-out events, in driving order, are replayed
+The one operating choice, the threshold, is made on the training drive only
+(:func:`choose_threshold`): the held-out events, in driving order, are replayed
 (:func:`learn2drive.speed.replay`, the thesis's method) with speed limits alone and under the cap
-of each gain in :data:`GAINS`; the deepest slowing whose completion time stays within
-:data:`TIME_BUDGET_PCT` of limits alone is chosen.
+with each candidate threshold (the score above which a fraction :data:`FLAGGED` of the held-out
+events lie); the lowest threshold (the most slowing) whose completion time stays within
+:data:`TIME_BUDGET_PCT` of limits alone is chosen. :func:`choose_reactive_gain` holds the reactive
+planner to the same budget on the same replay (its alpha scaled), so that the two compare at equal
+time as the thesis's fig. 3.6 does.
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ import numpy as np
 
 from learn2drive.speed.replay import Vehicle
 
-#: Candidate gains, deepest slowing first: 1 to 8 in steps of 10 % (the replays cost milliseconds).
+#: Candidate thresholds: the fraction of the held-out events each flags, most first.
+FLAGGED = (0.3, 0.2, 0.15, 0.1, 0.075, 0.05, 0.03, 0.02, 0.01, 0.005, 0.002, 0.001)
+#: Candidate multiples of the reactive planner's alpha (1 to 8 in steps of 10 %), least first.
 GAINS = tuple(float(g) for g in np.round(1.1 ** np.arange(23), 4))
 #: The completion-time budget on the training drive's held-out replay (issue 20's +5 %).
 TIME_BUDGET_PCT = 5.0
@@ -41,12 +46,12 @@ def ruggedness_by_score(classifier, events) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(iso.X_thresholds_, np.float64), np.asarray(iso.y_thresholds_, np.float64)
 
 
-def event_targets(predicted, limit, alpha: float, floor: float, gain: float) -> np.ndarray:
-    """The speed (m/s) to arrive at each event at: ``gain x alpha / predicted`` ruggedness, at least
-    ``floor``, at most the ``limit`` (no slowing where nothing is predicted)."""
-    predicted = np.asarray(predicted, np.float64)
+def event_targets(predicted, limit, alpha: float, floor: float) -> np.ndarray:
+    """The speed (m/s) to arrive at each event at: ``alpha / predicted`` ruggedness, at least
+    ``floor``, at most the ``limit`` (no slowing where nothing is predicted: 0 or NaN)."""
+    predicted = np.nan_to_num(np.asarray(predicted, np.float64))
     with np.errstate(divide="ignore"):
-        target = np.where(predicted > 0, gain * alpha / predicted, np.inf)
+        target = np.where(predicted > 0, alpha / np.where(predicted > 0, predicted, 1.0), np.inf)
     return np.minimum(np.maximum(target, floor), limit)
 
 
@@ -64,11 +69,12 @@ def arrival_cap(position, target, decel: float) -> np.ndarray:
 
 @dataclasses.dataclass
 class OperatingPoint:
-    """The chosen ``gain`` and how it was chosen: one row per candidate (time and L4 change against
-    limits alone on the training drive's held-out replay), the stretch replayed, and why a
-    fallback was taken (``note``)."""
+    """The chosen ``value`` (of ``name``: ``threshold`` or ``alpha_gain``) and how it was chosen:
+    one row per candidate (time and L4 change against limits alone on the training drive's
+    held-out replay), the stretch replayed, and why a fallback was taken (``note``)."""
 
-    gain: float
+    name: str
+    value: float
     table: list[dict]
     stretch_m: float
     events: int
@@ -86,30 +92,75 @@ def _runs(events) -> list[np.ndarray]:
     return np.split(np.arange(len(d)), cuts)
 
 
-def choose_gain(
+def choose_threshold(
     classifier,
     events,
     limits,
     planner,
     *,
     knots=None,
-    gains=GAINS,
+    flagged=FLAGGED,
     budget_pct: float = TIME_BUDGET_PCT,
     vehicle: Vehicle = Vehicle(),
 ) -> OperatingPoint:
-    """Choose the gain on the training drive's held-out ``events`` (a TerrainDataset, each log's
-    events in driving order) with ``limits(run_index, distance) -> speed limit (m/s)`` per log:
-    the deepest slowing (smallest gain) whose replayed completion time is within ``budget_pct`` of
-    limits alone; with none within, the shallowest, said in ``note``. ``knots`` as
-    :func:`ruggedness_by_score` gives (default: fitted on ``events``)."""
-    from learn2drive.shock import RoughnessMap
+    """Choose the threshold on the training drive's held-out ``events`` (a TerrainDataset, each
+    log's events in driving order) with ``limits(run_index, distance) -> speed limit (m/s)`` per
+    log: of the scores above which the fractions ``flagged`` of the events lie, the lowest whose
+    replayed completion time is within ``budget_pct`` of limits alone; with none within, the
+    highest, said in ``note``. ``knots`` as :func:`ruggedness_by_score` gives (default: fitted on
+    ``events``)."""
     from learn2drive.speed.replay import replay
 
     if knots is None:
         knots = ruggedness_by_score(classifier, events)
-    predicted = np.interp(np.asarray(classifier.decision_function(events)), *knots)
+    score = np.asarray(classifier.decision_function(events), np.float64)
+    predicted = np.interp(score, *knots)
     alpha, _ = planner.pair
     decel = vehicle.down / vehicle.step_s
+    candidates = [float(np.quantile(score, 1.0 - f)) for f in flagged] if len(score) else []
+
+    def drive(road, idx, threshold):
+        pred = np.where(score[idx] >= threshold, predicted[idx], 0.0)
+        target = event_targets(pred, road.limit, alpha, planner.floor)
+        cap = arrival_cap(road.position, target, decel)
+        return replay(road, None, limit=np.minimum(road.limit, cap), vehicle=vehicle)
+
+    out = _choose("threshold", events, limits, drive, candidates, budget_pct, vehicle, low=True)
+    for row, f in zip(out.table, flagged):
+        row["flagged_pct"] = 100.0 * f
+    return out
+
+
+def choose_reactive_gain(
+    events,
+    limits,
+    planner,
+    *,
+    gains=GAINS,
+    budget_pct: float = TIME_BUDGET_PCT,
+    vehicle: Vehicle = Vehicle(),
+) -> OperatingPoint:
+    """The reactive planner held to the same budget on the same replay as :func:`choose_gain`:
+    the smallest multiple of its alpha (it slows less as alpha grows) within ``budget_pct``."""
+    from learn2drive.speed.model import VelocityPlanner
+    from learn2drive.speed.replay import replay
+
+    alpha, beta = planner.pair
+
+    def drive(road, idx, gain):
+        scaled = VelocityPlanner(alpha=gain * alpha, beta=beta, floor=planner.floor)
+        return replay(road, scaled, vehicle=vehicle)
+
+    return _choose("alpha_gain", events, limits, drive, gains, budget_pct, vehicle, low=True)
+
+
+def _choose(name, events, limits, drive, values, budget_pct, vehicle, low) -> OperatingPoint:
+    """Replay each log's held-out events (a map of their felt ruggedness at their positions) with
+    limits alone and by ``drive(road, event_indices, value)`` for each of ``values``; the smallest
+    value within ``budget_pct`` (else the largest, said in the note)."""
+    from learn2drive.shock import RoughnessMap
+    from learn2drive.speed.replay import replay
+
     roads = []
     for k, idx in enumerate(_runs(events)):
         d, keep = np.unique(np.asarray(events.distance, np.float64)[idx], return_index=True)
@@ -118,31 +169,29 @@ def choose_gain(
         idx = idx[keep]
         limit = np.asarray(limits(k, d), np.float64)
         road = RoughnessMap(d, np.asarray(events.ruggedness, np.float64)[idx], limit=limit)
-        roads.append((road, predicted[idx]))
-    if not roads:
-        return OperatingPoint(1.0, [], 0.0, len(events), budget_pct, "no held-out stretch: gain 1")
+        roads.append((road, idx))
+    if not roads or not values:
+        fallback = math.inf if name == "threshold" else 1.0
+        note = f"no held-out stretch: {name} {fallback:g}"
+        return OperatingPoint(name, fallback, [], 0.0, len(events), budget_pct, note)
     base = [replay(road, None, vehicle=vehicle) for road, _ in roads]
     t0 = sum(r.completion_time for r in base)
     l0 = sum(r.l4 for r in base)
     table = []
-    for gain in gains:
-        runs = []
-        for road, pred in roads:
-            target = event_targets(pred, road.limit, alpha, planner.floor, gain)
-            cap = arrival_cap(road.position, target, decel)
-            runs.append(replay(road, None, limit=np.minimum(road.limit, cap), vehicle=vehicle))
+    for value in values:
+        runs = [drive(road, idx, value) for road, idx in roads]
         time_pct = 100 * (sum(r.completion_time for r in runs) / t0 - 1)
         l4_pct = 100 * (sum(r.l4 for r in runs) / l0 - 1) if l0 > 0 else 0.0
-        table.append({"gain": float(gain), "time_change_pct": time_pct, "L4_change_pct": l4_pct})
+        table.append({name: float(value), "time_change_pct": time_pct, "L4_change_pct": l4_pct})
     within = [row for row in table if row["time_change_pct"] <= budget_pct]
     note = ""
     if within:
-        best = min(within, key=lambda row: row["gain"])
+        best = min(within, key=lambda row: row[name])
     else:
-        best = max(table, key=lambda row: row["gain"])
-        note = f"no gain within +{budget_pct:g} % on the training replay: the shallowest taken"
+        best = max(table, key=lambda row: row[name])
+        note = f"no {name} within +{budget_pct:g} % on the training replay: the largest taken"
     stretch = float(sum(road.position[-1] - road.position[0] for road, _ in roads))
-    return OperatingPoint(best["gain"], table, stretch, len(events), budget_pct, note)
+    return OperatingPoint(name, best[name], table, stretch, len(events), budget_pct, note)
 
 
 def held_out(terrain_model):
@@ -150,10 +199,11 @@ def held_out(terrain_model):
     return terrain_model.test if len(terrain_model.test) else terrain_model.train
 
 
-def choose_for_bundle(bundle, **kw) -> OperatingPoint:
-    """:func:`choose_gain` on a bundle's own training drive: its terrain part's classifier and
-    held-out events, the limits of its speed part's traces (one per log, in the same order; a log
-    without limits takes the highest limit known, as ``run`` does), its planner."""
+def choose_for_bundle(bundle, *, reactive: bool = False, **kw) -> OperatingPoint:
+    """:func:`choose_threshold` (``reactive``: :func:`choose_reactive_gain`) on a bundle's own
+    training drive: its terrain part's classifier and held-out events, the limits of its speed
+    part's traces (one per log, in the same order; a log without limits takes the highest limit
+    known, as ``run`` does), its planner."""
     terrain = bundle.parts["terrain"].model
     speed = bundle.parts["speed"].model
     traces = speed.traces
@@ -169,18 +219,22 @@ def choose_for_bundle(bundle, **kw) -> OperatingPoint:
                 return np.interp(d, tr.position[ok], tr.limit[ok])
         return np.full(len(d), stand_in)
 
+    if reactive:
+        return choose_reactive_gain(held_out(terrain), limits, speed.planner, **kw)
     clf = terrain.models["self-supervised"]
-    return choose_gain(clf, held_out(terrain), limits, speed.planner, **kw)
+    return choose_threshold(clf, held_out(terrain), limits, speed.planner, **kw)
 
 
 __all__ = [
     "choose_for_bundle",
     "held_out",
+    "FLAGGED",
     "GAINS",
     "TIME_BUDGET_PCT",
     "OperatingPoint",
     "arrival_cap",
-    "choose_gain",
+    "choose_threshold",
+    "choose_reactive_gain",
     "event_targets",
     "ruggedness_by_score",
 ]

@@ -22,9 +22,10 @@ What comes out (:class:`Output`, topic names in :data:`TOPICS`):
   since are as many as it was last scored on (its score is refined a few times as its patches
   fill, so a scan costs what its new points cost). The scan's points carry their event's latest
   score (``roughness``, NaN off the tracks or not yet scored), a rolling grid in the odometry frame
-  keeps the latest score of each cell, and the proactive speed command (3.8.2) is the reactive one
-  capped to arrive at every scored event ahead at the speed the planner would hold for the
-  ruggedness its score predicts (:mod:`learn2drive.perception.proactive`: the fit and the one
+  keeps the latest score of each cell, and the proactive speed command (3.8.2: the planner with
+  the prediction, not the shock felt, triggering the slow-down) is the limit capped to arrive at
+  every scored event ahead at the speed the planner would hold for the ruggedness its score
+  predicts (:mod:`learn2drive.perception.proactive`: the fit and the one
   operating choice, made on the bundle's training drive), braking no harder than
   :class:`learn2drive.speed.Vehicle` can; an event is forgotten, and its cap lifted, once the rear
   axle has passed it;
@@ -94,14 +95,16 @@ class RunSettings:
     grid_size_m: float = 40.0  # side of the square grid around the car
     grid_period_s: float = 0.2  # a grid at most this often (log time)
     diagnostics_period_s: float = 1.0
-    # the proactive target's tolerated shock as a multiple of the planner's alpha; None: chosen on
-    # the bundle's own training drive (learn2drive.perception.proactive.choose_gain)
-    proactive_gain: float | None = None
+    # the score above which an event slows the proactive command; None: chosen on the bundle's own
+    # training drive (learn2drive.perception.proactive.choose_threshold)
+    proactive_threshold: float | None = None
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name == "proactive_gain":
+            if f.name == "proactive_threshold":
+                if v is not None and math.isnan(v):
+                    raise ParameterError("proactive_threshold must be a number or None, got nan")
                 continue
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"{f.name} must be a positive number, got {v}")
@@ -295,6 +298,7 @@ class Perception:
         self.skipped: dict[str, str] = {}
         self._camera = None
         self.operating = None  # the proactive operating point (proactive.OperatingPoint)
+        self._knots = None  # the ruggedness each score predicts (proactive.ruggedness_by_score)
 
     @classmethod
     def load(cls, folder, settings: RunSettings = RunSettings()) -> Perception:
@@ -398,19 +402,23 @@ class Perception:
         self._passed = 0  # events before this one are behind the rear axle
 
     def _proactive_setup(self, model) -> None:
-        """The ruggedness each score predicts and the gain (perception/proactive.py), both from the
-        bundle's training drive; the gain chosen once per bundle unless the settings give it."""
+        """The ruggedness each score predicts and the threshold (perception/proactive.py), both from
+        the bundle's training drive; the threshold chosen once per bundle unless the settings give
+        it."""
         from learn2drive.perception import proactive
 
+        if self._knots is None:
+            self._knots = proactive.ruggedness_by_score(self._clf, proactive.held_out(model))
         if self.operating is not None:
             return
-        self._knots = proactive.ruggedness_by_score(self._clf, proactive.held_out(model))
-        gain = self.settings.proactive_gain
-        if gain is None:
+        given = self.settings.proactive_threshold
+        if given is None:
             self.operating = proactive.choose_for_bundle(self.bundle, knots=self._knots)
         else:
             note = "given in the run settings"
-            self.operating = proactive.OperatingPoint(float(gain), [], 0.0, 0, note=note)
+            self.operating = proactive.OperatingPoint(
+                "threshold", float(given), [], 0.0, 0, note=note
+            )
 
     # -- one message ------------------------------------------------------------------------------
     def step(self, stream: str, t: float, message) -> list[Output]:
@@ -484,7 +492,7 @@ class Perception:
             Output(t, "/perception/speed/reactive", self._v),
         ]
         if "proactive" not in self.skipped:
-            self._v_pro = min(self._v, self._cap)
+            self._v_pro = min(limit, self._cap)
             out.append(Output(t, "/perception/speed/proactive", self._v_pro))
         return out
 
@@ -608,7 +616,8 @@ class Perception:
         for e, left, right in ready:
             self._growth[e] = [len(left[0]) + len(right[0]), 0]
         if "proactive" not in self.skipped:
-            predicted = np.interp(scores, *self._knots).tolist()
+            over = scores >= self.operating.value
+            predicted = np.where(over, np.interp(scores, *self._knots), 0.0).tolist()
             self._predicted.update(zip([e for e, _, _ in ready], predicted))
         # the grid: each cell under a scored event's points takes the event's latest score
         res = self.settings.grid_resolution_m
@@ -639,16 +648,12 @@ class Perception:
             del self._patches[key]
 
     def _update_cap(self) -> None:
-        """The speed cap now: arrive at every scored event ahead at the speed the planner would
-        hold for the shock its score predicts (x the gain), braking as the vehicle can; none once
-        the rear axle has passed it."""
+        """The speed cap now: arrive at every event ahead scored above the threshold at the speed
+        the planner would hold for the shock its score predicts, braking as the vehicle can; none
+        once the rear axle has passed it."""
         if "proactive" in self.skipped:
             return
-        alpha, floor, lim = (
-            self._pair[0] * self.operating.gain,
-            self._planner.floor,
-            self.limit_now(),
-        )
+        alpha, floor, lim = self._pair[0], self._planner.floor, self.limit_now()
         cap = math.inf
         for e, r in self._predicted.items():
             if not r > 0:

@@ -642,7 +642,7 @@ def run_system_loop(data, out: Path, seed: int, quick: bool, issue_size: bool = 
     if worst is not None:
         metrics["proactive, worst drive: L4_change %"] = worst["L4_change_pct"]
         metrics["proactive, worst drive: time_change %"] = worst["time_change_pct"]
-    op = res.train["proactive"]
+    op, same = res.train["proactive"], res.train["reactive_budget"]
     done = res.done()
     return Outcome(
         metrics=metrics,
@@ -660,7 +660,8 @@ def run_system_loop(data, out: Path, seed: int, quick: bool, issue_size: bool = 
             *(
                 [
                     _table(
-                        "proactive gain chosen on the training drive (held-out replay)", op["table"]
+                        "proactive threshold chosen on the training drive (held-out replay)",
+                        op["table"],
                     )
                 ]
                 if op
@@ -679,13 +680,22 @@ def run_system_loop(data, out: Path, seed: int, quick: bool, issue_size: bool = 
             f"mph/s; terrain part: {res.train['terrain']}",
             *(
                 [
-                    f"proactive operating choice, made on the training drive only and fixed before "
-                    f"the test drives: gain {op['gain']:g} (target speed = gain x alpha / the "
-                    "ruggedness the event's score predicts), the deepest slowing within "
+                    "proactive operating choice, made on the training drive only and fixed before "
+                    f"the test drives: score threshold {op['value']:.4g} (the events above it slow "
+                    "the car to alpha / the ruggedness their score predicts), the lowest within "
                     f"+{op['budget_pct']:g} % time on a replay of the training drive's "
                     f"{op['events']} held-out events ({op['stretch_m']:.0f} m) {op['note']}".strip()
                 ]
                 if op
+                else []
+            ),
+            *(
+                [
+                    f"reactive-budget: the reactive planner with alpha x {same['value']:g}, the "
+                    f"smallest multiple within +{same['budget_pct']:g} % time on the same training "
+                    "replay (the proactive system's budget; fig. 3.6 compares at equal time)"
+                ]
+                if same
                 else []
             ),
             *(
