@@ -397,6 +397,8 @@ def run_sim_driver(args) -> int:
             "score": dataclasses.asdict(score),
             "skipped": dict(loop.skipped),
             "latency": info["latency"],
+            # where the proactive command slows, chosen on the bundle's training drive
+            "proactive": None if perception.operating is None else perception.operating.summary(),
         },
         args,
     )

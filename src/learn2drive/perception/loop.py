@@ -10,7 +10,9 @@ commands, not on a replay of someone else's drive.
 
 Systems (:data:`SYSTEMS`): ``limits`` (the speed limit at the car, the thesis's baseline; no
 bundle needed), ``reactive`` (the bundle's planner on the causal shock, thesis ch. 2) and
-``proactive`` (the planner under the cap of ground predicted rugged ahead, ch. 3; needs the terrain
+``proactive`` (the limit capped before the ground the terrain classifier scores above its
+threshold, to the planner's speed for the shock predicted there, ch. 3: the prediction, not the
+shock felt, triggers the slow-down; :mod:`learn2drive.perception.proactive`; needs the terrain
 part). The car knows the limit where it is, not ahead, so after a limit drops it brakes from the
 sign as hard as the controller allows. Lasers are cast only for ``proactive`` (the others never
 read them; leaving them out changes nothing else of the drive).

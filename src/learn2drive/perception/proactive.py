@@ -80,9 +80,13 @@ class OperatingPoint:
     events: int
     budget_pct: float = TIME_BUDGET_PCT
     note: str = ""
+    gain: float = 1.0  # the threshold's companion: the target is gain x alpha / the ruggedness
 
     def summary(self) -> dict:
-        return dataclasses.asdict(self)
+        """As a JSON-able dict (a threshold nothing reaches, +inf, as None)."""
+        out = dataclasses.asdict(self)
+        out["value"] = self.value if math.isfinite(self.value) else None
+        return out
 
 
 def _runs(events) -> list[np.ndarray]:
@@ -100,15 +104,17 @@ def choose_threshold(
     *,
     knots=None,
     flagged=FLAGGED,
+    gains=GAINS,
     budget_pct: float = TIME_BUDGET_PCT,
     vehicle: Vehicle = Vehicle(),
 ) -> OperatingPoint:
-    """Choose the threshold on the training drive's held-out ``events`` (a TerrainDataset, each
-    log's events in driving order) with ``limits(run_index, distance) -> speed limit (m/s)`` per
-    log: of the scores above which the fractions ``flagged`` of the events lie, the lowest whose
-    replayed completion time is within ``budget_pct`` of limits alone; with none within, the
-    highest, said in ``note``. ``knots`` as :func:`ruggedness_by_score` gives (default: fitted on
-    ``events``)."""
+    """Choose the threshold and the gain on the training drive's held-out ``events`` (a
+    TerrainDataset, each log's events in driving order) with ``limits(run_index, distance) -> speed
+    limit (m/s)`` per log: of the scores above which the fractions ``flagged`` of the events lie
+    and the ``gains``, the pair that cuts the replayed L4 most with a completion time within
+    ``budget_pct`` of limits alone; with none within, the highest threshold and gain, said in
+    ``note``. The table holds each gain's best row. ``knots`` as :func:`ruggedness_by_score` gives
+    (default: fitted on ``events``)."""
     from learn2drive.speed.replay import replay
 
     if knots is None:
@@ -118,17 +124,39 @@ def choose_threshold(
     alpha, _ = planner.pair
     decel = vehicle.down / vehicle.step_s
     candidates = [float(np.quantile(score, 1.0 - f)) for f in flagged] if len(score) else []
+    rows, best_of_gain = [], []
+    point = None
+    for gain in gains:
 
-    def drive(road, idx, threshold):
-        pred = np.where(score[idx] >= threshold, predicted[idx], 0.0)
-        target = event_targets(pred, road.limit, alpha, planner.floor)
-        cap = arrival_cap(road.position, target, decel)
-        return replay(road, None, limit=np.minimum(road.limit, cap), vehicle=vehicle)
+        def drive(road, idx, threshold, gain=gain):
+            pred = np.where(score[idx] >= threshold, predicted[idx], 0.0)
+            target = event_targets(pred, road.limit, gain * alpha, planner.floor)
+            cap = arrival_cap(road.position, target, decel)
+            return replay(road, None, limit=np.minimum(road.limit, cap), vehicle=vehicle)
 
-    out = _choose("threshold", events, limits, drive, candidates, budget_pct, vehicle, low=True)
-    for row, f in zip(out.table, flagged):
-        row["flagged_pct"] = 100.0 * f
-    return out
+        point = _choose("threshold", events, limits, drive, candidates, budget_pct, vehicle)
+        for row, f in zip(point.table, flagged):
+            row["flagged_pct"] = 100.0 * f
+            row["gain"] = float(gain)
+        mine = [r for r in point.table if r["time_change_pct"] <= budget_pct]
+        rows += mine
+        best_of_gain.append(min(mine, key=_better) if mine else point.table[-1])
+    if point is None or not point.table:
+        return point
+    note = ""
+    if rows:
+        best = min(rows, key=_better)
+    else:
+        best = best_of_gain[-1]
+        note = f"nothing within +{budget_pct:g} % on the training replay: the least slowing taken"
+    return dataclasses.replace(
+        point, value=best["threshold"], gain=best["gain"], table=best_of_gain, note=note
+    )
+
+
+def _better(row: dict) -> tuple:
+    """Order of candidates within the budget: the larger L4 cut, then the less time."""
+    return (row["L4_change_pct"], row["time_change_pct"])
 
 
 def choose_reactive_gain(
@@ -151,10 +179,10 @@ def choose_reactive_gain(
         scaled = VelocityPlanner(alpha=gain * alpha, beta=beta, floor=planner.floor)
         return replay(road, scaled, vehicle=vehicle)
 
-    return _choose("alpha_gain", events, limits, drive, gains, budget_pct, vehicle, low=True)
+    return _choose("alpha_gain", events, limits, drive, gains, budget_pct, vehicle)
 
 
-def _choose(name, events, limits, drive, values, budget_pct, vehicle, low) -> OperatingPoint:
+def _choose(name, events, limits, drive, values, budget_pct, vehicle) -> OperatingPoint:
     """Replay each log's held-out events (a map of their felt ruggedness at their positions) with
     limits alone and by ``drive(road, event_indices, value)`` for each of ``values``; the smallest
     value within ``budget_pct`` (else the largest, said in the note)."""

@@ -653,7 +653,11 @@ class Perception:
         once the rear axle has passed it."""
         if "proactive" in self.skipped:
             return
-        alpha, floor, lim = self._pair[0], self._planner.floor, self.limit_now()
+        alpha, floor, lim = (
+            self._pair[0] * self.operating.gain,
+            self._planner.floor,
+            self.limit_now(),
+        )
         cap = math.inf
         for e, r in self._predicted.items():
             if not r > 0:

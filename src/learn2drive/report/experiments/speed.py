@@ -660,7 +660,7 @@ def run_system_loop(data, out: Path, seed: int, quick: bool, issue_size: bool = 
             *(
                 [
                     _table(
-                        "proactive threshold chosen on the training drive (held-out replay)",
+                        "proactive operating point on the training replay: each gain's best",
                         op["table"],
                     )
                 ]
@@ -681,8 +681,9 @@ def run_system_loop(data, out: Path, seed: int, quick: bool, issue_size: bool = 
             *(
                 [
                     "proactive operating choice, made on the training drive only and fixed before "
-                    f"the test drives: score threshold {op['value']:.4g} (the events above it slow "
-                    "the car to alpha / the ruggedness their score predicts), the lowest within "
+                    f"the test drives: score threshold {op['value']:.4g} and gain {op['gain']:g} "
+                    "(the events scoring above it slow the car to gain x alpha / the ruggedness "
+                    "their score predicts), the pair cutting L4 most within "
                     f"+{op['budget_pct']:g} % time on a replay of the training drive's "
                     f"{op['events']} held-out events ({op['stretch_m']:.0f} m) {op['note']}".strip()
                 ]
