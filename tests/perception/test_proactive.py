@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from learn2drive.perception.proactive import (
-    FLAGGED,
     arrival_cap,
     choose_threshold,
     event_targets,
@@ -77,36 +76,46 @@ def test_the_cap_slows_before_a_known_rough_stretch_and_lifts_once_past_it():
     assert run.l4 < 0.1 * base.l4 and run.completion_time > base.completion_time
 
 
+#: A few of the candidates (the defaults' 276 pairs cost seconds on a loaded machine).
+GAINS_HERE, FLAGGED_HERE = (1.0, 2.0, 4.0, 8.0), (0.3, 0.05, 0.005)
+
+
 def _choose(ev, **kw):
     planner = VelocityPlanner.from_thesis_units(0.25, 1.0)
-    return choose_threshold(Classifier(), ev, lambda k, d: np.full(len(d), LIMIT), planner, **kw)
+    limits = lambda k, d: np.full(len(d), LIMIT)  # noqa: E731
+    kw = {"gains": GAINS_HERE, "flagged": FLAGGED_HERE, **kw}
+    return choose_threshold(Classifier(), ev, limits, planner, **kw)
 
 
-def test_the_threshold_is_the_most_slowing_within_the_budget_on_the_training_events():
+def test_the_pair_cuts_l4_most_within_the_budget_on_the_training_events():
     # three rugged stretches, the third scored like the false alarms (smooth events scoring
-    # between smooth road and rugged ground): flagging them too costs time
+    # between smooth road and rugged ground)
     ev = _events(starts=((150.0, 165.0), (400.0, 410.0), (3000.0, 3030.0)), length_m=6000.0)
     alarms = np.arange(0, len(ev), 9)
     ev.score[alarms] = np.where(ev.ruggedness[alarms] > 0.1, ev.score[alarms], 4.0)
     ev.score[(ev.distance >= 3000.0) & (ev.distance < 3030.0)] = 4.0
     point = _choose(ev)
     assert point.name == "threshold" and point.events == len(ev) and not point.note
-    assert [r["flagged_pct"] for r in point.table] == [100 * f for f in FLAGGED]
+    assert [r["gain"] for r in point.table] == list(GAINS_HERE)  # each gain's best threshold
+    assert {r["flagged_pct"] for r in point.table} <= {100 * f for f in FLAGGED_HERE}
     within = [r for r in point.table if r["time_change_pct"] <= point.budget_pct]
-    chosen = min(within, key=lambda r: r["threshold"])
-    assert point.value == chosen["threshold"] and chosen["L4_change_pct"] < -40
-    times = [r["time_change_pct"] for r in point.table]
-    assert times[0] >= times[-1] > 0  # the lower the threshold, the more it slows
-    # nothing else decides: the same events give the same choice, a tighter budget flags fewer
-    assert _choose(ev).value == point.value
-    assert _choose(ev, budget_pct=0.5).value > point.value
+    best = min(within, key=lambda r: (r["L4_change_pct"], r["time_change_pct"]))
+    assert (point.value, point.gain) == (best["threshold"], best["gain"])
+    assert best["L4_change_pct"] < -40
+    # nothing else decides: the same events give the same choice, a tighter budget cuts less
+    again = _choose(ev)
+    assert (again.value, again.gain) == (point.value, point.gain)
+    tight = _choose(ev, budget_pct=1.0)
+    chosen = [r for r in tight.table if (r["threshold"], r["gain"]) == (tight.value, tight.gain)]
+    assert (
+        chosen[0]["time_change_pct"] <= 1.0 and chosen[0]["L4_change_pct"] > best["L4_change_pct"]
+    )
 
 
-def test_with_no_threshold_within_the_budget_the_highest_is_taken_and_said():
+def test_with_nothing_within_the_budget_the_least_slowing_is_taken_and_said():
     ev = _events(starts=((0.0, 600.0),), rugged=50.0)  # rugged all the way: every one slows
     point = _choose(ev, budget_pct=0.0)
-    assert point.value == max(r["threshold"] for r in point.table)
-    assert "no threshold within" in point.note
+    assert point.gain == max(GAINS_HERE) and "nothing within" in point.note
 
 
 @pytest.mark.parametrize("limit", [3.0, 15.0])

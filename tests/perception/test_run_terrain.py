@@ -181,10 +181,13 @@ def test_the_threshold_is_chosen_on_the_bundles_held_out_events(bundle, drive):
     perception.bind(drive)
     chosen = perception.operating
     assert chosen.name == "threshold" and chosen.table and not chosen.note
-    assert chosen.value == choose_for_bundle(perception.bundle).value  # the bundle alone decides
-    within = [r["threshold"] for r in chosen.table if r["time_change_pct"] <= chosen.budget_pct]
-    lowest = chosen.table[0]  # flags the most: costs too much on this rugged held-out stretch
-    assert chosen.value == min(within) and lowest["time_change_pct"] > chosen.budget_pct
+    again = choose_for_bundle(perception.bundle)  # the bundle alone decides
+    assert (chosen.value, chosen.gain) == (again.value, again.gain)
+    within = [r for r in chosen.table if r["time_change_pct"] <= chosen.budget_pct]
+    best = min(r["L4_change_pct"] for r in within)
+    mine = [r for r in within if (r["threshold"], r["gain"]) == (chosen.value, chosen.gain)]
+    assert mine and mine[0]["L4_change_pct"] == best
+    assert chosen.gain > 1.0  # the held-out stretch is rugged: slowing fully costs too much
     perception.bind(_drive(3.0))  # another log: the choice stays
     assert perception.operating is chosen
 
