@@ -1,19 +1,19 @@
-"""Where the proactive command slows (thesis 3.8.2), chosen on the bundle's own training drive.
+"""Where and how far the proactive command slows (thesis 3.8.2), chosen on the training drive.
 
 Before an event the terrain classifier scores above a threshold, the proactive command caps the
-speed so that the car arrives at the speed the learned planner would hold for the shock it
-predicts there: ``alpha / r`` (floored as the planner is), ``r`` the ruggedness (shock / speed,
-1/s) the event's score predicts, learned from the training drive's held-out events (an isotonic,
-increasing fit of felt ruggedness on the score: :func:`ruggedness_by_score`). Past the event the
-cap lifts at once (the car re-accelerates as fast as its controller allows). The threshold gates
-the trigger: the learned alpha is often below what smooth road gives at the limit (the planner
-would slow everywhere), so only the events the classifier singles out slow the car.
+speed so that the car arrives at ``gain x alpha / r`` (floored as the planner is): at gain 1 the
+speed the learned planner would hold for the shock predicted there, ``r`` the ruggedness (shock /
+speed, 1/s) the event's score predicts, learned from the training drive's held-out events (an
+isotonic, increasing fit of felt ruggedness on the score: :func:`ruggedness_by_score`). Past the
+event the cap lifts at once (the car re-accelerates as fast as its controller allows). The
+threshold gates the trigger: the learned alpha is often below what smooth road gives at the limit
+(the planner would slow everywhere), so only the events the classifier singles out slow the car.
 
-The one operating choice, the threshold, is made on the training drive only
+The operating choice, the threshold and the gain, is made on the training drive only
 (:func:`choose_threshold`): the held-out events, in driving order, are replayed
 (:func:`learn2drive.speed.replay`, the thesis's method) with speed limits alone and under the cap
-with each candidate threshold (the score above which a fraction :data:`FLAGGED` of the held-out
-events lie); the lowest threshold (the most slowing) whose completion time stays within
+for every candidate pair (thresholds: the scores above which a fraction :data:`FLAGGED` of the
+held-out events lie; gains :data:`GAINS`); the pair cutting L4 most with a completion time within
 :data:`TIME_BUDGET_PCT` of limits alone is chosen. :func:`choose_reactive_gain` holds the reactive
 planner to the same budget on the same replay (its alpha scaled), so that the two compare at equal
 time as the thesis's fig. 3.6 does.
