@@ -6,6 +6,9 @@ it (the bundle a user would get from ``learn2drive sim`` then ``learn2drive lear
 with speed limits alone, the bundle's reactive planner and the proactive system, and scores what the
 car felt (L4 shock per metre, completion time); beside it, the thesis's evaluation of the same
 planner (sec. 2.5.2, fig. 2.7): its replay over the map of shock of the human's drive on each road.
+The proactive system's one operating choice (how far it slows,
+:mod:`learn2drive.perception.proactive`) is made on the bundle's training drive before any test
+drive is driven, and kept in the result.
 """
 
 from __future__ import annotations
@@ -20,8 +23,10 @@ from learn2drive.perception.loop import LoopScore, drive_and_score
 from learn2drive.perception.run import Perception
 from learn2drive.progress import Progress, labelled, silent
 
-#: The systems compared, baseline first.
-SYSTEMS = ("limits", "reactive", "proactive")
+#: The systems compared, baseline first; ``reactive-budget`` is the reactive planner with its alpha
+#: scaled to the proactive system's time budget on the training drive (thesis fig. 3.6 compares the
+#: two at equal completion time).
+SYSTEMS = ("limits", "reactive", "reactive-budget", "proactive")
 
 
 def learn_on_sim(
@@ -113,17 +118,26 @@ class SystemLoopResult:
             }
         return out
 
+    def worst(self, system: str = "proactive") -> dict | None:
+        """The test drive where ``system`` cut L4 least against limits alone (its row)."""
+        mine = [r for r in self.rows() if r["system"] == system]
+        return max(mine, key=lambda r: r["L4_change_pct"]) if mine else None
+
     def done(self) -> dict[str, bool]:
         """The issue's bar: proactive cuts L4 by >= 30 % for <= +5 % time and beats reactive."""
         tot = self.totals()
         if "proactive" not in tot:
             return {"proactive_cuts_l4_30pct": False, "time_within_5pct": False}
         pro, rea = tot["proactive"], tot["reactive"]
-        return {
+        out = {
             "proactive_cuts_l4_30pct": pro["L4_change_pct"] <= -30.0,
             "time_within_5pct": pro["time_change_pct"] <= 5.0,
             "beats_reactive": pro["L4_change_pct"] < rea["L4_change_pct"],
         }
+        if "reactive-budget" in tot:
+            same = tot["reactive-budget"]["L4_change_pct"]
+            out["beats_reactive_at_same_budget"] = pro["L4_change_pct"] < same
+        return out
 
 
 def system_loop(
@@ -140,26 +154,38 @@ def system_loop(
     (:data:`SYSTEMS`; proactive only when the bundle has a terrain part) on a world with the lasers
     the bundle learned with (``lasers`` at ``resolution_deg``), and replay the bundle's planner over
     the map of the human's drive on each road, as the thesis evaluated its planner."""
+    from learn2drive.perception.proactive import choose_for_bundle
     from learn2drive.sim import laser_set, simulate
 
     perception = Perception.load(bundle)
-    systems = [s for s in SYSTEMS if s != "proactive" or "terrain" in perception.bundle.parts]
+    terrain = "terrain" in perception.bundle.parts
+    systems = [s for s in SYSTEMS if terrain or s not in ("proactive", "reactive-budget")]
+    operating = same_budget = None
+    drivers = {s: perception for s in systems}
+    if terrain:  # both operating points chosen on the training drive, before any test drive
+        operating = perception.operating = choose_for_bundle(perception.bundle)
+        same_budget = choose_for_bundle(perception.bundle, reactive=True)
+        drivers["reactive-budget"] = scaled = Perception.load(bundle)
+        model = scaled.bundle.parts["speed"].model
+        a, b = model.planner.pair
+        model.planner = speed.VelocityPlanner(
+            alpha=same_budget.value * a, beta=b, floor=model.planner.floor
+        )
     planner = perception.bundle.parts["speed"].model.planner
     scores, replay = [], []
     for route, seed in tests:
         for system in systems:
-            scores.append(
-                drive_and_score(
-                    perception,
-                    route,
-                    miles,
-                    seed,
-                    system,
-                    lasers=laser_set(lasers, resolution_deg),
-                    preset=preset,
-                    progress=labelled(progress, f"{route} seed {seed}: {system}"),
-                )
+            score = drive_and_score(
+                drivers[system],
+                route,
+                miles,
+                seed,
+                "reactive" if system == "reactive-budget" else system,
+                lasers=laser_set(lasers, resolution_deg),
+                preset=preset,
+                progress=labelled(progress, f"{route} seed {seed}: {system}"),
             )
+            scores.append(dataclasses.replace(score, system=system))
         road = speed.experiments.road_from_drive(simulate(route, miles, seed, lasers=0)).map
         for row in speed.experiments.route_table({route: road}, {"reactive (replay)": planner}):
             if row.planner != "limits alone":
@@ -182,6 +208,8 @@ def system_loop(
         "miles": miles,
         "lasers": lasers,
         "resolution_deg": resolution_deg,
+        "proactive": operating.summary() if operating is not None else None,
+        "reactive_budget": same_budget.summary() if same_budget is not None else None,
     }
     return SystemLoopResult(train, scores, replay)
 
