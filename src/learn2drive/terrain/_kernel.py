@@ -211,7 +211,158 @@ def _scan_bands(points, penalty, a, bound, heap, count, omega, floor, start, i, 
     return count, floor
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
+def _score_patches(points, offsets, penalty, a, upsilon, omega, max_dxy, empty, max_n, k0, k1, out):
+    """:func:`patch_scores` of the patches ``k0 .. k1 - 1`` into ``out``, with one set of scratch
+    arrays. A function of its own, which the parallel loop only calls: with this body inside the
+    loop, numba's parallel passes made the kernel's first compile take 1.8x the CPU time."""
+    lo2, hi2 = int(np.floor(a[1])), int(np.ceil(a[1]))
+    lo4, hi4 = int(np.floor(a[3])), int(np.ceil(a[3]))
+    lo6, hi6 = int(np.floor(a[5])), int(np.ceil(a[5]))
+    a1, a3, a5 = np.float32(a[0]), np.float32(a[2]), np.float32(a[4])
+    one = _F32_ONE
+    stride = (max_n + _LANES - 1) // _LANES * _LANES
+    heap = np.empty(max(omega, 1))
+    bound = np.empty((max_n // 2 + 1, stride), np.float32)  # bound[d, i]: the pair (i, i + d mod n)
+    best = np.empty(stride, np.float32)  # best[i]: the largest bound[d, i] over d, at d = best_d[i]
+    best_d = np.zeros(stride, np.int64)
+    owners = np.empty(max_n, np.int64)
+    ranked = np.empty(max_n, np.float32)  # best[owners[j]]
+    unlisted = np.ones(max_n, np.bool_)
+    soa = np.empty((5, stride + max_n), np.float32)  # columns relative to the first point, wrapped
+    xs, ys, zs, ts, ps = soa[0], soa[1], soa[2], soa[3], soa[4]
+    for k in range(k0, k1):
+        start, n = offsets[k], offsets[k + 1] - offsets[k]
+        if n < 2:
+            out[k] = empty
+            continue
+        width = (n + _LANES - 1) // _LANES * _LANES
+        half = n // 2
+        x0, y0, z0, t0 = points[start, 0], points[start, 1], points[start, 2], points[start, 3]
+        ex = ey = ez = et = p_max = 0.0
+        for i in range(n):
+            o = start + i
+            dx, dy, dz, dt = (
+                points[o, 0] - x0,
+                points[o, 1] - y0,
+                points[o, 2] - z0,
+                points[o, 3] - t0,
+            )
+            ex, ey, ez, et = (
+                max(ex, abs(dx)),
+                max(ey, abs(dy)),
+                max(ez, abs(dz)),
+                max(et, abs(dt)),
+            )
+            p_max = max(p_max, penalty[o])
+            xs[i], ys[i], zs[i], ts[i], ps[i] = dx, dy, dz, dt, penalty[o]
+        for i in range(n, width + half):  # wrapped: column i + d is point (i + d) mod n
+            xs[i], ys[i], zs[i], ts[i], ps[i] = (
+                xs[i - n],
+                ys[i - n],
+                zs[i - n],
+                ts[i - n],
+                ps[i - n],
+            )
+        # the largest each term can be here (pair differences are at most twice the extents)
+        size = (
+            a[0] * _pow_above(2.0 * ez, lo2, hi2, 1.0)
+            + a[2] * _pow_above(2.0 * et, lo4, hi4, 1.0)
+            + a[4] * _pow_above(2.0 * np.sqrt(ex * ex + ey * ey), lo6, hi6, 1.0)
+            + 2.0 * p_max
+        )
+        exact_only = not size < 1e30  # float32 could overflow: bound nothing, score every pair
+        slack = (
+            np.float32(_F32_SLACK * size + _F32_TINY * (1.0 + a[0] + a[2] + a[4]))
+            if not exact_only
+            else one
+        )
+        best[:width] = -np.inf
+        for d in range(1, half + 1):
+            row = bound[d]
+            if exact_only:
+                row[:width] = np.inf
+            else:
+                for i in range(width):
+                    c = i + d
+                    dx = xs[i] - xs[c]
+                    dy = ys[i] - ys[c]
+                    dxy = np.sqrt(dx * dx + dy * dy)
+                    row[i] = (
+                        (
+                            (
+                                a1 * _pow_above(abs(zs[i] - zs[c]), lo2, hi2, one)
+                                - a3 * _pow_below(abs(ts[i] - ts[c]), lo4, hi4, one)
+                            )
+                            - a5 * _pow_below(dxy, lo6, hi6, one)
+                        )
+                        - (ps[i] + ps[c])
+                    ) + slack
+            if max_dxy < np.inf:  # the radius exactly as the exact version tests it
+                for i in range(n):
+                    c = i + d if i + d < n else i + d - n
+                    dx = points[start + i, 0] - points[start + c, 0]
+                    dy = points[start + i, 1] - points[start + c, 1]
+                    if np.sqrt(dx * dx + dy * dy) > max_dxy:
+                        row[i] = -np.inf
+            if 2 * d == n:
+                row[d:width] = -np.inf
+            for i in range(width):
+                if row[i] > best[i]:
+                    best[i] = row[i]
+                    best_d[i] = d
+        # the omega points of largest best bound, in falling order (insertion into a short
+        # list); the others come after them, in any order
+        listed = min(omega, n)
+        kept = 0
+        for i in range(n):
+            v = best[i]
+            if kept == listed:
+                if not v > ranked[listed - 1]:
+                    continue
+                kept -= 1
+            j = kept
+            while j > 0 and ranked[j - 1] < v:
+                ranked[j] = ranked[j - 1]
+                owners[j] = owners[j - 1]
+                j -= 1
+            ranked[j] = v
+            owners[j] = i
+            kept += 1
+        count = 0
+        floor = -np.inf  # what a pair must beat to enter: the heap's minimum once it is full
+        for j in range(listed):
+            i = owners[j]
+            if not ranked[j] > floor:
+                break
+            d = best_d[i]
+            bound[d, i] = -np.inf  # scored: not again
+            c = i + d if i + d < n else i + d - n
+            count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
+            if count == omega:
+                floor = heap[0]
+        rest = listed < n
+        for j in range(listed):
+            if not ranked[j] > floor:
+                rest = False  # nor can any point not listed (their best is at most ranked[-1])
+                break
+            count, floor = _scan_bands(
+                points, penalty, a, bound, heap, count, omega, floor, start, owners[j], n, half
+            )
+        if rest:
+            for j in range(listed):
+                unlisted[owners[j]] = False
+            for i in range(n):
+                if unlisted[i] and best[i] > floor:
+                    count, floor = _scan_bands(
+                        points, penalty, a, bound, heap, count, omega, floor, start, i, n, half
+                    )
+            for j in range(listed):
+                unlisted[owners[j]] = True
+        out[k] = _weighted_sum(heap, count, upsilon, empty)
+
+
+@njit(cache=True, parallel=True)
 def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     """R (eq. 3.3) for every patch ``points[offsets[k]:offsets[k+1]]`` straight from the points.
 
@@ -230,161 +381,15 @@ def patch_scores(points, offsets, a, upsilon, omega, max_dxy, empty):
     n_patches = len(offsets) - 1
     penalty = point_penalty(points, a)
     out = np.empty(n_patches)
-    lo2, hi2 = int(np.floor(a[1])), int(np.ceil(a[1]))
-    lo4, hi4 = int(np.floor(a[3])), int(np.ceil(a[3]))
-    lo6, hi6 = int(np.floor(a[5])), int(np.ceil(a[5]))
-    a1, a3, a5 = np.float32(a[0]), np.float32(a[2]), np.float32(a[4])
-    one = _F32_ONE
     max_n = 2
     for k in range(n_patches):
         max_n = max(max_n, offsets[k + 1] - offsets[k])
-    stride = (max_n + _LANES - 1) // _LANES * _LANES
     n_chunks = min(n_patches, 256)  # enough for the threads to balance
     for chunk in prange(n_chunks):
-        heap = np.empty(max(omega, 1))
-        bound = np.empty(
-            (max_n // 2 + 1, stride), np.float32
-        )  # bound[d, i]: the pair (i, i + d mod n)
-        best = np.empty(
-            stride, np.float32
-        )  # best[i]: the largest bound[d, i] over d, at d = best_d[i]
-        best_d = np.zeros(stride, np.int64)
-        owners = np.empty(max_n, np.int64)
-        ranked = np.empty(max_n, np.float32)  # best[owners[j]]
-        unlisted = np.ones(max_n, np.bool_)
-        soa = np.empty(
-            (5, stride + max_n), np.float32
-        )  # columns relative to the first point, wrapped
-        xs, ys, zs, ts, ps = soa[0], soa[1], soa[2], soa[3], soa[4]
-        for k in range(chunk * n_patches // n_chunks, (chunk + 1) * n_patches // n_chunks):
-            start, n = offsets[k], offsets[k + 1] - offsets[k]
-            if n < 2:
-                out[k] = empty
-                continue
-            width = (n + _LANES - 1) // _LANES * _LANES
-            half = n // 2
-            x0, y0, z0, t0 = points[start, 0], points[start, 1], points[start, 2], points[start, 3]
-            ex = ey = ez = et = p_max = 0.0
-            for i in range(n):
-                o = start + i
-                dx, dy, dz, dt = (
-                    points[o, 0] - x0,
-                    points[o, 1] - y0,
-                    points[o, 2] - z0,
-                    points[o, 3] - t0,
-                )
-                ex, ey, ez, et = (
-                    max(ex, abs(dx)),
-                    max(ey, abs(dy)),
-                    max(ez, abs(dz)),
-                    max(et, abs(dt)),
-                )
-                p_max = max(p_max, penalty[o])
-                xs[i], ys[i], zs[i], ts[i], ps[i] = dx, dy, dz, dt, penalty[o]
-            for i in range(n, width + half):  # wrapped: column i + d is point (i + d) mod n
-                xs[i], ys[i], zs[i], ts[i], ps[i] = (
-                    xs[i - n],
-                    ys[i - n],
-                    zs[i - n],
-                    ts[i - n],
-                    ps[i - n],
-                )
-            # the largest each term can be here (pair differences are at most twice the extents)
-            size = (
-                a[0] * _pow_above(2.0 * ez, lo2, hi2, 1.0)
-                + a[2] * _pow_above(2.0 * et, lo4, hi4, 1.0)
-                + a[4] * _pow_above(2.0 * np.sqrt(ex * ex + ey * ey), lo6, hi6, 1.0)
-                + 2.0 * p_max
-            )
-            exact_only = not size < 1e30  # float32 could overflow: bound nothing, score every pair
-            slack = (
-                np.float32(_F32_SLACK * size + _F32_TINY * (1.0 + a[0] + a[2] + a[4]))
-                if not exact_only
-                else one
-            )
-            best[:width] = -np.inf
-            for d in range(1, half + 1):
-                row = bound[d]
-                if exact_only:
-                    row[:width] = np.inf
-                else:
-                    for i in range(width):
-                        c = i + d
-                        dx = xs[i] - xs[c]
-                        dy = ys[i] - ys[c]
-                        dxy = np.sqrt(dx * dx + dy * dy)
-                        row[i] = (
-                            (
-                                (
-                                    a1 * _pow_above(abs(zs[i] - zs[c]), lo2, hi2, one)
-                                    - a3 * _pow_below(abs(ts[i] - ts[c]), lo4, hi4, one)
-                                )
-                                - a5 * _pow_below(dxy, lo6, hi6, one)
-                            )
-                            - (ps[i] + ps[c])
-                        ) + slack
-                if max_dxy < np.inf:  # the radius exactly as the exact version tests it
-                    for i in range(n):
-                        c = i + d if i + d < n else i + d - n
-                        dx = points[start + i, 0] - points[start + c, 0]
-                        dy = points[start + i, 1] - points[start + c, 1]
-                        if np.sqrt(dx * dx + dy * dy) > max_dxy:
-                            row[i] = -np.inf
-                if 2 * d == n:
-                    row[d:width] = -np.inf
-                for i in range(width):
-                    if row[i] > best[i]:
-                        best[i] = row[i]
-                        best_d[i] = d
-            # the omega points of largest best bound, in falling order (insertion into a short
-            # list); the others come after them, in any order
-            listed = min(omega, n)
-            kept = 0
-            for i in range(n):
-                v = best[i]
-                if kept == listed:
-                    if not v > ranked[listed - 1]:
-                        continue
-                    kept -= 1
-                j = kept
-                while j > 0 and ranked[j - 1] < v:
-                    ranked[j] = ranked[j - 1]
-                    owners[j] = owners[j - 1]
-                    j -= 1
-                ranked[j] = v
-                owners[j] = i
-                kept += 1
-            count = 0
-            floor = -np.inf  # what a pair must beat to enter: the heap's minimum once it is full
-            for j in range(listed):
-                i = owners[j]
-                if not ranked[j] > floor:
-                    break
-                d = best_d[i]
-                bound[d, i] = -np.inf  # scored: not again
-                c = i + d if i + d < n else i + d - n
-                count = _push(heap, count, omega, _delta(points, penalty, start + i, start + c, a))
-                if count == omega:
-                    floor = heap[0]
-            rest = listed < n
-            for j in range(listed):
-                if not ranked[j] > floor:
-                    rest = False  # nor can any point not listed (their best is at most ranked[-1])
-                    break
-                count, floor = _scan_bands(
-                    points, penalty, a, bound, heap, count, omega, floor, start, owners[j], n, half
-                )
-            if rest:
-                for j in range(listed):
-                    unlisted[owners[j]] = False
-                for i in range(n):
-                    if unlisted[i] and best[i] > floor:
-                        count, floor = _scan_bands(
-                            points, penalty, a, bound, heap, count, omega, floor, start, i, n, half
-                        )
-                for j in range(listed):
-                    unlisted[owners[j]] = True
-            out[k] = _weighted_sum(heap, count, upsilon, empty)
+        k0, k1 = chunk * n_patches // n_chunks, (chunk + 1) * n_patches // n_chunks
+        _score_patches(
+            points, offsets, penalty, a, upsilon, omega, max_dxy, empty, max_n, k0, k1, out
+        )
     return out
 
 
