@@ -114,20 +114,48 @@ def _check_clocks(name: str, stream, pose: TimeSeries, imu: TimeSeries) -> None:
 @dataclasses.dataclass
 class _Tracks:
     """Both rear wheels' tracks sampled every TRACK_STEP m, with the event each sample belongs
-    to."""
+    to, and the cells of a grid of side ``cell`` within one cell of a sample (sorted keys)."""
 
     xy: np.ndarray  # (2, M, 2)
     event: np.ndarray  # (M,)
     trees: tuple
+    cell: float
+    cells: np.ndarray
+
+    def maybe_near(self, xy: np.ndarray) -> np.ndarray:
+        """Which points may lie within ``cell / 2`` of a sample of either track: every one that
+        does (its grid cell is within one of the sample's), and few others, so that the k-d tree
+        queries see a tenth of a laser's points or less."""
+        keys = _cell_keys(xy, self.cell)
+        at = np.minimum(np.searchsorted(self.cells, keys), len(self.cells) - 1)
+        return self.cells[at] == keys
 
 
-def _wheel_tracks(t_grid, pose: TimeSeries, half_track: float, event_of) -> _Tracks:
+#: Grid cells are keyed ``ix * _CELL_ROW + iy``; indices are clipped to +-_CELL_CLIP (a 0.2 m cell
+#: spans +-100,000 km), so keys never collide or overflow.
+_CELL_ROW = 2**32
+_CELL_CLIP = 2**30
+
+
+def _cell_keys(xy: np.ndarray, cell: float) -> np.ndarray:
+    ij = np.clip(np.floor(xy / cell), -_CELL_CLIP, _CELL_CLIP).astype(np.int64)
+    return ij[:, 0] * _CELL_ROW + ij[:, 1]
+
+
+def _wheel_tracks(t_grid, pose: TimeSeries, half_track: float, event_of, radius: float) -> _Tracks:
     at = pose.at(t_grid, ["position", "rpy"])
     yaw = at["rpy"][:, 2]
     left = np.column_stack([-np.sin(yaw), np.cos(yaw)])
     centre = at["position"][:, :2]
     xy = np.stack([centre + half_track * left, centre - half_track * left])
-    return _Tracks(xy, event_of, (cKDTree(xy[0]), cKDTree(xy[1])))
+    # a point within radius of a sample differs from it by at most half a cell (2 radius) in x and
+    # in y, so their cells' indices differ by at most 1 even after rounding
+    cell = 2.0 * radius
+    base = np.unique(_cell_keys(xy.reshape(-1, 2), cell))
+    around = [base + dx * _CELL_ROW + dy for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    return _Tracks(
+        xy, event_of, (cKDTree(xy[0]), cKDTree(xy[1])), cell, np.unique(np.concatenate(around))
+    )
 
 
 def label_drive(
@@ -197,7 +225,7 @@ def label_drive(
         or getattr(sim_vehicle, "track_m", None)
         or DEFAULT_TRACK
     )
-    tracks = _wheel_tracks(t_grid, pose, 0.5 * float(track), grid_event)
+    tracks = _wheel_tracks(t_grid, pose, 0.5 * float(track), grid_event, config.radius)
 
     # laser points near either track, seen before their event began
     rates = _rpy_rates(pose)
@@ -207,6 +235,9 @@ def label_drive(
     n_points = 0
 
     def match(xyz, tau, laser_id):
+        # only the points that may be near a track are queried (the others find nothing)
+        maybe = tracks.maybe_near(xyz[:, :2])
+        xyz, tau = xyz[maybe], tau[maybe]
         for wheel in (0, 1):
             dist_w, j = tracks.trees[wheel].query(
                 xyz[:, :2], distance_upper_bound=config.radius, workers=-1
