@@ -1,10 +1,11 @@
-"""Simulating and labelling a terrain stretch (thesis ch. 3 data): this tree against an older one.
+"""Simulating, labelling and fitting a terrain stretch (thesis ch. 3): this tree against an old one.
 
-The laser simulation (``sim/kernels.py``: ``cast_scans``) and the labelling
-(``terrain/labelling.py``: ``label_drive``) of the commit ``--old`` are loaded from git beside the
-current ones and run on the same stretch in the same process, one after the other, so that a busy
-machine slows both alike: the ratios old / new are what this measures, with a check that the laser
-points and the labelled dataset are the same bit for bit. Prints a table and writes
+The laser simulation (``sim/kernels.py``: ``cast_scans``), the labelling
+(``terrain/labelling.py``: ``label_drive``) and the classifier's fit (``terrain/classifier.py``:
+the coordinate descent) of the commit ``--old`` are loaded from git beside the current ones and run
+on the same stretch in the same process, one after the other, so that a busy machine slows both
+alike: the ratios old / new are what this measures, with a check that the laser points, the
+labelled dataset and the fitted parameters are the same bit for bit. Prints a table and writes
 benchmarks/results/terrain_prep.json.
 """
 
@@ -25,7 +26,7 @@ import numba
 import numpy as np
 
 from learn2drive.sim import laser_set, simulate
-from learn2drive.terrain import labelling
+from learn2drive.terrain import classifier, labelling
 from learn2drive.terrain.labelling import THESIS_LABELS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,18 +74,20 @@ def same_dataset(a, b) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--old", default="e484925", help="the commit to compare with")
+    ap.add_argument("--old", default="3d3a1de", help="the commit to compare with")
     ap.add_argument("--route", default="desert")
     ap.add_argument("--miles", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--lasers", type=int, default=5)
     ap.add_argument("--resolution", type=float, default=1.0, help="degrees between beams")
     ap.add_argument("--radius", type=float, default=0.10, help="patch radius, m")
+    ap.add_argument("--sweeps", type=int, default=4, help="sweeps of the fits compared")
     args = ap.parse_args()
 
     tmp = Path(tempfile.mkdtemp(prefix="l2d-old-"))
     old_kn = old_module(args.old, "src/learn2drive/sim/kernels.py", "old_sim_kernels", tmp)
     old_lab = old_module(args.old, "src/learn2drive/terrain/labelling.py", "old_labelling", tmp)
+    old_clf = old_module(args.old, "src/learn2drive/terrain/classifier.py", "old_classifier", tmp)
     config = dataclasses.replace(THESIS_LABELS, radius=args.radius)
     new_kn = simulate_module.kn
 
@@ -112,11 +115,24 @@ def main() -> None:
     wl_old, cl_old, old_data = timed(lambda: label(old_lab, new_drive))
     wl_new, cl_new, new_data = timed(lambda: label(labelling, new_drive))
     same_labels = same_dataset(old_data, new_data)
+
+    def fit(module):
+        return module.RoughnessClassifier(n_sweeps=args.sweeps, random_state=0).fit(new_data)
+
+    fit(classifier)  # compile outside the timings
+    wf_old, cf_old, old_fit = timed(lambda: fit(old_clf))
+    wf_new, cf_new, new_fit = timed(lambda: fit(classifier))
+    same_fit = np.array_equal(old_fit.theta_, new_fit.theta_) and (
+        old_fit.mu_,
+        old_fit.objective_,
+    ) == (new_fit.mu_, new_fit.objective_)
     rows = [
         ("simulate (laser casting), old", w_old, c_old),
         ("simulate (laser casting), new", w_new, c_new),
         ("label_drive, old", wl_old, cl_old),
         ("label_drive, new", wl_new, cl_new),
+        (f"fit ({args.sweeps} sweeps), old", wf_old, cf_old),
+        (f"fit ({args.sweeps} sweeps), new", wf_new, cf_new),
     ]
     load = os.getloadavg()[0]
     print(
@@ -128,12 +144,12 @@ def main() -> None:
     print(f"{'step':34s} {'wall s':>8s} {'CPU s':>8s}")
     for name, w, c in rows:
         print(f"{name:34s} {w:8.2f} {c:8.2f}")
-    ratios = {"simulate": w_old / w_new, "label": wl_old / wl_new}
-    ratios["both"] = (w_old + wl_old) / (w_new + wl_new)
+    ratios = {"simulate": w_old / w_new, "label": wl_old / wl_new, "fit": wf_old / wf_new}
+    ratios["all"] = (w_old + wl_old + wf_old) / (w_new + wl_new + wf_new)
     print(
         "old / new (wall): "
         + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items())
-        + f"; same laser points: {same_points}; same dataset: {same_labels}"
+        + f"; same laser points: {same_points}; same dataset: {same_labels}; same fit: {same_fit}"
     )
     result = {
         "args": vars(args),
@@ -146,6 +162,7 @@ def main() -> None:
         "ratios": ratios,
         "same_laser_points": same_points,
         "same_dataset": same_labels,
+        "same_fit": same_fit,
     }
     out = Path(__file__).with_name("results") / "terrain_prep.json"
     out.parent.mkdir(exist_ok=True)
