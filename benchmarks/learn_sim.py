@@ -195,6 +195,9 @@ def updates_mode(args) -> dict:
         if timing["exit"] != 0:
             raise SystemExit(f"learn exited {timing['exit']} on {log.name}")
         b = load_bundle(bundle)
+        if "terrain" not in b.parts:  # e.g. a first drive whose held-out tail has no rugged event
+            why = b.skipped.get("terrain", "not in the bundle")
+            raise SystemExit(f"no terrain part after {log.name}: {why}")
         clf = b.parts["terrain"].model.models["self-supervised"]
         truth = events.labels(clf.positive_threshold)
         score = clf.decision_function(events)
