@@ -245,7 +245,7 @@ def bench_end_to_end(train_dir, test_dir, cfg) -> dict:
         pass
     t0, c0 = time.perf_counter(), time.process_time()
     train = load_split(
-        train_dir, cfg, mirror=cfg.mirror, use_cache=False
+        train_dir, cfg, mirror=cfg.mirror, reframe=cfg.reframe, use_cache=False
     )  # as the report trains it, uncached
     feats, labels = train.features, train.labels
     del train

@@ -9,7 +9,13 @@
              each seed asked; it refuses to run before ``select`` has chosen, so nothing scored here
              can change the choice.
 
-Usage: .venv/bin/python benchmarks/camera_viewpoints.py [--skip select|test] [--seeds 0,1]
+``--round reframe`` runs the same two sections for the second round (:data:`ROUNDS`): the framing
+augmentation against the round-1 choice, selected on the mean of the shifted and the reframed CV
+scores (held-out training crops through ``descriptors.reframe``, seed 1), results under
+``select_reframe`` / ``test_reframe``.
+
+Usage: .venv/bin/python benchmarks/camera_viewpoints.py [--round symmetric|reframe]
+       [--skip select|test] [--seeds 0,1]
 """
 
 from __future__ import annotations
@@ -49,22 +55,65 @@ RECORDED = {
 CHEAPER_FIRST = ("B_symmetric", "A_pyramid_mirror")
 GAMMA_SCALE, C = 2.0, 3.0
 
+#: Round 2, declared at 05:37 UTC before either candidate was scored (issue 23): the round-1 choice
+#: and the same student with a :func:`~learn2drive.camera.descriptors.reframe` copy of every
+#: training crop of both classes (tighter, off-centre, lower contrast; seeded by the student's
+#: seed). Score: the mean of the shifted CV (camera change, seed 0) and the reframed CV (held-out
+#: originals through ``reframe`` with seed 1, so no draw is one a training copy had); the highest
+#: wins, within 0.05 points the cheaper (the round-1 choice: half the windows). The reframed proxy
+#: is of the augmentation's own family, so it favours C by construction: the shifted score is
+#: reported beside it.
+REFRAME_CANDIDATES = {
+    "B_symmetric": CANDIDATES["B_symmetric"],
+    "C_symmetric_reframe": dataclasses.replace(CANDIDATES["B_symmetric"], reframe=True),
+}
+ROUNDS = {
+    "symmetric": {
+        "candidates": CANDIDATES,
+        "cheaper_first": CHEAPER_FIRST,
+        "reframe_seed": None,
+        "key": "",
+    },
+    "reframe": {
+        "candidates": REFRAME_CANDIDATES,
+        "cheaper_first": ("B_symmetric", "C_symmetric_reframe"),
+        "reframe_seed": 1,
+        "key": "_reframe",
+    },
+}
+
 
 def _now() -> str:
     return datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
-def choose(scores: dict[str, float]) -> str:
-    """The selection rule: the highest shifted-CV score; within 0.05 points, the cheaper one."""
+def choose(scores: dict[str, float], cheaper_first=CHEAPER_FIRST) -> str:
+    """The selection rule: the highest score; within 0.05 points, the cheaper one."""
     top = max(scores.values())
-    return next(n for n in CHEAPER_FIRST if n in scores and scores[n] >= top - 0.0005)
+    return next(n for n in cheaper_first if n in scores and scores[n] >= top - 0.0005)
+
+
+def selection_score(candidate: dict) -> float:
+    """A candidate's score: its shifted CV, or with a reframed CV the mean of the two."""
+    if "reframed_cv" in candidate:
+        return (candidate["shifted_cv"] + candidate["reframed_cv"]) / 2
+    return candidate["shifted_cv"]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip", default="", help="comma-separated sections to skip: select,test")
     ap.add_argument("--seeds", default="0,1", help="seeds of the test section (default 0,1)")
+    ap.add_argument(
+        "--round",
+        default="symmetric",
+        choices=sorted(ROUNDS),
+        help="which round (default symmetric)",
+    )
     args = ap.parse_args(argv)
+    rnd = ROUNDS[args.round]
+    candidates, key, reframe_seed = rnd["candidates"], rnd["key"], rnd["reframe_seed"]
+    sel_key, test_key = "select" + key, "test" + key
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     train_dir, test_dir = data_folders(shared_data_root())
     results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
@@ -72,60 +121,76 @@ def main(argv=None) -> int:
     def save():
         # test runs of other seeds may run at the same time: keep the entries they wrote
         fresh = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
-        results["test"] = {**fresh.get("test", {}), **results.get("test", {})}
+        results[test_key] = {**fresh.get(test_key, {}), **results.get(test_key, {})}
         outputs.write_json(RESULTS, results)
 
     if "select" not in skip:
-        sel = results.setdefault("select", {"candidates": {}})
-        for name, cfg in CANDIDATES.items():
+        sel = results.setdefault(sel_key, {"candidates": {}})
+        for name, cfg in candidates.items():
             if name in sel["candidates"]:
                 continue
-            if name in RECORDED:
+            if name in RECORDED and reframe_seed is None:
                 sel["candidates"][name] = {"label": cfg.label, **RECORDED[name]}
                 continue
             t = time.perf_counter()
-            r = shift_cv(train_dir, cfg, gamma_scales=(GAMMA_SCALE,), Cs=(C,), camera_seed=0)
+            r = shift_cv(
+                train_dir,
+                cfg,
+                gamma_scales=(GAMMA_SCALE,),
+                Cs=(C,),
+                camera_seed=0,
+                reframe_seed=reframe_seed,
+            )
+            cell = (GAMMA_SCALE, C)
             sel["candidates"][name] = {
                 "label": cfg.label,
                 "config": dataclasses.asdict(cfg),
-                "clean_cv": r.clean[(GAMMA_SCALE, C)],
-                "shifted_cv": r.shifted[(GAMMA_SCALE, C)],
+                "clean_cv": r.clean[cell],
+                "shifted_cv": r.shifted[cell],
+                **({} if r.reframed is None else {"reframed_cv": r.reframed[cell]}),
                 "wall_s": time.perf_counter() - t,
                 "finished": _now(),
             }
+            sel["candidates"][name]["score"] = selection_score(sel["candidates"][name])
+            reframed = "" if r.reframed is None else f", reframed CV {100 * r.reframed[cell]:.2f} %"
             print(
-                f"{name} ({cfg.label}): clean CV {100 * r.clean[(GAMMA_SCALE, C)]:.2f} %, "
-                f"shifted CV {100 * r.shifted[(GAMMA_SCALE, C)]:.2f} %",
+                f"{name} ({cfg.label}): clean CV {100 * r.clean[cell]:.2f} %, "
+                f"shifted CV {100 * r.shifted[cell]:.2f} %{reframed}",
                 flush=True,
             )
             save()
-        scores = {n: c["shifted_cv"] for n, c in sel["candidates"].items()}
-        if set(scores) == set(CANDIDATES) and "chosen" not in sel:
-            sel["chosen"] = choose(scores)
+        scores = {n: selection_score(c) for n, c in sel["candidates"].items()}
+        if set(scores) == set(candidates) and "chosen" not in sel:
+            sel["chosen"] = choose(scores, rnd["cheaper_first"])
             sel["chosen_at"] = _now()
             sel["rule"] = (
                 "highest shifted-CV mean per-class accuracy on train/ only (grouped 3-fold CV, "
                 "camera seed 0, gamma x2, C 3); within 0.05 points the cheaper candidate; the "
                 "test folders were not read"
             )
+            if reframe_seed is not None:
+                sel["rule"] = sel["rule"].replace(
+                    "highest shifted-CV",
+                    f"highest mean of the shifted-CV and reframed-CV (reframe seed {reframe_seed})",
+                )
             save()
         print(f"chosen on train/ only: {sel.get('chosen')} at {sel.get('chosen_at')}", flush=True)
 
     if "test" not in skip:
-        chosen = results.get("select", {}).get("chosen")
+        chosen = results.get(sel_key, {}).get("chosen")
         if chosen is None:
             print("no candidate chosen yet: run the select section first", file=sys.stderr)
             return 1
         for seed in [int(s) for s in args.seeds.split(",") if s.strip()]:
-            cfg = dataclasses.replace(CANDIDATES[chosen], seed=seed)
+            cfg = dataclasses.replace(candidates[chosen], seed=seed)
             t = time.perf_counter()
             row = table_5_1(train_dir, test_dir, [cfg]).rows[0]
             s = row.score.as_dict()
-            results.setdefault("test", {})[str(seed)] = {
+            results.setdefault(test_key, {})[str(seed)] = {
                 "chosen": chosen,
                 "label": cfg.label,
                 "scored": _now(),
-                "chosen_at": results["select"]["chosen_at"],
+                "chosen_at": results[sel_key]["chosen_at"],
                 "n_train": row.n_train,
                 "wall_s": time.perf_counter() - t,
                 **s,
@@ -133,7 +198,7 @@ def main(argv=None) -> int:
             save()
             folders = ", ".join(f"{k} {100 * v['accuracy']:.2f}" for k, v in s["folders"].items())
             print(
-                f"seed {seed} ({chosen}, chosen {results['select']['chosen_at']}): mean "
+                f"seed {seed} ({chosen}, chosen {results[sel_key]['chosen_at']}): mean "
                 f"{100 * s['mean']:.2f} %, car {100 * s['car']:.2f}, non-car "
                 f"{100 * s['noncar']:.2f}; {folders}",
                 flush=True,

@@ -83,7 +83,7 @@ def cache_dir() -> Path:
 
 #: Extractor settings that do not change a window's descriptors (the kind: SIFT and RootSIFT share
 #: the stored values; the training-set switches and the process count).
-_NOT_IN_KEY = {"descriptor", "train_mirror", "train_augment_seed", "n_jobs"}
+_NOT_IN_KEY = {"descriptor", "train_mirror", "train_augment_seed", "train_reframe_seed", "n_jobs"}
 
 
 def _key(paths, extractor: DescriptorExtractor) -> str:

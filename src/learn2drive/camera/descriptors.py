@@ -241,6 +241,37 @@ def augment(img: np.ndarray, seed: int) -> np.ndarray:
     return cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
 
 
+#: The framing augmentation (:func:`reframe`): ranges of each training crop's copy, drawn
+#: uniformly, to frame a KITTI crop as the GTI camera crops do (issue 23): tighter (zoom in about a
+#: point drawn so the zoomed window stays inside the crop: off-centre, cut by the crop's edges,
+#: never a border fill) and with the lower contrast of the GTI crops (gray sd 34-39 against 56 for
+#: the KITTI cars). No blur: the zoom's interpolation already brings the KITTI cars' median
+#: Laplacian variance from 728 to 220, inside the GTI folders' 150-864. Declared at 05:37 UTC,
+#: before any student with it was scored (docs/camera_viewpoints.md).
+REFRAME = {"zoom": (1.0, 1.3), "y_shift_share": 0.5, "contrast": (0.6, 1.0)}
+
+
+def reframe(img: np.ndarray, seed: int) -> np.ndarray:
+    """``img`` (2-D uint8) cropped tighter and off-centre, as one seeded draw from :data:`REFRAME`:
+    a zoom ``z`` about a centre moved by up to the whole margin ``(w - w / z) / 2`` sideways and
+    ``y_shift_share`` of it up or down (so every output pixel comes from inside the crop), then
+    its contrast about the mean scaled. The draw depends on ``seed`` and the image's pixels only,
+    and is independent of :func:`augment`'s and :func:`camera_change`'s draws for the same seed."""
+    r = REFRAME
+    rng = np.random.default_rng([int(seed), zlib.crc32(np.ascontiguousarray(img).tobytes()), 2])
+    h, w = img.shape
+    z = rng.uniform(*r["zoom"])
+    mx, my = (w - w / z) / 2, (h - h / z) / 2 * r["y_shift_share"]
+    cx, cy = w / 2 - 0.5 + rng.uniform(-mx, mx), h / 2 - 0.5 + rng.uniform(-my, my)
+    M = np.array([[z, 0.0, w / 2 - 0.5 - z * cx], [0.0, z, h / 2 - 0.5 - z * cy]])
+    f = cv2.warpAffine(
+        img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
+    ).astype(np.float32)
+    mean = f.mean()
+    f = (f - mean) * np.float32(rng.uniform(*r["contrast"])) + mean
+    return np.clip(f + 0.5, 0, 255).astype(np.uint8)
+
+
 #: OpenCV's SIFT constants (modules/features2d/src/sift.simd.hpp): the base image's blur, the
 #: assumed camera blur, a descriptor cell's width in keypoint scales, the clip of a normalised
 #: descriptor value and the factor of the byte descriptor.
@@ -367,6 +398,12 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
     train_mirror : the training windows (:meth:`keypoint_windows`, :meth:`fit_resample`) include
         every window's left-right mirror image (a mirrored car is still a car); not ``transform``.
     train_augment_seed : if set, those mirror images also go through :func:`augment` with this seed.
+    reframe_seed : if set, each window (after the augmentation) is put through :func:`reframe` with
+        this seed (framed tighter and off-centre, contrast lowered, as the GTI camera crops are).
+    train_reframe_seed : if set, the training windows also include every window's :func:`reframe`
+        copy with this seed (described by :meth:`transform_batched`: equal to OpenCV's up to
+        rounding, some 7 times faster).
+    batched : :meth:`transform` computes the dense grid's descriptors by :meth:`transform_batched`.
     n_jobs : processes that extract blocks of 500 windows in parallel (joblib); the same result.
 
     As the first step of a student (:class:`~learn2drive.camera.student.StudentPipeline`) it makes
@@ -397,6 +434,9 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         augment_seed: int | None = None,
         train_mirror: bool = False,
         train_augment_seed: int | None = None,
+        reframe_seed: int | None = None,
+        train_reframe_seed: int | None = None,
+        batched: bool = False,
         n_jobs: int = 1,
     ):
         self.detector = detector
@@ -414,6 +454,9 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         self.augment_seed = augment_seed
         self.train_mirror = train_mirror
         self.train_augment_seed = train_augment_seed
+        self.reframe_seed = reframe_seed
+        self.train_reframe_seed = train_reframe_seed
+        self.batched = batched
         self.n_jobs = n_jobs
 
     def _validate(self) -> None:
@@ -453,28 +496,42 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
         self._validate()
         return self
 
-    def keypoint_windows(self, X, *, mirror: bool | None = None, describe=None):
+    def keypoint_windows(
+        self, X, *, mirror: bool | None = None, reframe: bool | None = None, describe=None
+    ):
         """The windows a student learns from: the descriptors of every window of ``X``, then
-        (``mirror``; default ``train_mirror``) of every window's mirror image, without the windows
-        that have no keypoints (thesis 5.6.2). Returns ``(features, rows)``: window ``i`` of
-        ``features`` is window ``rows[i]`` of ``X``. ``describe(extractor, X) -> FeatureSet``
+        (``mirror``; default ``train_mirror``) of every window's mirror image, then (``reframe``;
+        default: ``train_reframe_seed`` is set) of every window's :func:`reframe` copy, without the
+        windows that have no keypoints (thesis 5.6.2). Returns ``(features, rows)``: window ``i``
+        of ``features`` is window ``rows[i]`` of ``X``. ``describe(extractor, X) -> FeatureSet``
         computes descriptors (default ``extractor.transform(X)``; the experiments pass their cached
         extraction). On the upright dense grid a mirror image's descriptors are the window's with
         the bins mirrored (:meth:`FeatureSet.mirrored`, exact); else the mirror images are
         extracted."""
         X = list(X)
         mirror = self.train_mirror if mirror is None else bool(mirror)
+        reframe = self.train_reframe_seed is not None if reframe is None else bool(reframe)
+        if reframe and self.train_reframe_seed is None:
+            raise ParameterError("reframed training windows need train_reframe_seed")
         describe = describe or (lambda extractor, images: extractor.transform(images))
         feats = describe(self, X)
-        rows = np.arange(len(X))
+        parts, rows = [feats], [np.arange(len(X))]
         if mirror:
             if self.detector == "dense" and self.train_augment_seed is None:
-                flipped = feats.mirrored(int(self.window))
+                parts.append(feats.mirrored(int(self.window)))
             else:
-                flipped = describe(
-                    clone(self).set_params(mirror=True, augment_seed=self.train_augment_seed), X
+                parts.append(
+                    describe(
+                        clone(self).set_params(mirror=True, augment_seed=self.train_augment_seed),
+                        X,
+                    )
                 )
-            feats, rows = FeatureSet.concatenate([feats, flipped]), np.concatenate([rows, rows])
+            rows.append(rows[0])
+        if reframe:
+            copy = clone(self).set_params(reframe_seed=self.train_reframe_seed, batched=True)
+            parts.append(describe(copy, X))
+            rows.append(rows[0])
+        feats, rows = FeatureSet.concatenate(parts), np.concatenate(rows)
         keep = np.flatnonzero(feats.counts > 0)
         return feats.subset(keep), rows[keep]
 
@@ -536,6 +593,8 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
                 img = np.ascontiguousarray(img[:, ::-1])
             if self.augment_seed is not None:
                 img = augment(img, self.augment_seed)
+            if self.reframe_seed is not None:
+                img = reframe(img, self.reframe_seed)
             if clahe is not None:
                 img = clahe.apply(img)
             if self.smooth is not None:
@@ -579,6 +638,8 @@ class DescriptorExtractor(TransformerMixin, BaseEstimator):
     def transform(self, X: Iterable) -> FeatureSet:
         """``X``: image arrays or paths (any size: each is resized to ``window`` x ``window``)."""
         self._validate()
+        if self.batched and self.detector == "dense":
+            return self.transform_batched(X)
         if self.n_jobs != 1:
             from joblib import Parallel, delayed
 

@@ -63,6 +63,7 @@ class StudentConfig:
     smooth: float | None = None  # Gaussian blur sigma (px) of every crop before its descriptors
     equalize: bool = False  # CLAHE of every crop before its descriptors
     symmetric: bool = False  # mirror-symmetric pooling (pooling.MirrorPyramidCoder; dense only)
+    reframe: bool = False  # add a descriptors.reframe copy of every training crop (seeded by seed)
     codebook_descriptors: int = 300_000
     codebook_epochs: int = 20  # MiniBatchKMeans passes over the codebook descriptors
     seed: int = 0
@@ -97,6 +98,7 @@ class StudentConfig:
         m = ", +augmented mirror" if self.augment else ", +mirror" if self.mirror else ""
         p = "" if self.power == 1 else f", power {self.power:g}"
         p += ", mirror-symmetric pooling" if self.symmetric else ""
+        m += ", +reframed copies" if self.reframe else ""
         pre = (f", smooth {self.smooth:g} px" if self.smooth else "") + (
             ", CLAHE" if self.equalize else ""
         )
@@ -138,6 +140,7 @@ class StudentConfig:
             self.coding,
             self.power,
             self.symmetric,
+            self.reframe,
             self.codebook_descriptors,
             self.codebook_epochs,
             self.seed,
@@ -152,13 +155,18 @@ class StudentConfig:
     def pipeline(self) -> StudentPipeline:
         """The whole student, unfitted: windows (image arrays or paths) -> car (1) / non-car (0).
         Its ``fit(windows, labels)`` adds the mirror images (``mirror``, augmented with ``augment``)
-        and drops the windows without keypoints itself."""
+        and the reframed copies (``reframe``) and drops the windows without keypoints itself."""
         augment_seed = self.seed if self.augment else None
+        reframe_seed = self.seed if self.reframe else None
         return StudentPipeline(
             [
                 (
                     "descriptors",
-                    self.extractor(train_mirror=self.mirror, train_augment_seed=augment_seed),
+                    self.extractor(
+                        train_mirror=self.mirror,
+                        train_augment_seed=augment_seed,
+                        train_reframe_seed=reframe_seed,
+                    ),
                 ),
                 ("codebook", self.codebook()),
                 ("coding", self.coder()),
@@ -323,13 +331,15 @@ def load_split(
     config: StudentConfig,
     *,
     mirror: bool = False,
+    reframe: bool = False,
     progress=None,
     use_cache: bool = True,
     **extractor_kw,
 ) -> SplitData:
     """The windows of every crop under ``folder`` as ``config``'s descriptor step makes a training
     set (:meth:`.DescriptorExtractor.keypoint_windows`: windows without keypoints dropped; with
-    ``mirror``, the mirror images follow the originals, augmented when ``config.augment``),
+    ``mirror``, the mirror images follow the originals, augmented when ``config.augment``; with
+    ``reframe``, then the reframed copies of ``config.reframe``),
     descriptors cached unless ``use_cache`` is False. ``extractor_kw`` change the step's settings
     (e.g. ``source_size``, ``camera_seed`` for the test-side experiments)."""
     crops = load_crops(folder)
@@ -340,9 +350,11 @@ def load_split(
             paths, extractor, progress=progress, n_jobs=N_JOBS, use_cache=use_cache
         ).with_kind(config.descriptor)
 
-    feats, rows = step.keypoint_windows(crops.paths, mirror=mirror, describe=describe)
+    feats, rows = step.keypoint_windows(
+        crops.paths, mirror=mirror, reframe=reframe, describe=describe
+    )
     kept = CropSet([crops.paths[i] for i in rows], crops.labels[rows], crops.groups[rows])
-    return SplitData(feats, kept, len(crops) * (2 if mirror else 1) - len(rows))
+    return SplitData(feats, kept, len(crops) * (1 + mirror + reframe) - len(rows))
 
 
 def _array_cache(tag: dict, compute):
@@ -572,14 +584,17 @@ def cv_cubic_sets(
 @dataclasses.dataclass
 class ShiftCVResult:
     """Grouped CV of one configuration's cubic SVM over a (gamma_scale, C) grid, scored on the
-    held-out training crops as they are (``clean``) and through
+    held-out training crops as they are (``clean``), through
     :func:`~learn2drive.camera.descriptors.camera_change` (``shifted``, the proxy of a new
-    camera)."""
+    camera) and, when asked, through :func:`~learn2drive.camera.descriptors.reframe`
+    (``reframed``, the proxy of the GTI crops' tighter framing)."""
 
     config: StudentConfig
     clean: dict[tuple[float, float], float]
     shifted: dict[tuple[float, float], float]
     camera_seed: int
+    reframed: dict[tuple[float, float], float] | None = None  # through reframe (reframe_seed)
+    reframe_seed: int | None = None
 
     def best(self) -> tuple[float, float]:
         """The (gamma_scale, C) of the highest shifted score (the selection rule)."""
@@ -589,12 +604,14 @@ class ShiftCVResult:
         return {
             "label": self.config.label,
             "camera_seed": self.camera_seed,
+            "reframe_seed": self.reframe_seed,
             "grid": [
                 {
                     "gamma_scale": g,
                     "C": c,
                     "clean": self.clean[(g, c)],
                     "shifted": self.shifted[(g, c)],
+                    **({} if self.reframed is None else {"reframed": self.reframed[(g, c)]}),
                 }
                 for g, c in self.clean
             ],
@@ -624,32 +641,45 @@ def shift_cv(
     gamma_scales=(1.0,),
     Cs=(1.0,),
     camera_seed: int = 0,
+    reframe_seed: int | None = None,
     n_folds: int = 3,
     progress=None,
 ) -> ShiftCVResult:
     """Model selection on ``train/`` alone that sees a camera change: :func:`grouped_folds` of the
     training crops (with their mirror images when ``config.mirror``; a crop and its mirror in one
     fold); the SVM of each fold is trained on the other folds as they are and scored on the held-out
-    original crops both as they are and after :func:`camera_change` (seeded, declared ranges). The
-    codebook is the one fitted on all training descriptors (labels unused), as in the final
-    student."""
-    train = load_split(train_dir, config, mirror=config.mirror, progress=progress)
-    shifted = load_split(train_dir, config, progress=progress, camera_seed=int(camera_seed))
-    folds, originals, shifted_folds = shifted_folds_of(train.crops, shifted.crops, n_folds)
-    Xtr, (Xs,), _ = encode(train, [shifted], config)
-    keep = shifted_folds >= 0
-    clean, shift = cv_cubic_sets(
-        Xtr,
-        train.labels,
-        folds,
-        [
-            (Xtr[originals], train.labels[originals], folds[originals]),
-            (Xs[keep], shifted.labels[keep], shifted_folds[keep]),
-        ],
-        gamma_scales=gamma_scales,
-        Cs=Cs,
+    original crops both as they are and after :func:`camera_change` (seeded, declared ranges), and
+    with ``reframe_seed`` also after :func:`~learn2drive.camera.descriptors.reframe` (described as
+    the student describes its reframed copies). The codebook is the one fitted on all training
+    descriptors (labels unused), as in the final student."""
+    train = load_split(
+        train_dir, config, mirror=config.mirror, reframe=config.reframe, progress=progress
     )
-    return ShiftCVResult(config, clean, shift, int(camera_seed))
+    held = [load_split(train_dir, config, progress=progress, camera_seed=int(camera_seed))]
+    if reframe_seed is not None:
+        held.append(
+            load_split(
+                train_dir, config, progress=progress, reframe_seed=int(reframe_seed), batched=True
+            )
+        )
+    folds, originals, _ = shifted_folds_of(train.crops, held[0].crops, n_folds)
+    Xtr, Xh, _ = encode(train, held, config)
+    sets = [(Xtr[originals], train.labels[originals], folds[originals])]
+    for data, X in zip(held, Xh):
+        held_folds = shifted_folds_of(train.crops, data.crops, n_folds)[2]
+        keep = held_folds >= 0
+        sets.append((X[keep], data.labels[keep], held_folds[keep]))
+    clean, shift, *rest = cv_cubic_sets(
+        Xtr, train.labels, folds, sets, gamma_scales=gamma_scales, Cs=Cs
+    )
+    return ShiftCVResult(
+        config,
+        clean,
+        shift,
+        int(camera_seed),
+        rest[0] if rest else None,
+        None if reframe_seed is None else int(reframe_seed),
+    )
 
 
 # ----------------------------------------------------------------------------------------- Table
@@ -692,7 +722,8 @@ def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=Non
             c.smooth,
             c.equalize,
             c.mirror,  # noqa: E731
-            c.seed if c.augment else None,
+            c.seed if c.augment or c.reframe else None,
+            c.reframe,
         )
 
     rows: dict[int, RunResult] = {}
@@ -705,7 +736,9 @@ def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=Non
         key = split_key(cfg)
         if key not in splits:
             splits[key] = (
-                load_split(train_dir, cfg, mirror=cfg.mirror, progress=progress),
+                load_split(
+                    train_dir, cfg, mirror=cfg.mirror, reframe=cfg.reframe, progress=progress
+                ),
                 load_split(test_dir, cfg, progress=progress),
             )
         train, test = splits[key]
@@ -768,7 +801,10 @@ def learning_curve(
 ) -> CurveResult:
     """Error vs training size, doubling the (class-balanced) training set each step up to all of the
     smaller class (fig. 5.7)."""
-    train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
+    train, test = (
+        load_split(train_dir, config, mirror=config.mirror, reframe=config.reframe),
+        load_split(test_dir, config),
+    )
     Xtr, (Xte,), _ = encode(train, [test], config)
     largest = int(np.bincount(train.labels, minlength=2).min())
     sizes = []
@@ -795,7 +831,10 @@ def label_noise_curve(
     progress=None,
 ) -> CurveResult:
     """Accuracy vs the fraction of training labels flipped at random (seeded) (fig. 5.9)."""
-    train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
+    train, test = (
+        load_split(train_dir, config, mirror=config.mirror, reframe=config.reframe),
+        load_split(test_dir, config),
+    )
     Xtr, (Xte,), _ = encode(train, [test], config)
     rng = np.random.default_rng(config.seed)
     runs = []
@@ -820,7 +859,7 @@ def segment_size_curve(
     """Accuracy vs segment size. The crops were all resized to 64 x 64 by their makers, so a smaller
     segment is simulated: each test crop is shrunk to s x s pixels and enlarged back before its
     descriptors are taken; the classifier is trained once on the full-size training crops."""
-    train = load_split(train_dir, config, mirror=config.mirror)
+    train = load_split(train_dir, config, mirror=config.mirror, reframe=config.reframe)
     tests = [load_split(test_dir, config, source_size=s if s < 64 else None) for s in sizes]
     Xtr, Xtests, _ = encode(train, tests, config)
     clf = config.pipeline().named_steps["classifier"].fit(Xtr, train.labels)
@@ -899,7 +938,10 @@ def map_vs_exact(
     ``SVC(kernel="poly")``, "cubic_libsvm"), all trained on the same class-balanced subsample of
     ``config``'s vectors (the exact SVMs' O(n^2) kernels limit its size). ``config``'s C and gamma
     apply to the cubic SVMs; the intersection-kernel ones keep their default C."""
-    train, test = load_split(train_dir, config, mirror=config.mirror), load_split(test_dir, config)
+    train, test = (
+        load_split(train_dir, config, mirror=config.mirror, reframe=config.reframe),
+        load_split(test_dir, config),
+    )
     Xtr, (Xte,), _ = encode(train, [test], config)
     idx = balanced_subset(train.labels, n_per_class, seed=config.seed)
 

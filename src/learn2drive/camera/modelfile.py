@@ -182,7 +182,14 @@ def load_model(path) -> SavedModel:
 
 
 #: Descriptor-step settings added since the first model files, with the value those files behave as.
-_NEW_EXTRACTOR_PARAMS = {"train_mirror": False, "train_augment_seed": None, "n_jobs": 1}
+_NEW_EXTRACTOR_PARAMS = {
+    "train_mirror": False,
+    "train_augment_seed": None,
+    "reframe_seed": None,
+    "train_reframe_seed": None,
+    "batched": False,
+    "n_jobs": 1,
+}
 
 
 def _upgrade(pipe):

@@ -20,7 +20,8 @@ class StudentPipeline(Pipeline):
     """A Pipeline whose first step makes the training set in :meth:`fit`.
 
     ``fit(windows, labels)`` hands the windows to the descriptor step's ``fit_resample``, which adds
-    the mirror images (``descriptors__train_mirror``) and drops every window without keypoints with
+    the mirror images (``descriptors__train_mirror``) and the reframed copies
+    (``descriptors__train_reframe_seed``) and drops every window without keypoints with
     its label (thesis 5.6.2), then fits the codebook, coding and classifier on what is left. Windows
     are image arrays (gray or RGB, any size) or image paths. ``predict`` / ``decision_function`` /
     ``predict_proba`` give one value per window they are given, as any Pipeline: a window without
@@ -40,7 +41,8 @@ class StudentPipeline(Pipeline):
         rest.fit(feats, y, **params)
         self.steps[1:] = rest.steps  # the fitted steps (clones of them when ``memory`` is set)
         self.n_windows_fit_ = len(y)
-        self.n_dropped_ = len(X) * (2 if first.train_mirror else 1) - len(y)
+        copies = 1 + bool(first.train_mirror) + (first.train_reframe_seed is not None)
+        self.n_dropped_ = len(X) * copies - len(y)
         return self
 
     @property
