@@ -89,7 +89,10 @@ def baseline_triangle(feats: FeatureSet, centres: np.ndarray) -> np.ndarray:
     return np.divide(out, s, out=np.zeros_like(out), where=s > 0).reshape(len(feats), -1)
 
 
-def bench_encode(train_feats: FeatureSet, n_images: int) -> dict:
+def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dict:
+    """Triangle coding and pooling rate on one core; ``best_coder`` (the best preset's coding
+    step, e.g. the mirror-symmetric one, which codes every descriptor twice) is timed on the same
+    descriptors as well, its rate counted per window descriptor."""
     feats = train_feats.subset(np.arange(min(n_images, len(train_feats))))
     centres = (
         Codebook(n_clusters=1000, max_descriptors=50_000, max_iter=3).fit(feats).cluster_centers_
@@ -102,6 +105,9 @@ def bench_encode(train_feats: FeatureSet, n_images: int) -> dict:
         c_ours, c_base = {}, {}
         ours, t_ours, _ = measure(lambda: coder.transform(view), c_ours)
         base, t_base, _ = measure(lambda: baseline_triangle(small, centres), c_base)
+        if best_coder is not None:
+            c_best = {}
+            _, t_best, _ = measure(lambda: best_coder.transform(view), c_best)
     agree = float(np.abs(coder.transform(CodebookView(small, centres)) - base).max())
     n, nb = len(feats.descriptors), len(small.descriptors)
     return {
@@ -118,6 +124,17 @@ def bench_encode(train_feats: FeatureSet, n_images: int) -> dict:
         "speedup": (n / c_ours["s"]) / (nb / c_base["s"]),
         "max_abs_difference": agree,
         "target_per_s": 100_000,
+        **(
+            {}
+            if best_coder is None
+            else {
+                "best_coder": type(best_coder).__name__,
+                "best_s": t_best,
+                "best_cpu_s": c_best["s"],
+                "best_per_s": n / t_best,
+                "best_per_cpu_s": n / c_best["s"],
+            }
+        ),
     }
 
 
@@ -357,11 +374,15 @@ def main(argv=None) -> int:
     if not {"encode", "codebook"} <= skip:
         train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
-        r = results["encode"] = bench_encode(train.features, 300 if args.quick else 2000)
+        r = results["encode"] = bench_encode(
+            train.features, 300 if args.quick else 2000, best_coder=cfg.coder()
+        )
         print(
             f"encode (triangle, K=1000, 1 core): ours {r['ours_per_cpu_s']:,.0f} descriptors per "
             f"CPU s ({r['ours_per_s']:,.0f}/s wall), baseline {r['baseline_per_cpu_s']:,.0f} "
-            f"per CPU s, x{r['speedup']:.1f}; max |difference| {r['max_abs_difference']:.1e}",
+            f"per CPU s, x{r['speedup']:.1f}; max |difference| {r['max_abs_difference']:.1e}; "
+            f"best's coder ({r['best_coder']}) {r['best_per_cpu_s']:,.0f} per CPU s "
+            f"({r['best_per_s']:,.0f}/s wall)",
             flush=True,
         )
         save()

@@ -9,10 +9,14 @@
              each seed asked; it refuses to run before ``select`` has chosen, so nothing scored here
              can change the choice.
 
-``--round reframe`` runs the same two sections for the second round (:data:`ROUNDS`): the framing
+3. exact  -- ``map_vs_exact`` on the chosen candidate's vectors (seed 0, cached by the selection
+             and the seed-0 test; 1,000 training vectors per class, as the report): the scalable
+             classifiers against the exact kernel SVMs.
+
+``--round reframe`` runs the same sections for the second round (:data:`ROUNDS`): the framing
 augmentation against the round-1 choice, selected on the mean of the shifted and the reframed CV
 scores (held-out training crops through ``descriptors.reframe``, seed 1), results under
-``select_reframe`` / ``test_reframe``.
+``select_reframe`` / ``test_reframe`` / ``exact_reframe``.
 
 Usage: .venv/bin/python benchmarks/camera_viewpoints.py [--round symmetric|reframe]
        [--skip select|test] [--seeds 0,1]
@@ -29,7 +33,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from learn2drive import outputs
-from learn2drive.camera.experiments import PRESETS, data_folders, shift_cv, table_5_1
+from learn2drive.camera.experiments import (
+    PRESETS,
+    data_folders,
+    map_vs_exact,
+    shift_cv,
+    table_5_1,
+)
 from learn2drive.io import shared_data_root
 
 RESULTS = Path(__file__).parent / "results" / "camera_viewpoints.json"
@@ -102,7 +112,9 @@ def selection_score(candidate: dict) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--skip", default="", help="comma-separated sections to skip: select,test")
+    ap.add_argument(
+        "--skip", default="", help="comma-separated sections to skip: select,test,exact"
+    )
     ap.add_argument("--seeds", default="0,1", help="seeds of the test section (default 0,1)")
     ap.add_argument(
         "--round",
@@ -203,6 +215,26 @@ def main(argv=None) -> int:
                 f"{100 * s['noncar']:.2f}; {folders}",
                 flush=True,
             )
+    if "exact" not in skip and results.get(sel_key, {}).get("chosen"):
+        chosen = results[sel_key]["chosen"]
+        cfg = dataclasses.replace(candidates[chosen], seed=0)
+        names = ("cubic", "cubic_libsvm", "hik_map", "hik_exact")
+        runs = dict(zip(names, map_vs_exact(train_dir, test_dir, cfg, names=names)))
+        r = {n: {"mean": run.score.mean, "fit_s": run.fit_s} for n, run in runs.items()}
+        r["cubic_minus_libsvm_points"] = 100 * (
+            runs["cubic"].score.mean - runs["cubic_libsvm"].score.mean
+        )
+        r["map_minus_exact_points"] = 100 * (
+            runs["hik_map"].score.mean - runs["hik_exact"].score.mean
+        )
+        results["exact" + key] = {"chosen": chosen, "seed": 0, "scored": _now(), **r}
+        save()
+        print(
+            f"map vs exact ({chosen}, seed 0): cubic {100 * r['cubic']['mean']:.2f} % vs libsvm "
+            f"{100 * r['cubic_libsvm']['mean']:.2f} %; intersection map "
+            f"{100 * r['hik_map']['mean']:.2f} % vs exact {100 * r['hik_exact']['mean']:.2f} %",
+            flush=True,
+        )
     print(f"-> {RESULTS}")
     return 0
 
