@@ -197,10 +197,12 @@ PRESETS: dict[str, StudentConfig] = {
     if not (clf == "hik_map" and k == 5000)
 }
 #: "best": this project's reported configuration, chosen on train/ only by :func:`shift_cv` (grouped
-#: CV scored after a simulated camera change). Dense RootSIFT at keypoint sizes 3 / 5 / 8 / 11 (18 -
-#: 66 px squares: parts of the 64 px crop rather than its framing), K = 1000, triangle coding,
+#: CV scored after a simulated camera change and, for the framing augmentation, after
+#: :func:`~learn2drive.camera.descriptors.reframe`). Dense RootSIFT at keypoint sizes 3 / 5 / 8 / 11
+#: (18 - 66 px squares: parts of the 64 px crop rather than its framing), K = 1000, triangle coding,
 #: square-rooted histograms, mirror-symmetric pooling (a window and its mirror image get one vector,
-#: so no mirrored training crops: issue 23), cubic SVM with gamma 2 x "scale" and C = 3. The
+#: so no mirrored training crops: issue 23), a reframed copy of every training crop (framed tighter
+#: and off-centre, as the GTI crops are: issue 23), cubic SVM with gamma 2 x "scale" and C = 3. The
 #: evidence (CV and test scores, the candidates it beat): docs/presets.md and
 #: docs/camera_viewpoints.md.
 PRESETS["best"] = StudentConfig(
@@ -208,6 +210,7 @@ PRESETS["best"] = StudentConfig(
     K=1000,
     power=0.5,
     symmetric=True,
+    reframe=True,
     sizes=(3.0, 5.0, 8.0, 11.0),
     C=3.0,
     gamma_scale=2.0,
