@@ -320,7 +320,10 @@ def bench_mirror(train_dir, test_dir, cfg, *, every_train: int = 4, every_test: 
     with tempfile.TemporaryDirectory() as tmp:
         train = _linked_subset(Path(train_dir), Path(tmp) / "train", every_train)
         test = _linked_subset(Path(test_dir), Path(tmp) / "test", every_test)
-        configs = [dataclasses.replace(cfg, mirror=m, symmetric=False) for m in (False, True)]
+        configs = [
+            dataclasses.replace(cfg, mirror=m, symmetric=False, reframe=False)
+            for m in (False, True)
+        ]
         t = time.perf_counter()
         table = table_5_1(train, test, configs)
         wall = time.perf_counter() - t

@@ -48,8 +48,12 @@ RESULTS = Path(__file__).parent / "results" / "camera_viewpoints.json"
 #: same student with mirror-symmetric pooling (which makes the mirrored training crops copies, so it
 #: trains on the originals).
 CANDIDATES = {
-    "A_pyramid_mirror": dataclasses.replace(PRESETS["best"], symmetric=False, mirror=True),
-    "B_symmetric": dataclasses.replace(PRESETS["best"], symmetric=True, mirror=False),
+    "A_pyramid_mirror": dataclasses.replace(
+        PRESETS["best"], symmetric=False, mirror=True, reframe=False
+    ),
+    "B_symmetric": dataclasses.replace(
+        PRESETS["best"], symmetric=True, mirror=False, reframe=False
+    ),
 }
 #: Candidates already scored by the same ``shift_cv`` call (same data, seeds and grid cell, so the
 #: same numbers): A is the preset's own selection run (benchmarks/README.md, camera, "Descriptor

@@ -108,7 +108,9 @@ def test_numbers_on_shared_crops_are_unchanged(shared_data, tmp_path, monkeypatc
     configs = {
         "linear, K=40": StudentConfig(classifier="linear", **small),
         # the preset before issue 23 (mirrored crops, plain pyramid), as the numbers were measured
-        "best, K=40": dataclasses.replace(PRESETS["best"], symmetric=False, mirror=True, **small),
+        "best, K=40": dataclasses.replace(
+            PRESETS["best"], symmetric=False, reframe=False, mirror=True, **small
+        ),
     }
     table = table_5_1(train_dir, test_dir, list(configs.values()))
     assert (table.n_dropped_train, table.n_dropped_test) == (0, 0)
@@ -123,7 +125,9 @@ def test_numbers_on_shared_crops_are_unchanged(shared_data, tmp_path, monkeypatc
     # trained as `camera train` trains (the pipeline's fit, saved with one extraction process)
     model = tmp_path / "best.npz"
     crops = load_crops(train_dir)
-    cfg = dataclasses.replace(PRESETS["best"], symmetric=False, mirror=True, K=40)  # `--k 40`
+    cfg = dataclasses.replace(
+        PRESETS["best"], symmetric=False, reframe=False, mirror=True, K=40
+    )  # `--k 40`
     pipe = cfg.pipeline().fit(crops.paths, crops.labels)
     save_model(model, pipe.set_params(descriptors__n_jobs=1), cfg)
     images = sorted(str(p) for p in test_dir.rglob("*.png"))[::12]
