@@ -51,7 +51,7 @@ def _used(data) -> list[str]:
 def table_params(quick: bool) -> dict:
     """Every classifier of the thesis at K = 100 / 1000 / 5000 (one encoding per K, shared by the
     rows) and this project's best (PRESETS["best"]: its own keypoint sizes, K = 1000,
-    mirror-symmetric pooling)."""
+    mirror-symmetric pooling, reframed training copies)."""
 
     rows = ["linear_100", "cubic_100"] if quick else list(camera.PRESETS)
     return {"rows": rows}
