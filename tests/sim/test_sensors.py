@@ -180,6 +180,8 @@ def test_estimated_pose_error_is_a_bounded_random_walk():
     assert np.allclose(drive["pose"]["rpy"][:, 1] - drive.meta["truth"].rpy[:, 1], err)
 
 
+# three lasers over 0.15 mi (slow); the default run keeps test_z_error_between_scans_grows_...
+@pytest.mark.slow
 def test_same_patch_seen_by_several_lasers_disagrees_more_the_later():
     """Fig. 3.3 as the thesis measured it: pairs of points in the same 0.5 m cell of flat ground,
     seen by lasers at different tilts, differ in z more the longer the time between their scans."""

@@ -188,6 +188,7 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys):
     assert "not a terrain dataset" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # two simulated drives; the option's checks and help run in tests/cli
 def test_cli_label_at_a_coarser_laser_resolution(tmp_path, capsys):
     """``--laser-resolution 1``: half the beams, about half the points per patch, recorded in the
     meta."""
