@@ -9,7 +9,7 @@ import pytest
 from conftest import make_straight_drive
 from scipy.spatial import cKDTree
 
-from learn2drive.terrain import RoughnessClassifier, TerrainDataset, _kernel, classifier
+from learn2drive.terrain import RoughnessClassifier, TerrainDataset, _kernel
 from learn2drive.terrain import labelling as lab
 
 FIELDS = ("points", "offsets", "laser", "t", "shock", "speed", "ruggedness", "distance", "position")
@@ -131,7 +131,7 @@ def test_fit_with_kept_penalties_matches_computing_each(monkeypatch):
     new = RoughnessClassifier(n_sweeps=2, random_state=2).fit(data)
     n_new = len(calls)
     calls.clear()
-    monkeypatch.setattr(classifier, "_penalties", lambda points: lambda a: counted(points, a))
+    monkeypatch.setattr(_kernel.PairTerms, "penalty", lambda self, a: counted(self.points, a))
     old = RoughnessClassifier(n_sweeps=2, random_state=2).fit(data)
     assert np.array_equal(new.theta_, old.theta_)
     assert np.array_equal(new.history_, old.history_)

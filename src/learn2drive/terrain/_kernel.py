@@ -520,26 +520,37 @@ def pair_scores(
 
 
 class PairTerms:
-    """The fit's pair cache: pairs built once, each term raised to an exponent at most once per
-    value tried (the current best's and the latest trial's are kept)."""
+    """The fit's pair cache: pairs built once; each term raised to an exponent, and the point
+    penalties (a7..a10), computed at most once per value tried (the current best's and the latest
+    trial's are kept: 9 of the 13 parameters a trial changes leave the penalties alone)."""
 
     def __init__(self, points, offsets, max_dxy=np.inf, pairs=None):
+        self.points = points
         self.offsets = offsets
         self.pairs = build_pairs(points, offsets, max_dxy) if pairs is None else pairs
-        self._powered: dict[tuple[int, float], np.ndarray] = {}
+        self._kept: dict[tuple, np.ndarray] = {}
 
     @property
     def n_pairs(self) -> int:
         return int(self.pairs[0][-1])
 
-    def term(self, which: int, exponent: float) -> np.ndarray:
-        key = (which, float(exponent))
-        if key not in self._powered:
-            stale = [k for k in self._powered if k[0] == which]
+    def _latest_two(self, key: tuple, make) -> np.ndarray:
+        """``make()`` for ``key = (kind, *values)``, keeping the latest two values of each kind."""
+        if key not in self._kept:
+            stale = [k for k in self._kept if k[0] == key[0]]
             if len(stale) >= 2:
-                del self._powered[stale[0]]
-            self._powered[key] = powered(self.pairs[1 + which], float(exponent))
-        return self._powered[key]
+                del self._kept[stale[0]]
+            self._kept[key] = make()
+        return self._kept[key]
+
+    def term(self, which: int, exponent: float) -> np.ndarray:
+        e = float(exponent)
+        return self._latest_two((which, e), lambda: powered(self.pairs[1 + which], e))
+
+    def penalty(self, a: np.ndarray) -> np.ndarray:
+        """:func:`point_penalty` of the points for ``a``."""
+        rates = tuple(float(v) for v in a[6:10])
+        return self._latest_two(("penalty", *rates), lambda: point_penalty(self.points, a))
 
     def scores(self, penalty, a, upsilon, omega, empty):
         pair_offsets, _, _, _, rows, cols = self.pairs

@@ -153,22 +153,6 @@ def check_patches(dataset: TerrainDataset, *, min_points: int) -> None:
         )
 
 
-def _penalties(points: np.ndarray):
-    """``a -> point_penalty(points, a)``, keeping the latest two by a7..a10 (the current best's
-    and a trial's): 9 of the 13 parameters a trial changes leave them alone."""
-    kept: dict[tuple, np.ndarray] = {}
-
-    def penalty(a: np.ndarray) -> np.ndarray:
-        rates = tuple(a[6:10])
-        if rates not in kept:
-            if len(kept) >= 2:
-                del kept[next(iter(kept))]
-            kept[rates] = _kernel.point_penalty(points, a)
-        return kept[rates]
-
-    return penalty
-
-
 class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
     """Shared scoring and coordinate-descent fit; subclasses fix what Delta is and what is free."""
 
@@ -275,14 +259,13 @@ class _PairwiseRoughness(ClassifierMixin, BaseEstimator):
         )
         rng = np.random.default_rng(self.random_state)
         cache: dict[tuple, np.ndarray] = {}
-        penalty_of = _penalties(data.points)
 
         def evaluate(t):
             key = tuple(t[:_ZETA])
             if key not in cache:
                 cache.clear()
                 a = np.ascontiguousarray(t[:10])
-                penalty = penalty_of(a)
+                penalty = pairs.penalty(a)
                 cache[key] = pairs.scores(
                     penalty, a, float(t[_UPSILON]), int(round(t[_OMEGA])), float(self._empty)
                 ).reshape(-1, 2)
