@@ -17,11 +17,11 @@ import numpy as np
 from scipy.ndimage import minimum_filter
 from scipy.optimize import linear_sum_assignment
 from sklearn.base import BaseEstimator, ClassifierMixin
-from sklearn.cluster import DBSCAN
 from sklearn.ensemble import GradientBoostingClassifier
 from sklearn.linear_model import LinearRegression, RANSACRegressor
 from sklearn.utils.validation import check_is_fitted
 
+from learn2drive.camera._dbscan import dbscan_labels
 from learn2drive.errors import DataFormatError, ParameterError
 
 # ------------------------------------------------------------------------------------------ camera
@@ -315,15 +315,15 @@ Z_SCALE = 0.5
 
 
 def _dbscan(pts: np.ndarray, height: np.ndarray, eps: float, min_points: int) -> list[Cluster]:
-    labels = DBSCAN(eps=eps, min_samples=min_points).fit_predict(pts * [1.0, 1.0, Z_SCALE])
-    return [
-        Cluster(
-            pts[labels == lab],
-            height[labels == lab],
-            cluster_features(pts[labels == lab], height[labels == lab]),
-        )
-        for lab in range(labels.max() + 1)
-    ]
+    labels = dbscan_labels(pts * [1.0, 1.0, Z_SCALE], eps, min_points)
+    # Each cluster's points in scan order: a stable sort by label, cut where the label changes.
+    order = np.argsort(labels, kind="stable")
+    cuts = np.searchsorted(labels[order], np.arange(labels.max() + 2))
+    clusters = []
+    for lab in range(labels.max() + 1):
+        idx = order[cuts[lab] : cuts[lab + 1]]
+        clusters.append(Cluster(pts[idx], height[idx], cluster_features(pts[idx], height[idx])))
+    return clusters
 
 
 def split_oversized(
