@@ -376,6 +376,7 @@ def camera_speed(per_crop: int = 40, batched: int = 2000, frames: int = 3) -> di
     rows, frame_rows = [], []
     cv2.setNumThreads(1)
     with threadpool_limits(1):
+        segmentation = _segmentation_rates(scans, cams)
         for label, cfg in students.items():
             pipe = cfg.pipeline().fit([read_gray(p) for p in train.paths], train.labels)
             pipe.car_score_batched(windows[:10])  # compiles the numba kernels
@@ -422,7 +423,43 @@ def camera_speed(per_crop: int = 40, batched: int = 2000, frames: int = 3) -> di
     print(format_table(rows))
     print()
     print(format_table(frame_rows))
-    return {"windows": rows, "frames": frame_rows, "load_average": load}
+    print()
+    print(format_table([segmentation]))
+    return {
+        "windows": rows,
+        "frames": frame_rows,
+        "segmentation": segmentation,
+        "load_average": load,
+    }
+
+
+def _segmentation_rates(scans, cams) -> dict:
+    """The laser teacher's frames/s with its compiled DBSCAN and, as the baseline in the same run,
+    with scikit-learn's ``DBSCAN`` in its place (the same labels, so the same proposals)."""
+    from unittest import mock
+
+    from sklearn.cluster import DBSCAN
+
+    from learn2drive.camera import teacher
+    from learn2drive.camera.detect import laser_proposals
+
+    def sklearn_labels(xyz, eps, min_points):
+        return DBSCAN(eps=eps, min_samples=min_points).fit_predict(xyz)
+
+    def run():
+        return [laser_proposals(x, c) for x, c in zip(scans, cams)]
+
+    ours = run()  # compiles the kernel
+    rate = _rate(run, len(scans))
+    with mock.patch.object(teacher, "dbscan_labels", sklearn_labels):
+        theirs = run()
+        base = _rate(run, len(scans))
+    return {
+        "teacher segmentation frames/s": round(rate, 2),
+        "with scikit-learn DBSCAN (baseline)": round(base, 2),
+        "speed-up": round(rate / base, 2),
+        "same proposals": all(np.array_equal(a, b) for a, b in zip(ours, theirs)),
+    }
 
 
 def _crops(image, boxes):
