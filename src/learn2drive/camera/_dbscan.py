@@ -42,6 +42,16 @@ def _near(xyz, i, j, eps2):
     return ex * ex + ey * ey + ez * ez <= eps2
 
 
+@njit(cache=True)
+def _reaches(xyz, i, b, order, starts, core, eps2):
+    """Whether a core point of cube ``b`` lies within eps of point ``i``."""
+    for q in range(starts[b], starts[b + 1]):
+        j = order[q]
+        if core[j] and _near(xyz, i, j, eps2):
+            return True
+    return False
+
+
 def _grid(xyz: np.ndarray, side: float):
     """Points sorted by cube (``order``), each cube's slice of them (``starts``), the cube of each
     point (``cube_of``), and each cube's neighbour cubes (``around``, -1 after the last)."""
@@ -112,20 +122,11 @@ def _labels(xyz, eps, min_points, order, starts, cube_of, around):
                 break
             if b <= c or not has_core[b] or _find(parent, b) == _find(parent, c):
                 continue
-            joined = False
             for k in range(starts[c], starts[c + 1]):
                 i = order[k]
-                if not core[i]:
-                    continue
-                for q in range(starts[b], starts[b + 1]):
-                    j = order[q]
-                    if core[j] and _near(xyz, i, j, eps2):
-                        joined = True
-                        break
-                if joined:
+                if core[i] and _reaches(xyz, i, b, order, starts, core, eps2):
+                    parent[_find(parent, b)] = _find(parent, c)
                     break
-            if joined:
-                parent[_find(parent, b)] = _find(parent, c)
     # Number the clusters by their lowest-index core point, as scikit-learn's walk does.
     number = np.full(n_cubes, -1, np.int64)
     labels = np.full(n, -1, np.int64)
@@ -148,13 +149,8 @@ def _labels(xyz, eps, min_points, order, starts, cube_of, around):
             if not has_core[b]:
                 continue
             label = number[_find(parent, b)]
-            if best >= 0 and label >= best:
-                continue
-            for q in range(starts[b], starts[b + 1]):
-                j = order[q]
-                if core[j] and _near(xyz, i, j, eps2):
-                    best = label
-                    break
+            if (best < 0 or label < best) and _reaches(xyz, i, b, order, starts, core, eps2):
+                best = label
         labels[i] = best
     return labels
 
