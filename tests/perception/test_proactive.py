@@ -125,3 +125,87 @@ def test_targets_never_exceed_the_limit_nor_fall_below_the_floor(limit):
     target = event_targets(predicted, limit, planner.pair[0], planner.floor)
     assert (target <= limit).all()
     assert (target >= min(planner.floor, limit)).all() and target[0] == limit
+
+
+class PointCounter:
+    """Scores an event by the points its patches hold (left x 1000 + right), newest tau x 1e-6:
+    what :func:`scores_by_lead` kept is then readable from the score."""
+
+    def decision_function(self, events) -> np.ndarray:
+        n = np.diff(events.offsets)
+        newest = [
+            events.points[a:b, 3].max() for a, b in zip(events.offsets[:-1], events.offsets[1:])
+        ]
+        return 1000.0 * n[0::2] + n[1::2] + 1e-6 * np.asarray(newest)[0::2]
+
+
+def _seen_from_afar():
+    """Two events 30 m apart on a car at 10 m/s; each patch saw one point at every whole metre of
+    lead from 25 m down to 0 (tau = the time the car was that far before the event)."""
+    from learn2drive.terrain.dataset import TerrainDataset
+
+    distance = np.array([100.0, 130.0])
+    t = distance / 10.0  # the car passes each event at these times
+    leads = np.arange(25.0, -0.5, -1.0)
+    patches = []
+    for d in distance:
+        tau = (d - leads) / 10.0
+        pts = np.zeros((len(leads), 6))
+        pts[:, 3] = tau
+        patches.append(pts)
+    return TerrainDataset.from_patches(
+        patches, [p.copy() for p in patches], np.zeros(2), t=t, distance=distance, speed=[10.0] * 2
+    )
+
+
+def test_scores_by_lead_keep_only_the_points_seen_that_far_before_each_event():
+    from learn2drive.perception.proactive import scores_by_lead
+
+    ev = _seen_from_afar()
+    leads = (30.0, 24.5, 20.0, 10.0, 0.0)
+    known = scores_by_lead(PointCounter(), ev, leads, max_patch_points=100)
+    # at 30 m nothing was seen; at 24.5 m one point a patch (too few: NaN); at 20 m the points of
+    # leads 25..20 (6 a patch); at 0 m all 26
+    assert np.isnan(known[:, :2]).all()
+    assert np.allclose(np.floor(known[:, 2:] / 1000.0), [[6, 16, 26], [6, 16, 26]])
+    assert np.allclose(known[:, 2:] % 1000.0 // 1.0, [[6, 16, 26], [6, 16, 26]])
+    assert np.allclose(known[:, -1], PointCounter().decision_function(ev))
+
+
+def test_scores_by_lead_keep_each_patch_newest_points_as_run_does():
+    from learn2drive.perception.proactive import scores_by_lead
+
+    ev = _seen_from_afar()
+    known = scores_by_lead(PointCounter(), ev, (10.0, 0.0), max_patch_points=5)
+    assert (np.floor(known / 1000.0) == 5).all()
+    newest = 1e6 * (known % 1.0)  # the newest point kept: the car 10 m and 0 m before the event
+    assert np.allclose(newest[:, 0], (ev.distance - 10.0) / 10.0, atol=1e-3)
+    assert np.allclose(newest[:, 1], ev.distance / 10.0, atol=1e-3)
+
+
+def test_causal_cap_slows_only_from_where_the_event_is_known_to_be_rough():
+    from learn2drive.perception.proactive import causal_cap
+
+    position = np.arange(0.0, 200.0, 1.0)
+    rough_at = 150
+    leads = (30.0, 20.0, 10.0, 0.0)
+    known = np.full((len(position), len(leads)), -1.0)
+    known[rough_at] = [np.nan, -1.0, 5.0, 5.0]  # first seen at 20 m, known rough from 10 m
+    knots = (np.array([0.0, 5.0]), np.array([0.0, 2.0]))  # score 5 predicts ruggedness 2 (1/s)
+    limit = np.full(len(position), 15.0)
+    alpha, decel, radius = 8.0, 4.0, 0.3
+    cap = causal_cap(position, known, leads, 1.0, knots, limit, alpha, 1.0, decel, radius)
+    lead = position[rough_at] - position
+    target = alpha / 2.0
+    assert np.isinf(cap[lead > 11]).all()  # not yet known rough (one reading early: 11 m)
+    within = (lead >= 0) & (lead <= 9)
+    expect = np.sqrt(target**2 + 2 * decel * np.maximum(lead[within] - radius, 0.0))
+    assert np.allclose(cap[within], np.minimum(expect, np.r_[expect[1:], expect[-1]]))
+    assert np.isinf(cap[position > position[rough_at]]).all()  # lifted once past
+    # known from everywhere, the cap is the arrival cap up to the leads' reach
+    known[rough_at] = 5.0
+    everywhere = causal_cap(position, known, leads, 1.0, knots, limit, alpha, 1.0, decel, 0.0)
+    target_all = np.where(np.arange(len(position)) == rough_at, target, np.inf)
+    arrival = arrival_cap(position, target_all, decel)
+    near = (lead >= 0) & (lead <= 29)
+    assert np.allclose(everywhere[near], arrival[near])

@@ -14,9 +14,11 @@ The operating choice, the threshold and the gain, is made on the training drive 
 (:func:`learn2drive.speed.replay`, the thesis's method) with speed limits alone and under the cap
 for every candidate pair (thresholds: the scores above which a fraction :data:`FLAGGED` of the
 held-out events lie; gains :data:`GAINS`); the pair cutting L4 most with a completion time within
-:data:`TIME_BUDGET_PCT` of limits alone is chosen. :func:`choose_reactive_gain` holds the reactive
-planner to the same budget on the same replay (its alpha scaled), so that the two compare at equal
-time as the thesis's fig. 3.6 does.
+:data:`TIME_BUDGET_PCT` of limits alone is chosen. Each event slows the replayed car as ``run`` can:
+from the score known at each distance before it (:func:`scores_by_lead`: only the points seen by
+then, the lasers reaching ~20 m ahead), not from its final score at any distance.
+:func:`choose_reactive_gain` holds the reactive planner to the same budget on the same replay (its
+alpha scaled), so that the two compare at equal time as the thesis's fig. 3.6 does.
 """
 
 from __future__ import annotations
@@ -53,6 +55,109 @@ def event_targets(predicted, limit, alpha: float, floor: float) -> np.ndarray:
     with np.errstate(divide="ignore"):
         target = np.where(predicted > 0, alpha / np.where(predicted > 0, predicted, 1.0), np.inf)
     return np.minimum(np.maximum(target, floor), limit)
+
+
+#: Leads (m from the rear axle ahead to an event) at which the training replay reads each event's
+#: score as ``learn2drive run`` knows it there: run scores an event as its patches fill, from where
+#: the lasers first reach it (~20 m ahead on the simulator's roof lasers) to ~12 m, and places no
+#: point beyond its ``horizon_m`` (30 m).
+def leads_to(horizon_m: float = 30.0, step_m: float = 2.0) -> tuple[float, ...]:
+    """The leads :func:`scores_by_lead` reads, ``horizon_m`` down to 0 (m)."""
+    return tuple(float(x) for x in np.arange(horizon_m, -step_m / 2, -step_m))
+
+
+LEADS = leads_to()
+
+
+def scores_by_lead(classifier, events, leads=LEADS, max_patch_points: int = 100) -> np.ndarray:
+    """``(E, len(leads))``: each event's score from only the points its patches held when the rear
+    axle was ``lead`` m before it (of those, each patch's newest ``max_patch_points``, as ``run``
+    keeps them); NaN while either patch held fewer than 2. Where the car was at a point's time is
+    interpolated between the events' times and route positions (each log's events in driving
+    order; before the first and after the last at the speed there)."""
+    from learn2drive.terrain.dataset import TerrainDataset
+
+    n = len(events)
+    out = np.full((n, len(leads)), np.nan)
+    counts = np.diff(events.offsets)
+    patch = np.repeat(np.arange(2 * n), counts)
+    event = patch // 2
+    tau = events.points[:, 3]
+    route = np.empty(len(tau))
+    run_of = np.empty(n, np.int64)
+    runs = _runs(events)
+    for k, idx in enumerate(runs):
+        run_of[idx] = k
+    for k, idx in enumerate(runs):
+        mine = run_of[event] == k
+        t, d, v = events.t[idx], events.distance[idx], events.speed[idx]
+        at = tau[mine]
+        # before the log's first event and after its last, at the speed the car had there
+        route[mine] = np.where(
+            at < t[0],
+            d[0] - v[0] * (t[0] - at),
+            np.where(at > t[-1], d[-1] + v[-1] * (at - t[-1]), np.interp(at, t, d)),
+        )
+    lead = events.distance[event] - route
+    order = np.lexsort((tau, patch))  # by patch, oldest point first
+    for k, at in enumerate(leads):
+        seen = order[lead[order] >= at]
+        held = np.bincount(patch[seen], minlength=2 * n)
+        first = np.r_[0, np.cumsum(held)[:-1]]
+        rank = np.arange(len(seen)) - first[patch[seen]]  # 0 = the patch's oldest point seen
+        seen = seen[rank >= held[patch[seen]] - max_patch_points]
+        kept = np.minimum(held, max_patch_points)
+        ok = (kept[0::2] >= 2) & (kept[1::2] >= 2)
+        if not ok.any():
+            continue
+        seen = seen[ok[event[seen]]]
+        both = np.repeat(ok, 2)
+        part = TerrainDataset(
+            points=events.points[seen],
+            offsets=np.r_[0, np.cumsum(kept[both])],
+            laser=events.laser[seen],
+            t=events.t[ok],
+            shock=events.shock[ok],
+            speed=events.speed[ok],
+            ruggedness=events.ruggedness[ok],
+            distance=events.distance[ok],
+            position=events.position[ok],
+            meta=events.meta,
+        )
+        out[ok, k] = classifier.decision_function(part)
+    return out
+
+
+def causal_cap(position, known, leads, threshold, knots, limit, alpha, floor, decel, radius):
+    """The cap (m/s) at each ``position`` (an event's, m, increasing) that ``run`` would set: for
+    each event ``j`` up to ``leads[0]`` ahead, the score known at that lead (``known[j]``, read at
+    the smallest lead of ``leads`` not below it) and, if it reaches ``threshold``, the speed that
+    arrives at the planner's speed for the ruggedness it predicts, braking at ``decel`` (m/s^2)
+    over the lead less ``radius``."""
+    position = np.asarray(position, np.float64)
+    n = len(position)
+    back = -np.asarray(leads, np.float64)  # increasing
+    cap = np.full(n, np.inf)
+    for m in range(n):
+        i = np.arange(n - m)
+        j = i + m
+        lead = position[j] - position[i]
+        near = lead <= -back[0]
+        if not near.any():
+            break
+        i, j, lead = i[near], j[near], lead[near]
+        score = known[j, np.searchsorted(back, -lead, side="right") - 1]
+        with np.errstate(invalid="ignore"):
+            over = score >= threshold
+        if not over.any():
+            continue
+        i, j, lead, score = i[over], j[over], lead[over], score[over]
+        target = event_targets(np.interp(score, *knots), limit[j], alpha, floor)
+        reach = np.sqrt(target**2 + 2.0 * decel * np.maximum(lead - radius, 0.0))
+        reach[target >= limit[j]] = np.inf
+        np.minimum.at(cap, i, reach)
+    # the replay applies the speed set at a reading on the way to the next: aim one reading early
+    return np.minimum(cap, np.r_[cap[1:], cap[-1]])
 
 
 def arrival_cap(position, target, decel: float) -> np.ndarray:
@@ -107,6 +212,9 @@ def choose_threshold(
     gains=GAINS,
     budget_pct: float = TIME_BUDGET_PCT,
     vehicle: Vehicle = Vehicle(),
+    known=None,
+    leads=LEADS,
+    radius: float = 0.0,
 ) -> OperatingPoint:
     """Choose the threshold and the gain on the training drive's held-out ``events`` (a
     TerrainDataset, each log's events in driving order) with ``limits(run_index, distance) -> speed
@@ -114,7 +222,9 @@ def choose_threshold(
     and the ``gains``, the pair that cuts the replayed L4 most with a completion time within
     ``budget_pct`` of limits alone; with none within, the highest threshold and gain, said in
     ``note``. The table holds each gain's best row. ``knots`` as :func:`ruggedness_by_score` gives
-    (default: fitted on ``events``)."""
+    (default: fitted on ``events``). With ``known`` (:func:`scores_by_lead` at ``leads``) the
+    replay slows for each event only as ``run`` can, from the score known at each lead
+    (:func:`causal_cap`); without, from its final score at any distance (the thesis's map)."""
     from learn2drive.speed.replay import replay
 
     if knots is None:
@@ -129,9 +239,15 @@ def choose_threshold(
     for gain in gains:
 
         def drive(road, idx, threshold, gain=gain):
-            pred = np.where(score[idx] >= threshold, predicted[idx], 0.0)
-            target = event_targets(pred, road.limit, gain * alpha, planner.floor)
-            cap = arrival_cap(road.position, target, decel)
+            if known is not None:
+                cap = causal_cap(
+                    road.position, known[idx], leads, threshold, knots, road.limit,
+                    gain * alpha, planner.floor, decel, radius,
+                )  # fmt: skip
+            else:
+                pred = np.where(score[idx] >= threshold, predicted[idx], 0.0)
+                target = event_targets(pred, road.limit, gain * alpha, planner.floor)
+                cap = arrival_cap(road.position, target, decel)
             return replay(road, None, limit=np.minimum(road.limit, cap), vehicle=vehicle)
 
         point = _choose("threshold", events, limits, drive, candidates, budget_pct, vehicle)
@@ -227,11 +343,14 @@ def held_out(terrain_model):
     return terrain_model.test if len(terrain_model.test) else terrain_model.train
 
 
-def choose_for_bundle(bundle, *, reactive: bool = False, **kw) -> OperatingPoint:
+def choose_for_bundle(
+    bundle, *, reactive: bool = False, causal: bool = True, max_patch_points: int = 100, **kw
+) -> OperatingPoint:
     """:func:`choose_threshold` (``reactive``: :func:`choose_reactive_gain`) on a bundle's own
     training drive: its terrain part's classifier and held-out events, the limits of its speed
     part's traces (one per log, in the same order; a log without limits takes the highest limit
-    known, as ``run`` does), its planner."""
+    known, as ``run`` does), its planner. ``causal``: each event's score as ``run`` knows it at
+    each lead (:func:`scores_by_lead`, patches of ``max_patch_points``)."""
     terrain = bundle.parts["terrain"].model
     speed = bundle.parts["speed"].model
     traces = speed.traces
@@ -250,7 +369,12 @@ def choose_for_bundle(bundle, *, reactive: bool = False, **kw) -> OperatingPoint
     if reactive:
         return choose_reactive_gain(held_out(terrain), limits, speed.planner, **kw)
     clf = terrain.models["self-supervised"]
-    return choose_threshold(clf, held_out(terrain), limits, speed.planner, **kw)
+    events = held_out(terrain)
+    if causal:
+        kw.setdefault("leads", LEADS)
+        kw["known"] = scores_by_lead(clf, events, kw["leads"], max_patch_points)
+        kw.setdefault("radius", float(terrain.train.meta.get("radius_m", 0.30)))
+    return choose_threshold(clf, events, limits, speed.planner, **kw)
 
 
 __all__ = [
@@ -261,7 +385,11 @@ __all__ = [
     "TIME_BUDGET_PCT",
     "OperatingPoint",
     "arrival_cap",
+    "causal_cap",
     "choose_threshold",
+    "LEADS",
+    "leads_to",
+    "scores_by_lead",
     "choose_reactive_gain",
     "event_targets",
     "ruggedness_by_score",

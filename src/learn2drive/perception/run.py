@@ -413,7 +413,12 @@ class Perception:
             return
         given = self.settings.proactive_threshold
         if given is None:
-            self.operating = proactive.choose_for_bundle(self.bundle, knots=self._knots)
+            self.operating = proactive.choose_for_bundle(
+                self.bundle,
+                knots=self._knots,
+                leads=proactive.leads_to(self.settings.horizon_m),
+                max_patch_points=self.settings.max_patch_points,
+            )
         else:
             note = "given in the run settings"
             self.operating = proactive.OperatingPoint(
