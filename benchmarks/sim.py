@@ -171,6 +171,11 @@ def _cast_all(kind, origins, dvecs, hints, tmax, cl, tile, stretches, items, bou
                 items,
                 bound,
                 params,
+                np.zeros(2),
+                np.zeros(2),
+                0.0,
+                np.empty(0, np.int64),
+                1.0,
             )
         else:
             out[i], _ = _march(

@@ -1,6 +1,7 @@
 """The terrain preparation's shortcuts give bit for bit what the plain path gives (issue 24): the
-labeller's grid pre-filter against querying every laser point, and the fit's kept point penalties
-against computing them for every candidate."""
+labeller's grid pre-filter against querying every laser point, the simulator's lasers cast only
+near the wheels' paths against casting every beam, and the fit's kept point penalties against
+computing them for every candidate."""
 
 from __future__ import annotations
 
@@ -137,3 +138,84 @@ def test_fit_with_kept_penalties_matches_computing_each(monkeypatch):
     assert np.array_equal(new.history_, old.history_)
     assert (new.mu_, new.objective_) == (old.mu_, old.objective_)
     assert n_new < 0.5 * len(calls)
+
+
+def _car_on_a_curve(speed=30.0, n=3000):
+    """(estimated position, estimated rpy) at 100 Hz of a car on an S-curve far from the origin,
+    at ``speed`` m/s (0.3 m between pose samples), with a wobbling yaw estimate."""
+    s = speed * 0.01 * np.arange(n)
+    xy = np.column_stack([6.1e5 + s, 4.1e6 + 40.0 * np.sin(s / 60.0)])
+    yaw = np.arctan2(np.gradient(xy[:, 1]), np.gradient(xy[:, 0])) + 0.01 * np.sin(s)
+    yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+    pos = np.column_stack([xy, np.zeros(n)])
+    return pos, np.column_stack([np.zeros(n), np.zeros(n), yaw])
+
+
+def test_wheel_corridor_holds_every_point_the_labeller_can_match():
+    """Points and beam segments within the labeller's radius of its wheel tracks (5 cm samples of
+    the interpolated pose) lie in the corridor's cells; most points a few metres off do not."""
+    from learn2drive.io import TimeSeries
+    from learn2drive.sim import kernels as kn
+    from learn2drive.sim.simulate import wheel_corridor
+
+    rng = np.random.default_rng(4)
+    radius, half = 0.1, 0.825
+    pos, rpy = _car_on_a_curve()
+    t = 0.01 * np.arange(len(pos))
+    keys, cell = wheel_corridor(pos, rpy, half, radius)
+    pose = TimeSeries("odometry", t, {"position": pos, "rpy": rpy})
+    grid_t = np.linspace(t[0], t[-1], 17000)  # ~5 cm apart, as the labeller's distance grid
+    samples = lab._wheel_tracks(grid_t, pose, half, np.zeros(len(grid_t), np.int64), radius)
+    samples = samples.xy.reshape(-1, 2)
+    k = rng.integers(0, len(samples), 20000)
+    r = radius * np.r_[rng.uniform(0, 1, 10000), np.ones(10000)]
+    angle = rng.uniform(0, 2 * np.pi, len(k))
+    angle[:4000] = 0.5 * np.pi * rng.integers(0, 4, 4000)
+    xy = samples[k] + np.column_stack([r * np.cos(angle), r * np.sin(angle)])
+    none = np.zeros(2)
+    assert all(kn._may_be_near(p, none, 0.0, 0.0, keys, cell) for p in xy)
+    # a segment through such a point, as a beam's possible hits: found wherever the point lies on it
+    b = rng.normal(size=(len(xy), 2))
+    b /= np.hypot(*b.T)[:, None]
+    before, after = rng.uniform(0, 3, (2, len(xy)))
+    assert all(
+        kn._may_be_near(p - m0 * d, d, 0.0, m0 + m1, keys, cell)
+        for p, d, m0, m1 in zip(xy, b, before, after)
+    )
+    far = samples[k] + rng.uniform(-10, 10, (len(k), 2))
+    assert np.mean([kn._may_be_near(p, none, 0.0, 0.0, keys, cell) for p in far]) < 0.2
+
+
+def test_lasers_near_wheels_give_the_same_dataset():
+    """The report's lasers at 1 degree on rocks (desert seed 72): casting only the beams that may
+    land near a wheel's path labels the same dataset bit for bit (but for the count of points the
+    labeller was given), from a tenth of the points; each of them is a point of the full cast."""
+    from learn2drive.sim import laser_set, simulate
+
+    def run(near):
+        drive = simulate(
+            route="desert", miles=0.03, seed=72, lasers=laser_set(2, 1.0), lasers_near_wheels=near
+        )
+        config = lab.LabelConfig(radius=0.10, track=drive.meta["config"].vehicle.track_m)
+        return drive, lab.label_drive(drive, config)
+
+    full_drive, full = run(None)
+    near_drive, near = run(0.10)
+    assert full.ruggedness.max() > 0.1  # rough events: the beams near the wheels were marched
+    a, b = dict(full.meta), dict(near.meta)
+    assert b.pop("points_seen") < 0.2 * a.pop("points_seen")
+    full.meta, near.meta = a, b
+    assert_same_dataset(full, near)
+    for name, stream in near_drive.streams.items():
+        if stream.kind != "points":
+            continue
+        kept, every = stream.loader, full_drive.streams[name].loader
+
+        def rows(x):
+            return {
+                (r.tobytes(), t, int(beam), q)
+                for r, t, beam, q in zip(x.xyz, x.t, x.beam, x.range.tolist())
+            }
+
+        assert stream.meta["near_wheels_m"] == 0.10
+        assert rows(kept) <= rows(every)

@@ -568,10 +568,80 @@ def _full_f(o, dvec, t, hint, cl, tile, stretches, items, params):
     return o[2] + t * dvec[2] - g, hint
 
 
+#: Grid cells of the laser's wheel corridor are keyed ``ix * _CELL_ROW + iy``, the indices clipped
+#: to +-_CELL_CLIP so that keys never collide or overflow.
+_CELL_ROW = 2**32
+_CELL_CLIP = 2**30
+
+
 @njit(cache=True, error_model="numpy")
-def raycast(o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound, params):
+def cell_key(x, y, cell):
+    """Key of the grid cell of side ``cell`` holding (x, y)."""
+    ix = min(max(np.floor(x / cell), -_CELL_CLIP), _CELL_CLIP)
+    iy = min(max(np.floor(y / cell), -_CELL_CLIP), _CELL_CLIP)
+    return np.int64(ix) * _CELL_ROW + np.int64(iy)
+
+
+@njit(cache=True, error_model="numpy")
+def corridor_keys(xy, cell):
+    """Sorted keys of every cell within one cell (in x and in y) of the cell of a point of ``xy``
+    (n, 2): a point within ``cell`` of one of them lies in one of these cells."""
+    out = np.empty(9 * xy.shape[0], np.int64)
+    k = 0
+    for i in range(xy.shape[0]):
+        base = cell_key(xy[i, 0], xy[i, 1], cell)
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                out[k] = base + dx * _CELL_ROW + dy
+                k += 1
+    return np.unique(out)
+
+
+@njit(cache=True, error_model="numpy")
+def _may_be_near(a, b, m0, m1, keys, cell):
+    """Whether the x-y point ``a + m b`` lies in a cell of ``keys`` for some m of [m0, m1]: tested
+    every ``cell / 2`` (or less) of the segment, so a point of it within ``cell * 3 / 4`` of a point
+    that :func:`corridor_keys` marked is always found."""
+    lx = b[0] * (m1 - m0)
+    ly = b[1] * (m1 - m0)
+    n = int(np.sqrt(lx * lx + ly * ly) / (0.5 * cell)) + 1
+    for k in range(n + 1):
+        m = m0 + (m1 - m0) * (k / n)
+        key = cell_key(a[0] + m * b[0], a[1] + m * b[1], cell)
+        j = np.searchsorted(keys, key)
+        if j < keys.shape[0] and keys[j] == key:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def raycast(
+    o,
+    dvec,
+    tmax,
+    origin_hint,
+    hint,
+    cl,
+    tile,
+    stretches,
+    items,
+    bound,
+    params,
+    near_a,
+    near_b,
+    noise_m,
+    keys,
+    cell,
+):
     """Distance along the unit ray to the first ground hit, or -1 when none within tmax; and the
-    centre-line segment near the hit (the next beam's ``hint``; ``origin_hint`` is near the origin).
+    centre-line segment near the hit on the smooth surface (the next beam's ``hint``;
+    ``origin_hint`` is near the origin).
+
+    With ``keys`` (cells of :func:`corridor_keys`, side ``cell``) it returns -2 for a beam whose
+    point (x-y ``near_a + (range + noise_m) near_b``, as the caller places it) lies outside those
+    cells wherever the rough features could put the hit, deciding this before marching through
+    them; an empty ``keys`` keeps every beam. The hint does not depend on the march, so a dropped
+    beam leaves the next beam's hit as it would have been.
 
     The smooth surface (elevation, side slopes, texture) is bracketed (from half way to where the
     ray meets the level of the ground below it, in strides of a quarter of the distance) and solved
@@ -615,9 +685,13 @@ def raycast(o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound,
             if side == -1:
                 fa *= 0.5
             side = -1
+    hs = hm
+    near = keys.shape[0] > 0
     bnd = feature_bound(s, bound, params)
     if bnd <= 0.0 or abs(d) > params[P_HALFW] + 0.5:
-        return t, hm
+        if near and not _may_be_near(near_a, near_b, t + noise_m, t + noise_m, keys, cell):
+            return -2.0, hs
+        return t, hs
     # slope of f along the ray near the smooth hit, for the band the features can occupy
     # (over +-1 m: the texture must not fake a steep slope and so a narrow band)
     t1 = max(t - 1.0, 0.0)
@@ -629,11 +703,18 @@ def raycast(o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound,
     hi = min(t + 2.0 * (bnd + 0.01) / slope, tmax)
     step = 0.03
     f0, hm = _full_f(o, dvec, lo, hm, cl, tile, stretches, items, params)
+    # the march returns a range in [lo, hi] unless it must back off first
+    if (
+        near
+        and f0 > 0.0
+        and not _may_be_near(near_a, near_b, lo + noise_m, hi + noise_m, keys, cell)
+    ):
+        return -2.0, hs
     while f0 <= 0.0 and lo > 0.0:  # a feature reaches above the band's start: back off
         lo = max(lo - 0.5, 0.0)
         f0, hm = _full_f(o, dvec, lo, hm, cl, tile, stretches, items, params)
     if f0 <= 0.0:
-        return lo, hm
+        return lo, hs
     prev = lo
     cur = lo
     while cur < hi:
@@ -648,9 +729,9 @@ def raycast(o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound,
                     a = mid
                 else:
                     b = mid
-            return 0.5 * (a + b), hm
+            return 0.5 * (a + b), hs
         prev = cur
-    return t, hm
+    return t, hs
 
 
 @njit(cache=True, error_model="numpy")
@@ -682,9 +763,12 @@ def _cast_scan(
     beam,
     rng_out,
     at,
+    keys,
+    cell,
 ):
     """Cast the beams of scan ``i``; its hits go to rows ``at``, ``at + 1``, ... of the outputs
-    (world xyz by the estimated pose, time, beam, range); returns how many."""
+    (world xyz by the estimated pose, time, beam, range); returns how many. With ``keys``, only
+    the beams whose point may lie in those cells (:func:`raycast`)."""
     nb = lb.shape[0]
     p0 = np.empty(3)
     p1 = np.empty(3)
@@ -698,6 +782,8 @@ def _cast_scan(
     o = np.empty(3)
     dvec = np.empty(3)
     rot = np.empty((3, 3))
+    near_a = np.zeros(2)
+    near_b = np.zeros(2)
     # poses at the start and end of the sweep; beams in between blend them (a sweep is 3 ms)
     k = _interp_pose(scan_t[i], t0, dt, pos_true, rpy_true, p0, r)
     _rot(r[0], r[1], r[2], rt0)
@@ -724,8 +810,32 @@ def _cast_scan(
                 + rot[c, 2] * tm[2]
             )
             dvec[c] = rot[c, 0] * lb[b, 0] + rot[c, 1] * lb[b, 1] + rot[c, 2] * lb[b, 2]
+        if keys.shape[0]:
+            # the point's x-y by the estimated pose is near_a + measured range * near_b
+            for c in range(2):
+                near_a[c] = q0[c] * (1.0 - wb) + q1[c] * wb
+                near_b[c] = 0.0
+                for e in range(3):
+                    re = re0[c, e] * (1.0 - wb) + re1[c, e] * wb
+                    near_a[c] += re * tm[e]
+                    near_b[c] += re * lb[b, e]
         rng_, hint = raycast(
-            o, dvec, tmax, origin_hint, hint, cl, tile, stretches, items, bound, params
+            o,
+            dvec,
+            tmax,
+            origin_hint,
+            hint,
+            cl,
+            tile,
+            stretches,
+            items,
+            bound,
+            params,
+            near_a,
+            near_b,
+            noise_sigma * noise[i, b],
+            keys,
+            cell,
         )
         if rng_ < 0.0:
             continue
@@ -778,9 +888,13 @@ def cast_scans(
     out_beam,
     out_range,
     counts,
+    keys,
+    cell,
 ):
     """Cast every beam of every scan; write hits (world xyz by the estimated pose) and return the
-    number written. ``counts[i]`` gets the number of returns of scan i.
+    number written. ``counts[i]`` gets the number of returns of scan i. ``keys`` (sorted, of
+    :func:`corridor_keys` with side ``cell``) keeps only the returns that may lie in those cells
+    (empty: every return).
 
     Scans are independent (each starts its centre-line search from the pose's station), so they are
     cast in parallel, each into its own rows of a scratch buffer (``beams`` rows per scan), then
@@ -831,6 +945,8 @@ def cast_scans(
             beam,
             rng_out,
             i * nb,
+            keys,
+            cell,
         )
     w = 0
     for i in range(ns):

@@ -102,6 +102,9 @@ class _Normals:
         return float(self.block[self.i - 1])
 
 
+_EVERY_BEAM = np.empty(0, np.int64)  # no wheel corridor: every return is kept
+
+
 class _Laser:
     """One laser's scans, cast as the car passes; the points kept for the finished drive."""
 
@@ -164,6 +167,8 @@ class _Laser:
             beam,
             rng_,
             0,
+            _EVERY_BEAM,
+            1.0,
         )
         cloud = (
             xyz[:m].astype(np.float32),

@@ -120,6 +120,7 @@ def simulate(
     lasers: int | Sequence[sn.LaserConfig] | None = None,
     pose_error: sn.PoseErrorConfig | None = None,
     human: str | drv.DriverConfig | None = None,
+    lasers_near_wheels: float | None = None,
     progress: Progress | None = None,
 ) -> Drive:
     """Drive ``miles`` of a route and return the :class:`Drive` with ground truth in
@@ -130,6 +131,9 @@ def simulate(
     ``human``: the human driver's model, a name in :data:`~learn2drive.sim.driver.HUMANS`
     (``"near-limit"``, the presets' default, or ``"calibrated"``) or a
     :class:`~learn2drive.sim.driver.DriverConfig`; default: the preset's.
+    ``lasers_near_wheels``: keep only the laser returns that may lie within this many metres of a
+    rear wheel's path by the pose estimate (:func:`wheel_corridor`; what the terrain labeller
+    uses), skipping the rest before their costly part: those kept are the same bit for bit.
     ``progress(done, total, stage)`` is called as the run advances, in per cent of the whole run.
     Every parameter is checked before any work starts (:class:`ParameterError`).
     """
@@ -149,6 +153,13 @@ def simulate(
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
     drv.check_driver(driver)
+    if lasers_near_wheels is not None and not (
+        isinstance(lasers_near_wheels, numbers.Real)
+        and not isinstance(lasers_near_wheels, bool)
+        and np.isfinite(lasers_near_wheels)
+        and lasers_near_wheels > 0
+    ):
+        raise ParameterError(f"lasers_near_wheels must be > 0 m, got {lasers_near_wheels!r}")
 
     def report(fraction: float, stage: str) -> None:
         if progress is not None:
@@ -183,6 +194,11 @@ def simulate(
     )
     t = rec[:, kn.R_T].copy()
     src = f"learn2drive.sim:{config.route.name}"
+    corridor = (
+        wheel_corridor(est_pos, est_rpy, config.vehicle.track_m / 2, float(lasers_near_wheels))
+        if lasers_near_wheels is not None and config.lasers
+        else (np.empty(0, np.int64), 1.0)
+    )
     lasers = []
     for i, (lname, laser) in enumerate(zip(laser_names(config), config.lasers)):
 
@@ -202,6 +218,8 @@ def simulate(
                 rng(10 + i),
                 f"{src}/{lname}",
                 done,
+                corridor,
+                lasers_near_wheels,
             )
         )
     drive = assemble(
@@ -225,6 +243,33 @@ def laser_names(config: SimConfig) -> list[str]:
     """The lasers' stream names: ``laser`` for one laser, else ``laser_0``, ``laser_1``, ..."""
     n = len(config.lasers)
     return ["laser"] if n == 1 else [f"laser_{i}" for i in range(n)]
+
+
+#: What :func:`wheel_corridor` adds to the distance asked for, m: the float32 laser points and the
+#: labeller's interpolated yaw between pose samples move a point or a track by far less.
+CORRIDOR_SLACK_M = 0.02
+
+
+def wheel_corridor(
+    est_pos, est_rpy, half_track: float, distance: float
+) -> tuple[np.ndarray, float]:
+    """(sorted cell keys, cell side) of :func:`~learn2drive.sim.kernels.corridor_keys` covering
+    every point within ``distance`` of either rear wheel's path by the estimated pose (the rear
+    axle's centre +- ``half_track`` across the heading, between pose samples as the labeller
+    interpolates it). A point within ``distance`` of the path is within ``reach`` = ``distance``
+    + half the largest step between a wheel's pose samples + :data:`CORRIDOR_SLACK_M` of a sample;
+    with cells of 4 / 3 ``reach`` a beam's points tested every half cell
+    (:func:`~learn2drive.sim.kernels.raycast`) find it."""
+    yaw = est_rpy[:, 2]
+    across = half_track * np.column_stack([-np.sin(yaw), np.cos(yaw)])
+    wheels = np.concatenate([est_pos[:, :2] + across, est_pos[:, :2] - across])
+    n = len(est_pos)
+    gap = 0.0
+    if n > 1:
+        steps = np.hypot(*np.diff(wheels.reshape(2, n, 2), axis=1).reshape(-1, 2).T)
+        gap = float(steps.max())
+    cell = 4.0 / 3.0 * (distance + 0.5 * gap + CORRIDOR_SLACK_M)
+    return kn.corridor_keys(np.ascontiguousarray(wheels), cell), cell
 
 
 def estimated_pose(rec: np.ndarray, pos_err: np.ndarray, rpy_err: np.ndarray):
@@ -477,6 +522,8 @@ def _laser_stream(
     rng,
     source,
     report,
+    corridor,
+    near_wheels,
 ) -> FrameStream:
     period = 1.0 / laser.rate_hz
     beam_dt = laser.sweep_fraction * period / max(laser.beams - 1, 1)
@@ -523,6 +570,7 @@ def _laser_stream(
             beam[w:],
             rng_[w:],
             counts[c0:c1],
+            *corridor,
         )
         report(c1 / len(scan_t))
     offsets = np.r_[0, np.cumsum(counts)]
@@ -535,6 +583,8 @@ def _laser_stream(
         "max_range_m": laser.max_range_m,
         "points": int(w),
     }
+    if near_wheels is not None:
+        meta["near_wheels_m"] = float(near_wheels)
     return FrameStream(
         kind="points",
         t=scan_t,

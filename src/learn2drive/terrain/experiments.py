@@ -90,7 +90,10 @@ def prepare_stretch(
     progress: Progress | None = None,
 ) -> Stretch:
     """Simulate ``miles`` of ``route`` with ``seed`` and ``lasers`` roof lasers of
-    ``resolution_deg`` between beams (:func:`~learn2drive.sim.sensors.laser_set`), and label it."""
+    ``resolution_deg`` between beams (:func:`~learn2drive.sim.sensors.laser_set`), and label it.
+    With the vehicle's own track (``config.track`` None) the simulator casts only the beams that
+    may land within ``config.radius`` of a rear wheel's path: the dataset is the same bit for bit
+    but for ``meta["points_seen"]``, the returns the labeller was given."""
     from learn2drive.sim import laser_set, simulate
 
     drive = simulate(
@@ -98,6 +101,7 @@ def prepare_stretch(
         miles=miles,
         seed=seed,
         lasers=laser_set(int(lasers), float(resolution_deg)),
+        lasers_near_wheels=config.radius if config.track is None else None,
         progress=labelled(progress, "simulate"),
     )
     track = drive.meta["config"].vehicle.track_m if "config" in drive.meta else None
