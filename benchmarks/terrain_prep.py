@@ -1,12 +1,14 @@
 """Simulating, labelling and fitting a terrain stretch (thesis ch. 3): this tree against an old one.
 
-The laser simulation (``sim/kernels.py``: ``cast_scans``), the labelling
+The laser simulation (``sim/simulate.py`` and ``sim/kernels.py``: ``cast_scans``), the labelling
 (``terrain/labelling.py``: ``label_drive``) and the classifier's fit (``terrain/classifier.py``:
 the coordinate descent) of the commit ``--old`` are loaded from git beside the current ones and run
 on the same stretch in the same process, one after the other, so that a busy machine slows both
-alike: the ratios old / new are what this measures, with a check that the laser points, the
-labelled dataset and the fitted parameters are the same bit for bit. Prints a table and writes
-benchmarks/results/terrain_prep.json.
+alike: the ratios old / new are what this measures. The new simulation runs twice: casting every
+beam (its laser points checked against the old ones bit for bit) and casting only near the wheels
+(``lasers_near_wheels``, as the report's terrain part does: its labelled dataset checked against
+the old pipeline's bit for bit, but for the count of points given to the labeller), and the fitted
+parameters are compared too. Prints a table and writes benchmarks/results/terrain_prep.json.
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def same_dataset(a, b) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--old", default="3d3a1de", help="the commit to compare with")
+    ap.add_argument("--old", default="ac2bdec", help="the commit to compare with")
     ap.add_argument("--route", default="desert")
     ap.add_argument("--miles", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=11)
@@ -86,34 +88,38 @@ def main() -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="l2d-old-"))
     old_kn = old_module(args.old, "src/learn2drive/sim/kernels.py", "old_sim_kernels", tmp)
+    old_sim = old_module(args.old, "src/learn2drive/sim/simulate.py", "old_sim_simulate", tmp)
+    old_sim.kn = old_kn
     old_lab = old_module(args.old, "src/learn2drive/terrain/labelling.py", "old_labelling", tmp)
     old_clf = old_module(args.old, "src/learn2drive/terrain/classifier.py", "old_classifier", tmp)
     config = dataclasses.replace(THESIS_LABELS, radius=args.radius)
-    new_kn = simulate_module.kn
 
-    def sim(kernels, miles):
-        simulate_module.kn = kernels
-        try:
-            return simulate(
-                route=args.route,
-                miles=miles,
-                seed=args.seed,
-                lasers=laser_set(args.lasers, args.resolution),
-            )
-        finally:
-            simulate_module.kn = new_kn
+    def sim(miles, old=False, near=None):
+        kw = {} if near is None else {"lasers_near_wheels": near}
+        return (old_sim.simulate if old else simulate)(
+            route=args.route,
+            miles=miles,
+            seed=args.seed,
+            lasers=laser_set(args.lasers, args.resolution),
+            **kw,
+        )
 
     def label(module, drive):
         track = drive.meta["config"].vehicle.track_m
         return module.label_drive(drive, dataclasses.replace(config, track=track))
 
-    for kernels in (old_kn, new_kn):  # compile both outside the timings
-        label(labelling, sim(kernels, 0.02))
-    w_old, c_old, old_drive = timed(lambda: sim(old_kn, args.miles))
-    w_new, c_new, new_drive = timed(lambda: sim(new_kn, args.miles))
-    same_points = all(np.array_equal(a, b) for a, b in zip(points(old_drive), points(new_drive)))
-    wl_old, cl_old, old_data = timed(lambda: label(old_lab, new_drive))
+    for old, near in ((True, None), (False, None), (False, args.radius)):  # compile outside
+        label(labelling, sim(0.02, old, near))
+    w_old, c_old, old_drive = timed(lambda: sim(args.miles, old=True))
+    w_all, c_all, all_drive = timed(lambda: sim(args.miles))
+    w_new, c_new, new_drive = timed(lambda: sim(args.miles, near=args.radius))
+    same_points = all(np.array_equal(a, b) for a, b in zip(points(old_drive), points(all_drive)))
+    del all_drive
+    wl_old, cl_old, old_data = timed(lambda: label(old_lab, old_drive))
     wl_new, cl_new, new_data = timed(lambda: label(labelling, new_drive))
+    seen = old_data.meta["points_seen"], new_data.meta["points_seen"]
+    old_data.meta.pop("points_seen")
+    new_data.meta.pop("points_seen")
     same_labels = same_dataset(old_data, new_data)
 
     def fit(module):
@@ -128,7 +134,8 @@ def main() -> None:
     ) == (new_fit.mu_, new_fit.objective_)
     rows = [
         ("simulate (laser casting), old", w_old, c_old),
-        ("simulate (laser casting), new", w_new, c_new),
+        ("simulate, new, every beam", w_all, c_all),
+        ("simulate, new, near the wheels", w_new, c_new),
         ("label_drive, old", wl_old, cl_old),
         ("label_drive, new", wl_new, cl_new),
         (f"fit ({args.sweeps} sweeps), old", wf_old, cf_old),
@@ -149,7 +156,8 @@ def main() -> None:
     print(
         "old / new (wall): "
         + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items())
-        + f"; same laser points: {same_points}; same dataset: {same_labels}; same fit: {same_fit}"
+        + f"; same laser points (every beam): {same_points}; same dataset: {same_labels} (points "
+        + f"given to the labeller {seen[0]:,} -> {seen[1]:,}); same fit: {same_fit}"
     )
     result = {
         "args": vars(args),
@@ -162,6 +170,7 @@ def main() -> None:
         "ratios": ratios,
         "same_laser_points": same_points,
         "same_dataset": same_labels,
+        "points_seen_old_new": seen,
         "same_fit": same_fit,
     }
     out = Path(__file__).with_name("results") / "terrain_prep.json"
