@@ -4,8 +4,10 @@ both z-difference baselines on held-out events (fig. 3.5).
 
 Each log reduces to its labelled patches (:func:`learn2drive.terrain.label_drive`, the thesis
 experiment's settings :data:`learn2drive.terrain.settings.THESIS_EXPERIMENT`). The last
-``holdout`` of every log's events (by route position) is held out; the three models are fitted on
-the rest (:func:`learn2drive.terrain.experiments.fit_models`) and scored on it
+``holdout`` of every log's events (by route position) is held out, the cut moved as little as
+needed for both sides to hold rugged and smooth events when the log has them
+(:func:`holdout_cut`); the three models are fitted on the rest
+(:func:`learn2drive.terrain.experiments.fit_models`) and scored on it
 (:func:`~learn2drive.terrain.experiments.roc_experiment`). Labels take the distance driven from the
 speed stream a recorder logs (:func:`learn2drive.perception.logs.standard_view`), so one drive
 learns the same from its MCAP and from a bag of standard messages. ``--update`` refits warm-started
@@ -15,7 +17,8 @@ bundle; a search from scratch runs beside it and the one with the higher trainin
 trains on every event of the earlier logs, their held-out tails included (they were scored when
 those logs were learned), and on the new logs' first part; the new logs' tails are held out and
 scored by the refit and by the classifier learned before. (When those tails lack rugged or smooth
-events the earlier tails stay held out with them, so there is still a score.)
+events, because the new logs lack them, the earlier tails stay held out with them, so there is
+still a score.)
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from learn2drive.io import Drive, FrameStream, TimeSeries
 from learn2drive.jsonable import to_jsonable
 from learn2drive.perception.logs import Prepared, streams_text
 from learn2drive.perception.part import PartLearned, Progress
-from learn2drive.terrain.dataset import ARRAY_FIELDS
+from learn2drive.terrain.dataset import ARRAY_FIELDS, THESIS_POSITIVE_THRESHOLD
 from learn2drive.terrain.settings import THESIS_EXPERIMENT
 
 #: The model files: the self-supervised classifier and the two baselines.
@@ -113,12 +116,13 @@ class TerrainLearner:
             previous, [self.prepare(d) for d in drives], random_state=random_state
         )
 
-    def _split(self, prepared: list[Prepared]):
-        """Each log's events: the first ``1 - holdout`` by route position, the rest, and which log
-        they came from (with the counts)."""
+    def _split(self, prepared: list[Prepared], threshold: float = THESIS_POSITIVE_THRESHOLD):
+        """Each log's events: the first ``1 - holdout`` by route position, the rest, which log they
+        came from (with the counts) and a note for every log whose cut :func:`holdout_cut` moved
+        so that both sides hold rugged and smooth events."""
         from learn2drive.terrain import TerrainDataset
 
-        train, test, logs = [], [], []
+        train, test, logs, notes = [], [], [], []
         for p in prepared:
             data = TerrainDataset(
                 **{f: p.arrays[f] for f in ARRAY_FIELDS},
@@ -126,7 +130,14 @@ class TerrainLearner:
                 meta=dict(p.meta.get("meta", {})),
             )
             order = np.argsort(data.distance, kind="stable")
-            cut = int(round(len(data) * (1 - self.holdout)))
+            nominal = int(round(len(data) * (1 - self.holdout)))
+            cut = holdout_cut(data.labels(threshold)[order], nominal)
+            if cut != nominal:
+                notes.append(
+                    f"{p.meta.get('log') or 'a log'}: its last {len(data) - cut} of "
+                    f"{len(data)} events held out (not {len(data) - nominal}), so that the "
+                    "held-out tail and the rest each hold rugged and smooth events"
+                )
             train.append(data.take(order[:cut]))
             test.append(data.take(order[cut:]))
             logs.append(
@@ -137,7 +148,7 @@ class TerrainLearner:
                     "held_out_events": len(data) - cut,
                 }
             )
-        return train, test, logs
+        return train, test, logs, notes
 
     def learn_prepared(
         self, prepared: list[Prepared], *, random_state: int = 0, progress=None
@@ -145,10 +156,10 @@ class TerrainLearner:
         from learn2drive.terrain import TerrainDataset
         from learn2drive.terrain.experiments import fit_models
 
-        train, test, logs = self._split(prepared)
+        train, test, logs, notes = self._split(prepared)
         train, test = TerrainDataset.concat(train), TerrainDataset.concat(test)
         models = fit_models(train, seed=random_state, n_sweeps=self.sweeps, restarts=self.restarts)
-        out = self._scored(models, train, test, [])
+        out = self._scored(models, train, test, notes)
         out.metrics["learned_from"] = logs
         return out
 
@@ -160,10 +171,11 @@ class TerrainLearner:
         from learn2drive.terrain import OnlineRoughnessLearner, TerrainDataset
 
         old: TerrainModel = previous.model
-        new_train, new_test, logs = self._split(prepared)
+        threshold = old.models["self-supervised"].positive_threshold
+        new_train, new_test, logs, cut_notes = self._split(prepared, threshold)
         before_logs = [dict(e) for e in previous.metrics.get("learned_from", [])]
         test = TerrainDataset.concat(new_test)
-        truth = test.labels(old.models["self-supervised"].positive_threshold)
+        truth = test.labels(threshold)
         fold = bool(truth.any() and not truth.all())
         if fold:
             learned = TerrainDataset.concat([old.train, old.test])
@@ -195,7 +207,7 @@ class TerrainLearner:
             + f"; of the warm-started and the from-scratch search, the {won} one kept (the "
             "higher training objective)"
         )
-        out = self._scored(models, train, test, [note])
+        out = self._scored(models, train, test, [note, *cut_notes])
         out.metrics["previous_auroc_on_this_test"] = before
         out.metrics["learned_from"] = before_logs + logs
         return out
@@ -268,6 +280,23 @@ class TerrainLearner:
             TerrainDataset.load(folder / "train.npz"),
             TerrainDataset.load(folder / "test.npz"),
         )
+
+
+def holdout_cut(labels: np.ndarray, nominal: int) -> int:
+    """Where to cut a log's events (in route order, ``labels`` True for rugged) into the learned
+    part ``[:cut]`` and the held-out tail ``[cut:]``: ``nominal`` when both sides then hold rugged
+    and smooth events, else the cut nearest to it that does (a half-mile drive's last 30 % may hold
+    no rugged event, and then neither its first ``learn`` nor an update could score it); still
+    ``nominal`` when no cut can (a class with fewer than two events)."""
+    labels = np.asarray(labels, bool)
+    pos, neg = np.flatnonzero(labels), np.flatnonzero(~labels)
+    if len(pos) < 2 or len(neg) < 2:
+        return int(nominal)
+    lowest = max(pos[0], neg[0]) + 1  # the head [:cut] holds one of each
+    highest = min(pos[-1], neg[-1])  # the tail [cut:] holds one of each
+    if lowest > highest:
+        return int(nominal)
+    return int(min(max(nominal, lowest), highest))
 
 
 def _auroc(model, test) -> float | None:
