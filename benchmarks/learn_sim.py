@@ -23,7 +23,8 @@ Simulated drives are cached in ``--work`` (simulating is not timed). Usage::
     .venv/bin/python benchmarks/learn_sim.py updates [--miles 0.25] [--drives 5]
     .venv/bin/python benchmarks/learn_sim.py humans [--miles 1.2] [--seeds 11 12 13]
 
-Writes benchmarks/results/learn_sim_<mode>.json (and learn_sim_updates.png).
+Writes benchmarks/results/learn_sim_<mode>.json (or ``--result``; and learn_sim_updates.png, or
+``--figure``).
 """
 
 from __future__ import annotations
@@ -319,6 +320,9 @@ def main_(argv=None) -> int:
     ap.add_argument(
         "--figure", type=Path, default=RESULTS / "learn_sim_updates.png", help="updates: plot"
     )
+    ap.add_argument(
+        "--result", type=Path, default=None, help="the JSON (default results/learn_sim_<mode>.json)"
+    )
     args = ap.parse_args(argv)
     if args.miles is None:
         args.miles = {"drive": 10.0, "updates": 0.25, "humans": 1.2}[args.mode]
@@ -331,7 +335,7 @@ def main_(argv=None) -> int:
         machine=platform.machine(),
         cores=os.cpu_count(),
     )
-    out = RESULTS / f"learn_sim_{args.mode}.json"
+    out = args.result or RESULTS / f"learn_sim_{args.mode}.json"
     outputs.write_json(out, doc)
     print(json.dumps(doc, indent=1))
     print(f"wrote {out}")
