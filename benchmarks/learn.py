@@ -12,8 +12,10 @@ command run in this process:
                labelling each log is one task; the fits run here).
 
 Logs learned per minute (wall clock) for each: the bundle must not be slower than the parts' own
-steps. Usage: .venv/bin/python benchmarks/learn.py [--logs 4] [--miles 2] [--quick]; ``--quick`` (2
-logs of 0.2 mile) shows that it runs and measures little. Writes benchmarks/results/learn.json.
+steps. Usage: .venv/bin/python benchmarks/learn.py [--logs 4] [--miles 2] [--quick]
+[--log MCAP ...] [--warm-up]; ``--quick`` (2 logs of 0.2 mile) shows that it runs and measures
+little; ``--log`` learns MCAPs made before instead; ``--warm-up`` first learns the first log
+untimed. Writes benchmarks/results/learn.json.
 """
 
 from __future__ import annotations
@@ -87,15 +89,28 @@ def main_(argv=None) -> int:
     ap.add_argument("--sweeps", type=int, default=4, help="coordinate-descent sweeps of each fit")
     ap.add_argument("--quick", action="store_true", help="2 logs of 0.2 mile: shows it runs")
     ap.add_argument("--out", type=Path, default=RESULTS, help="results JSON")
+    ap.add_argument(
+        "--log", type=Path, nargs="+", default=None, help="learn these MCAPs (not simulated ones)"
+    )
+    ap.add_argument(
+        "--warm-up",
+        action="store_true",
+        help="first an untimed learn of the first log, so that no way pays the imports",
+    )
     args = ap.parse_args(argv)
     n, miles = (2, 0.2) if args.quick else (args.logs, args.miles)
+    if args.log:
+        n, miles = len(args.log), None
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="learn-bench-") as tmp:
         work = Path(tmp)
-        logs = []
-        for seed in range(11, 11 + n):
+        logs = list(args.log or [])
+        for seed in range(11, 11 + n) if not logs else ():
             drive = simulate("desert", miles, seed, lasers=laser_set(2, 1.0), human="calibrated")
             logs.append(write_mcap(drive, work / f"desert-{seed}.mcap"))
+        if args.warm_up:
+            (work / "warm-up").mkdir()
+            learn(logs[:1], work / "warm-up", args.sweeps, None)
         runs = {"parts one after another": parts(logs, work, args.sweeps)}
         runs["learn, here"] = learn(logs, work, args.sweeps, None)
         for w in (1, 2):
@@ -105,7 +120,8 @@ def main_(argv=None) -> int:
         for how, s in runs.items()
     ]
     load = os.getloadavg()
-    print(f"{n} simulated desert drive(s) of {miles:g} mi, 2 lasers, {args.sweeps} sweeps")
+    what = f"simulated desert drive(s) of {miles:g} mi" if miles else "log(s) given"
+    print(f"{n} {what}, 2 lasers, {args.sweeps} sweeps")
     print(format_table(rows))
     for cmd in FAILED:
         print(f"exited non-zero: learn2drive {cmd}")
@@ -117,6 +133,8 @@ def main_(argv=None) -> int:
             "miles": miles,
             "sweeps": args.sweeps,
             "quick": args.quick,
+            "logs_given": [str(p) for p in args.log or []],
+            "warm_up": args.warm_up,
             "rows": rows,
             "load_average_1_5_15_min": {
                 "start": [round(x, 2) for x in load0],
