@@ -287,7 +287,8 @@ def holdout_cut(labels: np.ndarray, nominal: int) -> int:
     part ``[:cut]`` and the held-out tail ``[cut:]``: ``nominal`` when both sides then hold rugged
     and smooth events, else the cut nearest to it that does (a half-mile drive's last 30 % may hold
     no rugged event, and then neither its first ``learn`` nor an update could score it); still
-    ``nominal`` when no cut can (a class with fewer than two events)."""
+    ``nominal`` when no cut can (a class with a single event, or every event of one class before
+    every event of the other)."""
     labels = np.asarray(labels, bool)
     pos, neg = np.flatnonzero(labels), np.flatnonzero(~labels)
     if len(pos) < 2 or len(neg) < 2:
