@@ -30,28 +30,50 @@ CODINGS = ("triangle", "probabilistic")
 @numba.njit(cache=True, nogil=True)
 def _pool_chunk(dots, xx, cc, cells, out, triangle, beta):  # pragma: no cover - compiled
     """Fused kernel: dots = f.mu (m, K), xx = ||f||^2 (m,), cc = ||mu||^2 (K,); adds each
-    descriptor's codes into the rows of ``out`` listed in ``cells`` (m, n_levels)."""
+    descriptor's codes into the rows of ``out`` listed in ``cells`` (m, n_levels).
+
+    Four descriptors at a time: their distances (float64 square roots, no reduction, so the loop
+    is vectorised), then their four sums side by side, each in the order of a one-at-a-time loop,
+    so the result is the same bit for bit and the additions do not wait on each other."""
     m, k = dots.shape
+    r = np.empty((4, k), np.float64)
     c = np.empty(k, np.float32)
-    for i in range(m):
-        total = 0.0
-        for j in range(k):
-            d2 = xx[i] + cc[j] - 2.0 * dots[i, j]
-            v = np.sqrt(d2) if d2 > 0.0 else 0.0
-            c[j] = v
-            total += v
-        if triangle:
-            mean = total / k
+    tot = np.empty(4, np.float64)
+    for i0 in range(0, m, 4):
+        nb = min(4, m - i0)
+        for b in range(nb):
+            xi, di, rb = xx[i0 + b], dots[i0 + b], r[b]
             for j in range(k):
-                v = mean - c[j]
-                c[j] = v if v > 0.0 else 0.0
+                d2 = xi + cc[j] - 2.0 * di[j]
+                rb[j] = np.sqrt(d2) if d2 > 0.0 else 0.0
+        if nb == 4:
+            t0 = t1 = t2 = t3 = 0.0
+            for j in range(k):
+                t0 += r[0, j]
+                t1 += r[1, j]
+                t2 += r[2, j]
+                t3 += r[3, j]
+            tot[0], tot[1], tot[2], tot[3] = t0, t1, t2, t3
         else:
-            for j in range(k):
-                c[j] = np.exp(-beta * c[j])
-        for level in range(cells.shape[1]):
-            row = cells[i, level]
-            for j in range(k):
-                out[row, j] += c[j]
+            for b in range(nb):
+                t = 0.0
+                for j in range(k):
+                    t += r[b, j]
+                tot[b] = t
+        for b in range(nb):
+            rb = r[b]
+            if triangle:
+                mean = tot[b] / k
+                for j in range(k):
+                    v = mean - np.float32(rb[j])
+                    c[j] = v if v > 0.0 else 0.0
+            else:
+                for j in range(k):
+                    c[j] = np.exp(-beta * np.float32(rb[j]))
+            for level in range(cells.shape[1]):
+                o = out[cells[i0 + b, level]]
+                for j in range(k):
+                    o[j] += c[j]
 
 
 def descriptor_codes(

@@ -33,6 +33,22 @@ MIRROR_BINS = np.array(
 )
 
 
+@numba.njit(cache=True, nogil=True)
+def _rootsift(d):  # pragma: no cover - compiled
+    """RootSIFT of uint8 SIFT rows (n, 128): sqrt(d / sum(d)) in float32, one pass. The sum of
+    128 bytes is exact in float32, so this equals NumPy's ``np.sqrt(d / d.sum(1))`` bit for bit."""
+    n, m = d.shape
+    out = np.empty((n, m), np.float32)
+    for i in range(n):
+        s = 0
+        for j in range(m):
+            s += d[i, j]
+        t = np.float32(s) if s > 0 else np.float32(1e-12)
+        for j in range(m):
+            out[i, j] = np.sqrt(np.float32(d[i, j]) / t)
+    return out
+
+
 @dataclasses.dataclass
 class FeatureSet:
     """Descriptors of many windows: ``descriptors`` (N, 128) uint8, ``xy`` (N, 2) keypoint positions
@@ -63,10 +79,9 @@ class FeatureSet:
         """Descriptors as float32 with unit L2 norm (SIFT as Lowe normalises it; RootSIFT: square
         root of the L1-normalised SIFT, which has unit L2 norm by construction). All-zero
         descriptors stay 0."""
-        d = self.descriptors[rows if rows is not None else slice(None)].astype(np.float32)
         if self.kind == "rootsift":
-            s = d.sum(axis=1, keepdims=True)
-            return np.sqrt(d / np.maximum(s, 1e-12), dtype=np.float32)
+            return _rootsift(self.descriptors[rows if rows is not None else slice(None)])
+        d = self.descriptors[rows if rows is not None else slice(None)].astype(np.float32)
         n = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
         return d / np.maximum(n, 1e-12)
 
@@ -94,13 +109,21 @@ class FeatureSet:
         keypoints (the dense grid) SIFT of the mirrored window at the mirrored keypoint x' = w - 1 -
         x is exactly this window's SIFT with the 4 x 4 cells mirrored (column c -> 3 - c) and each
         gradient direction theta reflected to pi - theta (orientation bin o -> (4 - o) mod 8)."""
+        return FeatureSet(
+            self.descriptors[:, MIRROR_BINS],
+            self.mirrored_xy(window),
+            self.scale.copy(),
+            self.offsets.copy(),
+            self.kind,
+        )
+
+    def mirrored_xy(self, window: int = 64) -> np.ndarray:
+        """The keypoint positions of :meth:`mirrored`."""
         xy = self.xy.copy()
         xy[:, 0] = np.clip(
             (window - 1 - self.xy[:, 0] * window) / window, 0.0, np.nextafter(1.0, 0.0)
         )
-        return FeatureSet(
-            self.descriptors[:, MIRROR_BINS], xy, self.scale.copy(), self.offsets.copy(), self.kind
-        )
+        return xy
 
     def with_kind(self, kind: str) -> FeatureSet:
         """The same descriptors read as ``kind`` (SIFT and RootSIFT share the stored SIFT

@@ -64,6 +64,8 @@ class StudentConfig:
     equalize: bool = False  # CLAHE of every crop before its descriptors
     symmetric: bool = False  # mirror-symmetric pooling (pooling.MirrorPyramidCoder; dense only)
     reframe: bool = False  # add a descriptors.reframe copy of every training crop (seeded by seed)
+    mirror_codebook: bool = False  # Codebook(mirror=True): closed under the mirror (K even)
+    batched: bool = False  # every crop's dense SIFT by the BLAS transform_batched, not OpenCV
     codebook_descriptors: int = 300_000
     codebook_epochs: int = 20  # MiniBatchKMeans passes over the codebook descriptors
     seed: int = 0
@@ -86,6 +88,10 @@ class StudentConfig:
                 "symmetric pooling needs the upright dense grid and makes the mirrored training "
                 "crops copies: use it with detector='dense' and mirror=False"
             )
+        if self.mirror_codebook and int(self.K) % 2:
+            raise ParameterError(f"a mirror-closed codebook needs an even K, got K={self.K}")
+        if self.batched and self.detector != "dense":
+            raise ParameterError("batched descriptors are the dense grid's: use detector='dense'")
         if self.augment and not self.mirror:
             raise ParameterError(
                 "augment applies to the mirrored training crops: it needs mirror=True"
@@ -99,6 +105,8 @@ class StudentConfig:
         p = "" if self.power == 1 else f", power {self.power:g}"
         p += ", mirror-symmetric pooling" if self.symmetric else ""
         m += ", +reframed copies" if self.reframe else ""
+        m += ", mirror-closed codebook" if self.mirror_codebook else ""
+        m += ", BLAS dense SIFT" if self.batched else ""
         pre = (f", smooth {self.smooth:g} px" if self.smooth else "") + (
             ", CLAHE" if self.equalize else ""
         )
@@ -116,6 +124,8 @@ class StudentConfig:
             kw.setdefault("smooth", self.smooth)
         if self.equalize:
             kw.setdefault("equalize", True)
+        if self.batched:
+            kw.setdefault("batched", True)
         return DescriptorExtractor(detector=self.detector, descriptor=self.descriptor, **kw)
 
     def codebook(self) -> Codebook:
@@ -124,6 +134,7 @@ class StudentConfig:
             max_descriptors=self.codebook_descriptors,
             max_iter=self.codebook_epochs,
             random_state=self.seed,
+            mirror=self.mirror_codebook,
         )
 
     def encoding_key(self) -> tuple:
@@ -141,6 +152,8 @@ class StudentConfig:
             self.power,
             self.symmetric,
             self.reframe,
+            self.mirror_codebook,
+            self.batched,
             self.codebook_descriptors,
             self.codebook_epochs,
             self.seed,
@@ -427,6 +440,8 @@ def encode(
             tag["epochs"] = config.codebook_epochs
         if config.symmetric:
             tag["symmetric"] = True
+        if config.mirror_codebook:
+            tag["mirror_codebook"] = True
         return _array_cache(tag, run)
 
     return enc(train), [enc(o) for o in others], timings
@@ -727,6 +742,7 @@ def table_5_1(train_dir, test_dir, configs: list[StudentConfig], *, progress=Non
             c.mirror,  # noqa: E731
             c.seed if c.augment or c.reframe else None,
             c.reframe,
+            c.batched,
         )
 
     rows: dict[int, RunResult] = {}

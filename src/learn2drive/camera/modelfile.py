@@ -196,7 +196,8 @@ def _upgrade(pipe):
     """Older files load as if written today: a plain scikit-learn Pipeline of the four steps (before
     the student had a class of its own) becomes a StudentPipeline of the same steps, a descriptor
     step without the training-set settings gets the values it behaved as, and a codebook's ``seed``
-    takes scikit-learn's name ``random_state`` (the same value). The rest is left to the checks."""
+    takes scikit-learn's name ``random_state`` (the same value); one without ``mirror`` is not
+    mirror-closed. The rest is left to the checks."""
     if type(pipe) is Pipeline and isinstance(getattr(pipe, "steps", None), list):
         pipe = StudentPipeline(pipe.steps)
     if type(pipe) is not StudentPipeline or not isinstance(pipe.steps, list):
@@ -208,6 +209,8 @@ def _upgrade(pipe):
                 vars(est).setdefault(key, value)
         if type(est) is Codebook and "seed" in vars(est) and "random_state" not in vars(est):
             vars(est)["random_state"] = vars(est).pop("seed")
+        if type(est) is Codebook:
+            vars(est).setdefault("mirror", False)  # before mirror-closed codebooks
     return pipe
 
 
