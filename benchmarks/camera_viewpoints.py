@@ -13,12 +13,17 @@
              and the seed-0 test; 1,000 training vectors per class, as the report): the scalable
              classifiers against the exact kernel SVMs.
 
+``--round cost`` (issue 23's cost targets) scores D, the round-2 choice with a mirror-closed
+codebook and every crop described by the BLAS dense SIFT, against the round-2 choice C (its
+recorded ``select_reframe`` scores), by the same score; results under ``select_cost`` /
+``test_cost`` / ``exact_cost``.
+
 ``--round reframe`` runs the same sections for the second round (:data:`ROUNDS`): the framing
 augmentation against the round-1 choice, selected on the mean of the shifted and the reframed CV
 scores (held-out training crops through ``descriptors.reframe``, seed 1), results under
 ``select_reframe`` / ``test_reframe`` / ``exact_reframe``.
 
-Usage: .venv/bin/python benchmarks/camera_viewpoints.py [--round symmetric|reframe]
+Usage: .venv/bin/python benchmarks/camera_viewpoints.py [--round symmetric|reframe|cost]
        [--skip select|test] [--seeds 0,1]
 """
 
@@ -81,6 +86,19 @@ REFRAME_CANDIDATES = {
     "B_symmetric": CANDIDATES["B_symmetric"],
     "C_symmetric_reframe": dataclasses.replace(CANDIDATES["B_symmetric"], reframe=True),
 }
+#: Round 3 (cost), declared at 08:57 UTC before D was scored (issue 23's training-time and encoding
+#: targets): C, the round-2 choice, and D = C with a mirror-closed codebook (``mirror_codebook``:
+#: 500 centres fitted on 150,000 drawn descriptors and their mirror images, plus those centres
+#: mirrored, so the symmetric coder codes each descriptor once) and every crop's dense SIFT by the
+#: BLAS ``transform_batched`` (``batched``; C described only its reframed copies so). Same score as
+#: round 2; D, the cheaper, is chosen unless its score is more than 0.20 points below C's (the
+#: price allowed for the cost targets, a sixth of C's 1.13-point margin over B).
+COST_CANDIDATES = {
+    "C_symmetric_reframe": REFRAME_CANDIDATES["C_symmetric_reframe"],
+    "D_cost": dataclasses.replace(
+        REFRAME_CANDIDATES["C_symmetric_reframe"], mirror_codebook=True, batched=True
+    ),
+}
 ROUNDS = {
     "symmetric": {
         "candidates": CANDIDATES,
@@ -94,6 +112,15 @@ ROUNDS = {
         "reframe_seed": 1,
         "key": "_reframe",
     },
+    "cost": {
+        "candidates": COST_CANDIDATES,
+        "cheaper_first": ("D_cost", "C_symmetric_reframe"),
+        "reframe_seed": 1,
+        "key": "_cost",
+        "tolerance": 0.0020,
+        # C's scores from round 2's selection: the same shift_cv call, data, seeds and grid cell
+        "recorded": {"C_symmetric_reframe": "select_reframe"},
+    },
 }
 
 
@@ -101,10 +128,11 @@ def _now() -> str:
     return datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
-def choose(scores: dict[str, float], cheaper_first=CHEAPER_FIRST) -> str:
-    """The selection rule: the highest score; within 0.05 points, the cheaper one."""
+def choose(scores: dict[str, float], cheaper_first=CHEAPER_FIRST, tolerance=0.0005) -> str:
+    """The selection rule: the highest score; within ``tolerance`` (0.05 points), the cheaper
+    one."""
     top = max(scores.values())
-    return next(n for n in cheaper_first if n in scores and scores[n] >= top - 0.0005)
+    return next(n for n in cheaper_first if n in scores and scores[n] >= top - tolerance)
 
 
 def selection_score(candidate: dict) -> float:
@@ -148,6 +176,13 @@ def main(argv=None) -> int:
             if name in RECORDED and reframe_seed is None:
                 sel["candidates"][name] = {"label": cfg.label, **RECORDED[name]}
                 continue
+            if name in rnd.get("recorded", {}):
+                source = rnd["recorded"][name]
+                sel["candidates"][name] = {
+                    **results[source]["candidates"][name],
+                    "source": f"results {source} (the same shift_cv call)",
+                }
+                continue
             t = time.perf_counter()
             r = shift_cv(
                 train_dir,
@@ -177,13 +212,14 @@ def main(argv=None) -> int:
             save()
         scores = {n: selection_score(c) for n, c in sel["candidates"].items()}
         if set(scores) == set(candidates) and "chosen" not in sel:
-            sel["chosen"] = choose(scores, rnd["cheaper_first"])
+            tolerance = rnd.get("tolerance", 0.0005)
+            sel["chosen"] = choose(scores, rnd["cheaper_first"], tolerance)
             sel["chosen_at"] = _now()
             sel["rule"] = (
                 "highest shifted-CV mean per-class accuracy on train/ only (grouped 3-fold CV, "
                 "camera seed 0, gamma x2, C 3); within 0.05 points the cheaper candidate; the "
                 "test folders were not read"
-            )
+            ).replace("0.05 points", f"{100 * tolerance:.2f} points")
             if reframe_seed is not None:
                 sel["rule"] = sel["rule"].replace(
                     "highest shifted-CV",
