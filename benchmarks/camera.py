@@ -89,15 +89,22 @@ def baseline_triangle(feats: FeatureSet, centres: np.ndarray) -> np.ndarray:
     return np.divide(out, s, out=np.zeros_like(out), where=s > 0).reshape(len(feats), -1)
 
 
-def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dict:
+def bench_encode(
+    train_feats: FeatureSet, n_images: int, best_coder=None, best_mirror: bool = False
+) -> dict:
     """Triangle coding and pooling rate on one core; ``best_coder`` (the best preset's coding
-    step, e.g. the mirror-symmetric one, which codes every descriptor twice) is timed on the same
-    descriptors as well, its rate counted per window descriptor."""
+    step, e.g. the mirror-symmetric one, which codes every descriptor twice, or once with a
+    mirror-closed codebook: ``best_mirror``, as the preset's) is timed on the same descriptors as
+    well, its rate counted per window descriptor."""
     feats = train_feats.subset(np.arange(min(n_images, len(train_feats))))
-    centres = (
-        Codebook(n_clusters=1000, max_descriptors=50_000, max_iter=3).fit(feats).cluster_centers_
-    )
+
+    def centres_of(mirror: bool) -> np.ndarray:
+        book = Codebook(n_clusters=1000, max_descriptors=50_000, max_iter=3, mirror=mirror)
+        return book.fit(feats).cluster_centers_
+
+    centres = centres_of(False)
     view = CodebookView(feats, centres)
+    best_view = CodebookView(feats, centres_of(True)) if best_mirror else view
     coder = PyramidCoder(coding="triangle")
     small = feats.subset(np.arange(min(100, len(feats))))
     with threadpool_limits(1):
@@ -107,7 +114,8 @@ def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dic
         base, t_base, _ = measure(lambda: baseline_triangle(small, centres), c_base)
         if best_coder is not None:
             c_best = {}
-            _, t_best, _ = measure(lambda: best_coder.transform(view), c_best)
+            best_coder.transform(CodebookView(small, best_view.centers))  # warm up
+            _, t_best, _ = measure(lambda: best_coder.transform(best_view), c_best)
     agree = float(np.abs(coder.transform(CodebookView(small, centres)) - base).max())
     n, nb = len(feats.descriptors), len(small.descriptors)
     return {
@@ -129,6 +137,7 @@ def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dic
             if best_coder is None
             else {
                 "best_coder": type(best_coder).__name__,
+                "best_mirror_closed_codebook": best_mirror,
                 "best_s": t_best,
                 "best_cpu_s": c_best["s"],
                 "best_per_s": n / t_best,
@@ -378,7 +387,10 @@ def main(argv=None) -> int:
         train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
         r = results["encode"] = bench_encode(
-            train.features, 300 if args.quick else 2000, best_coder=cfg.coder()
+            train.features,
+            300 if args.quick else 2000,
+            best_coder=cfg.coder(),
+            best_mirror=cfg.mirror_codebook,
         )
         print(
             f"encode (triangle, K=1000, 1 core): ours {r['ours_per_cpu_s']:,.0f} descriptors per "
