@@ -16,7 +16,11 @@ $LEARN2DRIVE_DATA/images/vehicles.
                mirrored training crops, on a subset (every 4th training crop, every 2nd test crop of
                each source folder, linked into a temporary folder): does the mirror help side views?
 
-Usage: .venv/bin/python benchmarks/camera.py [--quick] [--skip end_to_end,...]
+Usage: .venv/bin/python benchmarks/camera.py [--quick] [--skip end_to_end,...] [--config D_cost]
+
+``--config D_cost`` times issue 23's round-3 candidate (camera_viewpoints.COST_CANDIDATES, not
+adopted) instead of ``best`` in the encode and end_to_end sections (results ``encode_D_cost``,
+``end_to_end_D_cost``).
 """
 
 from __future__ import annotations
@@ -357,6 +361,13 @@ def main(argv=None) -> int:
         help="the best configuration's seed for end_to_end (codebook, augmentation; other than 0: "
         "stored as end_to_end_seed<N>)",
     )
+    ap.add_argument(
+        "--config",
+        default="best",
+        choices=("best", "D_cost"),
+        help="the configuration of encode and end_to_end (default best; D_cost: issue 23's "
+        "round-3 candidate, results under <section>_D_cost)",
+    )
     args = ap.parse_args(argv)
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     train_dir, test_dir = data_folders(shared_data_root())
@@ -364,6 +375,12 @@ def main(argv=None) -> int:
         print(f"no crops at {train_dir}: set LEARN2DRIVE_DATA", file=sys.stderr)
         return 1
     cfg = PRESETS["best"]
+    tag = ""
+    if args.config != "best":
+        sys.path.insert(0, str(Path(__file__).parent))
+        from camera_viewpoints import COST_CANDIDATES
+
+        cfg, tag = COST_CANDIDATES[args.config], f"_{args.config}"
     # sections update the results file in place, so they can be run separately (--skip)
     results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
     results.update(
@@ -373,7 +390,7 @@ def main(argv=None) -> int:
                 "cpus": 2,
                 "note": "shared machine, other jobs running",
             },
-            "config": dataclasses.asdict(cfg),
+            "config" + tag: dataclasses.asdict(cfg),
         }
     )
 
@@ -386,7 +403,7 @@ def main(argv=None) -> int:
     if not {"encode", "codebook"} <= skip:
         train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
-        r = results["encode"] = bench_encode(
+        r = results["encode" + tag] = bench_encode(
             train.features,
             300 if args.quick else 2000,
             best_coder=cfg.coder(),
@@ -427,7 +444,7 @@ def main(argv=None) -> int:
         results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes)
         save()
     if "end_to_end" not in skip:
-        key = "end_to_end" if args.seed == 0 else f"end_to_end_seed{args.seed}"
+        key = ("end_to_end" if args.seed == 0 else f"end_to_end_seed{args.seed}") + tag
         r = results[key] = bench_end_to_end(
             train_dir, test_dir, dataclasses.replace(cfg, seed=args.seed)
         )
