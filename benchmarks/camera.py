@@ -16,7 +16,11 @@ $LEARN2DRIVE_DATA/images/vehicles.
                mirrored training crops, on a subset (every 4th training crop, every 2nd test crop of
                each source folder, linked into a temporary folder): does the mirror help side views?
 
-Usage: .venv/bin/python benchmarks/camera.py [--quick] [--skip end_to_end,...]
+Usage: .venv/bin/python benchmarks/camera.py [--quick] [--skip end_to_end,...] [--config D_cost]
+
+``--config D_cost`` times issue 23's round-3 candidate (camera_viewpoints.COST_CANDIDATES, not
+adopted) instead of ``best`` in the encode and end_to_end sections (results ``encode_D_cost``,
+``end_to_end_D_cost``).
 """
 
 from __future__ import annotations
@@ -89,15 +93,22 @@ def baseline_triangle(feats: FeatureSet, centres: np.ndarray) -> np.ndarray:
     return np.divide(out, s, out=np.zeros_like(out), where=s > 0).reshape(len(feats), -1)
 
 
-def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dict:
+def bench_encode(
+    train_feats: FeatureSet, n_images: int, best_coder=None, best_mirror: bool = False
+) -> dict:
     """Triangle coding and pooling rate on one core; ``best_coder`` (the best preset's coding
-    step, e.g. the mirror-symmetric one, which codes every descriptor twice) is timed on the same
-    descriptors as well, its rate counted per window descriptor."""
+    step, e.g. the mirror-symmetric one, which codes every descriptor twice, or once with a
+    mirror-closed codebook: ``best_mirror``, as the preset's) is timed on the same descriptors as
+    well, its rate counted per window descriptor."""
     feats = train_feats.subset(np.arange(min(n_images, len(train_feats))))
-    centres = (
-        Codebook(n_clusters=1000, max_descriptors=50_000, max_iter=3).fit(feats).cluster_centers_
-    )
+
+    def centres_of(mirror: bool) -> np.ndarray:
+        book = Codebook(n_clusters=1000, max_descriptors=50_000, max_iter=3, mirror=mirror)
+        return book.fit(feats).cluster_centers_
+
+    centres = centres_of(False)
     view = CodebookView(feats, centres)
+    best_view = CodebookView(feats, centres_of(True)) if best_mirror else view
     coder = PyramidCoder(coding="triangle")
     small = feats.subset(np.arange(min(100, len(feats))))
     with threadpool_limits(1):
@@ -107,7 +118,8 @@ def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dic
         base, t_base, _ = measure(lambda: baseline_triangle(small, centres), c_base)
         if best_coder is not None:
             c_best = {}
-            _, t_best, _ = measure(lambda: best_coder.transform(view), c_best)
+            best_coder.transform(CodebookView(small, best_view.centers))  # warm up
+            _, t_best, _ = measure(lambda: best_coder.transform(best_view), c_best)
     agree = float(np.abs(coder.transform(CodebookView(small, centres)) - base).max())
     n, nb = len(feats.descriptors), len(small.descriptors)
     return {
@@ -129,6 +141,7 @@ def bench_encode(train_feats: FeatureSet, n_images: int, best_coder=None) -> dic
             if best_coder is None
             else {
                 "best_coder": type(best_coder).__name__,
+                "best_mirror_closed_codebook": best_mirror,
                 "best_s": t_best,
                 "best_cpu_s": c_best["s"],
                 "best_per_s": n / t_best,
@@ -348,6 +361,13 @@ def main(argv=None) -> int:
         help="the best configuration's seed for end_to_end (codebook, augmentation; other than 0: "
         "stored as end_to_end_seed<N>)",
     )
+    ap.add_argument(
+        "--config",
+        default="best",
+        choices=("best", "D_cost"),
+        help="the configuration of encode and end_to_end (default best; D_cost: issue 23's "
+        "round-3 candidate, results under <section>_D_cost)",
+    )
     args = ap.parse_args(argv)
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     train_dir, test_dir = data_folders(shared_data_root())
@@ -355,6 +375,12 @@ def main(argv=None) -> int:
         print(f"no crops at {train_dir}: set LEARN2DRIVE_DATA", file=sys.stderr)
         return 1
     cfg = PRESETS["best"]
+    tag = ""
+    if args.config != "best":
+        sys.path.insert(0, str(Path(__file__).parent))
+        from camera_viewpoints import COST_CANDIDATES
+
+        cfg, tag = COST_CANDIDATES[args.config], f"_{args.config}"
     # sections update the results file in place, so they can be run separately (--skip)
     results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
     results.update(
@@ -364,7 +390,7 @@ def main(argv=None) -> int:
                 "cpus": 2,
                 "note": "shared machine, other jobs running",
             },
-            "config": dataclasses.asdict(cfg),
+            "config" + tag: dataclasses.asdict(cfg),
         }
     )
 
@@ -377,8 +403,11 @@ def main(argv=None) -> int:
     if not {"encode", "codebook"} <= skip:
         train = load_split(train_dir, dataclasses.replace(cfg, mirror=False))
     if "encode" not in skip:
-        r = results["encode"] = bench_encode(
-            train.features, 300 if args.quick else 2000, best_coder=cfg.coder()
+        r = results["encode" + tag] = bench_encode(
+            train.features,
+            300 if args.quick else 2000,
+            best_coder=cfg.coder(),
+            best_mirror=cfg.mirror_codebook,
         )
         print(
             f"encode (triangle, K=1000, 1 core): ours {r['ours_per_cpu_s']:,.0f} descriptors per "
@@ -415,7 +444,7 @@ def main(argv=None) -> int:
         results["train"] = bench_train(Xtr, full.labels, Xte, test.labels, sizes)
         save()
     if "end_to_end" not in skip:
-        key = "end_to_end" if args.seed == 0 else f"end_to_end_seed{args.seed}"
+        key = ("end_to_end" if args.seed == 0 else f"end_to_end_seed{args.seed}") + tag
         r = results[key] = bench_end_to_end(
             train_dir, test_dir, dataclasses.replace(cfg, seed=args.seed)
         )
