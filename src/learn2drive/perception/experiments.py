@@ -163,7 +163,7 @@ def system_loop(
     operating = same_budget = None
     drivers = {s: perception for s in systems}
     if terrain:  # both operating points chosen on the training drive, before any test drive
-        operating = perception.operating = choose_for_bundle(perception.bundle)
+        operating = perception.operating = perception.operating_point()
         same_budget = choose_for_bundle(perception.bundle, reactive=True)
         drivers["reactive-budget"] = scaled = Perception.load(bundle)
         model = scaled.bundle.parts["speed"].model

@@ -413,17 +413,26 @@ class Perception:
             return
         given = self.settings.proactive_threshold
         if given is None:
-            self.operating = proactive.choose_for_bundle(
-                self.bundle,
-                knots=self._knots,
-                leads=proactive.leads_to(self.settings.horizon_m),
-                max_patch_points=self.settings.max_patch_points,
-            )
+            self.operating = self.operating_point()
         else:
             note = "given in the run settings"
             self.operating = proactive.OperatingPoint(
                 "threshold", float(given), [], 0.0, 0, note=note
             )
+
+    def operating_point(self):
+        """The proactive threshold and gain chosen on the bundle's training drive under this
+        perception's settings (its horizon and patch size: the causal replay of
+        :func:`~learn2drive.perception.proactive.choose_for_bundle`); what :meth:`bind` takes
+        unless the settings give a threshold."""
+        from learn2drive.perception import proactive
+
+        return proactive.choose_for_bundle(
+            self.bundle,
+            knots=self._knots,
+            leads=proactive.leads_to(self.settings.horizon_m),
+            max_patch_points=self.settings.max_patch_points,
+        )
 
     # -- one message ------------------------------------------------------------------------------
     def step(self, stream: str, t: float, message) -> list[Output]:
