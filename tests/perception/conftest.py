@@ -4,11 +4,22 @@ repository) and read back, as ``learn`` would read a fleet's log."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
 from learn2drive.io import Drive, FrameStream, open_drive
 from learn2drive.io.mcap_writer import write_mcap
+
+
+@pytest.fixture
+def one_numba_thread():
+    """Numba on one thread for the test: a few small patches, where thread launches would cost far
+    more than the work."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")

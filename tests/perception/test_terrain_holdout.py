@@ -4,7 +4,6 @@ half-mile drive whose last 30 % holds no rugged event still learns a terrain par
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 
@@ -13,14 +12,7 @@ from learn2drive.perception.terrain import TerrainLearner, holdout_cut
 from learn2drive.terrain.dataset import ARRAY_FIELDS
 from tests.terrain.test_classifier import synthetic_events
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """A few small patches: numba's thread launches would cost far more than the work."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _rugged_none_after(name: str, seed: int, n: int, last_rugged: int) -> Prepared:

@@ -4,7 +4,6 @@ update writes loads with the same model (synthetic events, so this runs in the d
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 
@@ -14,14 +13,7 @@ from learn2drive.perception.terrain import TerrainLearner
 from learn2drive.terrain.dataset import ARRAY_FIELDS
 from tests.terrain.test_classifier import synthetic_events
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """A few small patches: numba's thread launches would cost far more than the work."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def _log(name: str, seed: int, n: int) -> Prepared:
